@@ -1,0 +1,880 @@
+//! The mission file: one TOML document every cpt process reads.
+//!
+//! Contract:
+//! * Parsing is strict: unknown keys are rejected, every quantity carries its
+//!   unit in its name (`speed_mps`, `d_leaf_m`, `lambda_s`), and a feature
+//!   that can be switched off is an optional section (absent = disabled),
+//!   never a magic value.
+//! * [`MissionConfig::validate`] runs after parsing and reports *every*
+//!   violated requirement at once, each naming the field, its value and the
+//!   requirement, e.g. `oparea.x_min_m (120) must be < oparea.x_max_m (100)`.
+//! * [`MissionConfig::load`] never panics, whatever the file holds: a missing
+//!   file, a directory, binary garbage and TOML syntax errors (with line and
+//!   column) all come back as a [`ConfigError`].
+//!
+//! Defaults are the values of Farrell et al. (OCEANS 2003) where the paper
+//! gives one (Find-Plume offsets 125/60 deg, declaration spread 4 m over 3
+//! points, cage abort 30 m outside the OpArea).
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::geo::{LatLon, LocalFrame};
+
+/// Capacity of the declaration list (points kept, sorted along the flow).
+/// Fixed so the planner never allocates after construction.
+pub const DECLARATION_LIST_CAPACITY: usize = 64;
+
+/// Largest rate any loop may be configured to, Hz.
+pub const MAX_RATE_HZ: f64 = 1000.0;
+
+/// The whole mission file.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MissionConfig {
+    #[serde(default)]
+    pub mission: MissionSection,
+    pub origin: Origin,
+    pub oparea: OpArea,
+    pub home: Point,
+    pub start: Point,
+    #[serde(default)]
+    pub vehicle: Vehicle,
+    pub detection: Detection,
+    #[serde(default)]
+    pub flow: FlowEstimate,
+    #[serde(default)]
+    pub find: Find,
+    #[serde(default)]
+    pub track: Track,
+    #[serde(default)]
+    pub reacquire: Reacquire,
+    #[serde(default)]
+    pub declaration: Declaration,
+    /// Absent = no Fly-By: after declaration the vehicle goes straight home.
+    pub flyby: Option<FlyBy>,
+    #[serde(default)]
+    pub cage: Cage,
+    #[serde(default)]
+    pub rates: Rates,
+    #[serde(default)]
+    pub safety: Safety,
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct MissionSection {
+    pub name: String,
+    /// The mission ends (outcome "timeout") at this sample time.
+    pub time_limit_s: f64,
+}
+
+impl Default for MissionSection {
+    fn default() -> Self {
+        MissionSection {
+            name: "cpt".to_string(),
+            time_limit_s: 1800.0,
+        }
+    }
+}
+
+/// Geodetic origin of the local frame (x east, y north).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Origin {
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+}
+
+/// The operating area, a rectangle in the local frame.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct OpArea {
+    pub x_min_m: f64,
+    pub x_max_m: f64,
+    pub y_min_m: f64,
+    pub y_max_m: f64,
+}
+
+impl OpArea {
+    pub fn contains(&self, x: f64, y: f64) -> bool {
+        (self.x_min_m..=self.x_max_m).contains(&x) && (self.y_min_m..=self.y_max_m).contains(&y)
+    }
+
+    /// Distance from the rectangle (0 inside or on the edge).
+    pub fn distance_outside_m(&self, x: f64, y: f64) -> f64 {
+        let dx = (self.x_min_m - x).max(0.0).max(x - self.x_max_m);
+        let dy = (self.y_min_m - y).max(0.0).max(y - self.y_max_m);
+        dx.hypot(dy)
+    }
+
+    pub fn center(&self) -> (f64, f64) {
+        (
+            0.5 * (self.x_min_m + self.x_max_m),
+            0.5 * (self.y_min_m + self.y_max_m),
+        )
+    }
+}
+
+/// A point in the local frame, metres.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Point {
+    pub x_m: f64,
+    pub y_m: f64,
+}
+
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Vehicle {
+    /// The constant speed command v_c of every behavior.
+    pub speed_mps: f64,
+    /// Envelope every emitted command is checked against.
+    pub min_speed_mps: f64,
+    pub max_speed_mps: f64,
+    /// Autopilot turn-rate limit; sets the turn radius U / r_max that the
+    /// Reacquire and Fly-By geometry must respect.
+    pub max_turn_rate_dps: f64,
+}
+
+impl Default for Vehicle {
+    fn default() -> Self {
+        Vehicle {
+            speed_mps: 1.5,
+            min_speed_mps: 0.0,
+            max_speed_mps: 2.5,
+            max_turn_rate_dps: 5.0,
+        }
+    }
+}
+
+impl Vehicle {
+    /// Turn radius at the cruise speed, metres.
+    pub fn turn_radius_m(&self) -> f64 {
+        self.speed_mps / self.max_turn_rate_dps.to_radians()
+    }
+}
+
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Detection {
+    /// Concentration at or above which the chemical counts as detected
+    /// (the fluorometer's units).
+    pub threshold: f64,
+}
+
+/// How the planner estimates the flow direction from the measured flow.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct FlowEstimate {
+    /// Time constant of the first-order filter on the measured flow vector
+    /// (0 = use each measurement as it comes).
+    pub filter_tau_s: f64,
+    /// A flow estimate older than this is no longer trusted (fault).
+    pub max_age_s: f64,
+    /// Below this speed a measurement says nothing about the direction and
+    /// is not fed to the filter.
+    pub min_speed_mps: f64,
+}
+
+impl Default for FlowEstimate {
+    fn default() -> Self {
+        FlowEstimate {
+            filter_tau_s: 10.0,
+            max_age_s: 30.0,
+            min_speed_mps: 0.005,
+        }
+    }
+}
+
+/// Find-Plume (paper Table 1).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Find {
+    /// dθ_upflow: heading offset from downflow on upflow legs.
+    pub upflow_offset_deg: f64,
+    /// dθ_downflow: heading offset from downflow on downflow legs.
+    pub downflow_offset_deg: f64,
+    /// The zigzag turns this far inside the OpArea edges, so the turn
+    /// (radius U / r_max) stays inside. 0 = the paper: turn at the edge.
+    pub boundary_margin_m: f64,
+}
+
+impl Default for Find {
+    fn default() -> Self {
+        Find {
+            upflow_offset_deg: 125.0,
+            downflow_offset_deg: 60.0,
+            boundary_margin_m: 0.0,
+        }
+    }
+}
+
+/// Track-In / Track-Out (paper Table 3).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Track {
+    /// λ: how long Track-Out lasts after the last detection.
+    pub lambda_s: f64,
+    /// β(t) schedule: the Track-Out offset from upflow ramps linearly from
+    /// `beta_start_deg` at the loss of contact to `beta_end_deg` at λ.
+    pub beta_start_deg: f64,
+    pub beta_end_deg: f64,
+}
+
+impl Default for Track {
+    fn default() -> Self {
+        Track {
+            lambda_s: 10.0,
+            beta_start_deg: 30.0,
+            beta_end_deg: 75.0,
+        }
+    }
+}
+
+/// Reacquire (paper Table 2, Figure 3).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Reacquire {
+    /// Leaf size: distance from the centre to the far end of each leaf.
+    pub d_leaf_m: f64,
+    /// Cloverleaves flown without contact before reverting to Find-Plume.
+    pub n_re: u32,
+    /// A waypoint counts as reached within this distance (or once passed).
+    pub capture_radius_m: f64,
+}
+
+impl Default for Reacquire {
+    fn default() -> Self {
+        Reacquire {
+            d_leaf_m: 40.0,
+            n_re: 2,
+            capture_radius_m: 5.0,
+        }
+    }
+}
+
+/// Source declaration (paper III.H).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Declaration {
+    /// Declare when the most upflow `points_compared` points of the list lie
+    /// within this distance of each other along the flow.
+    pub along_flow_spread_m: f64,
+    pub points_compared: u32,
+}
+
+impl Default for Declaration {
+    fn default() -> Self {
+        Declaration {
+            along_flow_spread_m: 4.0,
+            points_compared: 3,
+        }
+    }
+}
+
+/// Which passes the Fly-By makes over the declared source.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum FlyByPattern {
+    /// Two passes parallel to the flow, one on each side.
+    Along,
+    /// Two passes across the flow, one on each side.
+    Across,
+    /// Both of the above.
+    AlongAndAcross,
+}
+
+/// Fly-By (paper III.E): passes past the declared source suited to a
+/// side-scan sonar, which images to either side of the track.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FlyBy {
+    /// Lateral offset of each pass from the declared source.
+    pub offset_m: f64,
+    /// Length of each pass, centred on the declared source.
+    pub leg_length_m: f64,
+    pub pattern: FlyByPattern,
+}
+
+/// Cage (paper III.F).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Cage {
+    /// More than this far outside the OpArea aborts the mission.
+    pub abort_outside_m: f64,
+}
+
+impl Default for Cage {
+    fn default() -> Self {
+        Cage {
+            abort_outside_m: 30.0,
+        }
+    }
+}
+
+/// Rates of the fixed-rate streams, Hz.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Rates {
+    /// `SensorSample` and planner tick (one `Command` per sample).
+    pub sample_hz: f64,
+    /// Navigation fixes.
+    pub nav_hz: f64,
+    /// Heading (compass / AHRS).
+    pub heading_hz: f64,
+    /// Fluorometer readings.
+    pub fluorometer_hz: f64,
+    /// Current-sensor (ADCP) readings.
+    pub flow_hz: f64,
+}
+
+impl Default for Rates {
+    fn default() -> Self {
+        Rates {
+            sample_hz: 10.0,
+            nav_hz: 5.0,
+            heading_hz: 10.0,
+            fluorometer_hz: 5.0,
+            flow_hz: 1.0,
+        }
+    }
+}
+
+/// What the planner commands when it cannot do better (invalid input,
+/// cage abort, mission complete).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Safety {
+    pub safe_speed_mps: f64,
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Safety {
+            safe_speed_mps: 0.0,
+        }
+    }
+}
+
+/// One violated requirement: field, the value found, what is required.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Violation {
+    pub field: String,
+    pub value: String,
+    pub requirement: String,
+}
+
+impl fmt::Display for Violation {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} ({}) {}", self.field, self.value, self.requirement)
+    }
+}
+
+/// Why a mission file was not accepted.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: is a directory, expected a mission file (TOML)")]
+    IsDirectory { path: PathBuf },
+    #[error("{path}: is not UTF-8 text (byte {offset}), expected a mission file (TOML)")]
+    NotText { path: PathBuf, offset: usize },
+    #[error("{path}: {message}")]
+    Syntax { path: PathBuf, message: String },
+    #[error("{path}: {} invalid value(s):\n{}", violations.len(), list(violations))]
+    Invalid {
+        path: PathBuf,
+        violations: Vec<Violation>,
+    },
+}
+
+fn list(v: &[Violation]) -> String {
+    v.iter()
+        .map(|v| format!("  {v}"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+impl MissionConfig {
+    /// Read, parse and validate a mission file.
+    pub fn load(path: &Path) -> Result<MissionConfig, ConfigError> {
+        if path.is_dir() {
+            return Err(ConfigError::IsDirectory {
+                path: path.to_path_buf(),
+            });
+        }
+        let bytes = std::fs::read(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let text = String::from_utf8(bytes).map_err(|e| ConfigError::NotText {
+            path: path.to_path_buf(),
+            offset: e.utf8_error().valid_up_to(),
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Parse and validate mission text; `path` only labels the errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<MissionConfig, ConfigError> {
+        let cfg: MissionConfig = toml::from_str(text).map_err(|e| ConfigError::Syntax {
+            path: path.to_path_buf(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        let violations = cfg.validate();
+        if violations.is_empty() {
+            Ok(cfg)
+        } else {
+            Err(ConfigError::Invalid {
+                path: path.to_path_buf(),
+                violations,
+            })
+        }
+    }
+
+    /// Every violated requirement, in file order; empty when valid.
+    pub fn validate(&self) -> Vec<Violation> {
+        let mut v = Checks::default();
+        self.check_mission(&mut v);
+        self.check_geometry(&mut v);
+        self.check_vehicle(&mut v);
+        self.check_behaviors(&mut v);
+        self.check_rates(&mut v);
+        v.out
+    }
+
+    /// The local frame anchored at the configured origin.
+    pub fn frame(&self) -> LocalFrame {
+        LocalFrame::new(LatLon {
+            lat_deg: self.origin.lat_deg,
+            lon_deg: self.origin.lon_deg,
+        })
+    }
+
+    /// One line for `cpt check`.
+    pub fn summary(&self) -> String {
+        let a = &self.oparea;
+        format!(
+            "mission {:?}: OpArea {:.0} x {:.0} m at {:.5},{:.5}; start ({:.0}, {:.0}) m, home ({:.0}, {:.0}) m; {:.2} m/s; threshold {}; Fly-By {}; time limit {:.0} s",
+            self.mission.name,
+            a.x_max_m - a.x_min_m,
+            a.y_max_m - a.y_min_m,
+            self.origin.lat_deg,
+            self.origin.lon_deg,
+            self.start.x_m,
+            self.start.y_m,
+            self.home.x_m,
+            self.home.y_m,
+            self.vehicle.speed_mps,
+            self.detection.threshold,
+            if self.flyby.is_some() { "on" } else { "off" },
+            self.mission.time_limit_s,
+        )
+    }
+
+    fn check_mission(&self, v: &mut Checks) {
+        v.positive("mission.time_limit_s", self.mission.time_limit_s);
+        v.require(
+            !self.mission.name.trim().is_empty(),
+            "mission.name",
+            format!("{:?}", self.mission.name),
+            "must not be empty",
+        );
+        let o = &self.origin;
+        v.within("origin.lat_deg", o.lat_deg, -90.0, 90.0);
+        v.within("origin.lon_deg", o.lon_deg, -180.0, 180.0);
+    }
+
+    fn check_geometry(&self, v: &mut Checks) {
+        let a = &self.oparea;
+        v.less("oparea.x_min_m", a.x_min_m, "oparea.x_max_m", a.x_max_m);
+        v.less("oparea.y_min_m", a.y_min_m, "oparea.y_max_m", a.y_max_m);
+        let ok_area = a.x_min_m < a.x_max_m && a.y_min_m < a.y_max_m;
+        v.finite("start.x_m", self.start.x_m);
+        v.finite("start.y_m", self.start.y_m);
+        v.finite("home.x_m", self.home.x_m);
+        v.finite("home.y_m", self.home.y_m);
+        if ok_area && self.start.x_m.is_finite() && self.start.y_m.is_finite() {
+            v.require(
+                a.contains(self.start.x_m, self.start.y_m),
+                "start",
+                format!("{}, {}", self.start.x_m, self.start.y_m),
+                "must lie inside the OpArea (the search starts there)",
+            );
+        }
+        v.positive("cage.abort_outside_m", self.cage.abort_outside_m);
+        if ok_area && self.home.x_m.is_finite() && self.home.y_m.is_finite() {
+            let out = a.distance_outside_m(self.home.x_m, self.home.y_m);
+            v.require(
+                out < self.cage.abort_outside_m || !self.cage.abort_outside_m.is_finite(),
+                "home",
+                format!("{}, {}", self.home.x_m, self.home.y_m),
+                format!(
+                    "is {out:.1} m outside the OpArea: must be within cage.abort_outside_m ({}) or the return home aborts",
+                    self.cage.abort_outside_m
+                ),
+            );
+        }
+    }
+
+    fn check_vehicle(&self, v: &mut Checks) {
+        let s = &self.vehicle;
+        v.at_least("vehicle.min_speed_mps", s.min_speed_mps, 0.0);
+        v.less(
+            "vehicle.min_speed_mps",
+            s.min_speed_mps,
+            "vehicle.max_speed_mps",
+            s.max_speed_mps,
+        );
+        v.positive("vehicle.speed_mps", s.speed_mps);
+        v.within(
+            "vehicle.speed_mps",
+            s.speed_mps,
+            s.min_speed_mps,
+            s.max_speed_mps,
+        );
+        v.positive("vehicle.max_turn_rate_dps", s.max_turn_rate_dps);
+        v.positive("detection.threshold", self.detection.threshold);
+        let f = &self.flow;
+        v.at_least("flow.filter_tau_s", f.filter_tau_s, 0.0);
+        v.positive("flow.max_age_s", f.max_age_s);
+        v.at_least("flow.min_speed_mps", f.min_speed_mps, 0.0);
+        v.within(
+            "safety.safe_speed_mps",
+            self.safety.safe_speed_mps,
+            s.min_speed_mps,
+            s.max_speed_mps,
+        );
+    }
+
+    fn check_behaviors(&self, v: &mut Checks) {
+        let f = &self.find;
+        v.open_interval("find.upflow_offset_deg", f.upflow_offset_deg, 90.0, 180.0);
+        v.open_interval("find.downflow_offset_deg", f.downflow_offset_deg, 0.0, 90.0);
+        v.at_least("find.boundary_margin_m", f.boundary_margin_m, 0.0);
+        let a = &self.oparea;
+        let narrow = (a.x_max_m - a.x_min_m).min(a.y_max_m - a.y_min_m);
+        if narrow.is_finite() && f.boundary_margin_m.is_finite() {
+            v.require(
+                2.0 * f.boundary_margin_m < narrow,
+                "find.boundary_margin_m",
+                f.boundary_margin_m,
+                format!("must be less than half the OpArea's narrow side ({narrow} m)"),
+            );
+        }
+
+        let t = &self.track;
+        v.positive("track.lambda_s", t.lambda_s);
+        v.within("track.beta_start_deg", t.beta_start_deg, 0.0, 90.0);
+        v.within("track.beta_end_deg", t.beta_end_deg, 0.0, 90.0);
+
+        let r = &self.reacquire;
+        v.positive("reacquire.d_leaf_m", r.d_leaf_m);
+        let radius = self.vehicle.turn_radius_m();
+        if radius.is_finite() && r.d_leaf_m.is_finite() {
+            v.require(
+                r.d_leaf_m >= 2.0 * radius,
+                "reacquire.d_leaf_m",
+                r.d_leaf_m,
+                format!(
+                    "must be >= twice the turn radius ({:.1} m at vehicle.speed_mps {} and vehicle.max_turn_rate_dps {}) for the leaves to be flyable",
+                    2.0 * radius,
+                    self.vehicle.speed_mps,
+                    self.vehicle.max_turn_rate_dps
+                ),
+            );
+        }
+        v.require(r.n_re >= 1, "reacquire.n_re", r.n_re, "must be >= 1");
+        v.positive("reacquire.capture_radius_m", r.capture_radius_m);
+
+        let d = &self.declaration;
+        v.positive("declaration.along_flow_spread_m", d.along_flow_spread_m);
+        v.require(
+            (2..=DECLARATION_LIST_CAPACITY as u32).contains(&d.points_compared),
+            "declaration.points_compared",
+            d.points_compared,
+            format!("must be in [2, {DECLARATION_LIST_CAPACITY}]"),
+        );
+
+        if let Some(fb) = &self.flyby {
+            v.at_least("flyby.offset_m", fb.offset_m, 0.0);
+            v.positive("flyby.leg_length_m", fb.leg_length_m);
+        }
+    }
+
+    fn check_rates(&self, v: &mut Checks) {
+        let r = &self.rates;
+        for (field, hz) in [
+            ("rates.sample_hz", r.sample_hz),
+            ("rates.nav_hz", r.nav_hz),
+            ("rates.heading_hz", r.heading_hz),
+            ("rates.fluorometer_hz", r.fluorometer_hz),
+            ("rates.flow_hz", r.flow_hz),
+        ] {
+            v.require(
+                hz.is_finite() && hz > 0.0 && hz <= MAX_RATE_HZ,
+                field,
+                hz,
+                format!("must be in (0, {MAX_RATE_HZ}]"),
+            );
+        }
+    }
+}
+
+/// Collects violations; each helper also rejects non-finite numbers.
+#[derive(Default)]
+struct Checks {
+    out: Vec<Violation>,
+}
+
+impl Checks {
+    fn require(
+        &mut self,
+        ok: bool,
+        field: &str,
+        value: impl fmt::Display,
+        requirement: impl Into<String>,
+    ) {
+        if !ok {
+            self.out.push(Violation {
+                field: field.to_string(),
+                value: value.to_string(),
+                requirement: requirement.into(),
+            });
+        }
+    }
+
+    fn finite(&mut self, field: &str, x: f64) -> bool {
+        self.require(x.is_finite(), field, x, "must be a finite number");
+        x.is_finite()
+    }
+
+    fn positive(&mut self, field: &str, x: f64) {
+        if self.finite(field, x) {
+            self.require(x > 0.0, field, x, "must be > 0");
+        }
+    }
+
+    fn at_least(&mut self, field: &str, x: f64, lo: f64) {
+        if self.finite(field, x) {
+            self.require(x >= lo, field, x, format!("must be >= {lo}"));
+        }
+    }
+
+    fn within(&mut self, field: &str, x: f64, lo: f64, hi: f64) {
+        if self.finite(field, x) && lo <= hi {
+            self.require(
+                (lo..=hi).contains(&x),
+                field,
+                x,
+                format!("must be in [{lo}, {hi}]"),
+            );
+        }
+    }
+
+    fn open_interval(&mut self, field: &str, x: f64, lo: f64, hi: f64) {
+        if self.finite(field, x) {
+            self.require(
+                x > lo && x < hi,
+                field,
+                x,
+                format!("must be in ({lo}, {hi})"),
+            );
+        }
+    }
+
+    fn less(&mut self, field: &str, x: f64, other: &str, y: f64) {
+        let fx = self.finite(field, x);
+        let fy = self.finite(other, y);
+        if fx && fy {
+            self.require(x < y, field, x, format!("must be < {other} ({y})"));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) const MINIMAL: &str = r#"
+[origin]
+lat_deg = 32.98083
+lon_deg = -118.53767
+
+[oparea]
+x_min_m = -150.0
+x_max_m = 150.0
+y_min_m = -50.0
+y_max_m = 50.0
+
+[home]
+x_m = 0.0
+y_m = -60.0
+
+[start]
+x_m = 100.0
+y_m = 0.0
+
+[detection]
+threshold = 1.0
+"#;
+
+    fn parse(text: &str) -> Result<MissionConfig, ConfigError> {
+        MissionConfig::from_toml_str(text, Path::new("test.toml"))
+    }
+
+    fn violations(text: &str) -> Vec<String> {
+        match parse(text) {
+            Err(ConfigError::Invalid { violations, .. }) => {
+                violations.iter().map(|v| v.to_string()).collect()
+            }
+            other => panic!("expected violations, got {other:?}"),
+        }
+    }
+
+    fn with(replace: &str, by: &str) -> String {
+        assert!(MINIMAL.contains(replace), "fixture lacks {replace:?}");
+        MINIMAL.replacen(replace, by, 1)
+    }
+
+    #[test]
+    fn minimal_file_takes_the_paper_defaults() {
+        let cfg = parse(MINIMAL).unwrap();
+        assert_eq!(cfg.find.upflow_offset_deg, 125.0);
+        assert_eq!(cfg.find.downflow_offset_deg, 60.0);
+        assert_eq!(cfg.declaration.along_flow_spread_m, 4.0);
+        assert_eq!(cfg.declaration.points_compared, 3);
+        assert_eq!(cfg.cage.abort_outside_m, 30.0);
+        assert!(cfg.flyby.is_none(), "an absent [flyby] disables Fly-By");
+    }
+
+    #[test]
+    fn validator_names_field_value_and_requirement() {
+        let cases: &[(&str, &str, &str)] = &[
+            (
+                "x_min_m = -150.0",
+                "x_min_m = 200.0",
+                "oparea.x_min_m (200) must be < oparea.x_max_m (150)",
+            ),
+            (
+                "threshold = 1.0",
+                "threshold = -2.0",
+                "detection.threshold (-2) must be > 0",
+            ),
+            (
+                "threshold = 1.0",
+                "threshold = nan",
+                "detection.threshold (NaN) must be a finite number",
+            ),
+            (
+                "[start]\nx_m = 100.0",
+                "[start]\nx_m = 400.0",
+                "start (400, 0) must lie inside the OpArea (the search starts there)",
+            ),
+            (
+                "lat_deg = 32.98083",
+                "lat_deg = 91.0",
+                "origin.lat_deg (91) must be in [-90, 90]",
+            ),
+            (
+                "y_m = -60.0",
+                "y_m = -90.0",
+                "home (0, -90) is 40.0 m outside the OpArea: must be within cage.abort_outside_m (30) or the return home aborts",
+            ),
+        ];
+        for (from, to, want) in cases {
+            let got = violations(&with(from, to));
+            assert!(
+                got.iter().any(|g| g == want),
+                "replacing {from:?} by {to:?}: want {want:?}, got {got:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn every_violation_is_reported_at_once() {
+        let text = format!(
+            "{MINIMAL}\n[track]\nlambda_s = 0.0\nbeta_end_deg = 120.0\n[reacquire]\nd_leaf_m = 10.0\nn_re = 0\n"
+        );
+        let got = violations(&text);
+        let fields: Vec<&str> = got.iter().map(|s| s.split(' ').next().unwrap()).collect();
+        for f in [
+            "track.lambda_s",
+            "track.beta_end_deg",
+            "reacquire.d_leaf_m",
+            "reacquire.n_re",
+        ] {
+            assert!(fields.contains(&f), "{f} missing from {got:?}");
+        }
+    }
+
+    #[test]
+    fn leaf_smaller_than_the_turn_circle_is_rejected_as_unflyable() {
+        let got = violations(&format!("{MINIMAL}\n[reacquire]\nd_leaf_m = 20.0\n"));
+        assert!(
+            got.iter()
+                .any(|g| g.starts_with("reacquire.d_leaf_m (20) must be >= twice the turn radius (34.4 m")),
+            "{got:?}"
+        );
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected_with_line_and_column() {
+        let err = parse(&format!("{MINIMAL}\n[find]\nupflow_offset = 125.0\n")).unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("unknown field `upflow_offset`"), "{msg}");
+        assert!(msg.contains("line 24"), "{msg}");
+        assert!(msg.contains("column 1"), "{msg}");
+    }
+
+    #[test]
+    fn syntax_errors_carry_line_and_column() {
+        let err = parse("[origin]\nlat_deg = = 3\n").unwrap_err();
+        let msg = err.to_string();
+        assert!(matches!(err, ConfigError::Syntax { .. }));
+        assert!(msg.contains("line 2") && msg.contains("column"), "{msg}");
+    }
+
+    #[test]
+    fn missing_required_section_is_named() {
+        let err = parse(&MINIMAL.replace("[detection]\nthreshold = 1.0\n", "")).unwrap_err();
+        assert!(err.to_string().contains("detection"), "{err}");
+    }
+
+    #[test]
+    fn empty_text_is_an_error_not_a_panic() {
+        assert!(parse("").is_err());
+        assert!(parse("\u{0}\u{1}\u{2}").is_err());
+    }
+
+    #[test]
+    fn flyby_pattern_is_a_closed_set() {
+        let ok = format!("{MINIMAL}\n[flyby]\noffset_m = 10.0\nleg_length_m = 60.0\npattern = \"along_and_across\"\n");
+        assert_eq!(
+            parse(&ok).unwrap().flyby.unwrap().pattern,
+            FlyByPattern::AlongAndAcross
+        );
+        let bad = ok.replace("along_and_across", "zigzag");
+        let msg = parse(&bad).unwrap_err().to_string();
+        assert!(msg.contains("zigzag") && msg.contains("along"), "{msg}");
+    }
+
+    #[test]
+    fn distance_outside_is_zero_inside_and_euclidean_at_corners() {
+        let a = OpArea {
+            x_min_m: 0.0,
+            x_max_m: 10.0,
+            y_min_m: 0.0,
+            y_max_m: 10.0,
+        };
+        assert_eq!(a.distance_outside_m(5.0, 5.0), 0.0);
+        assert_eq!(a.distance_outside_m(-3.0, 5.0), 3.0);
+        assert_eq!(a.distance_outside_m(13.0, 14.0), 5.0);
+    }
+}

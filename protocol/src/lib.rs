@@ -1,0 +1,19 @@
+//! `cpt-protocol`: the types every cpt process agrees on.
+//!
+//! * [`time`]: the one monotonic nanosecond time type carried in messages.
+//! * [`geo`]: the local tangent-plane frame (x east, y north) and its
+//!   conversion to and from geodetic coordinates, including the paper's
+//!   degrees-and-decimal-minutes form (`32N58.859 118W32.247`).
+//! * [`angle`]: compass/mathematical angle conversions used at the edges.
+//! * [`config`]: the mission file schema, strict parsing and validation.
+//!
+//! Nothing here does I/O except [`config::MissionConfig::load`], which reads
+//! the one file it is given.
+
+pub mod angle;
+pub mod config;
+pub mod geo;
+pub mod time;
+
+pub use config::{ConfigError, MissionConfig, Violation};
+pub use time::Nanos;

@@ -1,0 +1,74 @@
+//! One monotonic nanosecond time type.
+//!
+//! Mission logic (Track-Out timeouts, leg durations, declaration) runs on
+//! *sample time* carried in the messages, never on a clock read inside the
+//! logic, so a run at 30x real time behaves exactly like one at 1x and a
+//! replay is bit-identical.
+
+use std::fmt;
+
+/// Monotonic time or duration in nanoseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[repr(transparent)]
+pub struct Nanos(pub u64);
+
+impl Nanos {
+    pub const ZERO: Nanos = Nanos(0);
+    pub const PER_SECOND: u64 = 1_000_000_000;
+
+    /// Whole seconds, saturating at zero for negative input and at `u64::MAX`
+    /// nanoseconds for huge input; non-finite input maps to zero.
+    pub fn from_secs_f64(s: f64) -> Nanos {
+        if !s.is_finite() || s <= 0.0 {
+            return Nanos::ZERO;
+        }
+        let ns = s * Self::PER_SECOND as f64;
+        if ns >= u64::MAX as f64 {
+            Nanos(u64::MAX)
+        } else {
+            Nanos(ns.round() as u64)
+        }
+    }
+
+    pub const fn from_millis(ms: u64) -> Nanos {
+        Nanos(ms.saturating_mul(1_000_000))
+    }
+
+    pub const fn from_secs(s: u64) -> Nanos {
+        Nanos(s.saturating_mul(Self::PER_SECOND))
+    }
+
+    pub fn as_secs_f64(self) -> f64 {
+        self.0 as f64 / Self::PER_SECOND as f64
+    }
+
+    /// `self - earlier`, or zero when `earlier` is later.
+    pub const fn saturating_sub(self, earlier: Nanos) -> Nanos {
+        Nanos(self.0.saturating_sub(earlier.0))
+    }
+
+    pub const fn saturating_add(self, d: Nanos) -> Nanos {
+        Nanos(self.0.saturating_add(d.0))
+    }
+}
+
+impl fmt::Display for Nanos {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{:.3} s", self.as_secs_f64())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seconds_round_trip_and_saturate() {
+        assert_eq!(Nanos::from_secs_f64(1.5), Nanos(1_500_000_000));
+        assert_eq!(Nanos::from_secs_f64(-3.0), Nanos::ZERO);
+        assert_eq!(Nanos::from_secs_f64(f64::NAN), Nanos::ZERO);
+        assert_eq!(Nanos::from_secs_f64(1e30), Nanos(u64::MAX));
+        assert_eq!(Nanos::from_secs(2).as_secs_f64(), 2.0);
+        assert_eq!(Nanos(5).saturating_sub(Nanos(9)), Nanos::ZERO);
+    }
+}

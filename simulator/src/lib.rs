@@ -1,0 +1,1 @@
+//! Simulated world: flow field, filament plume, vehicle, instruments.
