@@ -11,9 +11,11 @@
 //! the one file it is given.
 
 pub mod angle;
+pub mod command;
 pub mod config;
 pub mod geo;
 pub mod time;
 
+pub use command::Command;
 pub use config::{ConfigError, MissionConfig, Violation};
 pub use time::Nanos;
