@@ -1,1 +1,7 @@
-//! CPT planner.
+//! `cpt-executive`: the CPT planner as a pure library ([`planner`]); the
+//! executive and watchdog daemons that wrap it come with the HIL stack.
+
+pub mod planner;
+pub mod scripted;
+
+pub use planner::{Behavior, Event, Fault, Observation, Output, Planner, SwitchReason, V2};

@@ -68,10 +68,18 @@ mod tests {
         ];
         for (input, want) in cases {
             let got = wrap_deg_360(input);
-            assert!(close(got, want), "wrap_deg_360({input}) = {got}, want {want}");
+            assert!(
+                close(got, want),
+                "wrap_deg_360({input}) = {got}, want {want}"
+            );
             assert!((0.0..360.0).contains(&got));
         }
-        let cases180 = [(180.0, 180.0), (-180.0, 180.0), (190.0, -170.0), (-190.0, 170.0)];
+        let cases180 = [
+            (180.0, 180.0),
+            (-180.0, 180.0),
+            (190.0, -170.0),
+            (-190.0, 170.0),
+        ];
         for (input, want) in cases180 {
             assert!(close(wrap_deg_180(input), want), "wrap_deg_180({input})");
         }

@@ -197,8 +197,10 @@ pub struct Find {
     pub upflow_offset_deg: f64,
     /// dθ_downflow: heading offset from downflow on downflow legs.
     pub downflow_offset_deg: f64,
-    /// The zigzag turns this far inside the OpArea edges, so the turn
-    /// (radius U / r_max) stays inside. 0 = the paper: turn at the edge.
+    /// The zigzag reverses this far inside the OpArea edges, so that the
+    /// turn (radius U / r_max, 17 m for a REMUS at 1.5 m/s and 5 deg/s)
+    /// stays inside the area instead of being flown under the Cage.
+    /// 0 = the paper: reverse at the edge.
     pub boundary_margin_m: f64,
 }
 
@@ -207,7 +209,7 @@ impl Default for Find {
         Find {
             upflow_offset_deg: 125.0,
             downflow_offset_deg: 60.0,
-            boundary_margin_m: 0.0,
+            boundary_margin_m: 20.0,
         }
     }
 }
@@ -818,8 +820,8 @@ threshold = 1.0
     fn leaf_smaller_than_the_turn_circle_is_rejected_as_unflyable() {
         let got = violations(&format!("{MINIMAL}\n[reacquire]\nd_leaf_m = 20.0\n"));
         assert!(
-            got.iter()
-                .any(|g| g.starts_with("reacquire.d_leaf_m (20) must be >= twice the turn radius (34.4 m")),
+            got.iter().any(|g| g
+                .starts_with("reacquire.d_leaf_m (20) must be >= twice the turn radius (34.4 m")),
             "{got:?}"
         );
     }

@@ -199,10 +199,16 @@ fn parse_dm_axis(field: &str, hemis: (char, char), limit_deg: f64) -> Result<f64
         return Err(bad("degrees must be digits before the hemisphere letter"));
     }
     if min_text.is_empty() || !min_text.bytes().all(|b| b.is_ascii_digit() || b == b'.') {
-        return Err(bad("minutes must be a decimal number after the hemisphere letter"));
+        return Err(bad(
+            "minutes must be a decimal number after the hemisphere letter",
+        ));
     }
-    let deg: f64 = deg_text.parse().map_err(|_| bad("degrees are not a number"))?;
-    let min: f64 = min_text.parse().map_err(|_| bad("minutes are not a number"))?;
+    let deg: f64 = deg_text
+        .parse()
+        .map_err(|_| bad("degrees are not a number"))?;
+    let min: f64 = min_text
+        .parse()
+        .map_err(|_| bad("minutes are not a number"))?;
     if !(0.0..60.0).contains(&min) {
         return Err(bad("minutes must be in [0, 60)"));
     }
@@ -265,16 +271,27 @@ mod tests {
             // The parallel curves away from the tangent plane's x axis; the
             // planar distance still matches the arc.
             let planar = (x * x + y * y).sqrt() * arc.signum();
-            assert!((planar - arc).abs() < 0.5, "dlon {dlon_deg}: {planar} vs {arc}");
+            assert!(
+                (planar - arc).abs() < 0.5,
+                "dlon {dlon_deg}: {planar} vs {arc}"
+            );
         }
     }
 
     #[test]
     fn local_and_geodetic_round_trip_within_a_centimetre_at_10_km() {
         let frame = LocalFrame::new(SAN_CLEMENTE);
-        for (x, y) in [(0.0, 0.0), (150.0, -50.0), (10_000.0, 0.0), (-7_071.0, 7_071.0)] {
+        for (x, y) in [
+            (0.0, 0.0),
+            (150.0, -50.0),
+            (10_000.0, 0.0),
+            (-7_071.0, 7_071.0),
+        ] {
             let (x2, y2) = frame.to_local(frame.to_geodetic(x, y));
-            assert!((x - x2).abs() < 0.02 && (y - y2).abs() < 0.02, "({x},{y}) -> ({x2},{y2})");
+            assert!(
+                (x - x2).abs() < 0.02 && (y - y2).abs() < 0.02,
+                "({x},{y}) -> ({x2},{y2})"
+            );
         }
         let (x0, y0) = frame.to_local(SAN_CLEMENTE);
         assert!(x0.abs() < 1e-6 && y0.abs() < 1e-6);

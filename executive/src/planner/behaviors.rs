@@ -1,0 +1,464 @@
+//! The behaviors of the paper (section III A-E), each a small state machine
+//! with `activate` (the edge hook the coordinator calls on a switch) and
+//! `step` (one tick: a direction to fly, or a request to switch). Speed is
+//! the constant v_c of the mission in every behavior, so a behavior only
+//! proposes a direction. No behavior reads a clock or allocates.
+
+use super::declaration::DeclarationList;
+use super::geometry::{FlowFrame, Rect, Route, V2};
+use super::{Behavior, Event, Events, SwitchReason};
+use cpt_protocol::config::{FlyByPattern, MissionConfig};
+use cpt_protocol::Nanos;
+
+/// What one tick of a behavior asks for.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Proposal {
+    /// Fly this unit direction at v_c.
+    Steer(V2),
+    /// Hand over to another behavior (which steps in the same tick).
+    Switch(Behavior, SwitchReason),
+}
+
+/// What the coordinator gives a behavior each tick.
+pub struct Ctx<'a> {
+    pub t: Nanos,
+    pub p: V2,
+    /// Flow-aligned frame from the filtered measured flow; the coordinator
+    /// only steps a behavior that needs it when it is available.
+    pub flow: Option<FlowFrame>,
+    pub detecting: bool,
+    pub events: &'a mut Events,
+    pub declaration: &'a mut DeclarationList,
+}
+
+impl Ctx<'_> {
+    fn flow(&self) -> FlowFrame {
+        // The coordinator guarantees a frame for flow-using behaviors; the
+        // fallback only keeps this total.
+        self.flow.unwrap_or(FlowFrame {
+            down: V2::new(1.0, 0.0),
+            cross: V2::new(0.0, 1.0),
+        })
+    }
+}
+
+/// Go-To (III.A): psi = atan2 to the target, v = v_c; detections ignored.
+#[derive(Clone, Debug)]
+pub struct GoTo {
+    route: Route<1>,
+    capture_m: f64,
+}
+
+impl GoTo {
+    pub fn new(capture_m: f64) -> Self {
+        GoTo {
+            route: Route::new(),
+            capture_m,
+        }
+    }
+
+    pub fn activate(&mut self, from: V2, target: V2) {
+        self.route.set(from, &[target]);
+    }
+
+    /// `None` once the target is reached.
+    pub fn step(&mut self, p: V2) -> Option<V2> {
+        // Go-To flies straight at its target until within the capture
+        // radius; "passing" does not count for a single target.
+        let target = self.route.target()?;
+        let d = target - p;
+        if d.norm() <= self.capture_m {
+            self.route.set(p, &[]);
+            return None;
+        }
+        Some(d / d.norm())
+    }
+}
+
+/// Find-Plume (III.B, Table 1): a zigzag across the flow, legs at the upflow
+/// or downflow offset from the downflow axis, reversing its along-flow sense
+/// at the upflow/downflow bounds and its cross-flow sense at the cross-flow
+/// bounds. Bounds are those of the OpArea shrunk by `find.boundary_margin_m`,
+/// measured along the flow and cross-flow lines through the vehicle (see
+/// [`Rect::chord`]), which for an area aligned with the flow is exactly the
+/// paper's `X_min..X_max`, `Y_min..Y_max`.
+#[derive(Clone, Debug)]
+pub struct FindPlume {
+    bounds: Rect,
+    upflow_offset_rad: f64,
+    downflow_offset_rad: f64,
+    upflow_search: bool,
+    /// eta: +1 toward +cross, -1 toward -cross.
+    eta: f64,
+}
+
+/// The paper's sign(): +1 for x >= 0.
+fn sign(x: f64) -> f64 {
+    if x >= 0.0 {
+        1.0
+    } else {
+        -1.0
+    }
+}
+
+impl FindPlume {
+    pub fn new(cfg: &MissionConfig) -> Self {
+        FindPlume {
+            bounds: Rect::of(&cfg.oparea).shrunk(cfg.find.boundary_margin_m),
+            upflow_offset_rad: cfg.find.upflow_offset_deg.to_radians(),
+            downflow_offset_rad: cfg.find.downflow_offset_deg.to_radians(),
+            upflow_search: true,
+            eta: 1.0,
+        }
+    }
+
+    pub fn upflow_search(&self) -> bool {
+        self.upflow_search
+    }
+
+    /// Start toward the side with more room: upflow when more of the area
+    /// lies upflow, and across toward the farther cross-flow bound.
+    pub fn activate(&mut self, p: V2, flow: &FlowFrame) {
+        let (a0, a1) = self.bounds.chord(p, flow.down);
+        self.upflow_search = -a0 >= a1;
+        let (c0, c1) = self.bounds.chord(p, flow.cross);
+        self.eta = if -c0 > c1 { -1.0 } else { 1.0 };
+    }
+
+    pub fn step(&mut self, ctx: &Ctx) -> Proposal {
+        if ctx.detecting {
+            return Proposal::Switch(Behavior::TrackIn, SwitchReason::Detection);
+        }
+        let flow = ctx.flow();
+        let (a0, a1) = self.bounds.chord(ctx.p, flow.down);
+        if a1 < 0.0 {
+            self.upflow_search = true; // x_c > X_max
+        }
+        if a0 > 0.0 {
+            self.upflow_search = false; // x_c < X_min
+        }
+        let (c0, c1) = self.bounds.chord(ctx.p, flow.cross);
+        if c1 < 0.0 || c0 > 0.0 {
+            self.eta = sign(0.5 * (c0 + c1)); // sign((Y_max + Y_min)/2 - y_c)
+        }
+        let offset = if self.upflow_search {
+            self.upflow_offset_rad
+        } else {
+            self.downflow_offset_rad
+        };
+        Proposal::Steer(flow.at_offset_from_down(offset, self.eta))
+    }
+}
+
+/// Track-In / Track-Out (III.D, Table 3): upflow while detecting; after a
+/// loss, upflow +/- beta(t) for lambda, the sign chosen so the vehicle turns
+/// back toward the side its recent detections lay on (alternating when they
+/// say nothing, as when the track ran straight up the plume); contact within
+/// lambda resumes Track-In.
+///
+/// The declaration list (III.H) receives the last detection point when a
+/// tracking episode ends, that is when Track-Out runs out without contact.
+/// The paper says "each time that the Track-In ends"; taken literally at the
+/// sample level, every sub-threshold reading of an intermittent signal would
+/// add a point a fraction of a metre from the last and the list would agree
+/// at once, wherever the vehicle is. Counting only losses that outlast
+/// lambda makes each point the upflow end of a tracked stretch, which is
+/// what the declaration rule compares.
+#[derive(Clone, Debug)]
+pub struct TrackPlume {
+    lambda: Nanos,
+    beta_start_rad: f64,
+    beta_end_rad: f64,
+    tracking_in: bool,
+    t_last: Nanos,
+    p_last: V2,
+    /// Exponentially weighted sum and weight of this episode's detection
+    /// points: their centroid tells on which side of the vehicle the plume
+    /// lay when contact was lost.
+    contact_sum: V2,
+    contact_n: f64,
+    side: f64,
+}
+
+/// Below this cross-flow offset of the contact's centroid the side of the
+/// plume is unknown and Track-Out alternates sides (counter-turning).
+pub const TRACK_OUT_SIDE_DEADBAND_M: f64 = 1.0;
+
+/// Weight kept by older detections at each new one in the contact centroid
+/// (about the last ten detections count).
+const CONTACT_MEMORY: f64 = 0.9;
+
+impl TrackPlume {
+    pub fn new(cfg: &MissionConfig) -> Self {
+        TrackPlume {
+            lambda: Nanos::from_secs_f64(cfg.track.lambda_s),
+            beta_start_rad: cfg.track.beta_start_deg.to_radians(),
+            beta_end_rad: cfg.track.beta_end_deg.to_radians(),
+            tracking_in: true,
+            t_last: Nanos::ZERO,
+            p_last: V2::zeros(),
+            contact_sum: V2::zeros(),
+            contact_n: 0.0,
+            side: -1.0,
+        }
+    }
+
+    /// A tracking episode begins (from Find-Plume or Reacquire); the
+    /// detection that started it is noted by the `step` of the same tick.
+    pub fn activate(&mut self) {
+        self.tracking_in = true;
+        self.contact_sum = V2::zeros();
+        self.contact_n = 0.0;
+    }
+
+    fn note_detection(&mut self, ctx: &Ctx) {
+        self.t_last = ctx.t;
+        self.p_last = ctx.p;
+        self.contact_sum = self.contact_sum * CONTACT_MEMORY + ctx.p;
+        self.contact_n = self.contact_n * CONTACT_MEMORY + 1.0;
+    }
+
+    /// Last detection point and time of the current or last contact.
+    pub fn last_detection(&self) -> (V2, Nanos) {
+        (self.p_last, self.t_last)
+    }
+
+    pub fn mode(&self) -> Behavior {
+        if self.tracking_in {
+            Behavior::TrackIn
+        } else {
+            Behavior::TrackOut
+        }
+    }
+
+    /// beta(t): linear from `beta_start` at the loss to `beta_end` at lambda.
+    pub fn beta_rad(&self, t: Nanos) -> f64 {
+        let frac = (t.saturating_sub(self.t_last).0 as f64 / self.lambda.0.max(1) as f64).min(1.0);
+        self.beta_start_rad + (self.beta_end_rad - self.beta_start_rad) * frac
+    }
+
+    pub fn side(&self) -> f64 {
+        self.side
+    }
+
+    /// The side of the plume at the loss of contact, so that Track-Out
+    /// turns back across it; alternates when the side is unknown.
+    fn choose_side(&mut self, p: V2, flow: &FlowFrame) {
+        let centroid = self.contact_sum / self.contact_n.max(1.0);
+        let offset = (centroid - p).dot(&flow.cross);
+        self.side = if offset.abs() > TRACK_OUT_SIDE_DEADBAND_M {
+            sign(offset)
+        } else {
+            -self.side
+        };
+    }
+
+    pub fn step(&mut self, ctx: &mut Ctx) -> Proposal {
+        let flow = ctx.flow();
+        if ctx.detecting {
+            if !self.tracking_in {
+                // Contact regained within lambda: back to Track-In, same
+                // tracking episode.
+                self.tracking_in = true;
+                return Proposal::Switch(Behavior::TrackIn, SwitchReason::Detection);
+            }
+            self.note_detection(ctx);
+            return Proposal::Steer(flow.up());
+        }
+        if self.tracking_in {
+            self.choose_side(ctx.p, &flow);
+            self.tracking_in = false;
+            return Proposal::Switch(Behavior::TrackOut, SwitchReason::ContactLost);
+        }
+        if ctx.t.saturating_sub(self.t_last) < self.lambda {
+            return Proposal::Steer(flow.at_offset_from_up(self.beta_rad(ctx.t), self.side));
+        }
+        // Track-Out lasted lambda: the tracking episode is over. Its last
+        // detection point joins the list and the declaration function runs
+        // (III.H).
+        let along = ctx.declaration.add(self.p_last, &flow);
+        ctx.events.push(Event::DeclarationPoint {
+            at: self.p_last,
+            along_flow_m: along,
+            list_len: ctx.declaration.len() as u32,
+        });
+        match ctx.declaration.check(&flow) {
+            Some(at) => {
+                ctx.events.push(Event::SourceDeclared { at });
+                Proposal::Switch(Behavior::FlyBy, SwitchReason::SourceDeclared)
+            }
+            None => Proposal::Switch(Behavior::Reacquire, SwitchReason::LambdaExpired),
+        }
+    }
+}
+
+/// Leaves of one cloverleaf.
+pub const LEAVES: usize = 4;
+/// Half-angle of each leaf at the centre: with 30 degrees a leaf's far
+/// side is as long as `d_leaf` (an equilateral petal), whose corners a
+/// vehicle with turn radius <= d_leaf / 2 can fly.
+pub const LEAF_HALF_ANGLE_DEG: f64 = 30.0;
+const CLOVERLEAF_POINTS: usize = 1 + 3 * LEAVES;
+
+/// Reacquire (III.C, Table 2, Figure 3): cloverleaves around the last
+/// detection point. Each cloverleaf first returns to the centre, then flies
+/// four leaves: upflow, to +cross, downflow, to -cross, each out along one
+/// side of the leaf, across its far end and back through the centre. After
+/// `n_re` cloverleaves without contact the search reverts to Find-Plume.
+#[derive(Clone, Debug)]
+pub struct Reacquire {
+    route: Route<CLOVERLEAF_POINTS>,
+    center: V2,
+    d_leaf_m: f64,
+    capture_m: f64,
+    n: u32,
+    n_re: u32,
+}
+
+impl Reacquire {
+    pub fn new(cfg: &MissionConfig) -> Self {
+        Reacquire {
+            route: Route::new(),
+            center: V2::zeros(),
+            d_leaf_m: cfg.reacquire.d_leaf_m,
+            capture_m: cfg.reacquire.capture_radius_m,
+            n: 0,
+            n_re: cfg.reacquire.n_re,
+        }
+    }
+
+    /// The waypoints of one cloverleaf around `center` in the flow frame.
+    pub fn cloverleaf(center: V2, d_leaf_m: f64, flow: &FlowFrame) -> [V2; CLOVERLEAF_POINTS] {
+        let half = LEAF_HALF_ANGLE_DEG.to_radians();
+        let mut pts = [center; CLOVERLEAF_POINTS];
+        let axes = [flow.up(), flow.cross, flow.down, -flow.cross];
+        for (k, axis) in axes.iter().enumerate() {
+            pts[1 + 3 * k] = center + super::geometry::rotate(*axis, -half) * d_leaf_m;
+            pts[2 + 3 * k] = center + super::geometry::rotate(*axis, half) * d_leaf_m;
+            pts[3 + 3 * k] = center;
+        }
+        pts
+    }
+
+    pub fn activate(&mut self, p: V2, center: V2, flow: &FlowFrame) {
+        self.center = center;
+        self.n = 0;
+        self.plan(p, flow);
+    }
+
+    fn plan(&mut self, p: V2, flow: &FlowFrame) {
+        let pts = Self::cloverleaf(self.center, self.d_leaf_m, flow);
+        self.route.set(p, &pts);
+    }
+
+    pub fn completed(&self) -> u32 {
+        self.n
+    }
+
+    pub fn center(&self) -> V2 {
+        self.center
+    }
+
+    pub fn step(&mut self, ctx: &mut Ctx) -> Proposal {
+        if ctx.detecting {
+            return Proposal::Switch(Behavior::TrackIn, SwitchReason::Detection);
+        }
+        loop {
+            if let Some(dir) = self.route.steer(ctx.p, self.capture_m) {
+                return Proposal::Steer(dir);
+            }
+            self.n += 1;
+            ctx.events.push(Event::CloverleafDone { n: self.n });
+            if self.n >= self.n_re {
+                return Proposal::Switch(Behavior::FindPlume, SwitchReason::ReacquireExhausted);
+            }
+            // The next cloverleaf is laid out along the current flow.
+            self.plan(ctx.p, &ctx.flow());
+        }
+    }
+}
+
+const FLYBY_POINTS: usize = 8;
+
+/// Fly-By (III.E): passes past the declared source at a lateral offset, for
+/// a side-scan sonar that images to either side of its track: along the
+/// flow on both sides, across it on both sides, or both. Waypoints are kept
+/// inside the OpArea so the Cage never fights the pattern.
+#[derive(Clone, Debug)]
+pub struct FlyBy {
+    route: Route<FLYBY_POINTS>,
+    area: Rect,
+    capture_m: f64,
+}
+
+impl FlyBy {
+    pub fn new(cfg: &MissionConfig) -> Self {
+        FlyBy {
+            route: Route::new(),
+            area: Rect::of(&cfg.oparea),
+            capture_m: cfg.reacquire.capture_radius_m,
+        }
+    }
+
+    /// The passes' end points, in flying order.
+    pub fn passes(
+        source: V2,
+        flow: &FlowFrame,
+        offset_m: f64,
+        leg_length_m: f64,
+        pattern: FlyByPattern,
+    ) -> ([V2; FLYBY_POINTS], usize) {
+        let h = 0.5 * leg_length_m;
+        let (d, c) = (flow.down, flow.cross);
+        let along = [
+            source + d * h + c * offset_m,
+            source - d * h + c * offset_m,
+            source - d * h - c * offset_m,
+            source + d * h - c * offset_m,
+        ];
+        let across = [
+            source + c * h + d * offset_m,
+            source - c * h + d * offset_m,
+            source - c * h - d * offset_m,
+            source + c * h - d * offset_m,
+        ];
+        let mut pts = [source; FLYBY_POINTS];
+        let n = match pattern {
+            FlyByPattern::Along => {
+                pts[..4].copy_from_slice(&along);
+                4
+            }
+            FlyByPattern::Across => {
+                pts[..4].copy_from_slice(&across);
+                4
+            }
+            FlyByPattern::AlongAndAcross => {
+                pts[..4].copy_from_slice(&along);
+                pts[4..].copy_from_slice(&across);
+                8
+            }
+        };
+        (pts, n)
+    }
+
+    pub fn activate(
+        &mut self,
+        cfg: &cpt_protocol::config::FlyBy,
+        p: V2,
+        source: V2,
+        flow: &FlowFrame,
+    ) {
+        let (mut pts, n) = Self::passes(source, flow, cfg.offset_m, cfg.leg_length_m, cfg.pattern);
+        for q in pts.iter_mut() {
+            *q = self.area.clamp(*q);
+        }
+        self.route.set(p, &pts[..n]);
+    }
+
+    pub fn step(&mut self, p: V2) -> Proposal {
+        match self.route.steer(p, self.capture_m) {
+            Some(dir) => Proposal::Steer(dir),
+            None => Proposal::Switch(Behavior::GoToHome, SwitchReason::FlyByComplete),
+        }
+    }
+}

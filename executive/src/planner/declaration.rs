@@ -1,0 +1,172 @@
+//! Source declaration (paper III.H).
+//!
+//! Each time a tracking episode ends (see `TrackPlume` for why an episode
+//! and not each sub-threshold sample), its last detection point joins a list kept
+//! sorted by distance along the flow, most upflow first. While the vehicle
+//! makes progress up the plume the first points are widely spaced; once the
+//! first `points_compared` of them lie within `along_flow_spread_m` of each
+//! other along the flow, the most upflow point is declared the source. Note:
+//! the *flow-sorted* list, not the most recent points.
+//!
+//! The list has a fixed capacity; when full, the most downflow point (the
+//! least likely ever to be among the first few) is dropped.
+
+use super::geometry::{FlowFrame, V2};
+use cpt_protocol::config::DECLARATION_LIST_CAPACITY;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DeclarationPoint {
+    pub at: V2,
+    /// Along-flow coordinate (downflow positive) at the last sort.
+    pub along_m: f64,
+}
+
+#[derive(Clone, Debug)]
+pub struct DeclarationList {
+    points: [DeclarationPoint; DECLARATION_LIST_CAPACITY],
+    len: usize,
+    compared: usize,
+    spread_m: f64,
+}
+
+impl DeclarationList {
+    pub fn new(points_compared: usize, spread_m: f64) -> Self {
+        DeclarationList {
+            points: [DeclarationPoint {
+                at: V2::zeros(),
+                along_m: 0.0,
+            }; DECLARATION_LIST_CAPACITY],
+            len: 0,
+            compared: points_compared.clamp(2, DECLARATION_LIST_CAPACITY),
+            spread_m,
+        }
+    }
+
+    /// The list, most upflow first.
+    pub fn points(&self) -> &[DeclarationPoint] {
+        &self.points[..self.len]
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Add a point and re-sort every point along the current flow estimate
+    /// (the flow turns slowly; the order follows it). Returns the point's
+    /// along-flow coordinate.
+    pub fn add(&mut self, at: V2, flow: &FlowFrame) -> f64 {
+        if self.len == DECLARATION_LIST_CAPACITY {
+            self.len -= 1; // drop the most downflow point
+        }
+        self.points[self.len] = DeclarationPoint { at, along_m: 0.0 };
+        self.len += 1;
+        self.resort(flow);
+        at.dot(&flow.down)
+    }
+
+    fn resort(&mut self, flow: &FlowFrame) {
+        let pts = &mut self.points[..self.len];
+        for p in pts.iter_mut() {
+            p.along_m = p.at.dot(&flow.down);
+        }
+        // In place and deterministic for equal keys (insertion sort: the
+        // list is short and nearly sorted); no allocation.
+        for i in 1..pts.len() {
+            let mut j = i;
+            while j > 0 && pts[j - 1].along_m > pts[j].along_m {
+                pts.swap(j - 1, j);
+                j -= 1;
+            }
+        }
+    }
+
+    /// The declared source, if the first `points_compared` points agree
+    /// along the flow (re-sorted along `flow` first).
+    pub fn check(&mut self, flow: &FlowFrame) -> Option<V2> {
+        if self.len < self.compared {
+            return None;
+        }
+        self.resort(flow);
+        let spread = self.points[self.compared - 1].along_m - self.points[0].along_m;
+        (spread < self.spread_m).then(|| self.points[0].at)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn east_flow() -> FlowFrame {
+        FlowFrame::from_flow(V2::new(0.05, 0.0)).unwrap()
+    }
+
+    #[test]
+    fn list_is_sorted_most_upflow_first() {
+        let f = east_flow();
+        let mut l = DeclarationList::new(3, 4.0);
+        for x in [10.0, -30.0, 5.0, -31.0] {
+            l.add(V2::new(x, 0.0), &f);
+        }
+        let xs: Vec<f64> = l.points().iter().map(|p| p.at.x).collect();
+        assert_eq!(xs, vec![-31.0, -30.0, 5.0, 10.0]);
+    }
+
+    #[test]
+    fn declares_on_the_flow_sorted_list_not_the_most_recent_points() {
+        let f = east_flow();
+        let mut l = DeclarationList::new(3, 4.0);
+        // Three recent points close together but downflow of an older,
+        // isolated upflow point: no declaration.
+        for x in [-40.0, 10.0, 11.0, 12.0] {
+            l.add(V2::new(x, 0.0), &f);
+        }
+        assert_eq!(l.check(&f), None);
+        // Two more points near the upflow end complete the cluster there.
+        l.add(V2::new(-38.0, 3.0), &f);
+        assert_eq!(l.check(&f), None, "only two points near -40");
+        l.add(V2::new(-37.5, -2.0), &f);
+        assert_eq!(l.check(&f), Some(V2::new(-40.0, 0.0)));
+    }
+
+    #[test]
+    fn spread_at_the_limit_does_not_declare() {
+        let f = east_flow();
+        let mut l = DeclarationList::new(3, 4.0);
+        for x in [0.0, 2.0, 4.0] {
+            l.add(V2::new(x, 0.0), &f);
+        }
+        assert_eq!(l.check(&f), None, "4.0 m is not less than 4 m");
+        l.add(V2::new(3.9, 0.0), &f);
+        assert_eq!(l.check(&f), Some(V2::new(0.0, 0.0)));
+    }
+
+    #[test]
+    fn a_full_list_drops_its_most_downflow_point() {
+        let f = east_flow();
+        let mut l = DeclarationList::new(3, 0.5);
+        for i in 0..DECLARATION_LIST_CAPACITY + 5 {
+            l.add(V2::new(-(i as f64) * 10.0, 0.0), &f);
+        }
+        assert_eq!(l.len(), DECLARATION_LIST_CAPACITY);
+        assert_eq!(
+            l.points()[0].at.x,
+            -((DECLARATION_LIST_CAPACITY + 4) as f64) * 10.0
+        );
+    }
+
+    #[test]
+    fn order_follows_the_flow_direction() {
+        let mut l = DeclarationList::new(2, 4.0);
+        let north = FlowFrame::from_flow(V2::new(0.0, 0.1)).unwrap();
+        l.add(V2::new(0.0, 10.0), &north);
+        l.add(V2::new(0.0, -10.0), &north);
+        assert_eq!(l.points()[0].at, V2::new(0.0, -10.0));
+        let south = FlowFrame::from_flow(V2::new(0.0, -0.1)).unwrap();
+        l.check(&south);
+        assert_eq!(l.points()[0].at, V2::new(0.0, 10.0));
+    }
+}
