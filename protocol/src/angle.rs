@@ -98,7 +98,7 @@ mod tests {
         for ((e, n), want) in cases {
             assert!(close(compass_deg_of(e, n), want), "compass of ({e},{n})");
             let (ue, un) = unit_of_compass_deg(want);
-            let norm = (e * e + n * n as f64).sqrt();
+            let norm = (e * e + n * n).sqrt();
             assert!(close(ue, e / norm) && close(un, n / norm), "unit of {want}");
         }
     }

@@ -266,6 +266,14 @@ pub struct Declaration {
     /// within this distance of each other along the flow.
     pub along_flow_spread_m: f64,
     pub points_compared: u32,
+    /// When set, a tracking episode adds its last detection point to the
+    /// list only if the vehicle was heading within this many degrees of
+    /// upflow at that detection. A vehicle that crosses the plume before it
+    /// has turned upflow (a 17 m turn radius against a 10 m wide plume)
+    /// loses contact because of the crossing, not because the plume ends;
+    /// such points would let three crossings of one spot declare a source
+    /// far downflow of the true one. Absent = the paper: every episode counts.
+    pub max_heading_off_upflow_deg: Option<f64>,
 }
 
 impl Default for Declaration {
@@ -273,6 +281,7 @@ impl Default for Declaration {
         Declaration {
             along_flow_spread_m: 4.0,
             points_compared: 3,
+            max_heading_off_upflow_deg: None,
         }
     }
 }
@@ -603,6 +612,10 @@ impl MissionConfig {
             d.points_compared,
             format!("must be in [2, {DECLARATION_LIST_CAPACITY}]"),
         );
+
+        if let Some(tol) = d.max_heading_off_upflow_deg {
+            v.open_interval("declaration.max_heading_off_upflow_deg", tol, 0.0, 180.0);
+        }
 
         if let Some(fb) = &self.flyby {
             v.at_least("flyby.offset_m", fb.offset_m, 0.0);

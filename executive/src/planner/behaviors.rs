@@ -23,6 +23,8 @@ pub enum Proposal {
 pub struct Ctx<'a> {
     pub t: Nanos,
     pub p: V2,
+    /// Vehicle heading (compass degrees), if valid.
+    pub heading_deg: Option<f64>,
     /// Flow-aligned frame from the filtered measured flow; the coordinator
     /// only steps a behavior that needs it when it is available.
     pub flow: Option<FlowFrame>,
@@ -61,17 +63,12 @@ impl GoTo {
         self.route.set(from, &[target]);
     }
 
-    /// `None` once the target is reached.
+    /// `None` once the target is reached: within the capture radius, or
+    /// past the line through it perpendicular to the transit (a vehicle
+    /// with a 17 m turn radius cannot always close to a few metres; it
+    /// would orbit the point).
     pub fn step(&mut self, p: V2) -> Option<V2> {
-        // Go-To flies straight at its target until within the capture
-        // radius; "passing" does not count for a single target.
-        let target = self.route.target()?;
-        let d = target - p;
-        if d.norm() <= self.capture_m {
-            self.route.set(p, &[]);
-            return None;
-        }
-        Some(d / d.norm())
+        self.route.steer(p, self.capture_m)
     }
 }
 
@@ -178,11 +175,22 @@ pub struct TrackPlume {
     contact_sum: V2,
     contact_n: f64,
     side: f64,
+    /// When the current (or last) Track-Out began.
+    out_since: Nanos,
+    /// The vehicle heading off upflow at the last detection, degrees
+    /// (0 when the heading was not valid).
+    off_upflow_deg: f64,
+    max_off_upflow_deg: Option<f64>,
+    /// Whether the last finished episode put a point on the list.
+    last_listed: bool,
 }
 
 /// Below this cross-flow offset of the contact's centroid the side of the
 /// plume is unknown and Track-Out alternates sides (counter-turning).
 pub const TRACK_OUT_SIDE_DEADBAND_M: f64 = 1.0;
+
+/// A Track-Out shorter than lambda / this is a dropout, not a cast.
+const BRIEF_DROPOUT_FRACTION_OF_LAMBDA: u64 = 4;
 
 /// Weight kept by older detections at each new one in the contact centroid
 /// (about the last ten detections count).
@@ -200,6 +208,10 @@ impl TrackPlume {
             contact_sum: V2::zeros(),
             contact_n: 0.0,
             side: -1.0,
+            out_since: Nanos::ZERO,
+            off_upflow_deg: 0.0,
+            max_off_upflow_deg: cfg.declaration.max_heading_off_upflow_deg,
+            last_listed: true,
         }
     }
 
@@ -211,9 +223,12 @@ impl TrackPlume {
         self.contact_n = 0.0;
     }
 
-    fn note_detection(&mut self, ctx: &Ctx) {
+    fn note_detection(&mut self, ctx: &Ctx, flow: &FlowFrame) {
         self.t_last = ctx.t;
         self.p_last = ctx.p;
+        self.off_upflow_deg = ctx.heading_deg.map_or(0.0, |h| {
+            cpt_protocol::angle::diff_deg(h, super::geometry::compass_of(flow.up())).abs()
+        });
         self.contact_sum = self.contact_sum * CONTACT_MEMORY + ctx.p;
         self.contact_n = self.contact_n * CONTACT_MEMORY + 1.0;
     }
@@ -241,16 +256,30 @@ impl TrackPlume {
         self.side
     }
 
+    /// Whether the last finished tracking episode put a point on the
+    /// declaration list (always, under the paper's rule).
+    pub fn last_episode_listed(&self) -> bool {
+        self.last_listed
+    }
+
     /// The side of the plume at the loss of contact, so that Track-Out
-    /// turns back across it; alternates when the side is unknown.
-    fn choose_side(&mut self, p: V2, flow: &FlowFrame) {
+    /// turns back across it. When the detections say nothing (they lie on
+    /// the vehicle's own track), counter-turn: the other side than the last
+    /// cast if that cast ran long enough to cross the plume, the same side
+    /// after a brief dropout (an intermittent signal must not make the
+    /// vehicle dither).
+    fn choose_side(&mut self, t: Nanos, p: V2, flow: &FlowFrame) {
         let centroid = self.contact_sum / self.contact_n.max(1.0);
         let offset = (centroid - p).dot(&flow.cross);
+        let last_cast = self.t_last.saturating_sub(self.out_since);
         self.side = if offset.abs() > TRACK_OUT_SIDE_DEADBAND_M {
             sign(offset)
-        } else {
+        } else if last_cast.0 >= self.lambda.0 / BRIEF_DROPOUT_FRACTION_OF_LAMBDA {
             -self.side
+        } else {
+            self.side
         };
+        self.out_since = t;
     }
 
     pub fn step(&mut self, ctx: &mut Ctx) -> Proposal {
@@ -262,11 +291,11 @@ impl TrackPlume {
                 self.tracking_in = true;
                 return Proposal::Switch(Behavior::TrackIn, SwitchReason::Detection);
             }
-            self.note_detection(ctx);
+            self.note_detection(ctx, &flow);
             return Proposal::Steer(flow.up());
         }
         if self.tracking_in {
-            self.choose_side(ctx.p, &flow);
+            self.choose_side(ctx.t, ctx.p, &flow);
             self.tracking_in = false;
             return Proposal::Switch(Behavior::TrackOut, SwitchReason::ContactLost);
         }
@@ -274,14 +303,26 @@ impl TrackPlume {
             return Proposal::Steer(flow.at_offset_from_up(self.beta_rad(ctx.t), self.side));
         }
         // Track-Out lasted lambda: the tracking episode is over. Its last
-        // detection point joins the list and the declaration function runs
+        // detection point joins the list (if the vehicle was flying upflow
+        // there, when so configured) and the declaration function runs
         // (III.H).
-        let along = ctx.declaration.add(self.p_last, &flow);
-        ctx.events.push(Event::DeclarationPoint {
-            at: self.p_last,
-            along_flow_m: along,
-            list_len: ctx.declaration.len() as u32,
-        });
+        let aligned = self
+            .max_off_upflow_deg
+            .is_none_or(|tol| self.off_upflow_deg <= tol);
+        self.last_listed = aligned;
+        if aligned {
+            let along = ctx.declaration.add(self.p_last, &flow);
+            ctx.events.push(Event::DeclarationPoint {
+                at: self.p_last,
+                along_flow_m: along,
+                list_len: ctx.declaration.len() as u32,
+            });
+        } else {
+            ctx.events.push(Event::DeclarationPointSkipped {
+                at: self.p_last,
+                off_upflow_deg: self.off_upflow_deg,
+            });
+        }
         match ctx.declaration.check(&flow) {
             Some(at) => {
                 ctx.events.push(Event::SourceDeclared { at });
@@ -292,22 +333,33 @@ impl TrackPlume {
     }
 }
 
+/// Where Reacquire and Fly-By waypoints may lie: the OpArea less the
+/// capture radius, so that each is reachable without crossing the edge (a
+/// waypoint outside could never be reached under the Cage).
+fn waypoint_area(cfg: &MissionConfig) -> Rect {
+    Rect::of(&cfg.oparea).shrunk(cfg.reacquire.capture_radius_m)
+}
+
 /// Leaves of one cloverleaf.
 pub const LEAVES: usize = 4;
 /// Half-angle of each leaf at the centre: with 30 degrees a leaf's far
 /// side is as long as `d_leaf` (an equilateral petal), whose corners a
 /// vehicle with turn radius <= d_leaf / 2 can fly.
 pub const LEAF_HALF_ANGLE_DEG: f64 = 30.0;
-const CLOVERLEAF_POINTS: usize = 1 + 3 * LEAVES;
+const CLOVERLEAF_POINTS: usize = 3 * LEAVES;
 
 /// Reacquire (III.C, Table 2, Figure 3): cloverleaves around the last
-/// detection point. Each cloverleaf first returns to the centre, then flies
-/// four leaves: upflow, to +cross, downflow, to -cross, each out along one
-/// side of the leaf, across its far end and back through the centre. After
-/// `n_re` cloverleaves without contact the search reverts to Find-Plume.
+/// detection point. Each cloverleaf flies four leaves: upflow, to +cross,
+/// downflow, to -cross, each out along one side of the leaf, across its far
+/// end and back through the centre. The first leaf is flown straight from
+/// where Track-Out left the vehicle (upflow of the centre): going back to
+/// the centre first would meet the plume where it was just lost, heading
+/// downflow, and tracking would lose it at the same spot again. After `n_re`
+/// cloverleaves without contact the search reverts to Find-Plume.
 #[derive(Clone, Debug)]
 pub struct Reacquire {
     route: Route<CLOVERLEAF_POINTS>,
+    inside: Rect,
     center: V2,
     d_leaf_m: f64,
     capture_m: f64,
@@ -319,6 +371,7 @@ impl Reacquire {
     pub fn new(cfg: &MissionConfig) -> Self {
         Reacquire {
             route: Route::new(),
+            inside: waypoint_area(cfg),
             center: V2::zeros(),
             d_leaf_m: cfg.reacquire.d_leaf_m,
             capture_m: cfg.reacquire.capture_radius_m,
@@ -333,9 +386,9 @@ impl Reacquire {
         let mut pts = [center; CLOVERLEAF_POINTS];
         let axes = [flow.up(), flow.cross, flow.down, -flow.cross];
         for (k, axis) in axes.iter().enumerate() {
-            pts[1 + 3 * k] = center + super::geometry::rotate(*axis, -half) * d_leaf_m;
-            pts[2 + 3 * k] = center + super::geometry::rotate(*axis, half) * d_leaf_m;
-            pts[3 + 3 * k] = center;
+            pts[3 * k] = center + super::geometry::rotate(*axis, -half) * d_leaf_m;
+            pts[1 + 3 * k] = center + super::geometry::rotate(*axis, half) * d_leaf_m;
+            pts[2 + 3 * k] = center;
         }
         pts
     }
@@ -346,8 +399,23 @@ impl Reacquire {
         self.plan(p, flow);
     }
 
+    /// Come back to an unfinished cloverleaf where it was left, keeping
+    /// its count, after a contact that did not count (a crossing that never
+    /// flew upflow): restarting the pattern on every such contact can loop
+    /// forever over one spot. Returns false when there is nothing to resume.
+    pub fn resume(&mut self, p: V2) -> bool {
+        if self.route.is_done() {
+            return false;
+        }
+        self.route.restart_leg_from(p);
+        true
+    }
+
     fn plan(&mut self, p: V2, flow: &FlowFrame) {
-        let pts = Self::cloverleaf(self.center, self.d_leaf_m, flow);
+        let mut pts = Self::cloverleaf(self.center, self.d_leaf_m, flow);
+        for q in pts.iter_mut() {
+            *q = self.inside.clamp(*q);
+        }
         self.route.set(p, &pts);
     }
 
@@ -383,7 +451,7 @@ const FLYBY_POINTS: usize = 8;
 /// Fly-By (III.E): passes past the declared source at a lateral offset, for
 /// a side-scan sonar that images to either side of its track: along the
 /// flow on both sides, across it on both sides, or both. Waypoints are kept
-/// inside the OpArea so the Cage never fights the pattern.
+/// inside the OpArea (see [`waypoint_area`]).
 #[derive(Clone, Debug)]
 pub struct FlyBy {
     route: Route<FLYBY_POINTS>,
@@ -395,7 +463,7 @@ impl FlyBy {
     pub fn new(cfg: &MissionConfig) -> Self {
         FlyBy {
             route: Route::new(),
-            area: Rect::of(&cfg.oparea),
+            area: waypoint_area(cfg),
             capture_m: cfg.reacquire.capture_radius_m,
         }
     }

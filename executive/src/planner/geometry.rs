@@ -190,6 +190,11 @@ impl<const N: usize> Route<N> {
         self.leg_from = from;
     }
 
+    /// Keep the remaining waypoints; the current leg now starts at `from`.
+    pub fn restart_leg_from(&mut self, from: V2) {
+        self.leg_from = from;
+    }
+
     pub fn is_done(&self) -> bool {
         self.next >= self.len
     }

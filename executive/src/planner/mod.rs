@@ -190,11 +190,17 @@ pub enum Event {
         at: V2,
         concentration: f64,
     },
-    /// A Track-In ended; its last detection point joined the list.
+    /// A tracking episode ended; its last detection point joined the list.
     DeclarationPoint {
         at: V2,
         along_flow_m: f64,
         list_len: u32,
+    },
+    /// A tracking episode ended away from upflow
+    /// (`declaration.max_heading_off_upflow_deg`): its point is not listed.
+    DeclarationPointSkipped {
+        at: V2,
+        off_upflow_deg: f64,
     },
     SourceDeclared {
         at: V2,
@@ -525,6 +531,7 @@ impl Planner {
             let mut ctx = Ctx {
                 t: obs.t,
                 p,
+                heading_deg: obs.heading_deg.filter(|h| h.is_finite()),
                 flow,
                 detecting,
                 events: &mut *events,
@@ -618,8 +625,11 @@ impl Planner {
             Behavior::TrackIn => {}
             Behavior::TrackOut => {}
             Behavior::Reacquire => {
-                let (center, _) = self.track.last_detection();
-                self.reacquire.activate(p, center, &frame);
+                let resumed = !self.track.last_episode_listed() && self.reacquire.resume(p);
+                if !resumed {
+                    let (center, _) = self.track.last_detection();
+                    self.reacquire.activate(p, center, &frame);
+                }
             }
             Behavior::FlyBy => {
                 let source = self.declaration.points().first().map_or(p, |d| d.at);

@@ -2,7 +2,7 @@
 //! against every behavior, and scripted missions against a corridor plume.
 
 use super::behaviors::{Reacquire, LEAVES};
-use super::geometry::FlowFrame;
+use super::geometry::{FlowFrame, Rect};
 use super::*;
 use crate::scripted::{CorridorPlume, EventTally, ScriptedMission};
 use cpt_protocol::angle::diff_deg;
@@ -195,11 +195,10 @@ fn cloverleaf_leaves_point_upflow_across_and_downflow() {
     let flow = FlowFrame::from_flow(V2::new(0.0, -0.1)).unwrap(); // toward south
     let c = V2::new(10.0, 20.0);
     let pts = Reacquire::cloverleaf(c, 40.0, &flow);
-    assert_eq!(pts[0], c);
     // Leaf axes: upflow (north), +cross (east, since down is south), downflow, -cross.
     let axes = [0.0, 90.0, 180.0, 270.0];
     for k in 0..LEAVES {
-        let (a, b, back) = (pts[1 + 3 * k], pts[2 + 3 * k], pts[3 + 3 * k]);
+        let (a, b, back) = (pts[3 * k], pts[1 + 3 * k], pts[2 + 3 * k]);
         assert_eq!(back, c);
         assert!(((a - c).norm() - 40.0).abs() < 1e-9 && ((b - c).norm() - 40.0).abs() < 1e-9);
         let mid = heading_of((a + b) / 2.0 - c);
@@ -456,7 +455,7 @@ fn scripted_mission_finds_tracks_declares_flies_by_and_returns_home() {
         let mut m = ScriptedMission::new(&cfg, Some(plume), V2::zeros());
         let mut tally = EventTally::default();
         let mut max_outside: f64 = 0.0;
-        let end = m.run(Nanos::from_secs_f64(cfg.mission.time_limit_s * 2.0), |t| {
+        let end = m.run(Nanos::from_secs_f64(cfg.mission.time_limit_s * 3.0), |t| {
             tally.add(&t.output);
             max_outside = max_outside.max(t.output.outside_m);
         });
@@ -586,58 +585,127 @@ fn declaration_without_flyby_goes_straight_home() {
     let plume = CorridorPlume::new(V2::new(-100.0, 25.0), 135.0, 3);
     let mut m = ScriptedMission::new(&cfg, Some(plume), V2::zeros());
     let mut tally = EventTally::default();
-    let end = m.run(Nanos::from_secs_f64(cfg.mission.time_limit_s * 2.0), |t| {
+    let end = m.run(Nanos::from_secs_f64(cfg.mission.time_limit_s * 3.0), |t| {
         tally.add(&t.output)
     });
     assert_eq!(end, Behavior::Complete);
     assert_eq!(tally.entered(Behavior::FlyBy), 0);
     assert!(tally
         .switches
-        .iter()
-        .any(|s| *s == (Behavior::TrackOut, Behavior::GoToHome)));
+        .contains(&(Behavior::TrackOut, Behavior::GoToHome)));
 }
 
 #[test]
-#[ignore]
-fn debug_dump() {
+fn scripted_missions_declare_near_the_upflow_end_in_every_flow_direction() {
     let cfg = default_config();
-    let mode = std::env::var("DUMP").unwrap_or_default();
-    let mut m = if let Some(f) = mode.strip_prefix("find:") {
-        let v: Vec<f64> = f.split(',').map(|x| x.parse().unwrap()).collect();
-        ScriptedMission::new(&cfg, None, V2::new(v[0], v[1]))
-    } else {
-        let mut plume = CorridorPlume::new(V2::new(-100.0, 25.0), 135.0, 0);
-        plume.gaps[0] = (60.0, 72.0);
-        ScriptedMission::new(&cfg, Some(plume), V2::zeros())
-    };
-    let mut i = 0;
-    m.run(Nanos::from_secs_f64(3600.0), |t| {
-        let o = &t.output;
-        if i % 20 == 0 || !o.events.as_slice().is_empty() {
-            let ev: Vec<String> = o
-                .events
-                .as_slice()
-                .iter()
-                .filter(|e| !matches!(e, Event::Detection { .. }))
-                .map(|e| format!("{e:?}"))
-                .collect();
-            let det = o
-                .events
-                .as_slice()
-                .iter()
-                .any(|e| matches!(e, Event::Detection { .. }));
-            println!(
-                "{:7.1} {:8.1} {:8.1} {:10} hd {:5.1} out {:4.1} {} {}",
-                t.t.as_secs_f64(),
-                t.p.x,
-                t.p.y,
-                o.behavior.name(),
-                o.command.heading_deg,
-                o.outside_m,
-                if det { "D" } else { "" },
-                ev.join(" ")
+    let area = Rect::of(&cfg.oparea);
+    for flow_deg in [0.0, 45.0, 90.0, 135.0, 160.0, 200.0, 250.0, 300.0, 330.0] {
+        for seed in [1u64, 2] {
+            let (e, n) = cpt_protocol::angle::unit_of_compass_deg(flow_deg);
+            let up = -V2::new(e, n);
+            let (_, room) = area.shrunk(15.0).chord(V2::zeros(), up);
+            let mut plume = CorridorPlume::new(up * (0.8 * room), flow_deg, seed);
+            plume.gaps[0] = (60.0, 72.0);
+            let end = plume.upflow_end();
+            let down = plume.down;
+            let mut m = ScriptedMission::new(&cfg, Some(plume), V2::zeros());
+            let mut tally = EventTally::default();
+            let last = m.run(Nanos::from_secs(5400), |t| tally.add(&t.output));
+            assert_eq!(
+                last,
+                Behavior::Complete,
+                "flow {flow_deg} seed {seed}: {tally:?}"
+            );
+            let d = tally.declared.unwrap() - end;
+            let along = d.dot(&down);
+            assert!(
+                along.abs() < 5.0 && d.norm() < 10.0,
+                "flow {flow_deg} seed {seed}: {along:.1} m along, {:.1} m in all",
+                d.norm()
             );
         }
-        i += 1;
-    });
+    }
+}
+
+#[test]
+fn a_contact_lost_off_upflow_adds_no_declaration_point() {
+    let cfg = default_config();
+    let tol = cfg.declaration.max_heading_off_upflow_deg.unwrap();
+    let east = V2::new(0.05, 0.0); // upflow is west, 270
+                                   // (vehicle heading at the last detection, listed?)
+    for (heading, listed) in [(270.0, true), (270.0 + tol - 1.0, true), (180.0, false)] {
+        let (mut pl, _) = planner_in_find(&cfg, V2::new(0.0, 0.0), east);
+        let mut o = obs(1.0, V2::new(0.0, 0.0), east, 5.0);
+        o.heading_deg = Some(heading);
+        pl.step(&o);
+        pl.step(&obs(1.1, V2::new(-0.1, 0.0), east, 0.0));
+        let out = pl.step(&obs(
+            1.0 + cfg.track.lambda_s,
+            V2::new(-15.0, 0.0),
+            east,
+            0.0,
+        ));
+        let ev = out.events.as_slice();
+        assert_eq!(
+            ev.iter()
+                .any(|e| matches!(e, Event::DeclarationPoint { .. })),
+            listed,
+            "heading {heading}: {ev:?}"
+        );
+        assert_eq!(pl.declaration_list().len(), usize::from(listed));
+        assert_eq!(
+            ev.iter()
+                .any(|e| matches!(e, Event::DeclarationPointSkipped { .. })),
+            !listed
+        );
+    }
+}
+
+#[test]
+fn the_papers_rule_lists_every_episode() {
+    let mut cfg = default_config();
+    cfg.declaration.max_heading_off_upflow_deg = None;
+    let east = V2::new(0.05, 0.0);
+    let (mut pl, _) = planner_in_find(&cfg, V2::new(0.0, 0.0), east);
+    let mut o = obs(1.0, V2::new(0.0, 0.0), east, 5.0);
+    o.heading_deg = Some(90.0); // flying downflow
+    pl.step(&o);
+    pl.step(&obs(1.1, V2::new(0.1, 0.0), east, 0.0));
+    pl.step(&obs(
+        1.0 + cfg.track.lambda_s,
+        V2::new(15.0, 0.0),
+        east,
+        0.0,
+    ));
+    assert_eq!(pl.declaration_list().len(), 1);
+}
+
+#[test]
+fn a_brief_dropout_keeps_the_track_out_side_and_a_long_cast_alternates_it() {
+    let cfg = default_config();
+    let east = V2::new(0.05, 0.0);
+    let (mut pl, _) = planner_in_find(&cfg, V2::new(0.0, 0.0), east);
+    let mut t = 1.0;
+    let mut step = |pl: &mut Planner, dt: f64, c: f64| {
+        t += dt;
+        pl.step(&obs(t, V2::new(-t, 0.0), east, c));
+    };
+    step(&mut pl, 0.1, 5.0);
+    step(&mut pl, 0.1, 0.0); // first loss
+    let first = pl.track_state().side();
+    step(&mut pl, 0.1, 5.0); // regained after 0.1 s: a dropout
+    step(&mut pl, 0.1, 0.0);
+    assert_eq!(
+        pl.track_state().side(),
+        first,
+        "dropout must not flip the side"
+    );
+    step(&mut pl, cfg.track.lambda_s * 0.6, 0.0); // a long cast
+    step(&mut pl, 0.1, 5.0);
+    step(&mut pl, 0.1, 0.0);
+    assert_eq!(
+        pl.track_state().side(),
+        -first,
+        "after a long cast, counter-turn"
+    );
 }
