@@ -61,6 +61,8 @@ pub struct MissionConfig {
     pub rates: Rates,
     #[serde(default)]
     pub safety: Safety,
+    #[serde(default)]
+    pub sensors: Sensors,
 }
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -370,6 +372,23 @@ impl Default for Safety {
     }
 }
 
+/// Ingestion: when a reading is too old to use.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Sensors {
+    /// A field goes invalid when its newest reading is older than this many
+    /// periods of its instrument (`rates.*_hz`).
+    pub stale_after_periods: f64,
+}
+
+impl Default for Sensors {
+    fn default() -> Self {
+        Sensors {
+            stale_after_periods: 3.0,
+        }
+    }
+}
+
 /// One violated requirement: field, the value found, what is required.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Violation {
@@ -624,6 +643,12 @@ impl MissionConfig {
     }
 
     fn check_rates(&self, v: &mut Checks) {
+        v.require(
+            self.sensors.stale_after_periods.is_finite() && self.sensors.stale_after_periods >= 1.0,
+            "sensors.stale_after_periods",
+            self.sensors.stale_after_periods,
+            "must be >= 1 (a reading is at least one period old before the next arrives)",
+        );
         let r = &self.rates;
         for (field, hz) in [
             ("rates.sample_hz", r.sample_hz),

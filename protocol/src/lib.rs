@@ -6,6 +6,7 @@
 //!   degrees-and-decimal-minutes form (`32N58.859 118W32.247`).
 //! * [`angle`]: compass/mathematical angle conversions used at the edges.
 //! * [`config`]: the mission file schema, strict parsing and validation.
+//! * [`sample`]: the fixed-rate `SensorSample` and the raw readings.
 //!
 //! Nothing here does I/O except [`config::MissionConfig::load`], which reads
 //! the one file it is given.
@@ -14,6 +15,7 @@ pub mod angle;
 pub mod command;
 pub mod config;
 pub mod geo;
+pub mod sample;
 pub mod time;
 
 pub use command::Command;

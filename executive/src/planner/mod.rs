@@ -279,6 +279,20 @@ pub struct Observation {
     pub concentration: Option<f64>,
 }
 
+impl From<&cpt_protocol::sample::SensorSample> for Observation {
+    /// The planner's view of a sample: invalid fields become `None`.
+    fn from(s: &cpt_protocol::sample::SensorSample) -> Observation {
+        let v2 = |f: &cpt_protocol::sample::Vector2| f.valid.then(|| V2::new(f.x, f.y));
+        Observation {
+            t: s.t(),
+            position_m: v2(&s.position_m),
+            heading_deg: s.heading_deg.valid.then_some(s.heading_deg.value),
+            flow_mps: v2(&s.flow_mps),
+            concentration: s.concentration.valid.then_some(s.concentration.value),
+        }
+    }
+}
+
 /// One tick's output.
 #[derive(Clone, Copy, Debug)]
 pub struct Output {

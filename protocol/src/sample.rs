@@ -1,0 +1,88 @@
+//! The fixed-rate sample the executive plans on, and the raw instrument
+//! readings it is built from.
+//!
+//! A [`SensorSample`] is published once per `rates.sample_hz` period by the
+//! ingestion stage. Each field carries an explicit validity flag and its age
+//! (sample time minus the time of the reading it holds): a field is valid
+//! only when a reading passed every check and is no older than its staleness
+//! budget. Nothing is ever encoded as NaN-for-missing.
+
+use crate::Nanos;
+
+/// A scalar field of a sample.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
+pub struct Scalar {
+    pub value: f64,
+    /// Sample time minus reading time, ns (0 when never valid).
+    pub age_ns: u64,
+    pub valid: bool,
+}
+
+/// A 2-vector field of a sample (x east, y north).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
+pub struct Vector2 {
+    pub x: f64,
+    pub y: f64,
+    pub age_ns: u64,
+    pub valid: bool,
+}
+
+/// One fixed-rate sample of everything the planner sees.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
+pub struct SensorSample {
+    /// Sequence number, +1 per sample.
+    pub seq: u64,
+    /// Sample time, ns.
+    pub t_ns: u64,
+    /// Navigation position, local frame, m.
+    pub position_m: Vector2,
+    /// Heading, compass degrees.
+    pub heading_deg: Scalar,
+    /// Measured flow (toward east, toward north), m/s.
+    pub flow_mps: Vector2,
+    /// Fluorometer concentration.
+    pub concentration: Scalar,
+}
+
+impl SensorSample {
+    pub fn t(&self) -> Nanos {
+        Nanos(self.t_ns)
+    }
+}
+
+/// A navigation fix.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C)]
+pub struct RawNav {
+    pub t_ns: u64,
+    pub x_m: f64,
+    pub y_m: f64,
+}
+
+/// A heading reading, compass degrees.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C)]
+pub struct RawHeading {
+    pub t_ns: u64,
+    pub heading_deg: f64,
+}
+
+/// A fluorometer reading.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C)]
+pub struct RawFluorometer {
+    pub t_ns: u64,
+    pub concentration: f64,
+}
+
+/// A current-sensor reading: water velocity (toward east, toward north).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C)]
+pub struct RawFlow {
+    pub t_ns: u64,
+    pub east_mps: f64,
+    pub north_mps: f64,
+}
