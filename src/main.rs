@@ -3,7 +3,13 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use std::time::Instant;
+
 use clap::{Parser, Subcommand};
+use cpt::lockstep::{self, Outcome, Record};
+use cpt::plot;
+use cpt::report::Summary;
+use cpt_simulator::Scenario;
 use cpt_executive::planner::geometry::Rect;
 use cpt_executive::scripted::{CorridorPlume, EventTally, ScriptedMission};
 use cpt_executive::{Behavior, V2};
@@ -31,6 +37,21 @@ enum Cmd {
         /// Mission file (TOML).
         file: PathBuf,
     },
+    /// Run one simulated mission, planner and world lockstep in one process,
+    /// as fast as the machine allows; writes summary.json and trajectory.png.
+    Sim {
+        #[arg(long, default_value = "config/mission.toml")]
+        config: PathBuf,
+        /// Scenario file layered over the mission (flow, plume, instruments).
+        #[arg(long, default_value = "config/scenarios/default.toml")]
+        scenario: PathBuf,
+        /// World seed (default: the scenario's, else 1).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Output directory.
+        #[arg(long, default_value = "out/sim")]
+        out: PathBuf,
+    },
     /// Fly the planner against a scripted corridor plume with a kinematic
     /// vehicle and report what it did.
     Demo {
@@ -52,6 +73,12 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Cmd::Check { file } => check(&file),
+        Cmd::Sim {
+            config,
+            scenario,
+            seed,
+            out,
+        } => sim(&config, &scenario, seed, &out),
         Cmd::Demo {
             config,
             seed,
@@ -75,6 +102,73 @@ fn check(file: &Path) -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(code) => code,
+    }
+}
+
+fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> ExitCode {
+    let cfg = match load(config) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    let scenario = match Scenario::load_for(scenario_path, &cfg) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_INVALID);
+        }
+    };
+    let seed = seed.or(scenario.seed).unwrap_or(1);
+    if let Err(e) = std::fs::create_dir_all(out) {
+        eprintln!("error: {}: cannot create the output directory: {e}", out.display());
+        return ExitCode::FAILURE;
+    }
+    let wall = Instant::now();
+    let record = Record {
+        trajectory: true,
+        stream: false,
+    };
+    let run = match lockstep::run(&cfg, &scenario, seed, record) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_INVALID);
+        }
+    };
+    let wall_s = wall.elapsed().as_secs_f64();
+    let summary = Summary::new(
+        &run,
+        &cfg.frame(),
+        &cfg.mission.name,
+        &scenario_path.display().to_string(),
+        wall_s,
+    );
+    summary.print();
+    let json = out.join("summary.json");
+    let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
+    if let Err(e) = std::fs::write(&json, text + "\n") {
+        eprintln!("error: {}: cannot write: {e}", json.display());
+        return ExitCode::FAILURE;
+    }
+    let png = out.join("trajectory.png");
+    let title = format!(
+        "{} / {} seed {}: {}",
+        cfg.mission.name,
+        scenario_path.file_stem().map_or(String::new(), |s| s.to_string_lossy().into_owned()),
+        seed,
+        run.outcome.name()
+    );
+    if let Err(e) = plot::trajectory(&run, &cfg.oparea, &title, &png) {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
+    if !plot::fonts_available() {
+        eprintln!("warning: no DejaVu/Liberation font found: trajectory.png has no labels (install fonts-dejavu-core)");
+    }
+    println!("  wrote {} and {}", json.display(), png.display());
+    if run.outcome == Outcome::Declared {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
     }
 }
 

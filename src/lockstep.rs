@@ -1,0 +1,307 @@
+//! One mission, planner and simulated world in one thread, lockstep, as
+//! fast as the machine allows: the engine behind `cpt sim` (and the
+//! campaigns). The same ingestion code and the same planner as the daemons.
+//!
+//! Each physics step of the world under the current command yields the
+//! readings that fell due; they are offered to the ingestion stage; at each
+//! release of the fixed sample rate the stage's `SensorSample` goes to the
+//! planner, whose command the world flies until the next sample. The world
+//! and everything it reports depend only on the mission, scenario, seed and
+//! commands, so a run is reproducible bit for bit.
+
+use cpt_executive::{Behavior, Event, Observation, Planner, V2};
+use cpt_protocol::sample::{RawFlow, RawFluorometer, RawHeading, RawNav, SensorSample};
+use cpt_protocol::{Command, MissionConfig, Nanos};
+use cpt_sensors::Ingestor;
+use cpt_simulator::{Readings, Scenario, World};
+
+/// How a mission ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// A source was declared (the vehicle then flew the Fly-By and home,
+    /// or was on its way when the time limit came).
+    Declared,
+    /// The Cage abort ended the mission.
+    Aborted,
+    /// The time limit came without a declaration.
+    Timeout,
+}
+
+impl Outcome {
+    pub fn name(self) -> &'static str {
+        match self {
+            Outcome::Declared => "declared",
+            Outcome::Aborted => "aborted",
+            Outcome::Timeout => "timeout",
+        }
+    }
+}
+
+/// What to keep besides the figures.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Record {
+    /// Keep the trajectory, detections and a final plume snapshot (for the
+    /// plot).
+    pub trajectory: bool,
+    /// Keep every sample and command (for comparison and replay).
+    pub stream: bool,
+}
+
+/// A point of the true track, one per sample.
+#[derive(Clone, Copy, Debug)]
+pub struct TrackPoint {
+    pub t: Nanos,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub behavior: Behavior,
+}
+
+/// Counts of what the planner did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counts {
+    pub detections: u64,
+    pub track_outs: u64,
+    pub reacquires: u64,
+    /// Entries into Find-Plume after the first (plume lost for good).
+    pub find_reentries: u64,
+    pub declaration_points: u64,
+    pub cloverleaves: u64,
+    pub cage_overrides: u64,
+    pub cage_aborts: u64,
+    pub faults: u64,
+}
+
+/// Everything a mission produced.
+#[derive(Clone, Debug)]
+pub struct MissionRun {
+    pub seed: u64,
+    pub outcome: Outcome,
+    /// Declared source, local frame.
+    pub declared: Option<V2>,
+    /// True source, local frame.
+    pub source: V2,
+    /// True mean flow direction (unit, downflow) when the source was
+    /// declared (or at the end): the axis of the along/cross errors.
+    pub flow_axis: V2,
+    pub time_to_first_detection_s: Option<f64>,
+    pub time_to_declare_s: Option<f64>,
+    /// True distance flown over ground.
+    pub path_length_m: f64,
+    pub duration_s: f64,
+    /// Seconds in each behavior (indexed by `Behavior as usize`).
+    pub time_in_s: [f64; Behavior::ALL.len()],
+    pub counts: Counts,
+    pub samples: u64,
+    /// Samples rejected by ingestion (all instruments, all reasons).
+    pub rejected_readings: u64,
+    pub filaments_live_max: usize,
+    pub filaments_capped: u64,
+    pub track: Vec<TrackPoint>,
+    pub detections: Vec<V2>,
+    /// Filament positions at the end (x, y), for the plot.
+    pub plume_snapshot: Vec<(f64, f64)>,
+    pub stream: Vec<(SensorSample, Command)>,
+}
+
+impl MissionRun {
+    /// Declaration error split along (downflow positive) and across the
+    /// true mean flow, and its length.
+    pub fn errors(&self) -> Option<(f64, f64, f64)> {
+        let d = self.declared? - self.source;
+        let cross = V2::new(-self.flow_axis.y, self.flow_axis.x);
+        Some((d.norm(), d.dot(&self.flow_axis), d.dot(&cross)))
+    }
+}
+
+/// Why a mission could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    #[error(transparent)]
+    World(#[from] cpt_simulator::SetupError),
+    #[error("mission invalid: {}", .0.iter().map(|v| v.to_string()).collect::<Vec<_>>().join("; "))]
+    Mission(Vec<cpt_protocol::Violation>),
+}
+
+fn offer(ing: &mut Ingestor, r: &Readings) {
+    // Rejections are counted by the ingestor; a simulated instrument that
+    // produces a bad reading is exactly what the counters are for.
+    if let Some(n) = r.nav {
+        let _ = ing.offer_nav(&RawNav {
+            t_ns: n.t.0,
+            x_m: n.x_m,
+            y_m: n.y_m,
+        });
+    }
+    if let Some(h) = r.heading {
+        let _ = ing.offer_heading(&RawHeading {
+            t_ns: h.t.0,
+            heading_deg: h.heading_deg,
+        });
+    }
+    if let Some(f) = r.fluorometer {
+        let _ = ing.offer_fluorometer(&RawFluorometer {
+            t_ns: f.t.0,
+            concentration: f.concentration,
+        });
+    }
+    if let Some(f) = r.flow {
+        let _ = ing.offer_flow(&RawFlow {
+            t_ns: f.t.0,
+            east_mps: f.east_mps,
+            north_mps: f.north_mps,
+        });
+    }
+}
+
+/// Run one mission to its end: declared and home, aborted, or the time
+/// limit.
+pub fn run(
+    mission: &MissionConfig,
+    scenario: &Scenario,
+    seed: u64,
+    record: Record,
+) -> Result<MissionRun, SetupError> {
+    let mut planner = Planner::new(mission).map_err(SetupError::Mission)?;
+    let mut world = World::new(mission, scenario, seed)?;
+    let mut ingest = Ingestor::new(mission);
+
+    let period = Nanos::from_secs_f64(1.0 / mission.rates.sample_hz);
+    let limit = Nanos::from_secs_f64(mission.mission.time_limit_s);
+    let mut next_sample = period;
+    let mut cmd = planner.safe_command();
+    let mut behavior = planner.behavior();
+    let mut last_sample_t = Nanos::ZERO;
+
+    let src = world.source();
+    let mut out = MissionRun {
+        seed,
+        outcome: Outcome::Timeout,
+        declared: None,
+        source: V2::new(src.x_m, src.y_m),
+        flow_axis: unit(world.mean_flow_unit()),
+        time_to_first_detection_s: None,
+        time_to_declare_s: None,
+        path_length_m: 0.0,
+        duration_s: 0.0,
+        time_in_s: [0.0; Behavior::ALL.len()],
+        counts: Counts::default(),
+        samples: 0,
+        rejected_readings: 0,
+        filaments_live_max: 0,
+        filaments_capped: 0,
+        track: Vec::new(),
+        detections: Vec::new(),
+        plume_snapshot: Vec::new(),
+        stream: Vec::new(),
+    };
+    let mut find_entries = 0u64;
+    let truth = world.vehicle();
+    let mut last_pos = V2::new(truth.x_m, truth.y_m);
+
+    while world.time() < limit {
+        let readings = world.step(&cmd);
+        let t = world.time();
+        let v = world.vehicle();
+        let pos = V2::new(v.x_m, v.y_m);
+        out.path_length_m += (pos - last_pos).norm();
+        last_pos = pos;
+        ingest.set_now(t);
+        offer(&mut ingest, &readings);
+        if t < next_sample {
+            continue;
+        }
+        next_sample = next_sample.saturating_add(period);
+        out.live_filaments(world.plume().live());
+
+        let sample = ingest.sample(t);
+        let step = planner.step(&Observation::from(&sample));
+        out.time_in_s[behavior as usize] += t.saturating_sub(last_sample_t).as_secs_f64();
+        last_sample_t = t;
+        behavior = step.behavior;
+        cmd = step.command;
+        out.samples += 1;
+        if record.stream {
+            out.stream.push((sample, cmd));
+        }
+        if record.trajectory {
+            out.track.push(TrackPoint {
+                t,
+                x_m: pos.x,
+                y_m: pos.y,
+                behavior,
+            });
+        }
+        for e in step.events.as_slice() {
+            match *e {
+                Event::Detection { .. } => {
+                    out.counts.detections += 1;
+                    out.time_to_first_detection_s.get_or_insert(t.as_secs_f64());
+                    if record.trajectory {
+                        // The true position, as the paper's figures plot
+                        // detections on the navigated track.
+                        out.detections.push(pos);
+                    }
+                }
+                Event::Switched { to, .. } => match to {
+                    Behavior::TrackOut => out.counts.track_outs += 1,
+                    Behavior::Reacquire => out.counts.reacquires += 1,
+                    Behavior::FindPlume => {
+                        find_entries += 1;
+                        if find_entries > 1 {
+                            out.counts.find_reentries += 1;
+                        }
+                    }
+                    _ => {}
+                },
+                Event::DeclarationPoint { .. } => out.counts.declaration_points += 1,
+                Event::SourceDeclared { at } => {
+                    out.declared = Some(at);
+                    out.time_to_declare_s = Some(t.as_secs_f64());
+                    out.flow_axis = unit(world.mean_flow_unit());
+                }
+                Event::CloverleafDone { .. } => out.counts.cloverleaves += 1,
+                Event::CageOverride { .. } => out.counts.cage_overrides += 1,
+                Event::CageAbort { .. } => out.counts.cage_aborts += 1,
+                Event::FaultRaised(_) => out.counts.faults += 1,
+                _ => {}
+            }
+        }
+        if behavior.is_terminal() {
+            break;
+        }
+    }
+    out.duration_s = world.time().as_secs_f64();
+    out.outcome = if planner.behavior() == Behavior::Aborted {
+        Outcome::Aborted
+    } else if out.declared.is_some() {
+        Outcome::Declared
+    } else {
+        Outcome::Timeout
+    };
+    if out.declared.is_none() {
+        out.flow_axis = unit(world.mean_flow_unit());
+    }
+    out.rejected_readings = ingest.counters().total_rejected();
+    out.filaments_capped = world.plume().counts().capped;
+    if record.trajectory {
+        let f = world.plume().filaments();
+        out.plume_snapshot = f.x_m.iter().copied().zip(f.y_m.iter().copied()).collect();
+    }
+    Ok(out)
+}
+
+impl MissionRun {
+    fn live_filaments(&mut self, n: usize) {
+        self.filaments_live_max = self.filaments_live_max.max(n);
+    }
+}
+
+fn unit((x, y): (f64, f64)) -> V2 {
+    let v = V2::new(x, y);
+    let n = v.norm();
+    if n > 0.0 {
+        v / n
+    } else {
+        V2::new(1.0, 0.0)
+    }
+}

@@ -1,0 +1,151 @@
+//! `trajectory.png`, in the style of the paper's Figures 4-6: vehicle track
+//! in red, detections as blue crosses, the OpArea in green, the declared
+//! source as a black dot; plus the true source and a faint snapshot of the
+//! plume's filaments.
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use cpt_protocol::config::OpArea;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use crate::lockstep::MissionRun;
+
+/// Fonts looked for, in order; without one the chart is drawn unlabelled.
+const FONT_PATHS: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+];
+
+/// Register a sans-serif font once; false when none was found.
+pub fn fonts_available() -> bool {
+    static FOUND: OnceLock<bool> = OnceLock::new();
+    *FOUND.get_or_init(|| {
+        for p in FONT_PATHS {
+            if let Ok(bytes) = std::fs::read(p) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                    return true;
+                }
+            }
+        }
+        false
+    })
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: cannot draw the chart: {why}")]
+pub struct PlotError {
+    pub path: String,
+    pub why: String,
+}
+
+/// Draw the trajectory chart of a recorded mission.
+pub fn trajectory(run: &MissionRun, area: &OpArea, title: &str, path: &Path) -> Result<(), PlotError> {
+    let err = |e: &dyn std::fmt::Display| PlotError {
+        path: path.display().to_string(),
+        why: e.to_string(),
+    };
+    let labels = fonts_available();
+    // The view: the OpArea with a margin, grown to hold the whole track.
+    let margin = 40.0;
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        area.x_min_m - margin,
+        area.x_max_m + margin,
+        area.y_min_m - margin,
+        area.y_max_m + margin,
+    );
+    for p in &run.track {
+        x0 = x0.min(p.x_m - 5.0);
+        x1 = x1.max(p.x_m + 5.0);
+        y0 = y0.min(p.y_m - 5.0);
+        y1 = y1.max(p.y_m + 5.0);
+    }
+    let width = 1400u32;
+    let plot_h = (f64::from(width) * (y1 - y0) / (x1 - x0)).clamp(300.0, 1400.0) as u32;
+    let root = BitMapBackend::new(path, (width, plot_h + 110)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let mut builder = ChartBuilder::on(&root);
+    builder.margin(15);
+    if labels {
+        builder
+            .caption(title, ("sans-serif", 22))
+            .x_label_area_size(40)
+            .y_label_area_size(55);
+    }
+    let mut chart = builder
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| err(&e))?;
+    if labels {
+        chart
+            .configure_mesh()
+            .x_desc("x east (m)")
+            .y_desc("y north (m)")
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(|e| err(&e))?;
+    }
+
+    let plume = RGBAColor(90, 90, 220, 0.18);
+    chart
+        .draw_series(
+            run.plume_snapshot
+                .iter()
+                .filter(|(x, y)| *x >= x0 && *x <= x1 && *y >= y0 && *y <= y1)
+                .map(|&(x, y)| Circle::new((x, y), 2, plume.filled())),
+        )
+        .map_err(|e| err(&e))?;
+
+    let corners = [
+        (area.x_min_m, area.y_min_m),
+        (area.x_max_m, area.y_min_m),
+        (area.x_max_m, area.y_max_m),
+        (area.x_min_m, area.y_max_m),
+        (area.x_min_m, area.y_min_m),
+    ];
+    chart
+        .draw_series(LineSeries::new(corners, GREEN.stroke_width(3)))
+        .map_err(|e| err(&e))?;
+
+    chart
+        .draw_series(LineSeries::new(
+            run.track.iter().map(|p| (p.x_m, p.y_m)),
+            RED.stroke_width(2),
+        ))
+        .map_err(|e| err(&e))?;
+    chart
+        .draw_series(
+            run.detections
+                .iter()
+                .map(|d| Cross::new((d.x, d.y), 4, BLUE.stroke_width(1))),
+        )
+        .map_err(|e| err(&e))?;
+
+    let s = run.source;
+    chart
+        .draw_series([
+            TriangleMarker::new((s.x, s.y), 9, MAGENTA.filled()),
+        ])
+        .map_err(|e| err(&e))?;
+    if let Some(d) = run.declared {
+        chart
+            .draw_series([Circle::new((d.x, d.y), 7, BLACK.filled())])
+            .map_err(|e| err(&e))?;
+    }
+    if labels {
+        let legend = format!(
+            "red: track   blue x: detections   green: OpArea   black dot: declared source   magenta: true source   faint: plume filaments at the end"
+        );
+        root.draw(&Text::new(
+            legend,
+            (20, (plot_h + 85) as i32),
+            ("sans-serif", 16).into_font().color(&BLACK),
+        ))
+        .map_err(|e| err(&e))?;
+    }
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}

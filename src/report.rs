@@ -1,0 +1,175 @@
+//! `summary.json` and the short printed report of a mission.
+
+use std::collections::BTreeMap;
+
+use cpt_executive::{Behavior, V2};
+use cpt_protocol::geo::{format_dm, LocalFrame};
+use serde::Serialize;
+
+use crate::lockstep::{Counts, MissionRun};
+
+#[derive(Serialize)]
+pub struct Position {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    /// The paper's degrees-and-decimal-minutes form.
+    pub dm: String,
+}
+
+impl Position {
+    pub fn new(frame: &LocalFrame, p: V2) -> Position {
+        let g = frame.to_geodetic(p.x, p.y);
+        Position {
+            x_m: p.x,
+            y_m: p.y,
+            lat_deg: g.lat_deg,
+            lon_deg: g.lon_deg,
+            dm: format_dm(g),
+        }
+    }
+}
+
+#[derive(Serialize)]
+pub struct CountsOut {
+    pub detections: u64,
+    pub track_outs: u64,
+    pub reacquires: u64,
+    pub find_reentries: u64,
+    pub declaration_points: u64,
+    pub cloverleaves: u64,
+    pub cage_overrides: u64,
+    pub cage_aborts: u64,
+    pub faults: u64,
+}
+
+impl From<&Counts> for CountsOut {
+    fn from(c: &Counts) -> Self {
+        CountsOut {
+            detections: c.detections,
+            track_outs: c.track_outs,
+            reacquires: c.reacquires,
+            find_reentries: c.find_reentries,
+            declaration_points: c.declaration_points,
+            cloverleaves: c.cloverleaves,
+            cage_overrides: c.cage_overrides,
+            cage_aborts: c.cage_aborts,
+            faults: c.faults,
+        }
+    }
+}
+
+/// Everything but the `wall_` fields is a function of the mission file,
+/// the scenario and the seed.
+#[derive(Serialize)]
+pub struct Summary {
+    pub outcome: &'static str,
+    pub declared: Option<Position>,
+    pub source: Position,
+    pub error_m: Option<f64>,
+    pub error_along_flow_m: Option<f64>,
+    pub error_cross_flow_m: Option<f64>,
+    pub time_to_first_detection_s: Option<f64>,
+    pub time_to_declare_s: Option<f64>,
+    pub path_length_m: f64,
+    pub duration_s: f64,
+    pub seed: u64,
+    pub behavior_time_s: BTreeMap<&'static str, f64>,
+    pub counts: CountsOut,
+    pub samples: u64,
+    pub rejected_readings: u64,
+    pub filaments_live_max: usize,
+    pub filaments_capped: u64,
+    pub mission: String,
+    pub scenario: String,
+    pub wall_time_s: f64,
+    /// Simulated seconds per wall-clock second.
+    pub wall_speedup: f64,
+}
+
+impl Summary {
+    pub fn new(
+        run: &MissionRun,
+        frame: &LocalFrame,
+        mission: &str,
+        scenario: &str,
+        wall_time_s: f64,
+    ) -> Summary {
+        let errors = run.errors();
+        let behavior_time_s = Behavior::ALL
+            .iter()
+            .map(|b| (b.name(), run.time_in_s[*b as usize]))
+            .collect();
+        Summary {
+            outcome: run.outcome.name(),
+            declared: run.declared.map(|d| Position::new(frame, d)),
+            source: Position::new(frame, run.source),
+            error_m: errors.map(|e| e.0),
+            error_along_flow_m: errors.map(|e| e.1),
+            error_cross_flow_m: errors.map(|e| e.2),
+            time_to_first_detection_s: run.time_to_first_detection_s,
+            time_to_declare_s: run.time_to_declare_s,
+            path_length_m: run.path_length_m,
+            duration_s: run.duration_s,
+            seed: run.seed,
+            behavior_time_s,
+            counts: (&run.counts).into(),
+            samples: run.samples,
+            rejected_readings: run.rejected_readings,
+            filaments_live_max: run.filaments_live_max,
+            filaments_capped: run.filaments_capped,
+            mission: mission.to_string(),
+            scenario: scenario.to_string(),
+            wall_time_s,
+            wall_speedup: if wall_time_s > 0.0 {
+                run.duration_s / wall_time_s
+            } else {
+                0.0
+            },
+        }
+    }
+
+    /// The short report `cpt sim` prints.
+    pub fn print(&self) {
+        println!(
+            "mission {:?}, scenario {:?}, seed {}: {} after {:.0} s (simulated in {:.2} s, {:.0}x real time)",
+            self.mission, self.scenario, self.seed, self.outcome, self.duration_s, self.wall_time_s, self.wall_speedup
+        );
+        println!(
+            "  true source      ({:7.1}, {:7.1}) m  {}",
+            self.source.x_m, self.source.y_m, self.source.dm
+        );
+        match (&self.declared, self.error_m) {
+            (Some(d), Some(e)) => println!(
+                "  declared source  ({:7.1}, {:7.1}) m  {}  error {:.1} m ({:+.1} along the flow, {:+.1} across)",
+                d.x_m,
+                d.y_m,
+                d.dm,
+                e,
+                self.error_along_flow_m.unwrap_or(0.0),
+                self.error_cross_flow_m.unwrap_or(0.0)
+            ),
+            _ => println!("  no source declared"),
+        }
+        let opt = |v: Option<f64>| v.map_or("-".to_string(), |s| format!("{s:.0} s"));
+        println!(
+            "  first detection {}, declared at {}, path {:.0} m",
+            opt(self.time_to_first_detection_s),
+            opt(self.time_to_declare_s),
+            self.path_length_m
+        );
+        let c = &self.counts;
+        println!(
+            "  detections {}, track-outs {}, reacquires {}, find re-entries {}, declaration points {}, cage overrides {}",
+            c.detections, c.track_outs, c.reacquires, c.find_reentries, c.declaration_points, c.cage_overrides
+        );
+        let times: Vec<String> = self
+            .behavior_time_s
+            .iter()
+            .filter(|(_, s)| **s > 0.0)
+            .map(|(b, s)| format!("{b} {s:.0} s"))
+            .collect();
+        println!("  time in: {}", times.join(", "));
+    }
+}
