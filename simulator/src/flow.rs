@@ -1,0 +1,377 @@
+//! Flow field after Farrell et al. (2002): a 2-D grid of velocities advanced
+//! by advection–diffusion, driven from the four corners by coloured noise.
+//!
+//! Contract:
+//! * The grid covers the OpArea plus `flow.grid_margin_m` at spacing Δ;
+//!   [`FlowField::velocity_at`] interpolates bilinearly and clamps outside.
+//! * Corner boundary values are the mean flow plus eight independent
+//!   second-order coloured-noise channels integrated Euler–Maruyama (noise
+//!   scaled by sqrt(h)), each with stationary std `G·sqrt(ω/(4ζ))` = the
+//!   configured corner std, independent of the step. Edges are linear
+//!   between corners.
+//! * Interior nodes follow
+//!   `du/dt = -(u du/dx + v du/dy) + 0.5 K (d2u/dx2 + d2u/dy2)` (same for v),
+//!   first-order upwind advection and central diffusion, explicit, with the
+//!   number of substeps per step chosen at construction so the scheme stays
+//!   stable (see `scenario::flow_substeps`).
+//! * Uses only its own random stream; never reads the vehicle.
+//! * No allocation after construction.
+
+use cpt_protocol::angle::unit_of_compass_deg;
+use cpt_protocol::config::OpArea;
+
+use crate::rng::{Rng, Stream};
+use crate::scenario::{flow_substeps, Domain, FlowSpec};
+
+/// Noise sub-step bound: ω·h stays below this inside the shaping filter so
+/// its stationary std is within a fraction of a percent of the analytic one
+/// at any flow step.
+const NOISE_OMEGA_H_MAX: f64 = 0.02;
+
+/// A velocity in the local frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Velocity {
+    pub east_mps: f64,
+    pub north_mps: f64,
+}
+
+impl Velocity {
+    pub fn speed_mps(&self) -> f64 {
+        self.east_mps.hypot(self.north_mps)
+    }
+
+    /// Compass direction the velocity points toward.
+    pub fn direction_deg(&self) -> f64 {
+        cpt_protocol::angle::compass_deg_of(self.east_mps, self.north_mps)
+    }
+}
+
+/// Second-order shaping filter for the eight corner channels:
+/// `dx0 = x1 dt; dx1 = -(ω² x0 + 2ζω x1) dt + G ω² dW`.
+#[derive(Clone, Debug)]
+pub struct CornerNoise {
+    omega: f64,
+    zeta: f64,
+    gain: f64,
+    /// (x0, x1) per channel: corners (x0,y0), (x1,y0), (x0,y1), (x1,y1),
+    /// each with an east and a north channel.
+    state: [[f64; 2]; 8],
+}
+
+impl CornerNoise {
+    /// Filter with stationary std `std_mps`, natural period `period_s` and
+    /// damping `zeta`; states drawn from the stationary distribution.
+    pub fn new(std_mps: f64, period_s: f64, zeta: f64, rng: &mut Rng) -> CornerNoise {
+        let omega = std::f64::consts::TAU / period_s;
+        let gain = std_mps / (omega / (4.0 * zeta)).sqrt();
+        let mut state = [[0.0; 2]; 8];
+        for s in &mut state {
+            s[0] = std_mps * rng.normal();
+            s[1] = omega * std_mps * rng.normal();
+        }
+        CornerNoise {
+            omega,
+            zeta,
+            gain,
+            state,
+        }
+    }
+
+    /// Stationary std `G·sqrt(ω/(4ζ))`.
+    pub fn stationary_std(&self) -> f64 {
+        self.gain * (self.omega / (4.0 * self.zeta)).sqrt()
+    }
+
+    /// Advance every channel by `h` seconds (internally sub-stepped).
+    pub fn advance(&mut self, h: f64, rng: &mut Rng) {
+        let n = ((self.omega * h / NOISE_OMEGA_H_MAX).ceil() as usize).max(1);
+        let hs = h / n as f64;
+        let w2 = self.omega * self.omega;
+        let damp = 2.0 * self.zeta * self.omega;
+        let kick = self.gain * w2 * hs.sqrt();
+        for _ in 0..n {
+            for s in &mut self.state {
+                // Semi-implicit Euler–Maruyama: velocity first, then position
+                // with the new velocity (stable for undamped oscillation too).
+                s[1] += -(w2 * s[0] + damp * s[1]) * hs + kick * rng.normal();
+                s[0] += s[1] * hs;
+            }
+        }
+    }
+
+    /// Current value of channel `c` (0..8).
+    pub fn value(&self, c: usize) -> f64 {
+        self.state[c][0]
+    }
+}
+
+/// The gridded flow field.
+#[derive(Clone, Debug)]
+pub struct FlowField {
+    nx: usize,
+    ny: usize,
+    x0: f64,
+    y0: f64,
+    spacing: f64,
+    inv_spacing: f64,
+    /// Node velocities (east, north), row-major (j * nx + i).
+    uv: Vec<[f64; 2]>,
+    scratch: Vec<[f64; 2]>,
+    mean_speed_mps: f64,
+    direction0_deg: f64,
+    tide_dps: f64,
+    half_k: f64,
+    step_s: f64,
+    substeps: usize,
+    noise: Option<CornerNoise>,
+    /// Steps taken; time = t_start_s + k * step_s.
+    k: i64,
+    t_start_s: f64,
+    rng: Rng,
+}
+
+impl FlowField {
+    /// A field over `oparea` plus the margin, at time `t_start_s` (mission
+    /// time, negative during spin-up), advanced in steps of `step_s`.
+    /// The spec must have passed validation.
+    pub fn new(oparea: &OpArea, spec: &FlowSpec, step_s: f64, t_start_s: f64, seed: u64) -> Self {
+        let d = Domain::new(oparea, spec);
+        let (nx, ny) = d.node_counts().unwrap_or((2, 2));
+        let mut rng = Rng::new(seed, Stream::FlowNoise);
+        let noise = spec.meander.as_ref().map(|m| {
+            CornerNoise::new(
+                m.corner_std_for(spec.mean_speed_mps),
+                m.period_s,
+                m.damping,
+                &mut rng,
+            )
+        });
+        let mut f = FlowField {
+            nx,
+            ny,
+            x0: d.x0,
+            y0: d.y0,
+            spacing: spec.grid_spacing_m,
+            inv_spacing: 1.0 / spec.grid_spacing_m,
+            uv: vec![[0.0; 2]; nx * ny],
+            scratch: vec![[0.0; 2]; nx * ny],
+            mean_speed_mps: spec.mean_speed_mps,
+            direction0_deg: spec.direction_deg,
+            tide_dps: spec.tide_rotation_dph.unwrap_or(0.0) / 3600.0,
+            half_k: 0.5 * spec.diffusivity_m2ps,
+            step_s,
+            substeps: flow_substeps(spec, step_s).unwrap_or(1).max(1),
+            noise,
+            k: 0,
+            t_start_s,
+            rng,
+        };
+        // Start from the bilinear blend of the corners everywhere.
+        let c = f.corners(t_start_s);
+        for j in 0..ny {
+            let ty = j as f64 / (ny - 1) as f64;
+            for i in 0..nx {
+                let tx = i as f64 / (nx - 1) as f64;
+                let mut v = [0.0; 2];
+                for (comp, out) in v.iter_mut().enumerate() {
+                    let bottom = lerp(c[0][comp], c[1][comp], tx);
+                    let top = lerp(c[2][comp], c[3][comp], tx);
+                    *out = lerp(bottom, top, ty);
+                }
+                f.uv[j * nx + i] = v;
+            }
+        }
+        f
+    }
+
+    /// Current time, s (mission time).
+    pub fn time_s(&self) -> f64 {
+        self.t_start_s + self.k as f64 * self.step_s
+    }
+
+    pub fn step_s(&self) -> f64 {
+        self.step_s
+    }
+
+    pub fn substeps(&self) -> usize {
+        self.substeps
+    }
+
+    /// Grid extent: (x0, y0, x1, y1) of the nodes.
+    pub fn extent(&self) -> (f64, f64, f64, f64) {
+        (
+            self.x0,
+            self.y0,
+            self.x0 + (self.nx - 1) as f64 * self.spacing,
+            self.y0 + (self.ny - 1) as f64 * self.spacing,
+        )
+    }
+
+    pub fn grid_size(&self) -> (usize, usize) {
+        (self.nx, self.ny)
+    }
+
+    /// Mean-flow direction (compass, toward) at time `t_s`.
+    pub fn mean_direction_deg_at(&self, t_s: f64) -> f64 {
+        cpt_protocol::angle::wrap_deg_360(self.direction0_deg + self.tide_dps * t_s)
+    }
+
+    /// Mean flow at time `t_s`.
+    pub fn mean_velocity_at(&self, t_s: f64) -> Velocity {
+        let (e, n) = unit_of_compass_deg(self.mean_direction_deg_at(t_s));
+        Velocity {
+            east_mps: self.mean_speed_mps * e,
+            north_mps: self.mean_speed_mps * n,
+        }
+    }
+
+    pub fn noise(&self) -> Option<&CornerNoise> {
+        self.noise.as_ref()
+    }
+
+    /// Corner velocities at time `t_s`: mean + noise.
+    fn corners(&self, t_s: f64) -> [[f64; 2]; 4] {
+        let m = self.mean_velocity_at(t_s);
+        let mut c = [[m.east_mps, m.north_mps]; 4];
+        if let Some(n) = &self.noise {
+            for (k, corner) in c.iter_mut().enumerate() {
+                corner[0] += n.value(2 * k);
+                corner[1] += n.value(2 * k + 1);
+            }
+        }
+        c
+    }
+
+    fn set_boundary(&mut self, t_s: f64) {
+        let c = self.corners(t_s);
+        let (nx, ny) = (self.nx, self.ny);
+        for i in 0..nx {
+            let tx = i as f64 / (nx - 1) as f64;
+            for comp in 0..2 {
+                self.uv[i][comp] = lerp(c[0][comp], c[1][comp], tx);
+                self.uv[(ny - 1) * nx + i][comp] = lerp(c[2][comp], c[3][comp], tx);
+            }
+        }
+        for j in 0..ny {
+            let ty = j as f64 / (ny - 1) as f64;
+            for comp in 0..2 {
+                self.uv[j * nx][comp] = lerp(c[0][comp], c[2][comp], ty);
+                self.uv[j * nx + nx - 1][comp] = lerp(c[1][comp], c[3][comp], ty);
+            }
+        }
+    }
+
+    /// Advance the field by one step.
+    pub fn advance(&mut self) {
+        let h = self.step_s / self.substeps as f64;
+        let t0 = self.time_s();
+        for s in 0..self.substeps {
+            self.interior_update(h);
+            if let Some(n) = &mut self.noise {
+                n.advance(h, &mut self.rng);
+            }
+            self.set_boundary(t0 + (s + 1) as f64 * h);
+        }
+        self.k += 1;
+    }
+
+    fn interior_update(&mut self, h: f64) {
+        let (nx, ny) = (self.nx, self.ny);
+        let inv = self.inv_spacing;
+        let diff = self.half_k * inv * inv;
+        self.scratch.copy_from_slice(&self.uv);
+        for j in 1..ny.saturating_sub(1) {
+            for i in 1..nx - 1 {
+                let c = j * nx + i;
+                let here = self.uv[c];
+                let w = self.uv[c - 1];
+                let e = self.uv[c + 1];
+                let s = self.uv[c - nx];
+                let n = self.uv[c + nx];
+                let (u, v) = (here[0], here[1]);
+                let mut out = [0.0; 2];
+                for k in 0..2 {
+                    let ddx = if u > 0.0 {
+                        here[k] - w[k]
+                    } else {
+                        e[k] - here[k]
+                    };
+                    let ddy = if v > 0.0 {
+                        here[k] - s[k]
+                    } else {
+                        n[k] - here[k]
+                    };
+                    let lap = w[k] + e[k] + s[k] + n[k] - 4.0 * here[k];
+                    out[k] = here[k] - h * inv * (u * ddx + v * ddy) + h * diff * lap;
+                }
+                self.scratch[c] = out;
+            }
+        }
+        std::mem::swap(&mut self.uv, &mut self.scratch);
+    }
+
+    /// Velocity at `(x, y)` by bilinear interpolation; positions outside the
+    /// grid take the value at the nearest edge.
+    #[inline(always)]
+    pub fn velocity_at(&self, x: f64, y: f64) -> Velocity {
+        let [e, n] = self.uv_at(x, y);
+        Velocity {
+            east_mps: e,
+            north_mps: n,
+        }
+    }
+
+    #[inline(always)]
+    pub(crate) fn uv_at(&self, x: f64, y: f64) -> [f64; 2] {
+        let fx = ((x - self.x0) * self.inv_spacing).clamp(0.0, (self.nx - 1) as f64);
+        let fy = ((y - self.y0) * self.inv_spacing).clamp(0.0, (self.ny - 1) as f64);
+        // f64 -> u32 converts with one instruction; -> usize needs two.
+        let i = (fx as u32 as usize).min(self.nx - 2);
+        let j = (fy as u32 as usize).min(self.ny - 2);
+        let tx = fx - i as f64;
+        let ty = fy - j as f64;
+        let c = j * self.nx + i;
+        let a = self.uv[c];
+        let b = self.uv[c + 1];
+        let d = self.uv[c + self.nx];
+        let e = self.uv[c + self.nx + 1];
+        let mut out = [0.0; 2];
+        for k in 0..2 {
+            let lo = a[k] + tx * (b[k] - a[k]);
+            let hi = d[k] + tx * (e[k] - d[k]);
+            out[k] = lo + ty * (hi - lo);
+        }
+        out
+    }
+}
+
+impl FlowField {
+    /// [`FlowField::velocity_at`] for a point known to lie inside the grid
+    /// (the plume's hot loop): no clamping of the coordinates; a point
+    /// outside would still give a finite value, only from the wrong cell.
+    #[inline(always)]
+    pub(crate) fn uv_at_inside(&self, x: f64, y: f64) -> [f64; 2] {
+        let fx = (x - self.x0) * self.inv_spacing;
+        let fy = (y - self.y0) * self.inv_spacing;
+        // Inside the grid fx < nx - 1, so the truncation is a valid column;
+        // the slices below are still bounds-checked.
+        let i = fx as u32;
+        let j = fy as u32;
+        let tx = fx - i as f64;
+        let ty = fy - j as f64;
+        let c = j as usize * self.nx + i as usize;
+        let lo = &self.uv[c..c + 2];
+        let hi = &self.uv[c + self.nx..c + self.nx + 2];
+        let mut out = [0.0; 2];
+        for k in 0..2 {
+            let a = lo[0][k] + tx * (lo[1][k] - lo[0][k]);
+            let b = hi[0][k] + tx * (hi[1][k] - hi[0][k]);
+            out[k] = a + ty * (b - a);
+        }
+        out
+    }
+}
+
+fn lerp(a: f64, b: f64, t: f64) -> f64 {
+    a + (b - a) * t
+}

@@ -1,0 +1,261 @@
+//! Plume physics: spread, advection, step-size independence, the bottom
+//! source's downflow bias, the bucket grid, the cap, and the default
+//! scenario's detectability.
+//!
+//! Dispersion term: each step adds σ_v·sqrt(dt)·N(0, I), so after a travel
+//! time t each crossflow coordinate has variance n·σ_v²·dt = σ_v²·t
+//! (diffusivity K = σ_v²/2, σ² = 2Kt), whatever the step. The time-averaged
+//! concentration profile adds the filament's own R² = R0² + γt.
+
+mod common;
+
+use std::path::Path;
+
+use cpt_protocol::angle::unit_of_compass_deg;
+use cpt_protocol::config::MissionConfig;
+use cpt_protocol::Command;
+use cpt_simulator::flow::FlowField;
+use cpt_simulator::plume::Plume;
+use cpt_simulator::{Scenario, World};
+
+const SIGMA_V: f64 = 0.21;
+const U: f64 = 0.05;
+
+fn build(step_s: f64, edit: impl Fn(&mut Scenario)) -> (FlowField, Plume, Scenario) {
+    let m = common::mission();
+    let mut s = common::base();
+    s.plume.step_s = step_s;
+    edit(&mut s);
+    let f = FlowField::new(&m.oparea, &s.flow, step_s, 0.0, 11);
+    let p = Plume::new(&m.oparea, &s.flow, &s.plume, step_s, 0.0, 11);
+    (f, p, s)
+}
+
+fn run(f: &mut FlowField, p: &mut Plume, secs: f64) {
+    let n = (secs / p.step_s()).round() as usize;
+    for _ in 0..n {
+        p.step(f);
+        f.advance();
+    }
+}
+
+/// (mean of cross² / (σ_v² age), mean of along / age) over filaments older
+/// than `min_age`.
+fn spread_stats(p: &Plume, s: &Scenario, min_age: f64) -> (f64, f64, usize) {
+    let (ue, un) = unit_of_compass_deg(s.flow.direction_deg);
+    let f = p.filaments();
+    let t = p.time_s();
+    let (mut r, mut a, mut n) = (0.0, 0.0, 0usize);
+    for i in 0..f.x_m.len() {
+        let age = t - f.birth_s[i];
+        if age < min_age {
+            continue;
+        }
+        let dx = f.x_m[i] - s.plume.source_x_m;
+        let dy = f.y_m[i] - s.plume.source_y_m;
+        let cross = dx * un - dy * ue;
+        let along = dx * ue + dy * un;
+        r += cross * cross / (SIGMA_V * SIGMA_V * age);
+        a += along / age;
+        n += 1;
+    }
+    (r / n as f64, a / n as f64, n)
+}
+
+#[test]
+fn crossflow_variance_grows_as_sigma_v_squared_t_at_any_step_and_advection_matches_the_flow() {
+    for step in [0.5, 2.0] {
+        let (mut f, mut p, s) = build(step, |s| s.plume.release_rate_hz = 1.5);
+        run(&mut f, &mut p, 900.0);
+        let (ratio, speed, n) = spread_stats(&p, &s, 100.0);
+        assert!(n > 800, "{n} filaments");
+        // chi-square(1) mean over n independent walks: std error sqrt(2/n).
+        assert!(
+            (ratio - 1.0).abs() < 4.0 * (2.0 / n as f64).sqrt(),
+            "step {step}: <cross² / (σ_v² t)> = {ratio:.3} over {n}"
+        );
+        assert!((speed - U).abs() < 0.002, "step {step}: along speed {speed:.4}");
+    }
+}
+
+#[test]
+fn time_averaged_profile_width_is_sigma_v_sqrt_t_plus_filament_radius() {
+    // 2-D case: source at the sampling height, no vertical walk.
+    let (mut f, mut p, s) = build(1.0, |s| {
+        s.plume.release_rate_hz = 2.0;
+        s.plume.sigma_z_m_per_sqrt_s = 0.0;
+        s.plume.source_altitude_m = 2.0;
+    });
+    run(&mut f, &mut p, 700.0);
+    let (ue, un) = unit_of_compass_deg(s.flow.direction_deg);
+    let along = 20.0;
+    let t = along / U;
+    let mut profile = [0.0; 61];
+    for _ in 0..150 {
+        run(&mut f, &mut p, 4.0);
+        for (k, c) in profile.iter_mut().enumerate() {
+            let off = k as f64 * 0.5 - 15.0;
+            let x = s.plume.source_x_m + along * ue + off * un;
+            let y = s.plume.source_y_m + along * un - off * ue;
+            *c += p.concentration(x, y, 2.0);
+        }
+    }
+    let tot: f64 = profile.iter().sum();
+    let mu: f64 = profile.iter().enumerate().map(|(k, c)| (k as f64 * 0.5 - 15.0) * c).sum::<f64>() / tot;
+    let var: f64 = profile
+        .iter()
+        .enumerate()
+        .map(|(k, c)| (k as f64 * 0.5 - 15.0 - mu).powi(2) * c)
+        .sum::<f64>()
+        / tot;
+    let want = SIGMA_V * SIGMA_V * t + p.radius_sq_m2(t);
+    assert!(
+        (var.sqrt() / want.sqrt() - 1.0).abs() < 0.2,
+        "profile σ {:.2} m, want {:.2} m",
+        var.sqrt(),
+        want.sqrt()
+    );
+    assert!(mu.abs() < 2.0, "profile centred at {mu:.2} m off the axis");
+}
+
+#[test]
+fn a_bottom_source_reaches_the_vehicle_altitude_only_downflow() {
+    let (mut f, mut p, s) = build(1.0, |s| s.plume.release_rate_hz = 2.0);
+    run(&mut f, &mut p, 900.0);
+    let (ue, un) = unit_of_compass_deg(s.flow.direction_deg);
+    let at = |p: &Plume, along: f64, h: f64| {
+        p.concentration(
+            s.plume.source_x_m + along * ue,
+            s.plume.source_y_m + along * un,
+            h,
+        )
+    };
+    let (mut near2, mut far2, mut near0, mut far0) = (0.0, 0.0, 0.0, 0.0);
+    for _ in 0..100 {
+        run(&mut f, &mut p, 3.0);
+        near2 += at(&p, 2.0, 2.0);
+        far2 += at(&p, 30.0, 2.0);
+        near0 += at(&p, 2.0, 0.0);
+        far0 += at(&p, 30.0, 0.0);
+    }
+    assert!(far2 > 0.0);
+    assert!(near2 < 0.05 * far2, "2 m up: {near2:.3} at 2 m vs {far2:.3} at 30 m downflow");
+    // On the bed the bias vanishes: strongest right at the source.
+    assert!(near0 > far0, "on the bed: {near0:.3} at 2 m vs {far0:.3} at 30 m");
+    // And no filament rises far near the source: heights ~ half-normal.
+    let fl = p.filaments();
+    for i in 0..fl.x_m.len() {
+        let age = p.time_s() - fl.birth_s[i];
+        if age < 40.0 {
+            assert!(fl.z_m[i] < 6.0 * 0.05 * age.sqrt() + 1e-9, "z {} at age {age}", fl.z_m[i]);
+        }
+    }
+}
+
+#[test]
+fn bucket_grid_query_equals_the_brute_force_sum() {
+    let (mut f, mut p, s) = build(1.0, |s| s.plume.release_rate_hz = 2.0);
+    run(&mut f, &mut p, 600.0);
+    let (ue, un) = unit_of_compass_deg(s.flow.direction_deg);
+    let mut checked = 0;
+    for k in 0..400 {
+        let along = (k % 40) as f64;
+        let off = (k / 40) as f64 * 0.7 - 3.5;
+        let x = s.plume.source_x_m + along * ue + off * un;
+        let y = s.plume.source_y_m + along * un - off * ue;
+        for h in [0.0, 1.0, 2.0] {
+            let fast = p.concentration(x, y, h);
+            let slow = p.concentration_brute_force(x, y, h, true);
+            assert!(
+                (fast - slow).abs() <= 1e-12 * slow.max(1.0),
+                "({x:.1}, {y:.1}, {h}): buckets {fast} vs brute force {slow}"
+            );
+            // The 5R cutoff changes nothing near the threshold (1.0).
+            let all = p.concentration_brute_force(x, y, h, false);
+            assert!(all - slow < 1e-2, "cutoff drops {} at ({x:.1}, {y:.1}, {h})", all - slow);
+            if slow > 0.1 {
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 50, "only {checked} points inside the plume");
+    assert_eq!(p.concentration(f64::NAN, 0.0, 2.0), 0.0);
+    assert_eq!(p.concentration(1e9, 0.0, 2.0), 0.0);
+}
+
+#[test]
+fn the_cap_is_enforced_and_every_refused_filament_is_counted() {
+    let (mut f, mut p, _) = build(1.0, |s| {
+        s.plume.release_rate_hz = 2.0;
+        s.plume.max_filaments = Some(50);
+    });
+    run(&mut f, &mut p, 100.0);
+    let c = p.counts();
+    assert_eq!(c.capacity, 50);
+    assert_eq!(c.live, 50);
+    assert!(c.capped > 100, "{c:?}");
+    let total = (c.released + c.capped) as f64;
+    assert!((total - 200.0).abs() < 4.0 * 200f64.sqrt(), "{c:?}");
+}
+
+#[test]
+fn filaments_leaving_the_domain_are_removed() {
+    // 0.5 m/s so the plume crosses the 380 m domain quickly.
+    let (mut f, mut p, s) = build(1.0, |s| s.flow.mean_speed_mps = 0.5);
+    run(&mut f, &mut p, 1500.0);
+    let c = p.counts();
+    assert!(c.removed > 100, "{c:?}");
+    assert_eq!(c.released, c.live as u64 + c.removed);
+    let fl = p.filaments();
+    let m = common::mission();
+    let margin = s.flow.grid_margin_m;
+    for i in 0..fl.x_m.len() {
+        assert!(m.oparea.distance_outside_m(fl.x_m[i], fl.y_m[i]) <= margin * 2f64.sqrt());
+    }
+}
+
+#[test]
+fn default_scenario_plume_is_intermittent_and_detectable_over_100_m() {
+    let dir = common::config_dir();
+    let mission = MissionConfig::load(&dir.join("mission.toml")).unwrap();
+    let s = Scenario::load_for(Path::new(&dir.join("scenarios/default.toml")), &mission).unwrap();
+    let mut w = World::new(&mission, &s, 3).unwrap();
+    let (ue, un) = w.mean_flow_unit();
+    let src = w.source();
+    let h = s.vehicle.altitude_m;
+    let threshold = mission.detection.threshold;
+    let alongs = [5.0, 50.0, 100.0];
+    let offsets: Vec<f64> = (0..31).map(|k| k as f64 * 2.0 - 30.0).collect();
+    let mut hits = vec![vec![0usize; offsets.len()]; alongs.len()];
+    let samples = 120;
+    let idle = Command::default();
+    for _ in 0..samples {
+        for _ in 0..50 {
+            w.step(&idle);
+        }
+        for (a, along) in alongs.iter().enumerate() {
+            for (o, off) in offsets.iter().enumerate() {
+                let x = src.x_m + along * ue + off * un;
+                let y = src.y_m + along * un - off * ue;
+                if w.concentration_at(x, y, h) >= threshold {
+                    hits[a][o] += 1;
+                }
+            }
+        }
+    }
+    let best = |a: usize| *hits[a].iter().max().unwrap() as f64 / samples as f64;
+    let width = |a: usize| hits[a].iter().filter(|&&k| k * 20 >= samples).count() as f64 * 2.0;
+    // Near the bottom source the dye has not risen to 2 m yet.
+    assert!(best(0) < 0.25, "5 m downflow: best exceedance {}", best(0));
+    // Downflow: intermittent, neither never nor always.
+    for a in 1..3 {
+        assert!(
+            best(a) > 0.05 && best(a) < 0.9,
+            "{} m downflow: best exceedance {}",
+            alongs[a],
+            best(a)
+        );
+    }
+    // Realistic width: exceedance >= 5 % over several to tens of metres.
+    assert!(width(1) >= 6.0 && width(1) <= 50.0, "width at 50 m: {} m", width(1));
+}
