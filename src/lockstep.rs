@@ -65,6 +65,8 @@ pub struct Counts {
     /// Entries into Find-Plume after the first (plume lost for good).
     pub find_reentries: u64,
     pub declaration_points: u64,
+    /// Episodes that ended off upflow and were not listed.
+    pub declaration_points_skipped: u64,
     pub cloverleaves: u64,
     pub cage_overrides: u64,
     pub cage_aborts: u64,
@@ -101,6 +103,8 @@ pub struct MissionRun {
     /// Filament positions at the end (x, y), for the plot.
     pub plume_snapshot: Vec<(f64, f64)>,
     pub stream: Vec<(SensorSample, Command)>,
+    /// The planner's declaration list at the end, most upflow first.
+    pub declaration_list: Vec<V2>,
 }
 
 impl MissionRun {
@@ -193,6 +197,7 @@ pub fn run(
         detections: Vec::new(),
         plume_snapshot: Vec::new(),
         stream: Vec::new(),
+        declaration_list: Vec::new(),
     };
     let mut find_entries = 0u64;
     let truth = world.vehicle();
@@ -254,6 +259,7 @@ pub fn run(
                     _ => {}
                 },
                 Event::DeclarationPoint { .. } => out.counts.declaration_points += 1,
+                Event::DeclarationPointSkipped { .. } => out.counts.declaration_points_skipped += 1,
                 Event::SourceDeclared { at } => {
                     out.declared = Some(at);
                     out.time_to_declare_s = Some(t.as_secs_f64());
@@ -281,6 +287,7 @@ pub fn run(
     if out.declared.is_none() {
         out.flow_axis = unit(world.mean_flow_unit());
     }
+    out.declaration_list = planner.declaration_list().iter().map(|p| p.at).collect();
     out.rejected_readings = ingest.counters().total_rejected();
     out.filaments_capped = world.plume().counts().capped;
     if record.trajectory {

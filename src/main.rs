@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::{Parser, Subcommand};
+use cpt::campaign;
 use cpt::lockstep::{self, Outcome, Record};
 use cpt::plot;
 use cpt::report::Summary;
@@ -52,6 +53,29 @@ enum Cmd {
         #[arg(long, default_value = "out/sim")]
         out: PathBuf,
     },
+    /// Monte Carlo campaign: N seeded lockstep missions per scenario on J
+    /// threads; writes bench.json and runs.csv.
+    Bench {
+        #[arg(long, default_value = "config/mission.toml")]
+        config: PathBuf,
+        /// Scenario files (one or more).
+        #[arg(long, num_args = 1.., required = true)]
+        scenario: Vec<PathBuf>,
+        /// Missions per scenario.
+        #[arg(long, default_value_t = 100)]
+        runs: u64,
+        /// First seed; mission i of each scenario uses seed + i.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// A declaration within this distance of the true source is a success.
+        #[arg(long, default_value_t = 10.0)]
+        success_radius_m: f64,
+        #[arg(long, default_value = "out/bench")]
+        out: PathBuf,
+    },
     /// Fly the planner against a scripted corridor plume with a kinematic
     /// vehicle and report what it did.
     Demo {
@@ -79,6 +103,15 @@ fn main() -> ExitCode {
             seed,
             out,
         } => sim(&config, &scenario, seed, &out),
+        Cmd::Bench {
+            config,
+            scenario,
+            runs,
+            seed,
+            jobs,
+            success_radius_m,
+            out,
+        } => bench(&config, &scenario, runs, seed, jobs, success_radius_m, &out),
         Cmd::Demo {
             config,
             seed,
@@ -170,6 +203,141 @@ fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> Ex
     } else {
         ExitCode::FAILURE
     }
+}
+
+fn bench(
+    config: &Path,
+    scenarios: &[PathBuf],
+    runs: u64,
+    seed: u64,
+    jobs: Option<usize>,
+    success_radius_m: f64,
+    out: &Path,
+) -> ExitCode {
+    let cfg = match load(config) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    if !(success_radius_m.is_finite() && success_radius_m > 0.0) {
+        eprintln!("error: --success-radius-m ({success_radius_m}) must be > 0");
+        return ExitCode::from(EXIT_INVALID);
+    }
+    let mut entries = Vec::new();
+    for path in scenarios {
+        match Scenario::load_for(path, &cfg) {
+            Ok(s) => entries.push(campaign::Entry {
+                name: path
+                    .file_stem()
+                    .map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned()),
+                scenario: s,
+            }),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(EXIT_INVALID);
+            }
+        }
+    }
+    let jobs = jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    if let Err(e) = std::fs::create_dir_all(out) {
+        eprintln!("error: {}: cannot create the output directory: {e}", out.display());
+        return ExitCode::FAILURE;
+    }
+    let total = entries.len() * runs as usize;
+    let step = (total / 20).max(1);
+    let progress = |done: usize| {
+        if done % step == 0 || done == total {
+            eprint!("\r  {done}/{total} missions");
+            if done == total {
+                eprintln!();
+            }
+        }
+    };
+    let wall = Instant::now();
+    let rows = match campaign::run(&cfg, &entries, runs, seed, jobs, success_radius_m, &progress) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_INVALID);
+        }
+    };
+    let wall_s = wall.elapsed().as_secs_f64();
+    let (per, overall) = campaign::summarise(&rows);
+    let per_minute = rows.len() as f64 / wall_s * 60.0;
+    let json = serde_json::json!({
+        "config": config.display().to_string(),
+        "runs_per_scenario": runs,
+        "first_seed": seed,
+        "success_radius_m": success_radius_m,
+        "false_declaration_m": campaign::FALSE_DECLARATION_M,
+        "scenarios": per,
+        "overall": overall,
+        "wall_time_s": wall_s,
+        "wall_jobs": jobs,
+        "missions_per_second": rows.len() as f64 / wall_s,
+    });
+    let bench_json = out.join("bench.json");
+    let csv = out.join("runs.csv");
+    let written = std::fs::write(&bench_json, serde_json::to_string_pretty(&json).unwrap_or_default() + "\n")
+        .map_err(|e| (bench_json.clone(), e))
+        .and_then(|_| std::fs::write(&csv, runs_csv(&rows)).map_err(|e| (csv.clone(), e)));
+    if let Err((path, e)) = written {
+        eprintln!("error: {}: cannot write: {e}", path.display());
+        return ExitCode::FAILURE;
+    }
+    println!("{:<16} {:>5} {:>8} {:>15} {:>6} {:>7} {:>7} {:>9}", "scenario", "runs", "success", "95% CI", "false", "err p50", "err p90", "t_decl p50");
+    let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
+    for (name, s) in per.iter().chain(std::iter::once((&"overall".to_string(), &overall))) {
+        println!(
+            "{:<16} {:>5} {:>7.1}% {:>6.1}-{:<6.1}% {:>6} {:>7} {:>7} {:>9}",
+            name,
+            s.runs,
+            s.success_rate * 100.0,
+            s.success_ci95[0] * 100.0,
+            s.success_ci95[1] * 100.0,
+            s.false_declarations,
+            fmt(s.error_m.p50),
+            fmt(s.error_m.p90),
+            fmt(s.time_to_declare_s.p50)
+        );
+    }
+    println!(
+        "{} missions in {:.1} s on {} threads: {:.0} missions/minute",
+        rows.len(),
+        wall_s,
+        jobs,
+        per_minute
+    );
+    println!("wrote {} and {}", bench_json.display(), csv.display());
+    ExitCode::SUCCESS
+}
+
+fn runs_csv(rows: &[campaign::Row]) -> String {
+    let mut s = String::from("scenario,seed,outcome,success,error_m,error_along_flow_m,error_cross_flow_m,time_to_first_detection_s,time_to_declare_s,path_length_m,path_ratio,track_outs,reacquires,find_reentries,cage_overrides,cage_aborts\n");
+    let o = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.3}"));
+    for r in rows {
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{:.1},{:.3},{},{},{},{},{}\n",
+            r.scenario,
+            r.seed,
+            r.outcome,
+            r.success,
+            o(r.error_m),
+            o(r.error_along_flow_m),
+            o(r.error_cross_flow_m),
+            o(r.time_to_first_detection_s),
+            o(r.time_to_declare_s),
+            r.path_length_m,
+            r.path_ratio,
+            r.track_outs,
+            r.reacquires,
+            r.find_reentries,
+            r.cage_overrides,
+            r.cage_aborts
+        ));
+    }
+    s
 }
 
 fn demo(config: &Path, seed: u64, flow_deg: f64, csv: Option<&Path>) -> ExitCode {

@@ -32,12 +32,21 @@ impl Position {
 }
 
 #[derive(Serialize)]
+pub struct ListPoint {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub along_from_source_m: f64,
+    pub across_from_source_m: f64,
+}
+
+#[derive(Serialize)]
 pub struct CountsOut {
     pub detections: u64,
     pub track_outs: u64,
     pub reacquires: u64,
     pub find_reentries: u64,
     pub declaration_points: u64,
+    pub declaration_points_skipped: u64,
     pub cloverleaves: u64,
     pub cage_overrides: u64,
     pub cage_aborts: u64,
@@ -52,6 +61,7 @@ impl From<&Counts> for CountsOut {
             reacquires: c.reacquires,
             find_reentries: c.find_reentries,
             declaration_points: c.declaration_points,
+            declaration_points_skipped: c.declaration_points_skipped,
             cloverleaves: c.cloverleaves,
             cage_overrides: c.cage_overrides,
             cage_aborts: c.cage_aborts,
@@ -77,6 +87,10 @@ pub struct Summary {
     pub seed: u64,
     pub behavior_time_s: BTreeMap<&'static str, f64>,
     pub counts: CountsOut,
+    /// The declaration list at the end, most upflow first, with each
+    /// point's offset from the true source along and across the true mean
+    /// flow (evaluator's view).
+    pub declaration_list: Vec<ListPoint>,
     pub samples: u64,
     pub rejected_readings: u64,
     pub filaments_live_max: usize,
@@ -115,6 +129,20 @@ impl Summary {
             seed: run.seed,
             behavior_time_s,
             counts: (&run.counts).into(),
+            declaration_list: run
+                .declaration_list
+                .iter()
+                .map(|p| {
+                    let d = *p - run.source;
+                    let cross = V2::new(-run.flow_axis.y, run.flow_axis.x);
+                    ListPoint {
+                        x_m: p.x,
+                        y_m: p.y,
+                        along_from_source_m: d.dot(&run.flow_axis),
+                        across_from_source_m: d.dot(&cross),
+                    }
+                })
+                .collect(),
             samples: run.samples,
             rejected_readings: run.rejected_readings,
             filaments_live_max: run.filaments_live_max,

@@ -245,19 +245,16 @@ impl FlowField {
     fn set_boundary(&mut self, t_s: f64) {
         let c = self.corners(t_s);
         let (nx, ny) = (self.nx, self.ny);
+        let blend = |a: [f64; 2], b: [f64; 2], t: f64| [lerp(a[0], b[0], t), lerp(a[1], b[1], t)];
         for i in 0..nx {
             let tx = i as f64 / (nx - 1) as f64;
-            for comp in 0..2 {
-                self.uv[i][comp] = lerp(c[0][comp], c[1][comp], tx);
-                self.uv[(ny - 1) * nx + i][comp] = lerp(c[2][comp], c[3][comp], tx);
-            }
+            self.uv[i] = blend(c[0], c[1], tx);
+            self.uv[(ny - 1) * nx + i] = blend(c[2], c[3], tx);
         }
         for j in 0..ny {
             let ty = j as f64 / (ny - 1) as f64;
-            for comp in 0..2 {
-                self.uv[j * nx][comp] = lerp(c[0][comp], c[2][comp], ty);
-                self.uv[j * nx + nx - 1][comp] = lerp(c[1][comp], c[3][comp], ty);
-            }
+            self.uv[j * nx] = blend(c[0], c[2], ty);
+            self.uv[j * nx + nx - 1] = blend(c[1], c[3], ty);
         }
     }
 

@@ -358,12 +358,7 @@ impl Plume {
         // Pass 2: advection, removal and bucket counts.
         let starts = &mut self.starts[..=ncells];
         starts.fill(0);
-        let mv = Move {
-            dt,
-            sd,
-            szd,
-            grid,
-        };
+        let mv = Move { dt, sd, szd, grid };
         let alive = if vertical {
             mv.advect::<3>(flow, &mut self.cur, &mut self.cell[..n], kicks, starts)
         } else {

@@ -163,7 +163,7 @@ impl Rng {
     /// method on chunks of mean <= 16, summed). Non-finite or non-positive
     /// means give 0.
     pub fn poisson(&mut self, mean: f64) -> u64 {
-        if !(mean > 0.0) || !mean.is_finite() {
+        if mean.is_nan() || mean <= 0.0 || !mean.is_finite() {
             return 0;
         }
         const CHUNK: f64 = 16.0;

@@ -33,7 +33,10 @@ fn meander_std_matches_g_sqrt_omega_over_4_zeta_at_any_step() {
     let fine = corner_std(0.5, 60_000.0);
     let coarse = corner_std(5.0, 60_000.0);
     for (h, s) in [(0.5, fine), (5.0, coarse)] {
-        assert!((s / 0.02 - 1.0).abs() < 0.06, "step {h} s: std {s:.4} m/s, want 0.02");
+        assert!(
+            (s / 0.02 - 1.0).abs() < 0.06,
+            "step {h} s: std {s:.4} m/s, want 0.02"
+        );
     }
     assert!((fine / coarse - 1.0).abs() < 0.08, "{fine} vs {coarse}");
 }
@@ -52,7 +55,10 @@ fn without_meander_the_field_is_the_mean_flow_everywhere() {
     for (x, y) in [(0.0, 0.0), (-149.0, 49.0), (170.0, -80.0), (1e4, -1e4)] {
         let v = f.velocity_at(x, y);
         assert!((v.east_mps - want.east_mps).abs() < 1e-12, "{x},{y}: {v:?}");
-        assert!((v.north_mps - want.north_mps).abs() < 1e-12, "{x},{y}: {v:?}");
+        assert!(
+            (v.north_mps - want.north_mps).abs() < 1e-12,
+            "{x},{y}: {v:?}"
+        );
     }
 }
 

@@ -85,9 +85,15 @@ fn heading_and_flow_noise_have_the_configured_std_around_the_truth() {
     }
     let (mh, sh) = common::mean_std(&dh);
     assert!(dh.len() > 500);
-    assert!(mh.abs() < 0.3 && (sh / 2.0 - 1.0).abs() < 0.1, "heading {mh} ± {sh}");
+    assert!(
+        mh.abs() < 0.3 && (sh / 2.0 - 1.0).abs() < 0.1,
+        "heading {mh} ± {sh}"
+    );
     let (me, se) = common::mean_std(&de);
-    assert!(me.abs() < 0.005 && (se / 0.01 - 1.0).abs() < 0.3, "flow {me} ± {se}");
+    assert!(
+        me.abs() < 0.005 && (se / 0.01 - 1.0).abs() < 0.3,
+        "flow {me} ± {se}"
+    );
 }
 
 #[test]
@@ -120,7 +126,10 @@ fn nav_fix_noise_and_drift_grow_as_configured() {
         .collect();
     let (_, s) = common::mean_std(&ends);
     let want = 0.1 * 900f64.sqrt();
-    assert!((s / want - 1.0).abs() < 0.12, "drift std {s:.2} m after 900 s, want {want:.2}");
+    assert!(
+        (s / want - 1.0).abs() < 0.12,
+        "drift std {s:.2} m after 900 s, want {want:.2}"
+    );
 }
 
 #[test]
@@ -147,7 +156,10 @@ fn fluorometer_lags_a_step_with_its_time_constant_and_has_a_noise_floor() {
         .map(|k| f.sample(Nanos::from_millis(200 * k), 0.0).concentration)
         .collect();
     let (m, s) = common::mean_std(&z);
-    assert!(m.abs() < 0.005 && (s / 0.05 - 1.0).abs() < 0.05, "{m} ± {s}");
+    assert!(
+        m.abs() < 0.005 && (s / 0.05 - 1.0).abs() < 0.05,
+        "{m} ± {s}"
+    );
 }
 
 #[test]

@@ -56,5 +56,10 @@ fn stepping_the_world_allocates_nothing() {
     }
     let after = ALLOCS.load(Ordering::SeqCst);
     assert!(seen > 0);
-    assert_eq!(after - before, 0, "{} allocations in 5000 steps", after - before);
+    assert_eq!(
+        after - before,
+        0,
+        "{} allocations in 5000 steps",
+        after - before
+    );
 }

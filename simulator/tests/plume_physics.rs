@@ -74,7 +74,10 @@ fn crossflow_variance_grows_as_sigma_v_squared_t_at_any_step_and_advection_match
             (ratio - 1.0).abs() < 4.0 * (2.0 / n as f64).sqrt(),
             "step {step}: <cross² / (σ_v² t)> = {ratio:.3} over {n}"
         );
-        assert!((speed - U).abs() < 0.002, "step {step}: along speed {speed:.4}");
+        assert!(
+            (speed - U).abs() < 0.002,
+            "step {step}: along speed {speed:.4}"
+        );
     }
 }
 
@@ -101,7 +104,12 @@ fn time_averaged_profile_width_is_sigma_v_sqrt_t_plus_filament_radius() {
         }
     }
     let tot: f64 = profile.iter().sum();
-    let mu: f64 = profile.iter().enumerate().map(|(k, c)| (k as f64 * 0.5 - 15.0) * c).sum::<f64>() / tot;
+    let mu: f64 = profile
+        .iter()
+        .enumerate()
+        .map(|(k, c)| (k as f64 * 0.5 - 15.0) * c)
+        .sum::<f64>()
+        / tot;
     let var: f64 = profile
         .iter()
         .enumerate()
@@ -139,15 +147,25 @@ fn a_bottom_source_reaches_the_vehicle_altitude_only_downflow() {
         far0 += at(&p, 30.0, 0.0);
     }
     assert!(far2 > 0.0);
-    assert!(near2 < 0.05 * far2, "2 m up: {near2:.3} at 2 m vs {far2:.3} at 30 m downflow");
+    assert!(
+        near2 < 0.05 * far2,
+        "2 m up: {near2:.3} at 2 m vs {far2:.3} at 30 m downflow"
+    );
     // On the bed the bias vanishes: strongest right at the source.
-    assert!(near0 > far0, "on the bed: {near0:.3} at 2 m vs {far0:.3} at 30 m");
+    assert!(
+        near0 > far0,
+        "on the bed: {near0:.3} at 2 m vs {far0:.3} at 30 m"
+    );
     // And no filament rises far near the source: heights ~ half-normal.
     let fl = p.filaments();
     for i in 0..fl.x_m.len() {
         let age = p.time_s() - fl.birth_s[i];
         if age < 40.0 {
-            assert!(fl.z_m[i] < 6.0 * 0.05 * age.sqrt() + 1e-9, "z {} at age {age}", fl.z_m[i]);
+            assert!(
+                fl.z_m[i] < 6.0 * 0.05 * age.sqrt() + 1e-9,
+                "z {} at age {age}",
+                fl.z_m[i]
+            );
         }
     }
 }
@@ -172,7 +190,11 @@ fn bucket_grid_query_equals_the_brute_force_sum() {
             );
             // The 5R cutoff changes nothing near the threshold (1.0).
             let all = p.concentration_brute_force(x, y, h, false);
-            assert!(all - slow < 1e-2, "cutoff drops {} at ({x:.1}, {y:.1}, {h})", all - slow);
+            assert!(
+                all - slow < 1e-2,
+                "cutoff drops {} at ({x:.1}, {y:.1}, {h})",
+                all - slow
+            );
             if slow > 0.1 {
                 checked += 1;
             }
@@ -248,14 +270,17 @@ fn default_scenario_plume_is_intermittent_and_detectable_over_100_m() {
     // Near the bottom source the dye has not risen to 2 m yet.
     assert!(best(0) < 0.25, "5 m downflow: best exceedance {}", best(0));
     // Downflow: intermittent, neither never nor always.
-    for a in 1..3 {
+    for (a, along) in alongs.iter().enumerate().skip(1) {
         assert!(
             best(a) > 0.05 && best(a) < 0.9,
-            "{} m downflow: best exceedance {}",
-            alongs[a],
+            "{along} m downflow: best exceedance {}",
             best(a)
         );
     }
     // Realistic width: exceedance >= 5 % over several to tens of metres.
-    assert!(width(1) >= 6.0 && width(1) <= 50.0, "width at 50 m: {} m", width(1));
+    assert!(
+        width(1) >= 6.0 && width(1) <= 50.0,
+        "width at 50 m: {} m",
+        width(1)
+    );
 }

@@ -18,7 +18,10 @@ fn violations(text: &str) -> Vec<String> {
 }
 
 fn with(replace: &str, by: &str) -> String {
-    assert!(common::SCENARIO.contains(replace), "fixture lacks {replace:?}");
+    assert!(
+        common::SCENARIO.contains(replace),
+        "fixture lacks {replace:?}"
+    );
     common::SCENARIO.replacen(replace, by, 1)
 }
 
@@ -34,13 +37,21 @@ fn every_shipped_scenario_loads_against_the_default_mission() {
             // Source inside the OpArea, not on an edge.
             let a = &mission.oparea;
             let (x, y) = (s.plume.source_x_m, s.plume.source_y_m);
-            assert!(a.contains(x, y), "{}: source outside the OpArea", path.display());
+            assert!(
+                a.contains(x, y),
+                "{}: source outside the OpArea",
+                path.display()
+            );
             assert!(a.distance_outside_m(x, y) == 0.0);
             let edge = (x - a.x_min_m)
                 .min(a.x_max_m - x)
                 .min(y - a.y_min_m)
                 .min(a.y_max_m - y);
-            assert!(edge >= 10.0, "{}: source {edge} m from an edge", path.display());
+            assert!(
+                edge >= 10.0,
+                "{}: source {edge} m from an edge",
+                path.display()
+            );
             names.push(path.file_stem().unwrap().to_string_lossy().to_string());
         }
     }
@@ -54,7 +65,10 @@ fn every_shipped_scenario_loads_against_the_default_mission() {
         "se_nominal_07",
         "se_slow_03",
     ] {
-        assert!(names.iter().any(|n| n == want), "{want} missing from {names:?}");
+        assert!(
+            names.iter().any(|n| n == want),
+            "{want} missing from {names:?}"
+        );
     }
 }
 
@@ -70,7 +84,11 @@ fn shipped_scenarios_put_the_start_downflow_of_the_source() {
             .map_or((mission.start.x_m, mission.start.y_m), |p| (p.x_m, p.y_m));
         let (ue, un) = cpt_protocol::angle::unit_of_compass_deg(s.flow.direction_deg);
         let along = (sx - s.plume.source_x_m) * ue + (sy - s.plume.source_y_m) * un;
-        assert!(along > 50.0, "{}: start only {along:.0} m downflow", path.display());
+        assert!(
+            along > 50.0,
+            "{}: start only {along:.0} m downflow",
+            path.display()
+        );
     }
 }
 
@@ -118,8 +136,8 @@ fn every_violation_is_reported_at_once_with_the_file_name() {
         .replace("sigma_v_m_per_sqrt_s = 0.21", "sigma_v_m_per_sqrt_s = -1.0")
         .replace("release_rate_hz = 0.5", "release_rate_hz = inf")
         + "\n[start]\nx_m = 500.0\ny_m = 0.0\n";
-    let err = Scenario::from_toml_str_for(&text, Path::new("bad.toml"), &common::mission())
-        .unwrap_err();
+    let err =
+        Scenario::from_toml_str_for(&text, Path::new("bad.toml"), &common::mission()).unwrap_err();
     let msg = err.to_string();
     assert!(msg.starts_with("bad.toml: "), "{msg}");
     for f in [
@@ -149,7 +167,11 @@ fn meander_needs_exactly_one_corner_std() {
         .replace("corner_std_fraction = 0.5\n", "")
         .replace("corner_std_mps = 0.02\n", "");
     let got = violations(&neither);
-    assert!(got.iter().any(|g| g.contains("(absent, absent) exactly one")), "{got:?}");
+    assert!(
+        got.iter()
+            .any(|g| g.contains("(absent, absent) exactly one")),
+        "{got:?}"
+    );
 }
 
 #[test]
@@ -163,8 +185,8 @@ fn unknown_keys_and_syntax_errors_name_file_line_and_key() {
     assert!(msg.starts_with("typo.toml: "), "{msg}");
     assert!(msg.contains("unknown field `q`"), "{msg}");
     assert!(msg.contains("line "), "{msg}");
-    let err = Scenario::from_toml_str("[flow]\nmean_speed_mps = = 1\n", Path::new("s.toml"))
-        .unwrap_err();
+    let err =
+        Scenario::from_toml_str("[flow]\nmean_speed_mps = = 1\n", Path::new("s.toml")).unwrap_err();
     assert!(matches!(err, ScenarioError::Syntax { .. }), "{err}");
 }
 
@@ -172,7 +194,11 @@ fn unknown_keys_and_syntax_errors_name_file_line_and_key() {
 fn missing_files_directories_and_binary_garbage_are_errors_not_panics() {
     let m = common::mission();
     let err = Scenario::load_for(Path::new("/nonexistent/scenario.toml"), &m).unwrap_err();
-    assert!(err.to_string().contains("/nonexistent/scenario.toml: cannot read"), "{err}");
+    assert!(
+        err.to_string()
+            .contains("/nonexistent/scenario.toml: cannot read"),
+        "{err}"
+    );
     let dir = common::config_dir();
     let err = Scenario::load(&dir).unwrap_err();
     assert!(matches!(err, ScenarioError::IsDirectory { .. }), "{err}");

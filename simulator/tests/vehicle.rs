@@ -51,7 +51,10 @@ fn a_saturated_turn_has_radius_speed_over_max_turn_rate() {
         .sum::<f64>()
         / xs.len() as f64;
     let want = 1.5 / 5f64.to_radians();
-    assert!((r / want - 1.0).abs() < 0.02, "radius {r:.2} m, want {want:.2} m");
+    assert!(
+        (r / want - 1.0).abs() < 0.02,
+        "radius {r:.2} m, want {want:.2} m"
+    );
 }
 
 #[test]
@@ -67,7 +70,10 @@ fn heading_settles_with_the_yaw_time_constant_for_small_steps() {
     }
     let h = v.truth().heading_deg;
     let want = 4.0 * (1.0 - (-1.0f64).exp());
-    assert!((h - want).abs() < 0.01, "after 1 s: {h:.3} deg, want {want:.3}");
+    assert!(
+        (h - want).abs() < 0.01,
+        "after 1 s: {h:.3} deg, want {want:.3}"
+    );
 }
 
 #[test]
@@ -81,7 +87,10 @@ fn at_rest_the_vehicle_drifts_with_the_current() {
         v.step(&Command::default(), current);
     }
     let t = v.truth();
-    assert!((t.x_m - 15.0).abs() < 1e-9 && (t.y_m - 18.0).abs() < 1e-9, "{t:?}");
+    assert!(
+        (t.x_m - 15.0).abs() < 1e-9 && (t.y_m - 18.0).abs() < 1e-9,
+        "{t:?}"
+    );
     assert!((t.ground.east_mps - 0.05).abs() < 1e-12);
 }
 
@@ -121,7 +130,10 @@ fn non_finite_commands_are_ignored_and_speed_is_clamped() {
     for _ in 0..300 {
         v.step(&go, STILL);
     }
-    assert!((v.truth().speed_mps - 2.5).abs() < 1e-6, "clamped to max speed");
+    assert!(
+        (v.truth().speed_mps - 2.5).abs() < 1e-6,
+        "clamped to max speed"
+    );
     let bad = Command {
         heading_deg: f64::NAN,
         speed_mps: f64::INFINITY,
@@ -131,7 +143,10 @@ fn non_finite_commands_are_ignored_and_speed_is_clamped() {
     }
     let t = v.truth();
     assert!(t.x_m.is_finite() && t.y_m.is_finite());
-    assert!((t.speed_mps - 2.5).abs() < 1e-6 && t.heading_deg.abs() < 1e-9, "{t:?}");
+    assert!(
+        (t.speed_mps - 2.5).abs() < 1e-6 && t.heading_deg.abs() < 1e-9,
+        "{t:?}"
+    );
 }
 
 #[test]
@@ -158,5 +173,8 @@ fn altitude_rises_offshore_and_drops_onshore_over_a_slope() {
     // Steady error lag * slope * speed = 10 * 0.05 * 1.5 = 0.75 m.
     assert!((off - 2.75).abs() < 0.01, "offshore altitude {off}");
     assert!((on - 1.25).abs() < 0.01, "onshore altitude {on}");
-    assert!((run(90.0) - 2.0).abs() < 1e-9, "along-shore keeps the altitude");
+    assert!(
+        (run(90.0) - 2.0).abs() < 1e-9,
+        "along-shore keeps the altitude"
+    );
 }

@@ -65,7 +65,8 @@ pub fn mission() -> MissionConfig {
 }
 
 pub fn scenario(text: &str) -> Scenario {
-    Scenario::from_toml_str(text, Path::new("scenario-fixture.toml")).unwrap_or_else(|e| panic!("{e}"))
+    Scenario::from_toml_str(text, Path::new("scenario-fixture.toml"))
+        .unwrap_or_else(|e| panic!("{e}"))
 }
 
 pub fn base() -> Scenario {

@@ -1,0 +1,235 @@
+//! Monte Carlo campaigns: N seeded lockstep missions per scenario on J
+//! threads, and the statistics the CPT literature reports.
+//!
+//! Results are collected by (scenario, seed) and every statistic is computed
+//! from them in that order, so the same seeds give the same figures whatever
+//! the thread count; only the `wall_`/throughput fields differ.
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use cpt_protocol::MissionConfig;
+use cpt_simulator::Scenario;
+use serde::Serialize;
+
+use crate::lockstep::{self, MissionRun, Outcome, Record, SetupError};
+
+/// A declaration farther than this from the true source is false.
+pub const FALSE_DECLARATION_M: f64 = 25.0;
+
+/// One scenario of a campaign.
+pub struct Entry {
+    pub name: String,
+    pub scenario: Scenario,
+}
+
+/// The figures of one mission, one row of `runs.csv`.
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    pub scenario: String,
+    pub seed: u64,
+    pub outcome: &'static str,
+    pub success: bool,
+    pub error_m: Option<f64>,
+    pub error_along_flow_m: Option<f64>,
+    pub error_cross_flow_m: Option<f64>,
+    pub time_to_first_detection_s: Option<f64>,
+    pub time_to_declare_s: Option<f64>,
+    pub path_length_m: f64,
+    pub path_ratio: f64,
+    pub track_outs: u64,
+    pub reacquires: u64,
+    pub find_reentries: u64,
+    pub cage_overrides: u64,
+    pub cage_aborts: u64,
+}
+
+impl Row {
+    fn new(scenario: &str, run: &MissionRun, start: (f64, f64), radius_m: f64) -> Row {
+        let e = run.errors();
+        let start_dist = (run.source.x - start.0).hypot(run.source.y - start.1).max(1.0);
+        Row {
+            scenario: scenario.to_string(),
+            seed: run.seed,
+            outcome: run.outcome.name(),
+            success: run.outcome == Outcome::Declared && e.is_some_and(|e| e.0 <= radius_m),
+            error_m: e.map(|e| e.0),
+            error_along_flow_m: e.map(|e| e.1),
+            error_cross_flow_m: e.map(|e| e.2),
+            time_to_first_detection_s: run.time_to_first_detection_s,
+            time_to_declare_s: run.time_to_declare_s,
+            path_length_m: run.path_length_m,
+            path_ratio: run.path_length_m / start_dist,
+            track_outs: run.counts.track_outs,
+            reacquires: run.counts.reacquires,
+            find_reentries: run.counts.find_reentries,
+            cage_overrides: run.counts.cage_overrides,
+            cage_aborts: run.counts.cage_aborts,
+        }
+    }
+}
+
+/// p50 / p90 / max of a sample (absent values left out).
+#[derive(Clone, Debug, Serialize, Default)]
+pub struct Spread {
+    pub n: usize,
+    pub p50: Option<f64>,
+    pub p90: Option<f64>,
+    pub max: Option<f64>,
+}
+
+impl Spread {
+    pub fn of(values: impl Iterator<Item = Option<f64>>) -> Spread {
+        let mut v: Vec<f64> = values.flatten().filter(|x| x.is_finite()).collect();
+        v.sort_by(f64::total_cmp);
+        let q = |q: f64| (!v.is_empty()).then(|| v[((v.len() - 1) as f64 * q).round() as usize]);
+        Spread {
+            n: v.len(),
+            p50: q(0.5),
+            p90: q(0.9),
+            max: v.last().copied(),
+        }
+    }
+}
+
+/// Wilson score interval for `k` successes in `n` trials at 95 %.
+pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let (n, p) = (n as f64, k as f64 / n as f64);
+    let denom = 1.0 + z * z / n;
+    let centre = (p + z * z / (2.0 * n)) / denom;
+    let half = z * ((p * (1.0 - p) / n) + z * z / (4.0 * n * n)).sqrt() / denom;
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+/// The statistics of a set of missions.
+#[derive(Clone, Debug, Serialize)]
+pub struct Stats {
+    pub runs: usize,
+    pub declared: usize,
+    pub successes: usize,
+    pub success_rate: f64,
+    pub success_ci95: [f64; 2],
+    pub false_declarations: usize,
+    pub aborted: usize,
+    pub timeouts: usize,
+    pub error_m: Spread,
+    /// Absolute along-flow error (the signed one is in runs.csv).
+    pub error_along_flow_m: Spread,
+    pub error_cross_flow_m: Spread,
+    pub time_to_first_detection_s: Spread,
+    pub time_to_declare_s: Spread,
+    pub path_ratio: Spread,
+    pub track_outs: u64,
+    pub reacquires: u64,
+    pub find_reentries: u64,
+    pub cage_overrides: u64,
+    pub cage_aborts: u64,
+}
+
+impl Stats {
+    pub fn of(rows: &[&Row]) -> Stats {
+        let n = rows.len();
+        let successes = rows.iter().filter(|r| r.success).count();
+        let declared = rows.iter().filter(|r| r.outcome == "declared").count();
+        Stats {
+            runs: n,
+            declared,
+            successes,
+            success_rate: if n > 0 { successes as f64 / n as f64 } else { 0.0 },
+            success_ci95: wilson95(successes, n),
+            false_declarations: rows
+                .iter()
+                .filter(|r| r.error_m.is_some_and(|e| e > FALSE_DECLARATION_M))
+                .count(),
+            aborted: rows.iter().filter(|r| r.outcome == "aborted").count(),
+            timeouts: rows.iter().filter(|r| r.outcome == "timeout").count(),
+            error_m: Spread::of(rows.iter().map(|r| r.error_m)),
+            error_along_flow_m: Spread::of(rows.iter().map(|r| r.error_along_flow_m.map(f64::abs))),
+            error_cross_flow_m: Spread::of(rows.iter().map(|r| r.error_cross_flow_m.map(f64::abs))),
+            time_to_first_detection_s: Spread::of(rows.iter().map(|r| r.time_to_first_detection_s)),
+            time_to_declare_s: Spread::of(rows.iter().map(|r| r.time_to_declare_s)),
+            path_ratio: Spread::of(rows.iter().map(|r| Some(r.path_ratio))),
+            track_outs: rows.iter().map(|r| r.track_outs).sum(),
+            reacquires: rows.iter().map(|r| r.reacquires).sum(),
+            find_reentries: rows.iter().map(|r| r.find_reentries).sum(),
+            cage_overrides: rows.iter().map(|r| r.cage_overrides).sum(),
+            cage_aborts: rows.iter().map(|r| r.cage_aborts).sum(),
+        }
+    }
+}
+
+/// Run `runs` missions per scenario with seeds `seed..seed + runs` on
+/// `jobs` threads; `progress` is called after each mission with the number
+/// done. Rows come back ordered by scenario, then seed.
+pub fn run(
+    mission: &MissionConfig,
+    entries: &[Entry],
+    runs: u64,
+    seed: u64,
+    jobs: usize,
+    success_radius_m: f64,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<Vec<Row>, SetupError> {
+    let tasks: Vec<(usize, u64)> = (0..entries.len())
+        .flat_map(|e| (0..runs).map(move |i| (e, seed.wrapping_add(i))))
+        .collect();
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let results: Mutex<Vec<(usize, Result<Row, SetupError>)>> = Mutex::new(Vec::with_capacity(tasks.len()));
+    let start = (mission.start.x_m, mission.start.y_m);
+    std::thread::scope(|s| {
+        for _ in 0..jobs.max(1) {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&(e, seed)) = tasks.get(i) else { break };
+                let entry = &entries[e];
+                let start = entry.scenario.start.as_ref().map_or(start, |p| (p.x_m, p.y_m));
+                let row = lockstep::run(mission, &entry.scenario, seed, Record::default())
+                    .map(|r| Row::new(&entry.name, &r, start, success_radius_m));
+                results.lock().unwrap_or_else(|p| p.into_inner()).push((i, row));
+                progress(done.fetch_add(1, Ordering::Relaxed) + 1);
+            });
+        }
+    });
+    let mut results = results.into_inner().unwrap_or_else(|p| p.into_inner());
+    results.sort_by_key(|(i, _)| *i);
+    results.into_iter().map(|(_, r)| r).collect()
+}
+
+/// Statistics per scenario and over all.
+pub fn summarise(rows: &[Row]) -> (BTreeMap<String, Stats>, Stats) {
+    let mut by: BTreeMap<String, Vec<&Row>> = BTreeMap::new();
+    for r in rows {
+        by.entry(r.scenario.clone()).or_default().push(r);
+    }
+    let per = by.iter().map(|(k, v)| (k.clone(), Stats::of(v))).collect();
+    let all: Vec<&Row> = rows.iter().collect();
+    (per, Stats::of(&all))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_interval_matches_the_published_7_of_8() {
+        let [lo, hi] = wilson95(7, 8);
+        assert!((lo - 0.529).abs() < 0.005 && (hi - 0.978).abs() < 0.005, "{lo} {hi}");
+        assert_eq!(wilson95(0, 0), [0.0, 1.0]);
+        let [lo, hi] = wilson95(500, 500);
+        assert!(lo > 0.99 && hi == 1.0);
+    }
+
+    #[test]
+    fn spread_ignores_missing_values() {
+        let s = Spread::of([Some(3.0), None, Some(1.0), Some(2.0), Some(f64::NAN)].into_iter());
+        assert_eq!(s.n, 3);
+        assert_eq!((s.p50, s.max), (Some(2.0), Some(3.0)));
+        assert_eq!(Spread::of(std::iter::empty()).p50, None);
+    }
+}
