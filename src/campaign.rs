@@ -48,7 +48,9 @@ pub struct Row {
 impl Row {
     fn new(scenario: &str, run: &MissionRun, start: (f64, f64), radius_m: f64) -> Row {
         let e = run.errors();
-        let start_dist = (run.source.x - start.0).hypot(run.source.y - start.1).max(1.0);
+        let start_dist = (run.source.x - start.0)
+            .hypot(run.source.y - start.1)
+            .max(1.0);
         Row {
             scenario: scenario.to_string(),
             seed: run.seed,
@@ -140,7 +142,11 @@ impl Stats {
             runs: n,
             declared,
             successes,
-            success_rate: if n > 0 { successes as f64 / n as f64 } else { 0.0 },
+            success_rate: if n > 0 {
+                successes as f64 / n as f64
+            } else {
+                0.0
+            },
             success_ci95: wilson95(successes, n),
             false_declarations: rows
                 .iter()
@@ -180,18 +186,28 @@ pub fn run(
         .collect();
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let results: Mutex<Vec<(usize, Result<Row, SetupError>)>> = Mutex::new(Vec::with_capacity(tasks.len()));
+    let results: Mutex<Vec<(usize, Result<Row, SetupError>)>> =
+        Mutex::new(Vec::with_capacity(tasks.len()));
     let start = (mission.start.x_m, mission.start.y_m);
     std::thread::scope(|s| {
         for _ in 0..jobs.max(1) {
             s.spawn(|| loop {
                 let i = next.fetch_add(1, Ordering::Relaxed);
-                let Some(&(e, seed)) = tasks.get(i) else { break };
+                let Some(&(e, seed)) = tasks.get(i) else {
+                    break;
+                };
                 let entry = &entries[e];
-                let start = entry.scenario.start.as_ref().map_or(start, |p| (p.x_m, p.y_m));
+                let start = entry
+                    .scenario
+                    .start
+                    .as_ref()
+                    .map_or(start, |p| (p.x_m, p.y_m));
                 let row = lockstep::run(mission, &entry.scenario, seed, Record::default())
                     .map(|r| Row::new(&entry.name, &r, start, success_radius_m));
-                results.lock().unwrap_or_else(|p| p.into_inner()).push((i, row));
+                results
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .push((i, row));
                 progress(done.fetch_add(1, Ordering::Relaxed) + 1);
             });
         }
@@ -219,7 +235,10 @@ mod tests {
     #[test]
     fn wilson_interval_matches_the_published_7_of_8() {
         let [lo, hi] = wilson95(7, 8);
-        assert!((lo - 0.529).abs() < 0.005 && (hi - 0.978).abs() < 0.005, "{lo} {hi}");
+        assert!(
+            (lo - 0.529).abs() < 0.005 && (hi - 0.978).abs() < 0.005,
+            "{lo} {hi}"
+        );
         assert_eq!(wilson95(0, 0), [0.0, 1.0]);
         let [lo, hi] = wilson95(500, 500);
         assert!(lo > 0.99 && hi == 1.0);

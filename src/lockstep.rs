@@ -45,7 +45,13 @@ pub struct Record {
     pub trajectory: bool,
     /// Keep every sample and command (for comparison and replay).
     pub stream: bool,
+    /// Keep a fingerprint of the plume (its filament positions) every
+    /// [`PLUME_CHECKPOINT_S`] of mission time.
+    pub plume_checkpoints: bool,
 }
+
+/// Interval of the plume fingerprints, mission seconds.
+pub const PLUME_CHECKPOINT_S: u64 = 60;
 
 /// A point of the true track, one per sample.
 #[derive(Clone, Copy, Debug)]
@@ -105,6 +111,8 @@ pub struct MissionRun {
     pub stream: Vec<(SensorSample, Command)>,
     /// The planner's declaration list at the end, most upflow first.
     pub declaration_list: Vec<V2>,
+    /// Plume fingerprints (see [`Record::plume_checkpoints`]).
+    pub plume_checkpoints: Vec<u64>,
 }
 
 impl MissionRun {
@@ -198,7 +206,10 @@ pub fn run(
         plume_snapshot: Vec::new(),
         stream: Vec::new(),
         declaration_list: Vec::new(),
+        plume_checkpoints: Vec::new(),
     };
+    let checkpoint = Nanos::from_secs(PLUME_CHECKPOINT_S);
+    let mut next_checkpoint = checkpoint;
     let mut find_entries = 0u64;
     let truth = world.vehicle();
     let mut last_pos = V2::new(truth.x_m, truth.y_m);
@@ -210,6 +221,10 @@ pub fn run(
         let pos = V2::new(v.x_m, v.y_m);
         out.path_length_m += (pos - last_pos).norm();
         last_pos = pos;
+        if record.plume_checkpoints && t >= next_checkpoint {
+            next_checkpoint = next_checkpoint.saturating_add(checkpoint);
+            out.plume_checkpoints.push(fingerprint(&world));
+        }
         ingest.set_now(t);
         offer(&mut ingest, &readings);
         if t < next_sample {
@@ -301,6 +316,18 @@ impl MissionRun {
     fn live_filaments(&mut self, n: usize) {
         self.filaments_live_max = self.filaments_live_max.max(n);
     }
+}
+
+/// FNV-1a over the bits of every filament position.
+fn fingerprint(world: &World) -> u64 {
+    let f = world.plume().filaments();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for v in f.x_m.iter().chain(f.y_m).chain(f.z_m) {
+        for b in v.to_bits().to_le_bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
 }
 
 fn unit((x, y): (f64, f64)) -> V2 {

@@ -10,12 +10,12 @@ use cpt::campaign;
 use cpt::lockstep::{self, Outcome, Record};
 use cpt::plot;
 use cpt::report::Summary;
-use cpt_simulator::Scenario;
 use cpt_executive::planner::geometry::Rect;
 use cpt_executive::scripted::{CorridorPlume, EventTally, ScriptedMission};
 use cpt_executive::{Behavior, V2};
 use cpt_protocol::geo::format_dm;
 use cpt_protocol::{MissionConfig, Nanos};
+use cpt_simulator::Scenario;
 
 /// Exit status for a mission file that was read but is not acceptable.
 const EXIT_INVALID: u8 = 2;
@@ -94,6 +94,13 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
+    // A closed stdout (`cpt sim | head`) ends the program quietly, as for
+    // any Unix filter, instead of a panic in println!.
+    // SAFETY: setting a signal disposition to SIG_DFL at start-up, before
+    // any thread exists, has no preconditions.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     match cli.command {
         Cmd::Check { file } => check(&file),
@@ -152,13 +159,16 @@ fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> Ex
     };
     let seed = seed.or(scenario.seed).unwrap_or(1);
     if let Err(e) = std::fs::create_dir_all(out) {
-        eprintln!("error: {}: cannot create the output directory: {e}", out.display());
+        eprintln!(
+            "error: {}: cannot create the output directory: {e}",
+            out.display()
+        );
         return ExitCode::FAILURE;
     }
     let wall = Instant::now();
     let record = Record {
         trajectory: true,
-        stream: false,
+        ..Record::default()
     };
     let run = match lockstep::run(&cfg, &scenario, seed, record) {
         Ok(r) => r,
@@ -186,7 +196,9 @@ fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> Ex
     let title = format!(
         "{} / {} seed {}: {}",
         cfg.mission.name,
-        scenario_path.file_stem().map_or(String::new(), |s| s.to_string_lossy().into_owned()),
+        scenario_path
+            .file_stem()
+            .map_or(String::new(), |s| s.to_string_lossy().into_owned()),
         seed,
         run.outcome.name()
     );
@@ -226,9 +238,10 @@ fn bench(
     for path in scenarios {
         match Scenario::load_for(path, &cfg) {
             Ok(s) => entries.push(campaign::Entry {
-                name: path
-                    .file_stem()
-                    .map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned()),
+                name: path.file_stem().map_or_else(
+                    || path.display().to_string(),
+                    |s| s.to_string_lossy().into_owned(),
+                ),
                 scenario: s,
             }),
             Err(e) => {
@@ -241,7 +254,10 @@ fn bench(
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
     if let Err(e) = std::fs::create_dir_all(out) {
-        eprintln!("error: {}: cannot create the output directory: {e}", out.display());
+        eprintln!(
+            "error: {}: cannot create the output directory: {e}",
+            out.display()
+        );
         return ExitCode::FAILURE;
     }
     let total = entries.len() * runs as usize;
@@ -255,7 +271,15 @@ fn bench(
         }
     };
     let wall = Instant::now();
-    let rows = match campaign::run(&cfg, &entries, runs, seed, jobs, success_radius_m, &progress) {
+    let rows = match campaign::run(
+        &cfg,
+        &entries,
+        runs,
+        seed,
+        jobs,
+        success_radius_m,
+        &progress,
+    ) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");
@@ -279,16 +303,25 @@ fn bench(
     });
     let bench_json = out.join("bench.json");
     let csv = out.join("runs.csv");
-    let written = std::fs::write(&bench_json, serde_json::to_string_pretty(&json).unwrap_or_default() + "\n")
-        .map_err(|e| (bench_json.clone(), e))
-        .and_then(|_| std::fs::write(&csv, runs_csv(&rows)).map_err(|e| (csv.clone(), e)));
+    let written = std::fs::write(
+        &bench_json,
+        serde_json::to_string_pretty(&json).unwrap_or_default() + "\n",
+    )
+    .map_err(|e| (bench_json.clone(), e))
+    .and_then(|_| std::fs::write(&csv, runs_csv(&rows)).map_err(|e| (csv.clone(), e)));
     if let Err((path, e)) = written {
         eprintln!("error: {}: cannot write: {e}", path.display());
         return ExitCode::FAILURE;
     }
-    println!("{:<16} {:>5} {:>8} {:>15} {:>6} {:>7} {:>7} {:>9}", "scenario", "runs", "success", "95% CI", "false", "err p50", "err p90", "t_decl p50");
+    println!(
+        "{:<16} {:>5} {:>8} {:>15} {:>6} {:>7} {:>7} {:>9}",
+        "scenario", "runs", "success", "95% CI", "false", "err p50", "err p90", "t_decl p50"
+    );
     let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
-    for (name, s) in per.iter().chain(std::iter::once((&"overall".to_string(), &overall))) {
+    for (name, s) in per
+        .iter()
+        .chain(std::iter::once((&"overall".to_string(), &overall)))
+    {
         println!(
             "{:<16} {:>5} {:>7.1}% {:>6.1}-{:<6.1}% {:>6} {:>7} {:>7} {:>9}",
             name,

@@ -44,7 +44,12 @@ pub struct PlotError {
 }
 
 /// Draw the trajectory chart of a recorded mission.
-pub fn trajectory(run: &MissionRun, area: &OpArea, title: &str, path: &Path) -> Result<(), PlotError> {
+pub fn trajectory(
+    run: &MissionRun,
+    area: &OpArea,
+    title: &str,
+    path: &Path,
+) -> Result<(), PlotError> {
     let err = |e: &dyn std::fmt::Display| PlotError {
         path: path.display().to_string(),
         why: e.to_string(),
@@ -126,9 +131,7 @@ pub fn trajectory(run: &MissionRun, area: &OpArea, title: &str, path: &Path) -> 
 
     let s = run.source;
     chart
-        .draw_series([
-            TriangleMarker::new((s.x, s.y), 9, MAGENTA.filled()),
-        ])
+        .draw_series([TriangleMarker::new((s.x, s.y), 9, MAGENTA.filled())])
         .map_err(|e| err(&e))?;
     if let Some(d) = run.declared {
         chart
@@ -136,9 +139,7 @@ pub fn trajectory(run: &MissionRun, area: &OpArea, title: &str, path: &Path) -> 
             .map_err(|e| err(&e))?;
     }
     if labels {
-        let legend = format!(
-            "red: track   blue x: detections   green: OpArea   black dot: declared source   magenta: true source   faint: plume filaments at the end"
-        );
+        let legend = "red: track   blue x: detections   green: OpArea   black dot: declared source   magenta: true source   faint: plume filaments at the end";
         root.draw(&Text::new(
             legend,
             (20, (plot_h + 85) as i32),

@@ -36,7 +36,11 @@ fn assert_rejected(out: &Output, needles: &[&str]) {
 #[test]
 fn the_shipped_mission_is_valid_and_summarised_on_one_line() {
     let out = cpt(&["check", "config/mission.toml"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stdout = String::from_utf8(out.stdout).unwrap();
     assert_eq!(stdout.lines().count(), 1, "{stdout}");
     assert!(stdout.contains("OpArea 300 x 100 m"), "{stdout}");
@@ -64,21 +68,34 @@ fn every_violation_is_named_with_field_value_and_requirement() {
 #[test]
 fn unknown_keys_and_syntax_errors_give_line_and_column() {
     let text = default_text().replace("lambda_s = 10.0", "lambda = 10.0");
-    let out = cpt(&["check", scratch("unknown.toml", text.as_bytes()).to_str().unwrap()]);
+    let out = cpt(&[
+        "check",
+        scratch("unknown.toml", text.as_bytes()).to_str().unwrap(),
+    ]);
     assert_rejected(&out, &["unknown field `lambda`", "line ", "column "]);
-    let out = cpt(&["check", scratch("syntax.toml", b"[origin\nlat_deg = 1").to_str().unwrap()]);
+    let out = cpt(&[
+        "check",
+        scratch("syntax.toml", b"[origin\nlat_deg = 1")
+            .to_str()
+            .unwrap(),
+    ]);
     assert_rejected(&out, &["syntax.toml", "line 1"]);
 }
 
 #[test]
 fn hostile_inputs_are_errors_never_panics() {
-    let garbage: Vec<u8> = (0..4096u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+    let garbage: Vec<u8> = (0..4096u32)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+        .collect();
     let cases: Vec<(PathBuf, &str)> = vec![
         (scratch("empty.toml", b""), "missing field"),
         (scratch("garbage.bin", &garbage), "not UTF-8"),
         (scratch("nul.toml", b"\0\0\0"), "line 1"),
         (std::env::temp_dir(), "is a directory"),
-        (PathBuf::from("/nonexistent/cpt/mission.toml"), "cannot read"),
+        (
+            PathBuf::from("/nonexistent/cpt/mission.toml"),
+            "cannot read",
+        ),
     ];
     for (path, needle) in cases {
         let out = cpt(&["check", path.to_str().unwrap()]);

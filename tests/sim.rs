@@ -1,0 +1,103 @@
+//! `cpt sim` and the lockstep engine: reproducibility and the separation of
+//! the world from the planner.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use cpt::lockstep::{self, Record};
+use cpt_protocol::MissionConfig;
+use cpt_simulator::Scenario;
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn mission() -> MissionConfig {
+    MissionConfig::load(&root().join("config/mission.toml")).unwrap()
+}
+
+fn scenario(cfg: &MissionConfig) -> Scenario {
+    Scenario::load_for(&root().join("config/scenarios/default.toml"), cfg).unwrap()
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("cpt-sim-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn sim(seed: u64, out: &Path) -> serde_json::Value {
+    let status = Command::new(env!("CARGO_BIN_EXE_cpt"))
+        .args(["sim", "--seed", &seed.to_string(), "--out"])
+        .arg(out)
+        .current_dir(root())
+        .output()
+        .expect("run cpt sim");
+    let stderr = String::from_utf8_lossy(&status.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    let png = std::fs::read(out.join("trajectory.png")).expect("trajectory.png");
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    serde_json::from_str(&text).unwrap()
+}
+
+fn without_wall_fields(mut v: serde_json::Value) -> serde_json::Value {
+    if let Some(map) = v.as_object_mut() {
+        map.retain(|k, _| !k.starts_with("wall_"));
+    }
+    v
+}
+
+#[test]
+fn the_same_seed_gives_the_same_summary_apart_from_wall_fields() {
+    let (a, b) = (out_dir("a"), out_dir("b"));
+    let (ja, jb) = (sim(3, &a), sim(3, &b));
+    for key in [
+        "outcome",
+        "source",
+        "path_length_m",
+        "seed",
+        "behavior_time_s",
+        "counts",
+        "wall_time_s",
+    ] {
+        assert!(ja.get(key).is_some(), "summary.json lacks {key}");
+    }
+    assert_eq!(without_wall_fields(ja.clone()), without_wall_fields(jb));
+    let jc = sim(4, &out_dir("c"));
+    assert_ne!(
+        without_wall_fields(ja)["path_length_m"],
+        without_wall_fields(jc)["path_length_m"]
+    );
+    for d in [a, b, out_dir("c")] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn planner_settings_leave_the_plume_realisation_unchanged() {
+    let cfg = mission();
+    let sc = scenario(&cfg);
+    let mut other = cfg.clone();
+    other.track.lambda_s *= 2.0;
+    other.reacquire.d_leaf_m += 10.0;
+    other.find.upflow_offset_deg = 110.0;
+    let record = Record {
+        plume_checkpoints: true,
+        ..Record::default()
+    };
+    let a = lockstep::run(&cfg, &sc, 5, record).unwrap();
+    let b = lockstep::run(&other, &sc, 5, record).unwrap();
+    let n = a.plume_checkpoints.len().min(b.plume_checkpoints.len());
+    assert!(n >= 5, "too short to compare: {n} checkpoints");
+    assert_ne!(
+        a.path_length_m, b.path_length_m,
+        "the settings changed how the vehicle flew"
+    );
+    assert_eq!(a.plume_checkpoints[..n], b.plume_checkpoints[..n]);
+    let c = lockstep::run(&cfg, &sc, 6, record).unwrap();
+    assert_ne!(
+        a.plume_checkpoints[0], c.plume_checkpoints[0],
+        "another seed, another plume"
+    );
+}
