@@ -3,5 +3,6 @@
 
 pub mod planner;
 pub mod scripted;
+pub mod watchdog;
 
 pub use planner::{Behavior, Event, Fault, Observation, Output, Planner, SwitchReason, V2};

@@ -63,6 +63,8 @@ pub struct MissionConfig {
     pub safety: Safety,
     #[serde(default)]
     pub sensors: Sensors,
+    #[serde(default)]
+    pub watchdog: WatchdogConfig,
 }
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -389,6 +391,29 @@ impl Default for Sensors {
     }
 }
 
+/// The watchdog's stream budgets (in periods of each stream; the daemons
+/// divide by the time-warp factor).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct WatchdogConfig {
+    /// Navigation silent for this many nav periods aborts.
+    pub nav_timeout_periods: f64,
+    /// Commands silent for this many sample periods aborts.
+    pub command_timeout_periods: f64,
+    /// Wall time after start-up before silence counts.
+    pub startup_grace_s: f64,
+}
+
+impl Default for WatchdogConfig {
+    fn default() -> Self {
+        WatchdogConfig {
+            nav_timeout_periods: 5.0,
+            command_timeout_periods: 10.0,
+            startup_grace_s: 5.0,
+        }
+    }
+}
+
 /// One violated requirement: field, the value found, what is required.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Violation {
@@ -649,6 +674,20 @@ impl MissionConfig {
             self.sensors.stale_after_periods,
             "must be >= 1 (a reading is at least one period old before the next arrives)",
         );
+        let w = &self.watchdog;
+        v.require(
+            w.nav_timeout_periods.is_finite() && w.nav_timeout_periods >= 2.0,
+            "watchdog.nav_timeout_periods",
+            w.nav_timeout_periods,
+            "must be >= 2 (one late fix must not abort)",
+        );
+        v.require(
+            w.command_timeout_periods.is_finite() && w.command_timeout_periods >= 2.0,
+            "watchdog.command_timeout_periods",
+            w.command_timeout_periods,
+            "must be >= 2 (one late command must not abort)",
+        );
+        v.at_least("watchdog.startup_grace_s", w.startup_grace_s, 0.0);
         let r = &self.rates;
         for (field, hz) in [
             ("rates.sample_hz", r.sample_hz),
