@@ -7,11 +7,14 @@
 //! only when a reading passed every check and is no older than its staleness
 //! budget. Nothing is ever encoded as NaN-for-missing.
 
+use iceoryx2::prelude::ZeroCopySend;
+
 use crate::Nanos;
 
 /// A scalar field of a sample.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
+#[type_name("cpt::Scalar.v1")]
 pub struct Scalar {
     pub value: f64,
     /// Sample time minus reading time, ns (0 when never valid).
@@ -20,8 +23,9 @@ pub struct Scalar {
 }
 
 /// A 2-vector field of a sample (x east, y north).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
+#[type_name("cpt::Vector2.v1")]
 pub struct Vector2 {
     pub x: f64,
     pub y: f64,
@@ -30,8 +34,9 @@ pub struct Vector2 {
 }
 
 /// One fixed-rate sample of everything the planner sees.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
+#[type_name("cpt::SensorSample.v1")]
 pub struct SensorSample {
     /// Sequence number, +1 per sample.
     pub seq: u64,
@@ -54,8 +59,9 @@ impl SensorSample {
 }
 
 /// A navigation fix.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
+#[type_name("cpt::RawNav.v1")]
 pub struct RawNav {
     pub t_ns: u64,
     pub x_m: f64,
@@ -63,24 +69,27 @@ pub struct RawNav {
 }
 
 /// A heading reading, compass degrees.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
+#[type_name("cpt::RawHeading.v1")]
 pub struct RawHeading {
     pub t_ns: u64,
     pub heading_deg: f64,
 }
 
 /// A fluorometer reading.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
+#[type_name("cpt::RawFluorometer.v1")]
 pub struct RawFluorometer {
     pub t_ns: u64,
     pub concentration: f64,
 }
 
 /// A current-sensor reading: water velocity (toward east, toward north).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
+#[type_name("cpt::RawFlow.v1")]
 pub struct RawFlow {
     pub t_ns: u64,
     pub east_mps: f64,

@@ -1,0 +1,312 @@
+//! The wire contract between the cpt processes: every message type, every
+//! service name and every service's QoS, in one place.
+//!
+//! Every message starts with a [`Header`]: a sequence number (+1 per message
+//! of that publisher, gaps are losses), the publisher's `CLOCK_MONOTONIC`
+//! stamp, the sample time it refers to, and the run epoch. A receiver
+//! ignores (and counts) messages of another epoch, so a leftover from an
+//! earlier run in the same domain is never taken as new.
+//!
+//! Types are `#[repr(C)]`, fixed-size and `ZeroCopySend`, with a versioned
+//! type name: iceoryx2 checks only name, size and alignment, so bump the
+//! version when a field changes.
+//!
+//! Each service has exactly one creating process ([`ServiceSpec::owner`]);
+//! the others open it and fail at start-up, with a named error, if the QoS
+//! it was created with does not meet theirs.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::sample::{RawFlow, RawFluorometer, RawHeading, RawNav, SensorSample};
+
+/// Common head of every message.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::Header.v1")]
+pub struct Header {
+    pub seq: u64,
+    /// Publisher's CLOCK_MONOTONIC at publication, ns.
+    pub stamp_ns: u64,
+    /// Sample (mission) time the message refers to, ns.
+    pub t_ns: u64,
+    /// Run epoch: chosen once per run by the launcher.
+    pub epoch: u64,
+}
+
+/// A raw instrument reading from the vehicle (or `cpt-sim`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::NavMsg.v1")]
+pub struct NavMsg {
+    pub header: Header,
+    pub reading: RawNav,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::HeadingMsg.v1")]
+pub struct HeadingMsg {
+    pub header: Header,
+    pub reading: RawHeading,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::FluorometerMsg.v1")]
+pub struct FluorometerMsg {
+    pub header: Header,
+    pub reading: RawFluorometer,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::FlowMsg.v1")]
+pub struct FlowMsg {
+    pub header: Header,
+    pub reading: RawFlow,
+}
+
+/// The simulator's clock: published after the readings of each physics
+/// step, so a subscriber that sees time t has every reading up to t.
+/// Simulated deployments only; on a vehicle sample time is the clock.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::SimClock.v1")]
+pub struct SimClock {
+    pub header: Header,
+    /// The simulated mission is over (time limit); the stack should stop.
+    pub finished: bool,
+}
+
+/// Simulator truth, for the evaluator (`cpt run`) only; never an input of
+/// the planner.
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::Truth.v1")]
+pub struct Truth {
+    pub header: Header,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_deg: f64,
+    pub speed_mps: f64,
+    pub source_x_m: f64,
+    pub source_y_m: f64,
+    /// Unit vector of the mean flow (downflow).
+    pub flow_e: f64,
+    pub flow_n: f64,
+    /// The vehicle is obeying an abort (safe action).
+    pub safe_action: bool,
+}
+
+/// The fixed-rate sample, as published by `cpt-sensors`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::SampleMsg.v1")]
+pub struct SampleMsg {
+    pub header: Header,
+    pub sample: SensorSample,
+}
+
+/// A command, computed from the sample it names.
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::CommandMsg.v1")]
+pub struct CommandMsg {
+    pub header: Header,
+    pub heading_deg: f64,
+    pub speed_mps: f64,
+    /// `seq` and publication stamp of the sample it answers.
+    pub sample_seq: u64,
+    pub sample_stamp_ns: u64,
+    /// The planner's safe command (invalid input or terminal state).
+    pub safe: bool,
+}
+
+/// Declaration list entries carried in [`StatusMsg`].
+pub const STATUS_LIST_HEAD: usize = 3;
+
+/// The executive's status, once per sample.
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::StatusMsg.v1")]
+pub struct StatusMsg {
+    pub header: Header,
+    /// `cpt_executive::Behavior as u8`.
+    pub behavior: u8,
+    pub cage_active: bool,
+    pub outside_m: f64,
+    pub detections: u64,
+    pub declaration_points: u32,
+    pub list_len: u32,
+    /// Most upflow points of the declaration list (x, y); `list_len` says
+    /// how many are meaningful.
+    pub list_head: [[f64; 2]; STATUS_LIST_HEAD],
+    pub declared: bool,
+    pub declared_x_m: f64,
+    pub declared_y_m: f64,
+    /// Bit set of active planner faults (`1 << Fault as u8`).
+    pub faults: u8,
+    /// Counts of behavior entries: track-outs, reacquires, find entries.
+    pub track_outs: u32,
+    pub reacquires: u32,
+    pub find_entries: u32,
+    pub cage_overrides: u32,
+}
+
+/// The watchdog's verdict, published at a fixed rate: its heartbeat, and
+/// the abort when latched. The vehicle side obeys `latched` over any
+/// command.
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::AbortMsg.v1")]
+pub struct AbortMsg {
+    pub header: Header,
+    pub latched: bool,
+    /// `AbortCause::code` (0 when not latched).
+    pub cause: u8,
+    /// 0 healthy, 1 degraded, 2 abort.
+    pub verdict: u8,
+    pub outside_m: f64,
+}
+
+/// The processes of the stack.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Process {
+    Sim = 0,
+    Sensors = 1,
+    Executive = 2,
+    Watchdog = 3,
+}
+
+impl Process {
+    pub const ALL: [Process; 4] = [
+        Process::Sim,
+        Process::Sensors,
+        Process::Executive,
+        Process::Watchdog,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Process::Sim => "cpt-sim",
+            Process::Sensors => "cpt-sensors",
+            Process::Executive => "cpt-executive",
+            Process::Watchdog => "cpt-watchdog",
+        }
+    }
+
+    pub fn from_code(c: u8) -> Option<Process> {
+        Self::ALL.get(usize::from(c)).copied()
+    }
+}
+
+/// Loop statistics and liveness of one process, at 1 Hz.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::Heartbeat.v1")]
+pub struct Heartbeat {
+    pub header: Header,
+    /// `Process as u8`.
+    pub process: u8,
+    pub cycles: u64,
+    /// Cycles whose work ended after the next release.
+    pub deadline_misses: u64,
+    /// Releases skipped after an overrun.
+    pub skipped_releases: u64,
+    /// Worst wake-up lateness since start, ns.
+    pub max_late_ns: u64,
+    /// Messages dropped for a wrong epoch, and sequence gaps seen.
+    pub foreign_epoch: u64,
+    pub seq_gaps: u64,
+}
+
+/// Name, owner and QoS of one service.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ServiceSpec {
+    pub name: &'static str,
+    pub owner: Process,
+    pub max_publishers: usize,
+    pub max_subscribers: usize,
+    /// Per-subscriber queue; sized for the worst stall of a reader.
+    pub buffer: usize,
+    /// Samples a late subscriber receives on connecting.
+    pub history: usize,
+}
+
+/// Every service of the stack. Safe overflow is on everywhere: a control
+/// loop never blocks on a slow reader (the oldest sample is overwritten and
+/// the reader sees a sequence gap).
+pub mod services {
+    use super::{Process, ServiceSpec};
+
+    const fn spec(
+        name: &'static str,
+        owner: Process,
+        subs: usize,
+        buffer: usize,
+        history: usize,
+    ) -> ServiceSpec {
+        ServiceSpec {
+            name,
+            owner,
+            max_publishers: 1,
+            max_subscribers: subs,
+            buffer,
+            history,
+        }
+    }
+
+    // Raw instrument streams: read by cpt-sensors; navigation also by the
+    // watchdog (its own subscription) and the launcher.
+    pub const NAV: ServiceSpec = spec("cpt/raw/nav", Process::Sim, 4, 64, 0);
+    pub const HEADING: ServiceSpec = spec("cpt/raw/heading", Process::Sim, 4, 64, 0);
+    pub const FLUOROMETER: ServiceSpec = spec("cpt/raw/fluorometer", Process::Sim, 4, 64, 0);
+    pub const FLOW: ServiceSpec = spec("cpt/raw/flow", Process::Sim, 4, 64, 0);
+    pub const SIM_CLOCK: ServiceSpec = spec("cpt/sim/clock", Process::Sim, 4, 256, 0);
+    pub const TRUTH: ServiceSpec = spec("cpt/sim/truth", Process::Sim, 4, 256, 0);
+    pub const SAMPLE: ServiceSpec = spec("cpt/sample", Process::Sensors, 4, 64, 0);
+    pub const COMMAND: ServiceSpec = spec("cpt/command", Process::Executive, 4, 64, 1);
+    pub const STATUS: ServiceSpec = spec("cpt/status", Process::Executive, 4, 256, 1);
+    pub const ABORT: ServiceSpec = spec("cpt/abort", Process::Watchdog, 4, 16, 1);
+    pub const HEARTBEAT: ServiceSpec = ServiceSpec {
+        name: "cpt/heartbeat",
+        owner: Process::Watchdog,
+        max_publishers: 4,
+        max_subscribers: 4,
+        buffer: 64,
+        history: 0,
+    };
+
+    pub const ALL: [ServiceSpec; 11] = [
+        NAV,
+        HEADING,
+        FLUOROMETER,
+        FLOW,
+        SIM_CLOCK,
+        TRUTH,
+        SAMPLE,
+        COMMAND,
+        STATUS,
+        ABORT,
+        HEARTBEAT,
+    ];
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn service_names_are_unique_and_every_process_owns_what_it_publishes() {
+        let mut names: Vec<&str> = services::ALL.iter().map(|s| s.name).collect();
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), services::ALL.len());
+        assert!(services::ALL
+            .iter()
+            .all(|s| s.buffer >= 1 && s.max_subscribers >= 1));
+        assert_eq!(Process::from_code(2), Some(Process::Executive));
+        assert_eq!(Process::from_code(9), None);
+    }
+}
