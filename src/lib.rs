@@ -5,3 +5,4 @@ pub mod campaign;
 pub mod lockstep;
 pub mod plot;
 pub mod report;
+pub mod run;

@@ -116,6 +116,33 @@ pub struct MissionRun {
 }
 
 impl MissionRun {
+    /// A run with nothing in it yet.
+    pub fn empty(seed: u64) -> MissionRun {
+        MissionRun {
+            seed,
+            outcome: Outcome::Timeout,
+            declared: None,
+            source: V2::zeros(),
+            flow_axis: V2::new(1.0, 0.0),
+            time_to_first_detection_s: None,
+            time_to_declare_s: None,
+            path_length_m: 0.0,
+            duration_s: 0.0,
+            time_in_s: [0.0; Behavior::ALL.len()],
+            counts: Counts::default(),
+            samples: 0,
+            rejected_readings: 0,
+            filaments_live_max: 0,
+            filaments_capped: 0,
+            track: Vec::new(),
+            detections: Vec::new(),
+            plume_snapshot: Vec::new(),
+            stream: Vec::new(),
+            declaration_list: Vec::new(),
+            plume_checkpoints: Vec::new(),
+        }
+    }
+
     /// Declaration error split along (downflow positive) and across the
     /// true mean flow, and its length.
     pub fn errors(&self) -> Option<(f64, f64, f64)> {
@@ -180,34 +207,19 @@ pub fn run(
     let period = Nanos::from_secs_f64(1.0 / mission.rates.sample_hz);
     let limit = Nanos::from_secs_f64(mission.mission.time_limit_s);
     let mut next_sample = period;
-    let mut cmd = planner.safe_command();
+    // Until the first sample: hold the initial heading at the safe speed
+    // (cpt-sim starts the same way).
+    let mut cmd = Command {
+        heading_deg: world.vehicle().heading_deg,
+        speed_mps: mission.safety.safe_speed_mps,
+    };
     let mut behavior = planner.behavior();
     let mut last_sample_t = Nanos::ZERO;
 
     let src = world.source();
-    let mut out = MissionRun {
-        seed,
-        outcome: Outcome::Timeout,
-        declared: None,
-        source: V2::new(src.x_m, src.y_m),
-        flow_axis: unit(world.mean_flow_unit()),
-        time_to_first_detection_s: None,
-        time_to_declare_s: None,
-        path_length_m: 0.0,
-        duration_s: 0.0,
-        time_in_s: [0.0; Behavior::ALL.len()],
-        counts: Counts::default(),
-        samples: 0,
-        rejected_readings: 0,
-        filaments_live_max: 0,
-        filaments_capped: 0,
-        track: Vec::new(),
-        detections: Vec::new(),
-        plume_snapshot: Vec::new(),
-        stream: Vec::new(),
-        declaration_list: Vec::new(),
-        plume_checkpoints: Vec::new(),
-    };
+    let mut out = MissionRun::empty(seed);
+    out.source = V2::new(src.x_m, src.y_m);
+    out.flow_axis = unit(world.mean_flow_unit());
     let checkpoint = Nanos::from_secs(PLUME_CHECKPOINT_S);
     let mut next_checkpoint = checkpoint;
     let mut find_entries = 0u64;

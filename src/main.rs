@@ -10,6 +10,7 @@ use cpt::campaign;
 use cpt::lockstep::{self, Outcome, Record};
 use cpt::plot;
 use cpt::report::Summary;
+use cpt::run;
 use cpt_executive::planner::geometry::Rect;
 use cpt_executive::scripted::{CorridorPlume, EventTally, ScriptedMission};
 use cpt_executive::{Behavior, V2};
@@ -52,6 +53,46 @@ enum Cmd {
         /// Output directory.
         #[arg(long, default_value = "out/sim")]
         out: PathBuf,
+    },
+    /// The HIL mission: start the four daemons (cpt-sim, cpt-sensors,
+    /// cpt-executive, cpt-watchdog) over iceoryx2, show a live status line,
+    /// stop them at the end; writes summary.json, trajectory.png, commands.csv.
+    Run {
+        #[arg(long, default_value = "config/mission.toml")]
+        config: PathBuf,
+        #[arg(long, default_value = "config/scenarios/default.toml")]
+        scenario: PathBuf,
+        /// World seed (default: the scenario's, else 1).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Time-warp factor: simulated seconds per wall second.
+        #[arg(long, default_value_t = 30.0)]
+        speed: f64,
+        /// The simulator waits for each sample's command (deterministic,
+        /// identical to `cpt sim`), running as fast as the stack answers.
+        #[arg(long)]
+        sync: bool,
+        #[arg(long, default_value = "out/run")]
+        out: PathBuf,
+        /// iceoryx2 domain name (default: run-<pid>, unique per run).
+        #[arg(long)]
+        domain: Option<String>,
+        #[arg(long, default_value = cpt_protocol::ipc::DEFAULT_IPC_ROOT, env = "CPT_IPC_ROOT")]
+        ipc_root: PathBuf,
+    },
+    /// Show or clear the watchdog's latched abort of a domain.
+    Abort {
+        /// iceoryx2 domain name.
+        #[arg(long, default_value = "cpt")]
+        domain: String,
+        #[arg(long, default_value = cpt_protocol::ipc::DEFAULT_IPC_ROOT, env = "CPT_IPC_ROOT")]
+        ipc_root: PathBuf,
+        /// The domain drives a real vehicle.
+        #[arg(long)]
+        vehicle: bool,
+        /// Clear the latch (operator action).
+        #[arg(long)]
+        reset: bool,
     },
     /// Monte Carlo campaign: N seeded lockstep missions per scenario on J
     /// threads; writes bench.json and runs.csv.
@@ -110,6 +151,22 @@ fn main() -> ExitCode {
             seed,
             out,
         } => sim(&config, &scenario, seed, &out),
+        Cmd::Run {
+            config,
+            scenario,
+            seed,
+            speed,
+            sync,
+            out,
+            domain,
+            ipc_root,
+        } => hil(config, scenario, seed, speed, sync, out, domain, ipc_root),
+        Cmd::Abort {
+            domain,
+            ipc_root,
+            vehicle,
+            reset,
+        } => abort(&domain, &ipc_root, vehicle, reset),
         Cmd::Bench {
             config,
             scenario,
@@ -170,6 +227,10 @@ fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> Ex
         trajectory: true,
         ..Record::default()
     };
+    let record = Record {
+        stream: true,
+        ..record
+    };
     let run = match lockstep::run(&cfg, &scenario, seed, record) {
         Ok(r) => r,
         Err(e) => {
@@ -186,13 +247,149 @@ fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> Ex
         wall_s,
     );
     summary.print();
-    let json = out.join("summary.json");
-    let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
-    if let Err(e) = std::fs::write(&json, text + "\n") {
-        eprintln!("error: {}: cannot write: {e}", json.display());
+    let commands: Vec<(u64, f64, f64, u64)> = run
+        .stream
+        .iter()
+        .map(|(s, c)| (s.t_ns, c.heading_deg, c.speed_mps, s.seq))
+        .collect();
+    if let Err(e) = write_outputs(out, &summary, &run, &cfg, scenario_path, seed, &commands) {
+        eprintln!("error: {e}");
         return ExitCode::FAILURE;
     }
-    let png = out.join("trajectory.png");
+    if !plot::fonts_available() {
+        eprintln!("warning: no DejaVu/Liberation font found: trajectory.png has no labels (install fonts-dejavu-core)");
+    }
+    println!(
+        "  wrote {}/summary.json, trajectory.png and commands.csv",
+        out.display()
+    );
+    if run.outcome == Outcome::Declared {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn hil(
+    config: PathBuf,
+    scenario_path: PathBuf,
+    seed: Option<u64>,
+    speed: f64,
+    sync: bool,
+    out: PathBuf,
+    domain: Option<String>,
+    ipc_root: PathBuf,
+) -> ExitCode {
+    let cfg = match load(&config) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    let scenario = match Scenario::load_for(&scenario_path, &cfg) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_INVALID);
+        }
+    };
+    if !(speed.is_finite() && speed > 0.0) {
+        eprintln!("error: --speed ({speed}) must be a positive time-warp factor");
+        return ExitCode::from(EXIT_INVALID);
+    }
+    let seed = seed.or(scenario.seed).unwrap_or(1);
+    let signals = match cpt_protocol::daemon::Signals::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: signal handlers: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let opts = run::RunOptions {
+        config,
+        scenario: scenario_path.clone(),
+        seed,
+        warp: speed,
+        sync,
+        out: out.clone(),
+        ipc_root,
+        domain,
+        quiet: false,
+    };
+    println!(
+        "cpt run: mission {:?}, scenario {}, seed {seed}, {}",
+        cfg.mission.name,
+        scenario_path.display(),
+        if sync {
+            "synchronous".to_string()
+        } else {
+            format!("{speed}x real time")
+        }
+    );
+    let res = match run::run(&opts, &cfg, &signals) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let mut summary = Summary::new(
+        &res.run,
+        &cfg.frame(),
+        &cfg.mission.name,
+        &scenario_path.display().to_string(),
+        res.wall_s,
+    );
+    summary.abort_cause = res.abort_cause.map(str::to_string);
+    summary.stop_reason = Some(res.stop_reason.to_string());
+    summary.print();
+    if let Some(c) = res.abort_cause {
+        println!("  ABORTED by the watchdog: {c}");
+    }
+    let leftovers = res.domain.leftovers();
+    if !leftovers.is_empty() {
+        eprintln!(
+            "warning: {} iceoryx2 objects left in domain {}",
+            leftovers.len(),
+            res.domain.name
+        );
+    }
+    let written = write_outputs(
+        &out,
+        &summary,
+        &res.run,
+        &cfg,
+        &scenario_path,
+        seed,
+        &res.commands,
+    );
+    if let Err(e) = written {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
+    println!(
+        "  wrote {}/summary.json, trajectory.png, commands.csv and the daemons' logs",
+        out.display()
+    );
+    if res.run.outcome == Outcome::Declared {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
+fn write_outputs(
+    out: &Path,
+    summary: &Summary,
+    run: &lockstep::MissionRun,
+    cfg: &MissionConfig,
+    scenario_path: &Path,
+    seed: u64,
+    commands: &[(u64, f64, f64, u64)],
+) -> Result<(), String> {
+    let json = out.join("summary.json");
+    let text = serde_json::to_string_pretty(summary).unwrap_or_default();
+    std::fs::write(&json, text + "\n")
+        .map_err(|e| format!("{}: cannot write: {e}", json.display()))?;
     let title = format!(
         "{} / {} seed {}: {}",
         cfg.mission.name,
@@ -202,18 +399,68 @@ fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> Ex
         seed,
         run.outcome.name()
     );
-    if let Err(e) = plot::trajectory(&run, &cfg.oparea, &title, &png) {
-        eprintln!("error: {e}");
-        return ExitCode::FAILURE;
+    plot::trajectory(run, &cfg.oparea, &title, &out.join("trajectory.png"))
+        .map_err(|e| e.to_string())?;
+    let csv = out.join("commands.csv");
+    std::fs::write(&csv, commands_csv(commands))
+        .map_err(|e| format!("{}: cannot write: {e}", csv.display()))
+}
+
+/// One row per command: the sample it answers (seq 0: a safe command sent
+/// with no sample to answer), its time and the exact bits of heading and
+/// speed.
+pub fn commands_csv(commands: &[(u64, f64, f64, u64)]) -> String {
+    let mut s = String::from("sample_seq,t_ns,heading_deg,speed_mps,heading_bits,speed_bits\n");
+    for (t, h, v, seq) in commands {
+        s.push_str(&format!(
+            "{seq},{t},{h},{v},{:016x},{:016x}\n",
+            h.to_bits(),
+            v.to_bits()
+        ));
     }
-    if !plot::fonts_available() {
-        eprintln!("warning: no DejaVu/Liberation font found: trajectory.png has no labels (install fonts-dejavu-core)");
-    }
-    println!("  wrote {} and {}", json.display(), png.display());
-    if run.outcome == Outcome::Declared {
-        ExitCode::SUCCESS
+    s
+}
+
+fn abort(domain: &str, ipc_root: &Path, vehicle: bool, reset: bool) -> ExitCode {
+    let kind = if vehicle {
+        cpt_protocol::ipc::DomainKind::Vehicle
     } else {
-        ExitCode::FAILURE
+        cpt_protocol::ipc::DomainKind::Sim
+    };
+    let d = match cpt_protocol::ipc::Domain::new(domain, kind, ipc_root) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_INVALID);
+        }
+    };
+    let latch = cpt_executive::watchdog_daemon::default_latch_file(&d);
+    match cpt_executive::watchdog_daemon::read_latch(&latch) {
+        None => {
+            println!("domain {domain}: no abort latched ({})", latch.display());
+            ExitCode::SUCCESS
+        }
+        Some(code) if reset => match std::fs::remove_file(&latch) {
+            Ok(()) => {
+                println!(
+                    "domain {domain}: abort ({}) cleared; a running watchdog resets within 0.5 s",
+                    cpt_executive::watchdog::AbortCause::name_of_code(code)
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {}: {e}", latch.display());
+                ExitCode::FAILURE
+            }
+        },
+        Some(code) => {
+            println!(
+                "domain {domain}: ABORT latched, cause {} ({}); clear with --reset",
+                cpt_executive::watchdog::AbortCause::name_of_code(code),
+                latch.display()
+            );
+            ExitCode::from(1)
+        }
     }
 }
 

@@ -97,6 +97,12 @@ pub struct Summary {
     pub filaments_capped: u64,
     pub mission: String,
     pub scenario: String,
+    /// HIL runs: the watchdog's abort cause, if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub abort_cause: Option<String>,
+    /// HIL runs: why the launcher stopped the stack.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stop_reason: Option<String>,
     pub wall_time_s: f64,
     /// Simulated seconds per wall-clock second.
     pub wall_speedup: f64,
@@ -149,6 +155,8 @@ impl Summary {
             filaments_capped: run.filaments_capped,
             mission: mission.to_string(),
             scenario: scenario.to_string(),
+            abort_cause: None,
+            stop_reason: None,
             wall_time_s,
             wall_speedup: if wall_time_s > 0.0 {
                 run.duration_s / wall_time_s

@@ -200,20 +200,22 @@ pub fn node_census(cfg: &Config) -> (Vec<String>, Vec<String>) {
 
 /// A node of `process` in the domain.
 pub fn node(cfg: &Config, process: Process) -> Result<Node<Svc>, IpcError> {
-    let name = process.name();
-    let node_name = NodeName::new(name).map_err(|e| IpcError::Node {
+    node_named(cfg, process.name())
+}
+
+/// A node with any name (monitors and the launcher).
+pub fn node_named(cfg: &Config, name: &str) -> Result<Node<Svc>, IpcError> {
+    let err = |e: &dyn Debug| IpcError::Node {
         name: name.to_string(),
         why: format!("{e:?}"),
-    })?;
+    };
+    let node_name = NodeName::new(name).map_err(|e| err(&e))?;
     NodeBuilder::new()
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .config(cfg)
         .create::<Svc>()
-        .map_err(|e| IpcError::Node {
-            name: name.to_string(),
-            why: format!("{e:?}"),
-        })
+        .map_err(|e| err(&e))
 }
 
 /// A message type of the stack: it starts with a [`Header`].
@@ -251,7 +253,7 @@ pub const OPEN_DEADLINE: Duration = Duration::from_secs(10);
 fn open_pubsub<T: Message>(
     node: &Node<Svc>,
     spec: &ServiceSpec,
-    me: Process,
+    me: Option<Process>,
 ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>, IpcError> {
     let name = ServiceName::new(spec.name).map_err(|e| svc_err(spec.name, e))?;
     let builder = || {
@@ -263,7 +265,7 @@ fn open_pubsub<T: Message>(
             .history_size(spec.history)
             .enable_safe_overflow(true)
     };
-    if spec.owner == me {
+    if me == Some(spec.owner) {
         return builder()
             .open_or_create()
             .map_err(|e| svc_err(spec.name, e));
@@ -302,7 +304,7 @@ impl<T: Message> Pub<T> {
         me: Process,
         epoch: u64,
     ) -> Result<Pub<T>, IpcError> {
-        let factory = open_pubsub::<T>(node, spec, me)?;
+        let factory = open_pubsub::<T>(node, spec, Some(me))?;
         let port = factory
             .publisher_builder()
             .create()
@@ -350,6 +352,21 @@ impl<T: Message> Sub<T> {
         me: Process,
         epoch: u64,
     ) -> Result<Sub<T>, IpcError> {
+        Self::open(node, spec, Some(me), epoch)
+    }
+
+    /// A subscriber of a process outside the stack (the launcher, a
+    /// monitor): it only ever opens, waiting for the owner.
+    pub fn observer(node: &Node<Svc>, spec: &ServiceSpec, epoch: u64) -> Result<Sub<T>, IpcError> {
+        Self::open(node, spec, None, epoch)
+    }
+
+    fn open(
+        node: &Node<Svc>,
+        spec: &ServiceSpec,
+        me: Option<Process>,
+        epoch: u64,
+    ) -> Result<Sub<T>, IpcError> {
         let factory = open_pubsub::<T>(node, spec, me)?;
         let port = factory
             .subscriber_builder()
@@ -367,7 +384,7 @@ impl<T: Message> Sub<T> {
     }
 
     /// The next message of this run, if any.
-    pub fn next(&mut self) -> Option<T> {
+    pub fn take(&mut self) -> Option<T> {
         loop {
             let msg = match self.port.receive() {
                 Ok(Some(s)) => *s.payload(),
@@ -394,7 +411,7 @@ impl<T: Message> Sub<T> {
     /// Drain the queue and keep the newest message.
     pub fn latest(&mut self) -> Option<T> {
         let mut last = None;
-        while let Some(m) = self.next() {
+        while let Some(m) = self.take() {
             last = Some(m);
         }
         last

@@ -258,16 +258,19 @@ pub mod services {
     }
 
     // Raw instrument streams: read by cpt-sensors; navigation also by the
-    // watchdog (its own subscription) and the launcher.
+    // watchdog (its own subscription) and the launcher. Streams the
+    // launcher records in full (clock, truth, commands, status) hold 1024
+    // samples: a synchronous run produces them thousands of times faster
+    // than real time.
     pub const NAV: ServiceSpec = spec("cpt/raw/nav", Process::Sim, 4, 64, 0);
     pub const HEADING: ServiceSpec = spec("cpt/raw/heading", Process::Sim, 4, 64, 0);
     pub const FLUOROMETER: ServiceSpec = spec("cpt/raw/fluorometer", Process::Sim, 4, 64, 0);
     pub const FLOW: ServiceSpec = spec("cpt/raw/flow", Process::Sim, 4, 64, 0);
-    pub const SIM_CLOCK: ServiceSpec = spec("cpt/sim/clock", Process::Sim, 4, 256, 0);
-    pub const TRUTH: ServiceSpec = spec("cpt/sim/truth", Process::Sim, 4, 256, 0);
+    pub const SIM_CLOCK: ServiceSpec = spec("cpt/sim/clock", Process::Sim, 4, 1024, 0);
+    pub const TRUTH: ServiceSpec = spec("cpt/sim/truth", Process::Sim, 4, 1024, 0);
     pub const SAMPLE: ServiceSpec = spec("cpt/sample", Process::Sensors, 4, 64, 0);
-    pub const COMMAND: ServiceSpec = spec("cpt/command", Process::Executive, 4, 64, 1);
-    pub const STATUS: ServiceSpec = spec("cpt/status", Process::Executive, 4, 256, 1);
+    pub const COMMAND: ServiceSpec = spec("cpt/command", Process::Executive, 4, 1024, 1);
+    pub const STATUS: ServiceSpec = spec("cpt/status", Process::Executive, 4, 1024, 1);
     pub const ABORT: ServiceSpec = spec("cpt/abort", Process::Watchdog, 4, 16, 1);
     pub const HEARTBEAT: ServiceSpec = ServiceSpec {
         name: "cpt/heartbeat",

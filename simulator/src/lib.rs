@@ -15,6 +15,7 @@
 //! No I/O except [`Scenario::load`]/[`Scenario::load_for`]; no clock reads;
 //! no allocation in [`World::step`].
 
+pub mod daemon;
 pub mod flow;
 pub mod instruments;
 pub mod plume;

@@ -1,0 +1,210 @@
+//! `cpt-executive`: wakes on each `SensorSample`, runs the planner, and
+//! publishes the `Command` computed from it (stamped with the sample's time
+//! and sequence) and the `Status`. With no sample within its budget it
+//! publishes the planner's safe command; a latched `Abort` from the
+//! watchdog turns every command into the safe one.
+
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Parser;
+use cpt_protocol::daemon::{self, DaemonArgs, Signals};
+use cpt_protocol::ipc::{self, Pub, Sub, Wake};
+use cpt_protocol::wire::{self, services, Process, STATUS_LIST_HEAD};
+use cpt_protocol::{MissionConfig, Nanos};
+
+use crate::planner::{Behavior, Event, Observation, Planner};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "cpt-executive",
+    version,
+    about = "cpt mission executive: the CPT planner on fixed-rate samples"
+)]
+pub struct Args {
+    #[command(flatten)]
+    pub common: DaemonArgs,
+}
+
+pub fn main() -> ExitCode {
+    let args = Args::parse();
+    daemon::init_logging(args.common.log_format);
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let c = &args.common;
+    let mission = MissionConfig::load(&c.config).map_err(|e| e.to_string())?;
+    let mut planner = Planner::new(&mission).map_err(|v| format!("{v:?}"))?;
+    let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
+    let domain = c.domain().map_err(|e| e.to_string())?;
+    let cfg = domain.config().map_err(|e| e.to_string())?;
+    let node = ipc::node(&cfg, Process::Executive).map_err(|e| e.to_string())?;
+    let (me, e) = (Process::Executive, c.epoch);
+    let err = |e: ipc::IpcError| e.to_string();
+    let mut commands: Pub<wire::CommandMsg> =
+        Pub::new(&node, &services::COMMAND, me, e).map_err(err)?;
+    let command_ev = Wake::notifier(&node, &services::COMMAND).map_err(err)?;
+    let mut status: Pub<wire::StatusMsg> =
+        Pub::new(&node, &services::STATUS, me, e).map_err(err)?;
+    let mut samples: Sub<wire::SampleMsg> =
+        Sub::new(&node, &services::SAMPLE, me, e).map_err(err)?;
+    let sample_ev = Wake::listener(&node, &services::SAMPLE).map_err(err)?;
+    let mut aborts: Sub<wire::AbortMsg> = Sub::new(&node, &services::ABORT, me, e).map_err(err)?;
+    let mut beats: Pub<wire::Heartbeat> =
+        Pub::new(&node, &services::HEARTBEAT, me, e).map_err(err)?;
+
+    // No sample for this long (wall): stale input, command the safe action.
+    let budget = Duration::from_secs_f64(
+        mission.sensors.stale_after_periods / mission.rates.sample_hz / c.warp(),
+    );
+    let rt = daemon::realtime(c.rt_priority);
+    tracing::info!(domain = %domain.name, realtime = rt, budget_ms = budget.as_millis() as u64, "cpt-executive ready");
+    daemon::notify_ready();
+
+    let mut st = wire::StatusMsg::default();
+    let mut abort_latched = false;
+    let mut last_t = 0u64;
+    let mut last_sample_wall = daemon::monotonic_ns();
+    let mut stale = false;
+    let mut next_heartbeat = last_sample_wall;
+    let mut ticks = 0u64;
+    let mut last_behavior = planner.behavior();
+    while !signals.stop_requested() {
+        Wake::wait(&sample_ev, budget.min(Duration::from_millis(50)));
+        while let Some(a) = aborts.take() {
+            if a.latched && !abort_latched {
+                abort_latched = true;
+                tracing::warn!(
+                    cause = a.cause,
+                    "abort latched by the watchdog: safe commands only"
+                );
+            }
+        }
+        let mut got = false;
+        while let Some(m) = samples.take() {
+            got = true;
+            let out = planner.step(&Observation::from(&m.sample));
+            let safe = abort_latched || out.behavior.is_terminal();
+            let cmd = if abort_latched {
+                planner.safe_command()
+            } else {
+                out.command
+            };
+            last_t = m.header.t_ns;
+            commands.send(
+                wire::CommandMsg {
+                    heading_deg: cmd.heading_deg,
+                    speed_mps: cmd.speed_mps,
+                    sample_seq: m.header.seq,
+                    sample_stamp_ns: m.header.stamp_ns,
+                    safe,
+                    ..Default::default()
+                },
+                last_t,
+                daemon::monotonic_ns(),
+            );
+            let _ = command_ev.notify();
+            update_status(&mut st, &planner, &out);
+            status.send(st, last_t, daemon::monotonic_ns());
+            if out.behavior != last_behavior {
+                tracing::info!(
+                    t_s = Nanos(last_t).as_secs_f64(),
+                    from = last_behavior.name(),
+                    to = out.behavior.name(),
+                    "behavior"
+                );
+                last_behavior = out.behavior;
+            }
+            ticks += 1;
+        }
+        let now = daemon::monotonic_ns();
+        if got {
+            last_sample_wall = now;
+            if stale {
+                stale = false;
+                tracing::info!("samples back");
+            }
+        } else if now.saturating_sub(last_sample_wall) > budget.as_nanos() as u64 {
+            if !stale {
+                stale = true;
+                tracing::warn!("no sample within {budget:?}: safe command");
+            }
+            let cmd = planner.safe_command();
+            commands.send(
+                wire::CommandMsg {
+                    heading_deg: cmd.heading_deg,
+                    speed_mps: cmd.speed_mps,
+                    safe: true,
+                    ..Default::default()
+                },
+                last_t,
+                now,
+            );
+            last_sample_wall = now;
+        }
+        if now >= next_heartbeat {
+            next_heartbeat = now + 1_000_000_000;
+            beats.send(
+                wire::Heartbeat {
+                    process: Process::Executive as u8,
+                    cycles: ticks,
+                    foreign_epoch: samples.foreign_epoch,
+                    seq_gaps: samples.seq_gaps,
+                    ..Default::default()
+                },
+                last_t,
+                now,
+            );
+            if !stale {
+                daemon::notify_watchdog();
+            }
+        }
+    }
+    daemon::notify_stopping();
+    tracing::info!(
+        ticks,
+        behavior = planner.behavior().name(),
+        "cpt-executive stopping"
+    );
+    Ok(())
+}
+
+fn update_status(st: &mut wire::StatusMsg, planner: &Planner, out: &crate::planner::Output) {
+    st.behavior = out.behavior as u8;
+    st.cage_active = out.cage_active;
+    st.outside_m = out.outside_m;
+    for e in out.events.as_slice() {
+        match *e {
+            Event::Detection { .. } => st.detections += 1,
+            Event::DeclarationPoint { .. } => st.declaration_points += 1,
+            Event::CageOverride { .. } => st.cage_overrides += 1,
+            Event::Switched { to, .. } => match to {
+                Behavior::TrackOut => st.track_outs += 1,
+                Behavior::Reacquire => st.reacquires += 1,
+                Behavior::FindPlume => st.find_entries += 1,
+                _ => {}
+            },
+            _ => {}
+        }
+    }
+    let list = planner.declaration_list();
+    st.list_len = list.len() as u32;
+    for (i, p) in list.iter().take(STATUS_LIST_HEAD).enumerate() {
+        st.list_head[i] = [p.at.x, p.at.y];
+    }
+    if let Some(d) = planner.declared() {
+        st.declared = true;
+        st.declared_x_m = d.x;
+        st.declared_y_m = d.y;
+    }
+    st.faults = planner
+        .active_faults()
+        .fold(0u8, |acc, f| acc | (1 << f as u8));
+}

@@ -1,0 +1,222 @@
+//! `cpt-watchdog`: the independent safety monitor. Its own subscription to
+//! navigation and to the executive's commands, a fixed-rate loop on
+//! absolute deadlines, the pure [`Watchdog`] core, and a latched `Abort`
+//! published every cycle (its heartbeat) and immediately on the fix that
+//! breaches the cage.
+//!
+//! * Dead peers: every [`PEER_SCAN`] the node list of the domain is read;
+//!   a dead `cpt-sim`, `cpt-sensors` or `cpt-executive` node is an abort,
+//!   and its stale resources are removed.
+//! * The latch is persisted (`--latch-file`, written and synced when it
+//!   latches) and restored at start-up, so a restarted watchdog keeps the
+//!   vehicle aborted. Only an operator clears it: `cpt abort --reset`
+//!   removes the file, which this daemon notices and resets.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::Parser;
+use cpt_protocol::daemon::{self, DaemonArgs, Signals, Ticker};
+use cpt_protocol::ipc::{self, Pub, Sub};
+use cpt_protocol::wire::{self, services, Process};
+use cpt_protocol::{MissionConfig, Nanos};
+
+use crate::watchdog::{AbortCause, Budgets, Peer, Verdict, Watchdog};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "cpt-watchdog",
+    version,
+    about = "cpt watchdog: cage abort, stale streams, dead peers; latched"
+)]
+pub struct Args {
+    #[command(flatten)]
+    pub common: DaemonArgs,
+    /// Where the latched abort is persisted (default: beside the domain's
+    /// iceoryx2 root, `<ipc-root>/<kind>_<domain>.abort`).
+    #[arg(long)]
+    pub latch_file: Option<PathBuf>,
+    /// Loop rate, Hz (wall).
+    #[arg(long, default_value_t = 50.0)]
+    pub rate_hz: f64,
+}
+
+/// Interval of the dead-peer scan, ns.
+pub const PEER_SCAN: Nanos = Nanos::from_millis(100);
+
+/// The latch file of a domain.
+pub fn default_latch_file(domain: &ipc::Domain) -> PathBuf {
+    let mut p = domain.root().into_os_string();
+    p.push(".abort");
+    PathBuf::from(p)
+}
+
+/// Read a latch file: the cause code on its first line.
+pub fn read_latch(path: &Path) -> Option<u8> {
+    let text = std::fs::read_to_string(path).ok()?;
+    text.split_whitespace().next()?.parse().ok().or(Some(0))
+}
+
+fn write_latch(path: &Path, cause: AbortCause) -> std::io::Result<()> {
+    let mut f = std::fs::File::create(path)?;
+    writeln!(f, "{} {}", cause.code(), cause.name())?;
+    f.sync_all()
+}
+
+pub fn main() -> ExitCode {
+    let args = Args::parse();
+    daemon::init_logging(args.common.log_format);
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let c = &args.common;
+    let mission = MissionConfig::load(&c.config).map_err(|e| e.to_string())?;
+    let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
+    let domain = c.domain().map_err(|e| e.to_string())?;
+    let cfg = domain.config().map_err(|e| e.to_string())?;
+    let latch_file = args
+        .latch_file
+        .clone()
+        .unwrap_or_else(|| default_latch_file(&domain));
+    // Clean what dead processes of an earlier run left before opening.
+    let cleaned = domain.clean_dead_nodes().map_err(|e| e.to_string())?;
+    let node = ipc::node(&cfg, Process::Watchdog).map_err(|e| e.to_string())?;
+    let (me, e) = (Process::Watchdog, c.epoch);
+    let err = |e: ipc::IpcError| e.to_string();
+    let mut abort: Pub<wire::AbortMsg> = Pub::new(&node, &services::ABORT, me, e).map_err(err)?;
+    let _beats_owner: Sub<wire::Heartbeat> =
+        Sub::new(&node, &services::HEARTBEAT, me, e).map_err(err)?;
+    let mut nav: Sub<wire::NavMsg> = Sub::new(&node, &services::NAV, me, e).map_err(err)?;
+    let mut commands: Sub<wire::CommandMsg> =
+        Sub::new(&node, &services::COMMAND, me, e).map_err(err)?;
+
+    let mut wd = Watchdog::new(&mission, Budgets::from_mission(&mission, c.warp()));
+    if let Some(code) = read_latch(&latch_file) {
+        wd.restore(code);
+        tracing::warn!(
+            latch = %latch_file.display(),
+            cause = AbortCause::name_of_code(code),
+            "restored a latched abort: cleared only by `cpt abort --reset`"
+        );
+    }
+    let rate = if args.rate_hz.is_finite() && args.rate_hz > 0.0 {
+        args.rate_hz
+    } else {
+        50.0
+    };
+    let rt = daemon::realtime(c.rt_priority);
+    let b = wd.budgets();
+    tracing::info!(
+        domain = %domain.name, realtime = rt, cleaned_dead_nodes = cleaned,
+        nav_budget_ms = b.nav.0 / 1_000_000, command_budget_ms = b.commands.0 / 1_000_000,
+        "cpt-watchdog ready"
+    );
+    daemon::notify_ready();
+
+    let mut ticker = Ticker::new(Nanos::from_secs_f64(1.0 / rate));
+    let mut next_scan = daemon::monotonic_ns();
+    let mut next_latch_check = next_scan;
+    let mut persisted = wd.latched().is_some();
+    let mut last_t = 0u64;
+    let mut last_verdict = Verdict::Healthy;
+    while !signals.stop_requested() {
+        let now = ticker.wait();
+        let mut verdict = wd.check(Nanos(now));
+        while let Some(m) = nav.take() {
+            last_t = m.header.t_ns;
+            let v = wd.on_nav(Nanos(daemon::monotonic_ns()), m.reading.x_m, m.reading.y_m);
+            if matches!(v, Verdict::Abort(_)) && !matches!(verdict, Verdict::Abort(_)) {
+                // Publish on the fix that breached, not at the next cycle.
+                publish(&mut abort, &wd, v, last_t);
+            }
+            verdict = v;
+        }
+        while commands.take().is_some() {
+            wd.on_command(Nanos(daemon::monotonic_ns()));
+        }
+        if now >= next_scan {
+            next_scan = now + PEER_SCAN.0;
+            let (alive, dead) = ipc::node_census(&cfg);
+            let _ = alive;
+            for peer in [Peer::Sim, Peer::Sensors, Peer::Executive] {
+                if dead.iter().any(|n| n == peer.name()) {
+                    tracing::error!(peer = peer.name(), "peer process dead");
+                    wd.on_peer_dead(peer);
+                }
+            }
+            if !dead.is_empty() {
+                let _ = domain.clean_dead_nodes();
+            }
+        }
+        if wd.latched().is_none() {
+            verdict = wd.check(Nanos(daemon::monotonic_ns()));
+        } else {
+            verdict = Verdict::Abort(wd.latched().unwrap_or(AbortCause::Restored(0)));
+        }
+        if let Some(cause) = wd.latched() {
+            if !persisted {
+                persisted = true;
+                tracing::error!(
+                    cause = cause.name(),
+                    outside_m = wd.outside_m(),
+                    "ABORT latched"
+                );
+                if let Err(e) = write_latch(&latch_file, cause) {
+                    tracing::error!(latch = %latch_file.display(), "cannot persist the abort latch: {e}");
+                }
+            } else if now >= next_latch_check {
+                next_latch_check = now + 500_000_000;
+                if !latch_file.exists() {
+                    tracing::warn!("latch file removed by the operator: abort reset");
+                    wd.reset(Nanos(now));
+                    persisted = false;
+                    verdict = Verdict::Healthy;
+                }
+            }
+        }
+        if std::mem::discriminant(&verdict) != std::mem::discriminant(&last_verdict) {
+            tracing::info!(?verdict, "verdict");
+            last_verdict = verdict;
+        }
+        publish(&mut abort, &wd, verdict, last_t);
+        ticker.finish();
+        if !matches!(verdict, Verdict::Abort(_)) {
+            daemon::notify_watchdog();
+        }
+    }
+    daemon::notify_stopping();
+    tracing::info!(
+        cycles = ticker.cycles,
+        deadline_misses = ticker.deadline_misses,
+        latched = wd.latched().map(|c| c.name()),
+        "cpt-watchdog stopping"
+    );
+    Ok(())
+}
+
+fn publish(abort: &mut Pub<wire::AbortMsg>, wd: &Watchdog, v: Verdict, t_ns: u64) {
+    let latched = wd.latched();
+    abort.send(
+        wire::AbortMsg {
+            latched: latched.is_some(),
+            cause: latched.map_or(0, |c| c.code()),
+            verdict: match v {
+                Verdict::Healthy => 0,
+                Verdict::Degraded(_) => 1,
+                Verdict::Abort(_) => 2,
+            },
+            outside_m: wd.outside_m(),
+            ..Default::default()
+        },
+        t_ns,
+        daemon::monotonic_ns(),
+    );
+}

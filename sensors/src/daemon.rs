@@ -1,0 +1,203 @@
+//! `cpt-sensors`: the ingestion daemon. Subscribes to the raw instrument
+//! streams, validates every reading ([`Ingestor`]) and publishes one
+//! `SensorSample` per `rates.sample_hz` period, then notifies the executive.
+//!
+//! Time base: in a simulated domain the samples follow the simulator's
+//! clock (`cpt/sim/clock`): a sample at sample time t holds exactly the
+//! readings stamped up to t, whatever the scheduling, so a HIL run is
+//! reproducible. On a vehicle (`--vehicle`) the loop runs on absolute wall
+//! deadlines and sample time is the monotonic clock.
+
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Parser;
+use cpt_protocol::daemon::{self, DaemonArgs, Signals, Ticker};
+use cpt_protocol::ipc::{self, Message, Pub, Sub, Wake};
+use cpt_protocol::wire::{self, services, Process};
+use cpt_protocol::{MissionConfig, Nanos};
+
+use crate::Ingestor;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "cpt-sensors",
+    version,
+    about = "cpt sensor ingestion: raw readings in, fixed-rate SensorSample out"
+)]
+pub struct Args {
+    #[command(flatten)]
+    pub common: DaemonArgs,
+}
+
+pub fn main() -> ExitCode {
+    let args = Args::parse();
+    daemon::init_logging(args.common.log_format);
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// A raw stream with one message held back: the first one stamped after
+/// the sample being built.
+struct Stream<T: Message> {
+    sub: Sub<T>,
+    held: Option<T>,
+}
+
+impl<T: Message> Stream<T> {
+    /// Hand every reading stamped at or before `t` to `offer`.
+    fn feed(&mut self, t: u64, mut offer: impl FnMut(&T)) {
+        loop {
+            let Some(m) = self.held.take().or_else(|| self.sub.take()) else {
+                return;
+            };
+            if m.header().t_ns > t {
+                self.held = Some(m);
+                return;
+            }
+            offer(&m);
+        }
+    }
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let c = &args.common;
+    let mission = MissionConfig::load(&c.config).map_err(|e| e.to_string())?;
+    let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
+    let domain = c.domain().map_err(|e| e.to_string())?;
+    let cfg = domain.config().map_err(|e| e.to_string())?;
+    let node = ipc::node(&cfg, Process::Sensors).map_err(|e| e.to_string())?;
+    let (me, e) = (Process::Sensors, c.epoch);
+    let err = |e: ipc::IpcError| e.to_string();
+    // The clock subscription comes first: the executive opens the sample
+    // service only once it exists, and cpt-sim starts the mission only once
+    // the executive answers, so no clock tick is missed.
+    let sim_clock = if c.vehicle {
+        None
+    } else {
+        Some((
+            Sub::<wire::SimClock>::new(&node, &services::SIM_CLOCK, me, e).map_err(err)?,
+            Wake::listener(&node, &services::SIM_CLOCK).map_err(err)?,
+        ))
+    };
+    let mut samples: Pub<wire::SampleMsg> =
+        Pub::new(&node, &services::SAMPLE, me, e).map_err(err)?;
+    let sample_ev = Wake::notifier(&node, &services::SAMPLE).map_err(err)?;
+    let mut nav = Stream::<wire::NavMsg> {
+        sub: Sub::new(&node, &services::NAV, me, e).map_err(err)?,
+        held: None,
+    };
+    let mut heading = Stream::<wire::HeadingMsg> {
+        sub: Sub::new(&node, &services::HEADING, me, e).map_err(err)?,
+        held: None,
+    };
+    let mut fluoro = Stream::<wire::FluorometerMsg> {
+        sub: Sub::new(&node, &services::FLUOROMETER, me, e).map_err(err)?,
+        held: None,
+    };
+    let mut flow = Stream::<wire::FlowMsg> {
+        sub: Sub::new(&node, &services::FLOW, me, e).map_err(err)?,
+        held: None,
+    };
+    let mut beats: Pub<wire::Heartbeat> =
+        Pub::new(&node, &services::HEARTBEAT, me, e).map_err(err)?;
+
+    let mut ingest = Ingestor::new(&mission);
+    let period = Nanos::from_secs_f64(1.0 / mission.rates.sample_hz);
+    let rt = daemon::realtime(c.rt_priority);
+    tracing::info!(domain = %domain.name, realtime = rt, sim_clock = sim_clock.is_some(), "cpt-sensors ready");
+    daemon::notify_ready();
+
+    let mut next_sample = period;
+    let mut ticker = Ticker::new(Nanos((period.0 as f64 / c.warp()) as u64));
+    let mut next_heartbeat = daemon::monotonic_ns();
+    let mut published = 0u64;
+    let mut clock_sub = sim_clock;
+    while !signals.stop_requested() {
+        // The instants at which a sample falls due in this wake-up.
+        let mut due: [u64; 8] = [0; 8];
+        let mut n_due = 0;
+        match clock_sub.as_mut() {
+            Some((clock, ev)) => {
+                Wake::wait(ev, Duration::from_millis(20));
+                while let Some(tick) = clock.take() {
+                    let t = Nanos(tick.header.t_ns);
+                    if t >= next_sample && n_due < due.len() {
+                        due[n_due] = t.0;
+                        n_due += 1;
+                        next_sample = next_sample.saturating_add(period);
+                    }
+                }
+            }
+            None => {
+                let now = ticker.wait();
+                due[0] = now;
+                n_due = 1;
+            }
+        }
+        for &t in &due[..n_due] {
+            ingest.set_now(Nanos(t));
+            nav.feed(t, |m| {
+                let _ = ingest.offer_nav(&m.reading);
+            });
+            heading.feed(t, |m| {
+                let _ = ingest.offer_heading(&m.reading);
+            });
+            fluoro.feed(t, |m| {
+                let _ = ingest.offer_fluorometer(&m.reading);
+            });
+            flow.feed(t, |m| {
+                let _ = ingest.offer_flow(&m.reading);
+            });
+            let sample = ingest.sample(Nanos(t));
+            samples.send(
+                wire::SampleMsg {
+                    sample,
+                    ..Default::default()
+                },
+                t,
+                daemon::monotonic_ns(),
+            );
+            let _ = sample_ev.notify();
+            published += 1;
+        }
+        if clock_sub.is_none() {
+            ticker.finish();
+        }
+        let now = daemon::monotonic_ns();
+        if now >= next_heartbeat {
+            next_heartbeat = now + 1_000_000_000;
+            let k = ingest.counters();
+            beats.send(
+                wire::Heartbeat {
+                    process: Process::Sensors as u8,
+                    cycles: published,
+                    deadline_misses: ticker.deadline_misses,
+                    skipped_releases: ticker.skipped_releases,
+                    max_late_ns: ticker.max_late_ns,
+                    foreign_epoch: nav.sub.foreign_epoch + fluoro.sub.foreign_epoch,
+                    seq_gaps: nav.sub.seq_gaps
+                        + fluoro.sub.seq_gaps
+                        + heading.sub.seq_gaps
+                        + flow.sub.seq_gaps,
+                    ..Default::default()
+                },
+                0,
+                now,
+            );
+            if k.total_rejected() > 0 {
+                tracing::debug!(rejected = k.total_rejected(), "readings rejected so far");
+            }
+            daemon::notify_watchdog();
+        }
+    }
+    daemon::notify_stopping();
+    let k = ingest.counters();
+    tracing::info!(published, accepted = ?k.accepted, rejected = k.total_rejected(), "cpt-sensors stopping");
+    Ok(())
+}

@@ -1,0 +1,356 @@
+//! `cpt run`: the HIL mission. Starts the four daemons as children in a
+//! domain of their own, watches the stack over iceoryx2 (truth, status,
+//! abort, commands), shows a live status line, stops the children when the
+//! mission ends (declared and home, aborted, time limit, Ctrl-C or a child
+//! that died), cleans the domain and writes the same `summary.json` and
+//! `trajectory.png` as `cpt sim`, plus `commands.csv`.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command as Proc, Stdio};
+use std::time::{Duration, Instant};
+
+use cpt_executive::watchdog::AbortCause;
+use cpt_executive::{Behavior, V2};
+use cpt_protocol::daemon::{self, Signals};
+use cpt_protocol::ipc::{self, Domain, DomainKind, Sub};
+use cpt_protocol::wire::{self, services, Process};
+use cpt_protocol::{MissionConfig, Nanos};
+
+use crate::lockstep::{Counts, MissionRun, Outcome, TrackPoint};
+
+/// What `cpt run` was asked to do.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    pub config: PathBuf,
+    pub scenario: PathBuf,
+    pub seed: u64,
+    pub warp: f64,
+    pub sync: bool,
+    pub out: PathBuf,
+    pub ipc_root: PathBuf,
+    pub domain: Option<String>,
+    pub quiet: bool,
+}
+
+/// The result of a HIL mission.
+pub struct HilResult {
+    pub run: MissionRun,
+    pub abort_cause: Option<&'static str>,
+    pub stop_reason: &'static str,
+    /// (sample time, heading, speed, sample seq) of every command seen.
+    pub commands: Vec<(u64, f64, f64, u64)>,
+    pub wall_s: f64,
+    pub domain: Domain,
+}
+
+/// Where the daemon binaries are: next to this executable.
+pub fn daemon_path(name: &str) -> PathBuf {
+    std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(|d| d.join(name)))
+        .unwrap_or_else(|| PathBuf::from(name))
+}
+
+struct Children {
+    procs: Vec<(Process, Child)>,
+}
+
+impl Children {
+    fn spawn(&mut self, p: Process, args: &[String], log: &Path) -> Result<(), String> {
+        let path = daemon_path(p.name());
+        let log_file = std::fs::File::create(log.join(format!("{}.log", p.name())))
+            .map_err(|e| format!("{}: {e}", log.display()))?;
+        let child = Proc::new(&path)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(log_file.try_clone().map_err(|e| e.to_string())?)
+            .stderr(log_file)
+            .spawn()
+            .map_err(|e| {
+                format!(
+                    "{}: cannot start: {e} (build the workspace: cargo build --release)",
+                    path.display()
+                )
+            })?;
+        self.procs.push((p, child));
+        Ok(())
+    }
+
+    /// The first child that has exited, if any.
+    fn exited(&mut self) -> Option<(Process, String)> {
+        for (p, c) in &mut self.procs {
+            if let Ok(Some(status)) = c.try_wait() {
+                return Some((*p, status.to_string()));
+            }
+        }
+        None
+    }
+
+    /// SIGTERM all, wait up to `grace`, then SIGKILL what is left.
+    fn stop(&mut self, grace: Duration) {
+        for (_, c) in &self.procs {
+            // SAFETY: kill(2) on our own child's pid.
+            unsafe {
+                libc::kill(c.id() as libc::pid_t, libc::SIGTERM);
+            }
+        }
+        let start = Instant::now();
+        for (p, c) in &mut self.procs {
+            loop {
+                match c.try_wait() {
+                    Ok(Some(_)) => break,
+                    Ok(None) if start.elapsed() < grace => {
+                        std::thread::sleep(Duration::from_millis(10))
+                    }
+                    _ => {
+                        eprintln!(
+                            "warning: {} did not stop within {grace:?}: killed",
+                            p.name()
+                        );
+                        let _ = c.kill();
+                        let _ = c.wait();
+                        break;
+                    }
+                }
+            }
+        }
+        self.procs.clear();
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        self.stop(Duration::from_secs(3));
+    }
+}
+
+/// Run one HIL mission.
+pub fn run(
+    opts: &RunOptions,
+    mission: &MissionConfig,
+    signals: &Signals,
+) -> Result<HilResult, String> {
+    let name = opts
+        .domain
+        .clone()
+        .unwrap_or_else(|| format!("run-{}", std::process::id()));
+    let domain = Domain::new(&name, DomainKind::Sim, &opts.ipc_root).map_err(|e| e.to_string())?;
+    let cfg = domain.config().map_err(|e| e.to_string())?;
+    let epoch = daemon::monotonic_ns() ^ (u64::from(std::process::id()) << 40);
+    std::fs::create_dir_all(&opts.out).map_err(|e| format!("{}: {e}", opts.out.display()))?;
+    // A latch left from an earlier run of this domain name would abort at once.
+    let latch = cpt_executive::watchdog_daemon::default_latch_file(&domain);
+    if latch.exists() && opts.domain.is_none() {
+        let _ = std::fs::remove_file(&latch);
+    }
+
+    let common = |extra: &[&str]| -> Vec<String> {
+        let mut v: Vec<String> = vec![
+            "--config".into(),
+            opts.config.display().to_string(),
+            "--domain".into(),
+            name.clone(),
+            "--ipc-root".into(),
+            opts.ipc_root.display().to_string(),
+            "--epoch".into(),
+            epoch.to_string(),
+            "--warp".into(),
+            opts.warp.to_string(),
+        ];
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let mut children = Children { procs: Vec::new() };
+    let seed = opts.seed.to_string();
+    let scenario = opts.scenario.display().to_string();
+    let mut sim_args = vec!["--scenario", scenario.as_str(), "--seed", seed.as_str()];
+    if opts.sync {
+        sim_args.push("--sync");
+    }
+    children.spawn(Process::Watchdog, &common(&[]), &opts.out)?;
+    children.spawn(Process::Sim, &common(&sim_args), &opts.out)?;
+    children.spawn(Process::Sensors, &common(&[]), &opts.out)?;
+    children.spawn(Process::Executive, &common(&[]), &opts.out)?;
+
+    // The launcher's own node: an observer, not a process of the stack.
+    let observer = ipc::node_named(&cfg, "cpt-run").map_err(|e| e.to_string())?;
+    let open_err = |e: ipc::IpcError| e.to_string();
+    let mut truth: Sub<wire::Truth> =
+        Sub::observer(&observer, &services::TRUTH, epoch).map_err(open_err)?;
+    let mut status: Sub<wire::StatusMsg> =
+        Sub::observer(&observer, &services::STATUS, epoch).map_err(open_err)?;
+    let mut aborts: Sub<wire::AbortMsg> =
+        Sub::observer(&observer, &services::ABORT, epoch).map_err(open_err)?;
+    let mut commands: Sub<wire::CommandMsg> =
+        Sub::observer(&observer, &services::COMMAND, epoch).map_err(open_err)?;
+    let mut clock: Sub<wire::SimClock> =
+        Sub::observer(&observer, &services::SIM_CLOCK, epoch).map_err(open_err)?;
+
+    let wall = Instant::now();
+    let mut run = MissionRun::empty(opts.seed);
+    let mut st = wire::StatusMsg::default();
+    let mut abort_cause: Option<&'static str> = None;
+    let mut cmd_log: Vec<(u64, f64, f64, u64)> = Vec::new();
+    let mut behavior = Behavior::GoToStart;
+    let mut last_detections = 0u64;
+    let mut last_pos = None::<V2>;
+    let mut t_now = 0u64;
+    let mut last_line = Instant::now();
+    let mut abort_seen_at: Option<Instant> = None;
+    let mut finished = false;
+    // A backstop in wall time: the mission's time limit at the warp factor,
+    // with room for start-up and a slow machine.
+    let wall_limit =
+        Duration::from_secs_f64(mission.mission.time_limit_s / opts.warp.max(0.01) * 2.0 + 60.0);
+    let stop_reason;
+    loop {
+        std::thread::sleep(Duration::from_millis(2));
+        while let Some(m) = truth.take() {
+            let p = V2::new(m.x_m, m.y_m);
+            if let Some(q) = last_pos {
+                run.path_length_m += (p - q).norm();
+            }
+            last_pos = Some(p);
+            run.source = V2::new(m.source_x_m, m.source_y_m);
+            run.flow_axis = V2::new(m.flow_e, m.flow_n);
+            t_now = m.header.t_ns;
+            if run
+                .track
+                .last()
+                .is_none_or(|tp| t_now >= tp.t.0 + 100_000_000)
+            {
+                run.track.push(TrackPoint {
+                    t: Nanos(t_now),
+                    x_m: p.x,
+                    y_m: p.y,
+                    behavior,
+                });
+            }
+        }
+        while let Some(m) = status.take() {
+            let dt = Nanos(m.header.t_ns)
+                .saturating_sub(Nanos(st.header.t_ns))
+                .as_secs_f64();
+            run.time_in_s[behavior as usize] += dt;
+            if m.detections > last_detections {
+                run.time_to_first_detection_s
+                    .get_or_insert(Nanos(m.header.t_ns).as_secs_f64());
+                if let Some(p) = last_pos {
+                    run.detections.push(p);
+                }
+                last_detections = m.detections;
+            }
+            if m.declared && run.declared.is_none() {
+                run.declared = Some(V2::new(m.declared_x_m, m.declared_y_m));
+                run.time_to_declare_s = Some(Nanos(m.header.t_ns).as_secs_f64());
+            }
+            behavior = Behavior::ALL
+                .get(usize::from(m.behavior))
+                .copied()
+                .unwrap_or(Behavior::GoToStart);
+            st = m;
+            run.samples += 1;
+        }
+        while let Some(m) = commands.take() {
+            cmd_log.push((m.header.t_ns, m.heading_deg, m.speed_mps, m.sample_seq));
+        }
+        while let Some(a) = aborts.take() {
+            if a.latched && abort_cause.is_none() {
+                abort_cause = Some(AbortCause::name_of_code(a.cause));
+                abort_seen_at = Some(Instant::now());
+            }
+        }
+        while let Some(c) = clock.take() {
+            finished |= c.finished;
+        }
+        if !opts.quiet && last_line.elapsed() > Duration::from_millis(250) {
+            last_line = Instant::now();
+            let p = last_pos.unwrap_or_default();
+            eprint!(
+                "\r  t {:6.0} s  {:<11} ({:7.1}, {:6.1}) m  detections {:5}  list {:2}{}{}   ",
+                Nanos(t_now).as_secs_f64(),
+                behavior.name(),
+                p.x,
+                p.y,
+                st.detections,
+                st.list_len,
+                if st.declared { "  DECLARED" } else { "" },
+                abort_cause.map_or(String::new(), |c| format!("  ABORT {c}"))
+            );
+            let _ = std::io::stderr().flush();
+        }
+        if behavior == Behavior::Complete {
+            stop_reason = "complete";
+            break;
+        }
+        if abort_seen_at.is_some_and(|t| t.elapsed() > Duration::from_millis(500)) {
+            stop_reason = "aborted";
+            break;
+        }
+        if behavior == Behavior::Aborted {
+            stop_reason = "planner_cage_abort";
+            break;
+        }
+        if finished {
+            stop_reason = "time_limit";
+            break;
+        }
+        if signals.stop_requested() {
+            stop_reason = "interrupted";
+            break;
+        }
+        if !opts.sync && wall.elapsed() > wall_limit {
+            stop_reason = "wall_time_limit";
+            break;
+        }
+        if let Some((p, status)) = children.exited() {
+            eprintln!(
+                "\nerror: {} exited ({status}); see {}/{}.log",
+                p.name(),
+                opts.out.display(),
+                p.name()
+            );
+            stop_reason = "child_exited";
+            break;
+        }
+    }
+    if !opts.quiet {
+        eprintln!();
+    }
+    // Drain what is in flight, then stop the stack.
+    while let Some(m) = commands.take() {
+        cmd_log.push((m.header.t_ns, m.heading_deg, m.speed_mps, m.sample_seq));
+    }
+    drop((truth, status, aborts, commands, clock));
+    drop(observer);
+    children.stop(Duration::from_secs(5));
+    let _ = domain.clean_dead_nodes();
+
+    run.duration_s = Nanos(t_now).as_secs_f64();
+    run.counts = Counts {
+        detections: st.detections,
+        track_outs: u64::from(st.track_outs),
+        reacquires: u64::from(st.reacquires),
+        find_reentries: u64::from(st.find_entries.saturating_sub(1)),
+        declaration_points: u64::from(st.declaration_points),
+        cage_overrides: u64::from(st.cage_overrides),
+        cage_aborts: u64::from(abort_cause == Some("cage")),
+        ..Counts::default()
+    };
+    run.outcome = if abort_cause.is_some() || behavior == Behavior::Aborted {
+        Outcome::Aborted
+    } else if run.declared.is_some() {
+        Outcome::Declared
+    } else {
+        Outcome::Timeout
+    };
+    Ok(HilResult {
+        run,
+        abort_cause,
+        stop_reason,
+        commands: cmd_log,
+        wall_s: wall.elapsed().as_secs_f64(),
+        domain,
+    })
+}
