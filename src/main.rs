@@ -341,6 +341,7 @@ fn hil(
     );
     summary.abort_cause = res.abort_cause.map(str::to_string);
     summary.stop_reason = Some(res.stop_reason.to_string());
+    summary.vehicle_safe_action = Some(res.safe_action);
     summary.print();
     if let Some(c) = res.abort_cause {
         println!("  ABORTED by the watchdog: {c}");

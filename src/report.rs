@@ -103,6 +103,10 @@ pub struct Summary {
     /// HIL runs: why the launcher stopped the stack.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stop_reason: Option<String>,
+    /// HIL runs: the simulated vehicle took the safe action (abort, or no
+    /// command and no watchdog within its budget).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vehicle_safe_action: Option<bool>,
     pub wall_time_s: f64,
     /// Simulated seconds per wall-clock second.
     pub wall_speedup: f64,
@@ -157,6 +161,7 @@ impl Summary {
             scenario: scenario.to_string(),
             abort_cause: None,
             stop_reason: None,
+            vehicle_safe_action: None,
             wall_time_s,
             wall_speedup: if wall_time_s > 0.0 {
                 run.duration_s / wall_time_s

@@ -38,6 +38,8 @@ pub struct HilResult {
     pub run: MissionRun,
     pub abort_cause: Option<&'static str>,
     pub stop_reason: &'static str,
+    /// The simulated vehicle reported taking the safe action.
+    pub safe_action: bool,
     /// (sample time, heading, speed, sample seq) of every command seen.
     pub commands: Vec<(u64, f64, f64, u64)>,
     pub wall_s: f64,
@@ -155,8 +157,14 @@ pub fn run(
             opts.ipc_root.display().to_string(),
             "--epoch".into(),
             epoch.to_string(),
+            // In --sync the world runs as fast as the stack answers, at
+            // least real time: liveness budgets are those of real time.
             "--warp".into(),
-            opts.warp.to_string(),
+            if opts.sync {
+                "1".to_string()
+            } else {
+                opts.warp.to_string()
+            },
         ];
         v.extend(extra.iter().map(|s| s.to_string()));
         v
@@ -198,6 +206,9 @@ pub fn run(
     let mut t_now = 0u64;
     let mut last_line = Instant::now();
     let mut abort_seen_at: Option<Instant> = None;
+    let mut planner_abort_at: Option<Instant> = None;
+    let mut safe_action = false;
+    let mut child_exit_at: Option<Instant> = None;
     let mut finished = false;
     // A backstop in wall time: the mission's time limit at the warp factor,
     // with room for start-up and a slow machine.
@@ -214,6 +225,7 @@ pub fn run(
             last_pos = Some(p);
             run.source = V2::new(m.source_x_m, m.source_y_m);
             run.flow_axis = V2::new(m.flow_e, m.flow_n);
+            safe_action |= m.safe_action;
             t_now = m.header.t_ns;
             if run
                 .track
@@ -284,13 +296,19 @@ pub fn run(
             stop_reason = "complete";
             break;
         }
+        // After an abort, keep watching for a moment: the vehicle's safe
+        // action (and, when the planner's own Cage aborted first, the
+        // watchdog's abort) should show.
         if abort_seen_at.is_some_and(|t| t.elapsed() > Duration::from_millis(500)) {
             stop_reason = "aborted";
             break;
         }
         if behavior == Behavior::Aborted {
-            stop_reason = "planner_cage_abort";
-            break;
+            let since = *planner_abort_at.get_or_insert_with(Instant::now);
+            if abort_seen_at.is_none() && since.elapsed() > Duration::from_secs(2) {
+                stop_reason = "planner_cage_abort";
+                break;
+            }
         }
         if finished {
             stop_reason = "time_limit";
@@ -304,13 +322,21 @@ pub fn run(
             stop_reason = "wall_time_limit";
             break;
         }
-        if let Some((p, status)) = children.exited() {
-            eprintln!(
-                "\nerror: {} exited ({status}); see {}/{}.log",
-                p.name(),
-                opts.out.display(),
-                p.name()
-            );
+        // A daemon that died is the watchdog's business: give it a moment
+        // to abort (and the vehicle to take the safe action) before the
+        // stack is stopped.
+        if child_exit_at.is_none() {
+            if let Some((p, status)) = children.exited() {
+                eprintln!(
+                    "\nerror: {} exited ({status}); see {}/{}.log",
+                    p.name(),
+                    opts.out.display(),
+                    p.name()
+                );
+                child_exit_at = Some(Instant::now());
+            }
+        }
+        if child_exit_at.is_some_and(|t| t.elapsed() > Duration::from_secs(3)) {
             stop_reason = "child_exited";
             break;
         }
@@ -349,6 +375,7 @@ pub fn run(
         run,
         abort_cause,
         stop_reason,
+        safe_action,
         commands: cmd_log,
         wall_s: wall.elapsed().as_secs_f64(),
         domain,

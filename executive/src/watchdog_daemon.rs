@@ -94,9 +94,11 @@ fn run(args: &Args) -> Result<(), String> {
     let mut abort: Pub<wire::AbortMsg> = Pub::new(&node, &services::ABORT, me, e).map_err(err)?;
     let _beats_owner: Sub<wire::Heartbeat> =
         Sub::new(&node, &services::HEARTBEAT, me, e).map_err(err)?;
-    let mut nav: Sub<wire::NavMsg> = Sub::new(&node, &services::NAV, me, e).map_err(err)?;
+    // The watchdog never waits for another process: it creates the
+    // streams it judges if their owners are not up yet (same QoS table).
+    let mut nav: Sub<wire::NavMsg> = Sub::creating(&node, &services::NAV, e).map_err(err)?;
     let mut commands: Sub<wire::CommandMsg> =
-        Sub::new(&node, &services::COMMAND, me, e).map_err(err)?;
+        Sub::creating(&node, &services::COMMAND, e).map_err(err)?;
 
     let mut wd = Watchdog::new(&mission, Budgets::from_mission(&mission, c.warp()));
     if let Some(code) = read_latch(&latch_file) {

@@ -157,6 +157,22 @@ impl Domain {
         v
     }
 
+    /// Remove the domain's persistent node counter and its root path. Only
+    /// when nothing of the domain runs (tests, after a stack is stopped).
+    pub fn purge(&self) {
+        let prefix = self.prefix();
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+        let _ = std::fs::remove_dir_all(self.root());
+    }
+
     /// Remove what dead processes left in the domain. Returns the number of
     /// dead nodes cleaned.
     pub fn clean_dead_nodes(&self) -> Result<usize, IpcError> {
@@ -353,6 +369,13 @@ impl<T: Message> Sub<T> {
         epoch: u64,
     ) -> Result<Sub<T>, IpcError> {
         Self::open(node, spec, Some(me), epoch)
+    }
+
+    /// A subscriber that creates the service (with the table's QoS) when
+    /// its owner is not up: for the watchdog, which must come up and judge
+    /// the streams whatever else runs.
+    pub fn creating(node: &Node<Svc>, spec: &ServiceSpec, epoch: u64) -> Result<Sub<T>, IpcError> {
+        Self::open(node, spec, Some(spec.owner), epoch)
     }
 
     /// A subscriber of a process outside the stack (the launcher, a

@@ -1,0 +1,314 @@
+//! The process stack: the real daemons, started by the real `cpt run`, over
+//! real iceoryx2 shared memory. Every test uses a domain of its own and
+//! checks that no process and no shared-memory object of it is left.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use cpt_protocol::ipc::{Domain, DomainKind, DEFAULT_IPC_ROOT};
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn cpt() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_cpt"));
+    c.current_dir(root());
+    c
+}
+
+/// A domain for one test, purged before and after.
+struct TestDomain {
+    domain: Domain,
+    out: PathBuf,
+}
+
+impl TestDomain {
+    fn new(tag: &str) -> TestDomain {
+        let name = format!("t{}-{tag}", std::process::id());
+        let domain = Domain::new(&name, DomainKind::Sim, Path::new(DEFAULT_IPC_ROOT)).unwrap();
+        domain.purge();
+        let _ = std::fs::remove_file(latch(&domain));
+        let out = std::env::temp_dir().join(format!("cpt-hil-{name}"));
+        let _ = std::fs::remove_dir_all(&out);
+        TestDomain { domain, out }
+    }
+
+    fn name(&self) -> &str {
+        &self.domain.name
+    }
+
+    /// No daemon of this domain runs and no iceoryx2 object of it is left.
+    fn assert_clean(&self) {
+        let ps = Command::new("pgrep")
+            .args(["-f", &format!("--domain {} ", self.name())])
+            .output()
+            .unwrap();
+        let running = String::from_utf8_lossy(&ps.stdout).trim().to_string();
+        assert!(
+            running.is_empty(),
+            "processes of {} still running: {running}",
+            self.name()
+        );
+        let left = self.domain.leftovers();
+        assert!(
+            left.is_empty(),
+            "left in /dev/shm or the root path: {left:?}"
+        );
+    }
+}
+
+impl Drop for TestDomain {
+    fn drop(&mut self) {
+        let _ = Command::new("pkill")
+            .args(["-KILL", "-f", &format!("--domain {} ", self.name())])
+            .status();
+        self.domain.purge();
+        let _ = std::fs::remove_file(latch(&self.domain));
+        let _ = std::fs::remove_dir_all(&self.out);
+    }
+}
+
+fn latch(d: &Domain) -> PathBuf {
+    cpt_executive::watchdog_daemon::default_latch_file(d)
+}
+
+fn summary(out: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&text).unwrap()
+}
+
+/// `sample_seq != 0` rows of commands.csv: (seq, t, heading bits, speed bits).
+fn commands(out: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(out.join("commands.csv")).expect("commands.csv");
+    text.lines()
+        .skip(1)
+        .filter(|l| !l.starts_with("0,"))
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            format!("{},{},{},{}", f[0], f[1], f[4], f[5])
+        })
+        .collect()
+}
+
+fn check(out: &Output) -> (String, String) {
+    let (o, e) = (
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    );
+    assert!(
+        !e.contains("panicked") && !o.contains("panicked"),
+        "{o}\n{e}"
+    );
+    (o, e)
+}
+
+#[test]
+fn a_synchronous_hil_mission_declares_and_commands_exactly_as_cpt_sim() {
+    let d = TestDomain::new("sync");
+    let scenario = "config/scenarios/se_fast_12.toml";
+    let seed = "13"; // a seed on which the planner declares (cpt sim says so)
+    let sim_out = d.out.join("sim");
+    let run_out = d.out.join("run");
+    let sim = cpt()
+        .args(["sim", "--scenario", scenario, "--seed", seed, "--out"])
+        .arg(&sim_out)
+        .output()
+        .unwrap();
+    check(&sim);
+    assert!(sim.status.success(), "cpt sim did not declare on this seed");
+    let run = cpt()
+        .args([
+            "run",
+            "--sync",
+            "--speed",
+            "50",
+            "--scenario",
+            scenario,
+            "--seed",
+            seed,
+            "--domain",
+            d.name(),
+            "--out",
+        ])
+        .arg(&run_out)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = check(&run);
+    assert!(run.status.success(), "cpt run failed:\n{stdout}\n{stderr}");
+    let s = summary(&run_out);
+    assert_eq!(s["outcome"], "declared");
+    assert_eq!(s["declared"], summary(&sim_out)["declared"]);
+    let (a, b) = (commands(&sim_out), commands(&run_out));
+    assert!(a.len() > 1000, "only {} commands", a.len());
+    // cpt sim stops at the terminal state; the stack keeps answering
+    // samples (with the safe command) until the launcher stops it.
+    assert!(
+        b.len() >= a.len(),
+        "the HIL run has fewer commands: {} < {}",
+        b.len(),
+        a.len()
+    );
+    if let Some(i) = (0..a.len()).find(|&i| a[i] != b[i]) {
+        panic!(
+            "first divergence at command {i}: sim {} vs run {}",
+            a[i], b[i]
+        );
+    }
+    let safe_speed = format!("{:016x}", 0f64.to_bits());
+    assert!(
+        b[a.len()..].iter().all(|c| c.ends_with(&safe_speed)),
+        "commands after the end were not safe"
+    );
+    d.assert_clean();
+}
+
+#[test]
+fn a_current_that_pushes_the_vehicle_out_is_a_latched_cage_abort() {
+    let d = TestDomain::new("cage");
+    let run = cpt()
+        .args([
+            "run",
+            "--speed",
+            "20",
+            "--scenario",
+            "tests/data/cage_push.toml",
+            "--domain",
+            d.name(),
+            "--out",
+        ])
+        .arg(&d.out)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = check(&run);
+    assert!(
+        !run.status.success(),
+        "cpt run must fail on an abort:\n{stdout}"
+    );
+    assert!(
+        stdout.contains("ABORTED by the watchdog: cage"),
+        "{stdout}\n{stderr}"
+    );
+    let s = summary(&d.out);
+    assert_eq!(s["outcome"], "aborted");
+    assert_eq!(s["abort_cause"], "cage");
+    assert_eq!(
+        s["vehicle_safe_action"], true,
+        "the vehicle must obey the abort"
+    );
+    d.assert_clean();
+
+    // The latch survives the stack: a restarted watchdog comes up aborted.
+    let status = cpt()
+        .args(["abort", "--domain", d.name()])
+        .output()
+        .unwrap();
+    assert_eq!(status.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&status.stdout).contains("cause cage"));
+    let mut wd = spawn_watchdog(&d);
+    let restored = wait_for_log(
+        &d.out.join("restart.log"),
+        "restored a latched abort",
+        Duration::from_secs(20),
+    );
+    stop(&mut wd);
+    assert!(restored, "the restarted watchdog did not restore the latch");
+    let reset = cpt()
+        .args(["abort", "--reset", "--domain", d.name()])
+        .output()
+        .unwrap();
+    assert!(reset.status.success());
+    let status = cpt()
+        .args(["abort", "--domain", d.name()])
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "still latched after --reset");
+    d.assert_clean();
+}
+
+fn spawn_watchdog(d: &TestDomain) -> Child {
+    std::fs::create_dir_all(&d.out).unwrap();
+    let log = std::fs::File::create(d.out.join("restart.log")).unwrap();
+    Command::new(Path::new(env!("CARGO_BIN_EXE_cpt")).with_file_name("cpt-watchdog"))
+        .args(["--domain", d.name(), "--config", "config/mission.toml"])
+        .current_dir(root())
+        .stdout(log.try_clone().unwrap())
+        .stderr(log)
+        .spawn()
+        .unwrap()
+}
+
+fn stop(child: &mut Child) {
+    // SAFETY: kill(2) on our own child.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "daemon ignored SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn wait_for_log(path: &Path, needle: &str, limit: Duration) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        if std::fs::read_to_string(path).is_ok_and(|t| t.contains(needle)) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    false
+}
+
+#[test]
+fn killing_the_executive_mid_mission_makes_the_watchdog_abort() {
+    let d = TestDomain::new("kill");
+    let mut run = cpt()
+        .args(["run", "--speed", "20", "--domain", d.name(), "--out"])
+        .arg(&d.out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the mission runs (the executive logs its first switch).
+    let log = d.out.join("cpt-executive.log");
+    assert!(
+        wait_for_log(&log, "behavior", Duration::from_secs(60)),
+        "mission never started"
+    );
+    let pattern = format!(
+        "cpt-executive --config config/mission.toml --domain {} ",
+        d.name()
+    );
+    let killed = Command::new("pkill")
+        .args(["-KILL", "-f", &pattern])
+        .status()
+        .unwrap();
+    assert!(killed.success(), "no executive to kill");
+    let start = Instant::now();
+    let out = loop {
+        if let Some(_status) = run.try_wait().unwrap() {
+            break run.wait_with_output().unwrap();
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "cpt run did not end after the kill"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let (stdout, stderr) = check(&out);
+    assert!(!out.status.success(), "{stdout}");
+    let s = summary(&d.out);
+    let cause = s["abort_cause"].as_str().unwrap_or("");
+    assert!(
+        cause == "peer_dead" || cause == "executive_silent",
+        "abort cause {cause:?}:\n{stdout}\n{stderr}"
+    );
+    assert_eq!(s["vehicle_safe_action"], true);
+    d.assert_clean();
+}
