@@ -93,6 +93,9 @@ enum Cmd {
         /// Clear the latch (operator action).
         #[arg(long)]
         reset: bool,
+        /// The watchdog's latch file, when not the domain's default.
+        #[arg(long)]
+        latch_file: Option<PathBuf>,
     },
     /// Monte Carlo campaign: N seeded lockstep missions per scenario on J
     /// threads; writes bench.json and runs.csv.
@@ -166,7 +169,8 @@ fn main() -> ExitCode {
             ipc_root,
             vehicle,
             reset,
-        } => abort(&domain, &ipc_root, vehicle, reset),
+            latch_file,
+        } => abort(&domain, &ipc_root, vehicle, reset, latch_file),
         Cmd::Bench {
             config,
             scenario,
@@ -422,7 +426,7 @@ pub fn commands_csv(commands: &[(u64, f64, f64, u64)]) -> String {
     s
 }
 
-fn abort(domain: &str, ipc_root: &Path, vehicle: bool, reset: bool) -> ExitCode {
+fn abort(domain: &str, ipc_root: &Path, vehicle: bool, reset: bool, latch_file: Option<PathBuf>) -> ExitCode {
     let kind = if vehicle {
         cpt_protocol::ipc::DomainKind::Vehicle
     } else {
@@ -435,7 +439,7 @@ fn abort(domain: &str, ipc_root: &Path, vehicle: bool, reset: bool) -> ExitCode 
             return ExitCode::from(EXIT_INVALID);
         }
     };
-    let latch = cpt_executive::watchdog_daemon::default_latch_file(&d);
+    let latch = latch_file.unwrap_or_else(|| cpt_executive::watchdog_daemon::default_latch_file(&d));
     match cpt_executive::watchdog_daemon::read_latch(&latch) {
         None => {
             println!("domain {domain}: no abort latched ({})", latch.display());
