@@ -426,7 +426,13 @@ pub fn commands_csv(commands: &[(u64, f64, f64, u64)]) -> String {
     s
 }
 
-fn abort(domain: &str, ipc_root: &Path, vehicle: bool, reset: bool, latch_file: Option<PathBuf>) -> ExitCode {
+fn abort(
+    domain: &str,
+    ipc_root: &Path,
+    vehicle: bool,
+    reset: bool,
+    latch_file: Option<PathBuf>,
+) -> ExitCode {
     let kind = if vehicle {
         cpt_protocol::ipc::DomainKind::Vehicle
     } else {
@@ -439,7 +445,8 @@ fn abort(domain: &str, ipc_root: &Path, vehicle: bool, reset: bool, latch_file: 
             return ExitCode::from(EXIT_INVALID);
         }
     };
-    let latch = latch_file.unwrap_or_else(|| cpt_executive::watchdog_daemon::default_latch_file(&d));
+    let latch =
+        latch_file.unwrap_or_else(|| cpt_executive::watchdog_daemon::default_latch_file(&d));
     match cpt_executive::watchdog_daemon::read_latch(&latch) {
         None => {
             println!("domain {domain}: no abort latched ({})", latch.display());

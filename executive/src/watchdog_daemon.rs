@@ -146,15 +146,15 @@ fn run(args: &Args) -> Result<(), String> {
         }
         if now >= next_scan {
             next_scan = now + PEER_SCAN.0;
-            let (alive, dead) = ipc::node_census(&cfg);
-            let _ = alive;
-            for peer in [Peer::Sim, Peer::Sensors, Peer::Executive] {
-                if dead.iter().any(|n| n == peer.name()) {
+            let peers = [Peer::Sim, Peer::Sensors, Peer::Executive];
+            let dead = ipc::dead_nodes(&cfg, &peers.map(Peer::name));
+            for (peer, is_dead) in peers.into_iter().zip(dead) {
+                if is_dead {
                     tracing::error!(peer = peer.name(), "peer process dead");
                     wd.on_peer_dead(peer);
                 }
             }
-            if !dead.is_empty() {
+            if dead.contains(&true) {
                 let _ = domain.clean_dead_nodes();
             }
         }

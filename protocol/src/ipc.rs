@@ -190,28 +190,23 @@ impl Domain {
     }
 }
 
-/// Names of the nodes of a domain that are alive and dead now.
-pub fn node_census(cfg: &Config) -> (Vec<String>, Vec<String>) {
-    let (mut alive, mut dead) = (Vec::new(), Vec::new());
+/// Which of `names` have a dead node in the domain now. Allocation-free,
+/// for a watchdog's periodic scan.
+pub fn dead_nodes<const N: usize>(cfg: &Config, names: &[&str; N]) -> [bool; N] {
+    use iceoryx2::node::NodeView;
+    let mut dead = [false; N];
     let _ = Node::<Svc>::list(cfg, |state| {
-        let name = |d: &Option<iceoryx2::node::NodeDetails>| {
-            d.as_ref()
-                .map_or_else(String::new, |d| d.name().as_str().to_string())
-        };
-        match state {
-            NodeState::Alive(v) => {
-                use iceoryx2::node::NodeView;
-                alive.push(name(v.details()));
+        if let NodeState::Dead(v) = state {
+            if let Some(d) = v.details() {
+                let n = d.name().as_str();
+                for (i, name) in names.iter().enumerate() {
+                    dead[i] |= n == *name;
+                }
             }
-            NodeState::Dead(v) => {
-                use iceoryx2::node::NodeView;
-                dead.push(name(v.details()));
-            }
-            _ => {}
         }
         CallbackProgression::Continue
     });
-    (alive, dead)
+    dead
 }
 
 /// A node of `process` in the domain.
