@@ -312,3 +312,41 @@ fn killing_the_executive_mid_mission_makes_the_watchdog_abort() {
     assert_eq!(s["vehicle_safe_action"], true);
     d.assert_clean();
 }
+
+#[test]
+fn every_daemon_answers_help_and_version_and_refuses_a_bad_mission_file_by_name() {
+    let bad = std::env::temp_dir().join(format!("cpt-bad-{}.toml", std::process::id()));
+    std::fs::write(&bad, "[origin]\nlat_deg = 1\n").unwrap();
+    for daemon in ["cpt-sim", "cpt-sensors", "cpt-executive", "cpt-watchdog"] {
+        let exe = Path::new(env!("CARGO_BIN_EXE_cpt")).with_file_name(daemon);
+        for flag in ["--help", "--version"] {
+            let out = Command::new(&exe).arg(flag).output().unwrap();
+            assert!(out.status.success(), "{daemon} {flag}");
+            assert!(
+                String::from_utf8_lossy(&out.stdout).contains(daemon),
+                "{daemon} {flag}"
+            );
+        }
+        let out = Command::new(&exe)
+            .args([
+                "--domain",
+                &format!("t{}-bad", std::process::id()),
+                "--config",
+            ])
+            .arg(&bad)
+            .current_dir(root())
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success(),
+            "{daemon} accepted a bad mission file"
+        );
+        assert!(!stderr.contains("panicked"), "{daemon}: {stderr}");
+        assert!(
+            stderr.contains(bad.to_str().unwrap()) && stderr.contains("missing field"),
+            "{daemon}: {stderr}"
+        );
+    }
+    let _ = std::fs::remove_file(&bad);
+}
