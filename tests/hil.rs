@@ -18,21 +18,31 @@ fn cpt() -> Command {
     c
 }
 
+/// The stack tests run one at a time: four daemons each on two cores are
+/// enough load; twelve would make wall-clock budgets the thing under test.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// A domain for one test, purged before and after.
 struct TestDomain {
     domain: Domain,
     out: PathBuf,
+    _serial: std::sync::MutexGuard<'static, ()>,
 }
 
 impl TestDomain {
     fn new(tag: &str) -> TestDomain {
+        let serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
         let name = format!("t{}-{tag}", std::process::id());
         let domain = Domain::new(&name, DomainKind::Sim, Path::new(DEFAULT_IPC_ROOT)).unwrap();
         domain.purge();
         let _ = std::fs::remove_file(latch(&domain));
         let out = std::env::temp_dir().join(format!("cpt-hil-{name}"));
         let _ = std::fs::remove_dir_all(&out);
-        TestDomain { domain, out }
+        TestDomain {
+            domain,
+            out,
+            _serial: serial,
+        }
     }
 
     fn name(&self) -> &str {
@@ -269,7 +279,7 @@ fn wait_for_log(path: &Path, needle: &str, limit: Duration) -> bool {
 fn killing_the_executive_mid_mission_makes_the_watchdog_abort() {
     let d = TestDomain::new("kill");
     let mut run = cpt()
-        .args(["run", "--speed", "20", "--domain", d.name(), "--out"])
+        .args(["run", "--speed", "10", "--domain", d.name(), "--out"])
         .arg(&d.out)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -349,4 +359,101 @@ fn every_daemon_answers_help_and_version_and_refuses_a_bad_mission_file_by_name(
         );
     }
     let _ = std::fs::remove_file(&bad);
+}
+
+fn signal(pattern: &str, sig: &str) -> bool {
+    Command::new("pkill")
+        .args([sig, "-f", pattern])
+        .status()
+        .unwrap()
+        .success()
+}
+
+fn wait_run(mut run: Child, limit: Duration) -> Output {
+    let start = Instant::now();
+    loop {
+        if run.try_wait().unwrap().is_some() {
+            return run.wait_with_output().unwrap();
+        }
+        assert!(start.elapsed() < limit, "cpt run did not end");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_stalled_sensors_process_is_stale_for_the_executive_and_the_watchdog_and_stays_aborted() {
+    let d = TestDomain::new("stall");
+    let run = cpt()
+        .args(["run", "--speed", "10", "--domain", d.name(), "--out"])
+        .arg(&d.out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    assert!(wait_for_log(
+        &d.out.join("cpt-executive.log"),
+        "behavior",
+        Duration::from_secs(60)
+    ));
+    let sensors = format!(
+        "cpt-sensors --config config/mission.toml --domain {} ",
+        d.name()
+    );
+    assert!(signal(&sensors, "-STOP"), "no cpt-sensors to stop");
+    let wd_log = d.out.join("cpt-watchdog.log");
+    let aborted = wait_for_log(&wd_log, "ABORT latched", Duration::from_secs(20));
+    assert!(signal(&sensors, "-CONT"));
+    assert!(aborted, "the watchdog never aborted on stale samples");
+    let out = wait_run(run, Duration::from_secs(60));
+    let (stdout, stderr) = check(&out);
+    assert!(!out.status.success());
+    let s = summary(&d.out);
+    assert_eq!(s["abort_cause"], "samples_stale", "{stdout}\n{stderr}");
+    let exec_log = std::fs::read_to_string(d.out.join("cpt-executive.log")).unwrap();
+    assert!(
+        exec_log.contains("no sample within"),
+        "the executive did not see the samples go stale"
+    );
+    // Policy "abort": samples came back (SIGCONT) and the latch held.
+    assert_eq!(s["outcome"], "aborted");
+    d.assert_clean();
+}
+
+#[test]
+fn an_injected_slow_cycle_is_a_recorded_deadline_miss() {
+    let d = TestDomain::new("slow");
+    let run = cpt()
+        .args(["run", "--speed", "10", "--domain", d.name(), "--out"])
+        .arg(&d.out)
+        // cpt-sim's 100th cycle takes 60 ms more (10 ms period at 10x).
+        .env(cpt_protocol::daemon::SLOW_CYCLE_AT_ENV, "100")
+        .env(cpt_protocol::daemon::SLOW_CYCLE_MS_ENV, "60")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let wd_log = d.out.join("cpt-watchdog.log");
+    let reported = wait_for_log(&wd_log, "deadline misses reported", Duration::from_secs(30));
+    let sim_log = d.out.join("cpt-sim.log");
+    let warned = wait_for_log(&sim_log, "deadline missed", Duration::from_secs(5));
+    // Stop the mission early: the test is about the accounting.
+    let cpt_run = format!("cpt run --speed 10 --domain {} ", d.name());
+    signal(&cpt_run, "-INT");
+    let out = wait_run(run, Duration::from_secs(30));
+    check(&out);
+    assert!(warned, "cpt-sim did not log the miss");
+    assert!(
+        reported,
+        "the miss did not reach the watchdog through LoopStats"
+    );
+    let wd = std::fs::read_to_string(&wd_log).unwrap();
+    let line = wd
+        .lines()
+        .find(|l| l.contains("deadline misses reported"))
+        .unwrap();
+    assert!(
+        line.contains("cpt-sim") && line.contains("misses=1"),
+        "{line}"
+    );
+    d.assert_clean();
 }

@@ -57,8 +57,13 @@ fn run(args: &Args) -> Result<(), String> {
         Sub::new(&node, &services::SAMPLE, me, e).map_err(err)?;
     let sample_ev = Wake::listener(&node, &services::SAMPLE).map_err(err)?;
     let mut aborts: Sub<wire::AbortMsg> = Sub::new(&node, &services::ABORT, me, e).map_err(err)?;
-    let mut beats: Pub<wire::Heartbeat> =
-        Pub::new(&node, &services::HEARTBEAT, me, e).map_err(err)?;
+    let mut stats: Pub<wire::LoopStatsMsg> =
+        Pub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?;
+    let mut accounting = cpt_protocol::loopstats::LoopAccounting::new();
+    let mut reaction = cpt_protocol::loopstats::Latency::default();
+    // A command is late when it leaves more than a sample period (wall)
+    // after its sample.
+    let deadline_ns = (1e9 / mission.rates.sample_hz / c.warp()) as u64;
 
     // No sample for this long (wall): stale input, command the safe action.
     let budget = Duration::from_secs_f64(
@@ -88,6 +93,7 @@ fn run(args: &Args) -> Result<(), String> {
             }
         }
         let mut got = false;
+        let woke = daemon::monotonic_ns();
         while let Some(m) = samples.take() {
             got = true;
             let out = planner.step(&Observation::from(&m.sample));
@@ -98,7 +104,7 @@ fn run(args: &Args) -> Result<(), String> {
                 out.command
             };
             last_t = m.header.t_ns;
-            commands.send(
+            let sent = commands.send(
                 wire::CommandMsg {
                     heading_deg: cmd.heading_deg,
                     speed_mps: cmd.speed_mps,
@@ -111,6 +117,14 @@ fn run(args: &Args) -> Result<(), String> {
                 daemon::monotonic_ns(),
             );
             let _ = command_ev.notify();
+            let react = sent.stamp_ns.saturating_sub(m.header.stamp_ns);
+            reaction.record(react);
+            accounting.record(
+                woke.saturating_sub(m.header.stamp_ns),
+                sent.stamp_ns.saturating_sub(woke),
+                react > deadline_ns,
+                0,
+            );
             update_status(&mut st, &planner, &out);
             status.send(st, last_t, daemon::monotonic_ns());
             if out.behavior != last_behavior {
@@ -151,13 +165,17 @@ fn run(args: &Args) -> Result<(), String> {
         }
         if now >= next_heartbeat {
             next_heartbeat = now + 1_000_000_000;
-            beats.send(
-                wire::Heartbeat {
-                    process: Process::Executive as u8,
-                    cycles: ticks,
-                    foreign_epoch: samples.foreign_epoch,
-                    seq_gaps: samples.seq_gaps,
-                    ..Default::default()
+            stats.send(
+                {
+                    let mut m = wire::LoopStatsMsg {
+                        process: Process::Executive as u8,
+                        foreign_epoch: samples.foreign_epoch,
+                        seq_gaps: samples.seq_gaps,
+                        reaction_ns: reaction.summary(),
+                        ..Default::default()
+                    };
+                    accounting.publish_into(&mut m);
+                    m
                 },
                 last_t,
                 now,

@@ -31,6 +31,10 @@ pub enum AbortCause {
     ExecutiveSilent,
     /// A peer process's node is dead.
     PeerDead(Peer),
+    /// No sample from cpt-sensors within its budget (policy "abort").
+    SamplesStale,
+    /// A daemon missed `abort_misses_per_window` deadlines in one window.
+    DeadlineMisses(Peer),
     /// Restored from the persisted latch after a watchdog restart; the
     /// original cause code is kept.
     Restored(u8),
@@ -44,6 +48,8 @@ impl AbortCause {
             AbortCause::NavStale => 2,
             AbortCause::ExecutiveSilent => 3,
             AbortCause::PeerDead(_) => 4,
+            AbortCause::SamplesStale => 5,
+            AbortCause::DeadlineMisses(_) => 6,
             AbortCause::Restored(c) => c,
         }
     }
@@ -54,6 +60,8 @@ impl AbortCause {
             2 => "nav_stale",
             3 => "executive_silent",
             4 => "peer_dead",
+            5 => "samples_stale",
+            6 => "deadline_misses",
             _ => "unknown",
         }
     }
@@ -73,6 +81,8 @@ pub enum Peer {
 }
 
 impl Peer {
+    pub const ALL: [Peer; 3] = [Peer::Sim, Peer::Sensors, Peer::Executive];
+
     pub fn name(self) -> &'static str {
         match self {
             Peer::Sim => "cpt-sim",
@@ -92,6 +102,10 @@ pub enum Fault {
     /// Outside the OpArea but within the abort distance (the planner's
     /// Cage should be bringing the vehicle back).
     OutsideOpArea,
+    /// Samples stale under the "degrade" policy.
+    SamplesStale,
+    /// A daemon missed more deadlines in its last window than the budget.
+    DeadlineMisses(Peer),
 }
 
 /// The watchdog's verdict after a check.
@@ -107,7 +121,11 @@ pub enum Verdict {
 pub struct Budgets {
     pub nav: Nanos,
     pub commands: Nanos,
+    pub samples: Nanos,
     pub startup_grace: Nanos,
+    pub stale_samples_abort: bool,
+    pub miss_budget: u64,
+    pub abort_misses: Option<u64>,
 }
 
 impl Budgets {
@@ -124,7 +142,11 @@ impl Budgets {
         Budgets {
             nav: Nanos::from_secs_f64(wd.nav_timeout_periods / cfg.rates.nav_hz / w),
             commands: Nanos::from_secs_f64(wd.command_timeout_periods / cfg.rates.sample_hz / w),
+            samples: Nanos::from_secs_f64(wd.sample_timeout_periods / cfg.rates.sample_hz / w),
             startup_grace: Nanos::from_secs_f64(wd.startup_grace_s),
+            stale_samples_abort: wd.on_stale_samples == cpt_protocol::config::StalePolicy::Abort,
+            miss_budget: wd.miss_budget_per_window,
+            abort_misses: wd.abort_misses_per_window,
         }
     }
 }
@@ -137,6 +159,8 @@ pub struct Watchdog {
     started: Option<Nanos>,
     last_nav: Option<Nanos>,
     last_command: Option<Nanos>,
+    last_sample: Option<Nanos>,
+    window_misses: [u64; 3],
     armed: bool,
     outside_m: f64,
     latched: Option<AbortCause>,
@@ -151,6 +175,8 @@ impl Watchdog {
             started: None,
             last_nav: None,
             last_command: None,
+            last_sample: None,
+            window_misses: [0; 3],
             armed: false,
             outside_m: 0.0,
             latched: None,
@@ -186,6 +212,8 @@ impl Watchdog {
         self.started = Some(now);
         self.last_nav = None;
         self.last_command = None;
+        self.last_sample = None;
+        self.window_misses = [0; 3];
     }
 
     /// A navigation fix arrived at `now`. Returns the verdict for this fix.
@@ -211,6 +239,25 @@ impl Watchdog {
         self.last_command = Some(now);
     }
 
+    /// A sample from cpt-sensors arrived at `now`.
+    pub fn on_sample(&mut self, now: Nanos) {
+        self.started.get_or_insert(now);
+        self.last_sample = Some(now);
+    }
+
+    /// A peer's loop statistics: deadline misses in its last window.
+    pub fn on_loop_stats(&mut self, peer: Peer, window_misses: u64) -> Verdict {
+        self.window_misses[peer as usize] = window_misses;
+        if self
+            .budgets
+            .abort_misses
+            .is_some_and(|a| window_misses >= a)
+        {
+            return Verdict::Abort(self.latch(AbortCause::DeadlineMisses(peer)));
+        }
+        Verdict::Healthy
+    }
+
     /// A peer's node was found dead.
     pub fn on_peer_dead(&mut self, peer: Peer) -> Verdict {
         Verdict::Abort(self.latch(AbortCause::PeerDead(peer)))
@@ -227,8 +274,15 @@ impl Watchdog {
             // Silence is measured from the last arrival, or from the start.
             let nav = now.saturating_sub(self.last_nav.unwrap_or(started));
             let cmd = now.saturating_sub(self.last_command.unwrap_or(started));
+            let samples = now.saturating_sub(self.last_sample.unwrap_or(started));
             if nav > self.budgets.nav {
                 return Verdict::Abort(self.latch(AbortCause::NavStale));
+            }
+            if samples > self.budgets.samples {
+                if self.budgets.stale_samples_abort {
+                    return Verdict::Abort(self.latch(AbortCause::SamplesStale));
+                }
+                return Verdict::Degraded(Fault::SamplesStale);
             }
             if cmd > self.budgets.commands {
                 return Verdict::Abort(self.latch(AbortCause::ExecutiveSilent));
@@ -238,6 +292,11 @@ impl Watchdog {
             }
             if cmd.0 > self.budgets.commands.0 / 2 {
                 return Verdict::Degraded(Fault::CommandsLate);
+            }
+        }
+        for peer in Peer::ALL {
+            if self.window_misses[peer as usize] > self.budgets.miss_budget {
+                return Verdict::Degraded(Fault::DeadlineMisses(peer));
             }
         }
         if self.outside_m > 0.0 {
@@ -266,7 +325,11 @@ mod tests {
         let b = Budgets {
             nav: ms(500),
             commands: ms(300),
+            samples: ms(400),
             startup_grace: ms(1000),
+            stale_samples_abort: true,
+            miss_budget: 5,
+            abort_misses: Some(50),
         };
         Watchdog::new(&c, b)
     }
@@ -320,6 +383,7 @@ mod tests {
         assert_eq!(w.check(ms(900)), Verdict::Healthy, "grace");
         w.on_nav(ms(950), 0.0, 0.0);
         w.on_command(ms(950));
+        w.on_sample(ms(1300));
         assert_eq!(w.check(ms(1100)), Verdict::Healthy);
         assert_eq!(w.check(ms(1150)), Verdict::Degraded(Fault::CommandsLate));
         w.on_command(ms(1200));
@@ -334,11 +398,61 @@ mod tests {
         let mut w = watchdog();
         w.on_command(ms(0));
         for t in (0..2000).step_by(100) {
+            w.on_sample(ms(t));
             w.on_nav(ms(t), 0.0, 0.0);
         }
         assert_eq!(
             w.check(ms(2000)),
             Verdict::Abort(AbortCause::ExecutiveSilent)
+        );
+    }
+
+    #[test]
+    fn stale_samples_abort_or_degrade_as_configured() {
+        for (abort, want) in [
+            (true, Verdict::Abort(AbortCause::SamplesStale)),
+            (false, Verdict::Degraded(Fault::SamplesStale)),
+        ] {
+            let mut w = watchdog();
+            w.budgets.stale_samples_abort = abort;
+            for t in (0..1500).step_by(50) {
+                w.on_nav(ms(t), 0.0, 0.0);
+                w.on_command(ms(t));
+                if t <= 1000 {
+                    w.on_sample(ms(t));
+                }
+            }
+            assert_eq!(w.check(ms(1450)), want);
+            w.on_sample(ms(1460));
+            w.on_nav(ms(1460), 0.0, 0.0);
+            w.on_command(ms(1460));
+            let after = w.check(ms(1470));
+            if abort {
+                assert_eq!(after, want, "latched");
+            } else {
+                assert_eq!(after, Verdict::Healthy, "recovers");
+            }
+        }
+    }
+
+    #[test]
+    fn deadline_misses_degrade_past_the_budget_and_abort_at_the_limit() {
+        let mut w = watchdog();
+        w.on_nav(ms(0), 0.0, 0.0);
+        w.on_command(ms(0));
+        w.on_sample(ms(0));
+        assert_eq!(w.on_loop_stats(Peer::Sensors, 5), Verdict::Healthy);
+        assert_eq!(w.check(ms(10)), Verdict::Healthy, "at the budget");
+        w.on_loop_stats(Peer::Sensors, 6);
+        assert_eq!(
+            w.check(ms(20)),
+            Verdict::Degraded(Fault::DeadlineMisses(Peer::Sensors))
+        );
+        w.on_loop_stats(Peer::Sensors, 0);
+        assert_eq!(w.check(ms(30)), Verdict::Healthy);
+        assert_eq!(
+            w.on_loop_stats(Peer::Executive, 50),
+            Verdict::Abort(AbortCause::DeadlineMisses(Peer::Executive))
         );
     }
 

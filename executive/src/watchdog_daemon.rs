@@ -92,8 +92,12 @@ fn run(args: &Args) -> Result<(), String> {
     let (me, e) = (Process::Watchdog, c.epoch);
     let err = |e: ipc::IpcError| e.to_string();
     let mut abort: Pub<wire::AbortMsg> = Pub::new(&node, &services::ABORT, me, e).map_err(err)?;
-    let _beats_owner: Sub<wire::Heartbeat> =
-        Sub::new(&node, &services::HEARTBEAT, me, e).map_err(err)?;
+    let mut samples: Sub<wire::SampleMsg> =
+        Sub::creating(&node, &services::SAMPLE, e).map_err(err)?;
+    let mut stats_pub: Pub<wire::LoopStatsMsg> =
+        Pub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?;
+    let mut loopstats: Sub<wire::LoopStatsMsg> =
+        Sub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?;
     // The watchdog never waits for another process: it creates the
     // streams it judges if their owners are not up yet (same QoS table).
     let mut nav: Sub<wire::NavMsg> = Sub::creating(&node, &services::NAV, e).map_err(err)?;
@@ -129,6 +133,7 @@ fn run(args: &Args) -> Result<(), String> {
     let mut persisted = wd.latched().is_some();
     let mut last_t = 0u64;
     let mut last_verdict = Verdict::Healthy;
+    let mut next_stats = daemon::monotonic_ns();
     while !signals.stop_requested() {
         let now = ticker.wait();
         let mut verdict = wd.check(Nanos(now));
@@ -143,6 +148,27 @@ fn run(args: &Args) -> Result<(), String> {
         }
         while commands.take().is_some() {
             wd.on_command(Nanos(daemon::monotonic_ns()));
+        }
+        while samples.take().is_some() {
+            wd.on_sample(Nanos(daemon::monotonic_ns()));
+        }
+        while let Some(m) = loopstats.take() {
+            let peer = match Process::from_code(m.process) {
+                Some(Process::Sim) => Some(Peer::Sim),
+                Some(Process::Sensors) => Some(Peer::Sensors),
+                Some(Process::Executive) => Some(Peer::Executive),
+                _ => None,
+            };
+            if let Some(peer) = peer {
+                if m.window.misses > 0 {
+                    tracing::warn!(
+                        peer = peer.name(),
+                        misses = m.window.misses,
+                        "deadline misses reported"
+                    );
+                }
+                wd.on_loop_stats(peer, m.window.misses);
+            }
         }
         if now >= next_scan {
             next_scan = now + PEER_SCAN.0;
@@ -190,6 +216,18 @@ fn run(args: &Args) -> Result<(), String> {
         }
         publish(&mut abort, &wd, verdict, last_t);
         ticker.finish();
+        if now >= next_stats {
+            next_stats = now + 1_000_000_000;
+            let mut m = wire::LoopStatsMsg {
+                process: Process::Watchdog as u8,
+                period_ns: ticker.period().0,
+                foreign_epoch: nav.foreign_epoch + commands.foreign_epoch,
+                seq_gaps: nav.seq_gaps,
+                ..Default::default()
+            };
+            ticker.accounting.publish_into(&mut m);
+            stats_pub.send(m, last_t, daemon::monotonic_ns());
+        }
         if !matches!(verdict, Verdict::Abort(_)) {
             daemon::notify_watchdog();
         }

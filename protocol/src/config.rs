@@ -402,6 +402,24 @@ pub struct WatchdogConfig {
     pub command_timeout_periods: f64,
     /// Wall time after start-up before silence counts.
     pub startup_grace_s: f64,
+    /// Samples (cpt-sensors) silent for this many sample periods are stale.
+    pub sample_timeout_periods: f64,
+    /// What stale samples are: an abort (latched), or a degradation that
+    /// clears when samples come back.
+    pub on_stale_samples: StalePolicy,
+    /// Deadline misses of any daemon within one statistics window (about a
+    /// second) beyond this are a fault (Degraded).
+    pub miss_budget_per_window: u64,
+    /// ... and at or beyond this an abort. Absent: misses never abort.
+    pub abort_misses_per_window: Option<u64>,
+}
+
+/// The watchdog's reaction to stale samples.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum StalePolicy {
+    Abort,
+    Degrade,
 }
 
 impl Default for WatchdogConfig {
@@ -410,6 +428,10 @@ impl Default for WatchdogConfig {
             nav_timeout_periods: 5.0,
             command_timeout_periods: 10.0,
             startup_grace_s: 5.0,
+            sample_timeout_periods: 10.0,
+            on_stale_samples: StalePolicy::Abort,
+            miss_budget_per_window: 5,
+            abort_misses_per_window: None,
         }
     }
 }
@@ -688,6 +710,23 @@ impl MissionConfig {
             "must be >= 2 (one late command must not abort)",
         );
         v.at_least("watchdog.startup_grace_s", w.startup_grace_s, 0.0);
+        v.require(
+            w.sample_timeout_periods.is_finite() && w.sample_timeout_periods >= 2.0,
+            "watchdog.sample_timeout_periods",
+            w.sample_timeout_periods,
+            "must be >= 2 (one late sample must not count)",
+        );
+        if let Some(a) = w.abort_misses_per_window {
+            v.require(
+                a > w.miss_budget_per_window,
+                "watchdog.abort_misses_per_window",
+                a,
+                format!(
+                    "must be > watchdog.miss_budget_per_window ({})",
+                    w.miss_budget_per_window
+                ),
+            );
+        }
         let r = &self.rates;
         for (field, hz) in [
             ("rates.sample_hz", r.sample_hz),

@@ -18,6 +18,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use crate::ipc::{Domain, DomainKind, IpcError, DEFAULT_IPC_ROOT};
+use crate::loopstats::LoopAccounting;
 use crate::Nanos;
 
 /// Options every daemon takes.
@@ -131,27 +132,52 @@ pub fn sleep_until(t_ns: u64) {
     }
 }
 
+/// Environment variables of the slow-cycle test hook: at cycle
+/// `CPT_TEST_SLOW_CYCLE_AT` the loop sleeps `CPT_TEST_SLOW_CYCLE_MS` inside
+/// its work, so the deadline tests can prove a miss is recorded. Read once
+/// at start-up; unset in production.
+pub const SLOW_CYCLE_AT_ENV: &str = "CPT_TEST_SLOW_CYCLE_AT";
+pub const SLOW_CYCLE_MS_ENV: &str = "CPT_TEST_SLOW_CYCLE_MS";
+
+/// Deadline-miss warnings are rate limited to one per this interval.
+const MISS_WARN_INTERVAL_NS: u64 = 1_000_000_000;
+
 /// A fixed-rate loop on absolute deadlines, with its accounting.
 #[derive(Clone, Debug)]
 pub struct Ticker {
     period_ns: u64,
     next_ns: u64,
+    woke_ns: u64,
+    late_ns: u64,
     pub cycles: u64,
     pub deadline_misses: u64,
     pub skipped_releases: u64,
     pub max_late_ns: u64,
+    pub accounting: LoopAccounting,
+    slow_at: Option<(u64, u64)>,
+    misses_unreported: u64,
+    last_warn_ns: u64,
 }
 
 impl Ticker {
     pub fn new(period: Nanos) -> Ticker {
         let period_ns = period.0.max(1);
+        let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<u64>().ok());
+        let slow_at = env(SLOW_CYCLE_AT_ENV).zip(env(SLOW_CYCLE_MS_ENV));
+        let now = monotonic_ns();
         Ticker {
             period_ns,
-            next_ns: monotonic_ns() + period_ns,
+            next_ns: now + period_ns,
+            woke_ns: now,
+            late_ns: 0,
             cycles: 0,
             deadline_misses: 0,
             skipped_releases: 0,
             max_late_ns: 0,
+            accounting: LoopAccounting::new(),
+            slow_at,
+            misses_unreported: 0,
+            last_warn_ns: 0,
         }
     }
 
@@ -163,21 +189,50 @@ impl Ticker {
     pub fn wait(&mut self) -> u64 {
         sleep_until(self.next_ns);
         let now = monotonic_ns();
-        self.max_late_ns = self.max_late_ns.max(now.saturating_sub(self.next_ns));
+        self.late_ns = now.saturating_sub(self.next_ns);
+        self.max_late_ns = self.max_late_ns.max(self.late_ns);
+        self.woke_ns = now;
         self.cycles += 1;
         self.next_ns += self.period_ns;
         now
     }
 
     /// Call when the cycle's work is done: a cycle that ended after the
-    /// next release is a miss, and releases already past are skipped.
+    /// next release is a miss, and releases already past are skipped (not
+    /// burst). Misses are logged, at most once a second.
     pub fn finish(&mut self) {
+        if self.slow_at.is_some_and(|(at, _)| at == self.cycles) {
+            let ms = self.slow_at.map_or(0, |(_, ms)| ms);
+            sleep_until(monotonic_ns() + ms * 1_000_000);
+        }
         let now = monotonic_ns();
-        if now > self.next_ns {
+        let missed = now > self.next_ns;
+        let mut skipped = 0;
+        if missed {
             self.deadline_misses += 1;
-            let behind = (now - self.next_ns) / self.period_ns + 1;
-            self.skipped_releases += behind;
-            self.next_ns += behind * self.period_ns;
+            self.misses_unreported += 1;
+            skipped = (now - self.next_ns) / self.period_ns + 1;
+            self.skipped_releases += skipped;
+            self.next_ns += skipped * self.period_ns;
+        }
+        self.accounting.record(
+            self.late_ns,
+            now.saturating_sub(self.woke_ns),
+            missed,
+            skipped,
+        );
+        if self.misses_unreported > 0
+            && now.saturating_sub(self.last_warn_ns) >= MISS_WARN_INTERVAL_NS
+        {
+            tracing::warn!(
+                misses = self.misses_unreported,
+                total = self.deadline_misses,
+                skipped = self.skipped_releases,
+                period_us = self.period_ns / 1000,
+                "deadline missed"
+            );
+            self.misses_unreported = 0;
+            self.last_warn_ns = now;
         }
     }
 }

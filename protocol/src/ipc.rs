@@ -255,7 +255,7 @@ message!(
     wire::CommandMsg,
     wire::StatusMsg,
     wire::AbortMsg,
-    wire::Heartbeat,
+    wire::LoopStatsMsg,
 );
 
 /// How long an opener waits for the owner to create a service.

@@ -21,6 +21,7 @@ pub mod config;
 pub mod daemon;
 pub mod geo;
 pub mod ipc;
+pub mod loopstats;
 pub mod sample;
 pub mod time;
 pub mod wire;

@@ -201,21 +201,43 @@ impl Process {
     }
 }
 
-/// Loop statistics and liveness of one process, at 1 Hz.
+/// Statistics of one loop over a window (or since start), ns.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cpt::Heartbeat.v1")]
-pub struct Heartbeat {
+#[type_name("cpt::LoopWindow.v1")]
+pub struct LoopWindow {
+    pub cycles: u64,
+    /// Wake-up lateness against the ideal release.
+    pub late_p50_ns: u64,
+    pub late_p99_ns: u64,
+    pub late_p999_ns: u64,
+    pub late_max_ns: u64,
+    /// Work per cycle.
+    pub compute_p50_ns: u64,
+    pub compute_p99_ns: u64,
+    pub compute_max_ns: u64,
+    /// Cycles whose work ended after the next release.
+    pub misses: u64,
+    /// Releases skipped after overruns.
+    pub skips: u64,
+}
+
+/// Loop statistics of one process, at 1 Hz: also its heartbeat.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::LoopStatsMsg.v1")]
+pub struct LoopStatsMsg {
     pub header: Header,
     /// `Process as u8`.
     pub process: u8,
-    pub cycles: u64,
-    /// Cycles whose work ended after the next release.
-    pub deadline_misses: u64,
-    /// Releases skipped after an overrun.
-    pub skipped_releases: u64,
-    /// Worst wake-up lateness since start, ns.
-    pub max_late_ns: u64,
+    /// Period of the loop (0 for an event-driven loop), ns.
+    pub period_ns: u64,
+    /// The last window (about a second).
+    pub window: LoopWindow,
+    pub total: LoopWindow,
+    /// The executive's reaction latency, sample publication to command
+    /// publication: p50, p99, p99.9, max, count (zeros elsewhere).
+    pub reaction_ns: [u64; 5],
     /// Messages dropped for a wrong epoch, and sequence gaps seen.
     pub foreign_epoch: u64,
     pub seq_gaps: u64,
@@ -272,8 +294,8 @@ pub mod services {
     pub const COMMAND: ServiceSpec = spec("cpt/command", Process::Executive, 4, 1024, 1);
     pub const STATUS: ServiceSpec = spec("cpt/status", Process::Executive, 4, 1024, 1);
     pub const ABORT: ServiceSpec = spec("cpt/abort", Process::Watchdog, 4, 16, 1);
-    pub const HEARTBEAT: ServiceSpec = ServiceSpec {
-        name: "cpt/heartbeat",
+    pub const LOOPSTATS: ServiceSpec = ServiceSpec {
+        name: "cpt/loopstats",
         owner: Process::Watchdog,
         max_publishers: 4,
         max_subscribers: 4,
@@ -292,7 +314,7 @@ pub mod services {
         COMMAND,
         STATUS,
         ABORT,
-        HEARTBEAT,
+        LOOPSTATS,
     ];
 }
 

@@ -104,8 +104,11 @@ fn run(args: &Args) -> Result<(), String> {
         sub: Sub::new(&node, &services::FLOW, me, e).map_err(err)?,
         held: None,
     };
-    let mut beats: Pub<wire::Heartbeat> =
-        Pub::new(&node, &services::HEARTBEAT, me, e).map_err(err)?;
+    let mut stats: Pub<wire::LoopStatsMsg> =
+        Pub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?;
+    // Event-driven on the sim clock: lateness is wake-up minus the tick's
+    // publication, compute the time to build and publish the samples.
+    let mut clock_accounting = cpt_protocol::loopstats::LoopAccounting::new();
 
     let mut ingest = Ingestor::new(&mission);
     let period = Nanos::from_secs_f64(1.0 / mission.rates.sample_hz);
@@ -118,6 +121,8 @@ fn run(args: &Args) -> Result<(), String> {
     let mut next_heartbeat = daemon::monotonic_ns();
     let mut published = 0u64;
     let mut clock_sub = sim_clock;
+    let mut last_tick_stamp = 0u64;
+    let mut woke_at = 0u64;
     while !signals.stop_requested() {
         // The instants at which a sample falls due in this wake-up.
         let mut due: [u64; 8] = [0; 8];
@@ -125,7 +130,9 @@ fn run(args: &Args) -> Result<(), String> {
         match clock_sub.as_mut() {
             Some((clock, ev)) => {
                 Wake::wait(ev, Duration::from_millis(20));
+                woke_at = daemon::monotonic_ns();
                 while let Some(tick) = clock.take() {
+                    last_tick_stamp = tick.header.stamp_ns;
                     let t = Nanos(tick.header.t_ns);
                     if t >= next_sample && n_due < due.len() {
                         due[n_due] = t.0;
@@ -168,24 +175,41 @@ fn run(args: &Args) -> Result<(), String> {
         }
         if clock_sub.is_none() {
             ticker.finish();
+        } else if n_due > 0 {
+            let now = daemon::monotonic_ns();
+            clock_accounting.record(
+                woke_at.saturating_sub(last_tick_stamp),
+                now.saturating_sub(woke_at),
+                false,
+                0,
+            );
         }
         let now = daemon::monotonic_ns();
         if now >= next_heartbeat {
             next_heartbeat = now + 1_000_000_000;
             let k = ingest.counters();
-            beats.send(
-                wire::Heartbeat {
-                    process: Process::Sensors as u8,
-                    cycles: published,
-                    deadline_misses: ticker.deadline_misses,
-                    skipped_releases: ticker.skipped_releases,
-                    max_late_ns: ticker.max_late_ns,
-                    foreign_epoch: nav.sub.foreign_epoch + fluoro.sub.foreign_epoch,
-                    seq_gaps: nav.sub.seq_gaps
-                        + fluoro.sub.seq_gaps
-                        + heading.sub.seq_gaps
-                        + flow.sub.seq_gaps,
-                    ..Default::default()
+            stats.send(
+                {
+                    let mut m = wire::LoopStatsMsg {
+                        process: Process::Sensors as u8,
+                        period_ns: if clock_sub.is_some() {
+                            0
+                        } else {
+                            ticker.period().0
+                        },
+                        foreign_epoch: nav.sub.foreign_epoch + fluoro.sub.foreign_epoch,
+                        seq_gaps: nav.sub.seq_gaps
+                            + fluoro.sub.seq_gaps
+                            + heading.sub.seq_gaps
+                            + flow.sub.seq_gaps,
+                        ..Default::default()
+                    };
+                    if clock_sub.is_some() {
+                        clock_accounting.publish_into(&mut m);
+                    } else {
+                        ticker.accounting.publish_into(&mut m);
+                    }
+                    m
                 },
                 0,
                 now,

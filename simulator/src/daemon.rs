@@ -89,8 +89,8 @@ fn run(args: &Args) -> Result<(), String> {
         Sub::new(&node, &services::COMMAND, me, e).map_err(err)?;
     let command_ev = Wake::listener(&node, &services::COMMAND).map_err(err)?;
     let mut aborts: Sub<wire::AbortMsg> = Sub::new(&node, &services::ABORT, me, e).map_err(err)?;
-    let mut beats: Pub<wire::Heartbeat> =
-        Pub::new(&node, &services::HEARTBEAT, me, e).map_err(err)?;
+    let mut stats: Pub<wire::LoopStatsMsg> =
+        Pub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?;
 
     let warp = c.warp();
     let rt = daemon::realtime(c.rt_priority);
@@ -300,16 +300,17 @@ fn run(args: &Args) -> Result<(), String> {
         let now = daemon::monotonic_ns();
         if now >= next_heartbeat {
             next_heartbeat = now + 1_000_000_000;
-            beats.send(
-                wire::Heartbeat {
-                    process: Process::Sim as u8,
-                    cycles: ticker.cycles,
-                    deadline_misses: ticker.deadline_misses,
-                    skipped_releases: ticker.skipped_releases,
-                    max_late_ns: ticker.max_late_ns,
-                    foreign_epoch: commands.foreign_epoch + aborts.foreign_epoch,
-                    seq_gaps: commands.seq_gaps + aborts.seq_gaps,
-                    ..Default::default()
+            stats.send(
+                {
+                    let mut m = wire::LoopStatsMsg {
+                        process: Process::Sim as u8,
+                        period_ns: ticker.period().0,
+                        foreign_epoch: commands.foreign_epoch + aborts.foreign_epoch,
+                        seq_gaps: commands.seq_gaps + aborts.seq_gaps,
+                        ..Default::default()
+                    };
+                    ticker.accounting.publish_into(&mut m);
+                    m
                 },
                 t.0,
                 now,
