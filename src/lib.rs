@@ -2,7 +2,9 @@
 //! `cpt sim` and the campaigns, the mission summary and the charts.
 
 pub mod campaign;
+pub mod latency;
 pub mod lockstep;
 pub mod plot;
 pub mod report;
 pub mod run;
+pub mod top;

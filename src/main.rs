@@ -97,6 +97,52 @@ enum Cmd {
         #[arg(long)]
         latch_file: Option<PathBuf>,
     },
+    /// Measure IPC latency (iceoryx2 poll/event against UDP loopback), the
+    /// executive's reaction and end-to-end latency through the real stack,
+    /// and a fixed-rate loop's lateness; writes latency.json.
+    Latency {
+        #[arg(long, default_value_t = 100.0)]
+        rate: f64,
+        /// Seconds per measurement.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Add a CPU hog on every core for the duration.
+        #[arg(long)]
+        load: bool,
+        #[arg(long, default_value = "out/latency")]
+        out: PathBuf,
+        #[arg(long, default_value = cpt_protocol::ipc::DEFAULT_IPC_ROOT, env = "CPT_IPC_ROOT")]
+        ipc_root: PathBuf,
+    },
+    /// Live view of a running stack: every process's loop statistics and
+    /// the stream rates.
+    Top {
+        /// iceoryx2 domain name of the stack (cpt run prints it in its logs:
+        /// run-<pid>, or the --domain it was given).
+        #[arg(long, default_value = "cpt")]
+        domain: String,
+        #[arg(long, default_value = cpt_protocol::ipc::DEFAULT_IPC_ROOT, env = "CPT_IPC_ROOT")]
+        ipc_root: PathBuf,
+        #[arg(long)]
+        vehicle: bool,
+        /// Stop after this many seconds (0: until Ctrl-C).
+        #[arg(long, default_value_t = 0.0)]
+        seconds: f64,
+    },
+    /// (internal) the consumer side of `cpt latency`.
+    #[command(hide = true)]
+    LatencyPeer {
+        #[arg(long)]
+        mode: String,
+        #[arg(long)]
+        domain: String,
+        #[arg(long, default_value_t = 0)]
+        port: u16,
+        #[arg(long)]
+        count: u64,
+        #[arg(long, default_value = cpt_protocol::ipc::DEFAULT_IPC_ROOT)]
+        ipc_root: PathBuf,
+    },
     /// Monte Carlo campaign: N seeded lockstep missions per scenario on J
     /// threads; writes bench.json and runs.csv.
     Bench {
@@ -171,6 +217,38 @@ fn main() -> ExitCode {
             reset,
             latch_file,
         } => abort(&domain, &ipc_root, vehicle, reset, latch_file),
+        Cmd::Latency {
+            rate,
+            seconds,
+            load,
+            out,
+            ipc_root,
+        } => latency_cmd(rate, seconds, load, &out, &ipc_root),
+        Cmd::Top {
+            domain,
+            ipc_root,
+            vehicle,
+            seconds,
+        } => match cpt::top::run(&domain, &ipc_root, vehicle, seconds, 0) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
+        Cmd::LatencyPeer {
+            mode,
+            domain,
+            port,
+            count,
+            ipc_root,
+        } => match cpt::latency::peer(&mode, &domain, &ipc_root, port, count) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
         Cmd::Bench {
             config,
             scenario,
@@ -603,6 +681,79 @@ fn bench(
     );
     println!("wrote {} and {}", bench_json.display(), csv.display());
     ExitCode::SUCCESS
+}
+
+fn latency_cmd(rate: f64, seconds: f64, load: bool, out: &Path, ipc_root: &Path) -> ExitCode {
+    if !(rate.is_finite() && rate > 0.0 && rate <= 10_000.0) {
+        eprintln!("error: --rate ({rate}) must be in (0, 10000] Hz");
+        return ExitCode::from(EXIT_INVALID);
+    }
+    if !(seconds.is_finite() && seconds > 0.0) {
+        eprintln!("error: --seconds ({seconds}) must be > 0");
+        return ExitCode::from(EXIT_INVALID);
+    }
+    if let Err(e) = std::fs::create_dir_all(out) {
+        eprintln!("error: {}: {e}", out.display());
+        return ExitCode::FAILURE;
+    }
+    eprintln!(
+        "cpt latency: {rate} Hz, {seconds} s per path{}",
+        if load {
+            ", with a CPU hog per core"
+        } else {
+            ""
+        }
+    );
+    let r = match cpt::latency::run(rate, seconds, load, ipc_root) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    println!(
+        "{:<16} {:>8} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "path", "samples", "lost", "p50 us", "p90 us", "p99 us", "p99.9 us", "max us"
+    );
+    for (name, p) in [
+        ("iceoryx2_poll", &r.iceoryx2_poll),
+        ("iceoryx2_event", &r.iceoryx2_event),
+        ("udp", &r.udp),
+        ("reaction", &r.reaction),
+        ("end_to_end", &r.end_to_end),
+    ] {
+        println!(
+            "{:<16} {:>8} {:>6} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            name, p.samples, p.lost, p.p50_us, p.p90_us, p.p99_us, p.p999_us, p.max_us
+        );
+    }
+    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+    println!(
+        "iceoryx2_event / udp: p50 {:.2}, p99 {:.2}; iceoryx2_poll / udp: p50 {:.2}, p99 {:.2}",
+        ratio(r.iceoryx2_event.p50_us, r.udp.p50_us),
+        ratio(r.iceoryx2_event.p99_us, r.udp.p99_us),
+        ratio(r.iceoryx2_poll.p50_us, r.udp.p50_us),
+        ratio(r.iceoryx2_poll.p99_us, r.udp.p99_us)
+    );
+    let l = &r.fixed_rate_loop;
+    println!(
+        "fixed-rate loop at {rate} Hz: {} cycles, lateness p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us; {} deadline misses, {} skipped releases",
+        l.cycles, l.p50_us, l.p99_us, l.p999_us, l.max_us, l.misses, l.skips
+    );
+    let path = out.join("latency.json");
+    match std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&r).unwrap_or_default() + "\n",
+    ) {
+        Ok(()) => {
+            println!("wrote {}", path.display());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {}: {e}", path.display());
+            ExitCode::FAILURE
+        }
+    }
 }
 
 fn runs_csv(rows: &[campaign::Row]) -> String {

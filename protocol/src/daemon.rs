@@ -185,6 +185,11 @@ impl Ticker {
         Nanos(self.period_ns)
     }
 
+    /// The next release, monotonic ns.
+    pub fn next_release_ns(&self) -> u64 {
+        self.next_ns
+    }
+
     /// Sleep to the next release; returns the wake-up time.
     pub fn wait(&mut self) -> u64 {
         sleep_until(self.next_ns);

@@ -346,10 +346,21 @@ impl<T: Message> Pub<T> {
     }
 }
 
+impl<T: Message> Pub<T> {
+    /// Send a message whose header the caller filled (benchmarks' end
+    /// markers); not for the stack's streams.
+    pub fn send_raw(&mut self, msg: T) {
+        if self.port.send_copy(msg).is_err() {
+            self.send_errors += 1;
+        }
+    }
+}
+
 /// A subscriber that drops messages of other epochs and counts gaps.
 pub struct Sub<T: Message> {
     port: Subscriber<Svc, T, ()>,
     epoch: u64,
+    any_epoch: bool,
     last_seq: u64,
     pub foreign_epoch: u64,
     pub seq_gaps: u64,
@@ -394,6 +405,7 @@ impl<T: Message> Sub<T> {
         Ok(Sub {
             port,
             epoch,
+            any_epoch: false,
             last_seq: 0,
             foreign_epoch: 0,
             seq_gaps: 0,
@@ -409,7 +421,7 @@ impl<T: Message> Sub<T> {
                 _ => return None,
             };
             let h = msg.header();
-            if h.epoch != self.epoch {
+            if h.epoch != self.epoch && !self.any_epoch {
                 self.foreign_epoch += 1;
                 continue;
             }
@@ -424,6 +436,12 @@ impl<T: Message> Sub<T> {
             self.received += 1;
             return Some(msg);
         }
+    }
+
+    /// Take messages of any epoch (monitors that attach to a running stack
+    /// without knowing its epoch).
+    pub fn accept_any_epoch(&mut self, any: bool) {
+        self.any_epoch = any;
     }
 
     /// Drain the queue and keep the newest message.

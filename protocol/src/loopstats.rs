@@ -122,10 +122,10 @@ impl Latency {
         self.hist.saturating_record(ns.max(1));
     }
 
-    /// (p50, p99, p99.9, max, count) in ns.
-    pub fn summary(&self) -> [u64; 5] {
+    /// (p50, p99, p99.9, max, count, p90) in ns.
+    pub fn summary(&self) -> [u64; 6] {
         if self.hist.is_empty() {
-            return [0; 5];
+            return [0; 6];
         }
         let h = &self.hist;
         [
@@ -134,6 +134,7 @@ impl Latency {
             h.value_at_quantile(0.999),
             h.max(),
             h.len(),
+            h.value_at_quantile(0.9),
         ]
     }
 }

@@ -236,8 +236,8 @@ pub struct LoopStatsMsg {
     pub window: LoopWindow,
     pub total: LoopWindow,
     /// The executive's reaction latency, sample publication to command
-    /// publication: p50, p99, p99.9, max, count (zeros elsewhere).
-    pub reaction_ns: [u64; 5],
+    /// publication: p50, p99, p99.9, max, count, p90 (zeros elsewhere).
+    pub reaction_ns: [u64; 6],
     /// Messages dropped for a wrong epoch, and sequence gaps seen.
     pub foreign_epoch: u64,
     pub seq_gaps: u64,

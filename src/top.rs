@@ -1,0 +1,124 @@
+//! `cpt top`: a live view of a running stack — every process's loop
+//! statistics (LoopStats) and the rates of the main streams.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use cpt_protocol::daemon::Signals;
+use cpt_protocol::ipc::{self, Domain, DomainKind, Sub};
+use cpt_protocol::wire::{self, services, LoopStatsMsg, Process};
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1000.0
+}
+
+/// Watch a domain for `seconds` (0: until Ctrl-C); epoch 0 takes any run.
+pub fn run(
+    domain: &str,
+    ipc_root: &Path,
+    vehicle: bool,
+    seconds: f64,
+    epoch: u64,
+) -> Result<(), String> {
+    let kind = if vehicle {
+        DomainKind::Vehicle
+    } else {
+        DomainKind::Sim
+    };
+    let d = Domain::new(domain, kind, ipc_root).map_err(|e| e.to_string())?;
+    let cfg = d.config().map_err(|e| e.to_string())?;
+    let node = ipc::node_named(&cfg, "cpt-top").map_err(|e| e.to_string())?;
+    let signals = Signals::install().map_err(|e| e.to_string())?;
+    let err = |e: ipc::IpcError| e.to_string();
+    let mut stats: Sub<LoopStatsMsg> =
+        Sub::observer(&node, &services::LOOPSTATS, epoch).map_err(err)?;
+    let mut nav: Sub<wire::NavMsg> = Sub::observer(&node, &services::NAV, epoch).map_err(err)?;
+    let mut samples: Sub<wire::SampleMsg> =
+        Sub::observer(&node, &services::SAMPLE, epoch).map_err(err)?;
+    let mut commands: Sub<wire::CommandMsg> =
+        Sub::observer(&node, &services::COMMAND, epoch).map_err(err)?;
+    stats.accept_any_epoch(epoch == 0);
+    nav.accept_any_epoch(epoch == 0);
+    samples.accept_any_epoch(epoch == 0);
+    commands.accept_any_epoch(epoch == 0);
+    let mut latest: [Option<LoopStatsMsg>; 4] = [None; 4];
+    let start = Instant::now();
+    let mut window = Instant::now();
+    let mut counts = [0u64; 3];
+    while !signals.stop_requested() && (seconds <= 0.0 || start.elapsed().as_secs_f64() < seconds) {
+        std::thread::sleep(Duration::from_millis(10));
+        while let Some(m) = stats.take() {
+            if let Some(p) = Process::from_code(m.process) {
+                latest[p as usize] = Some(m);
+            }
+        }
+        while nav.take().is_some() {
+            counts[0] += 1;
+        }
+        while samples.take().is_some() {
+            counts[1] += 1;
+        }
+        while commands.take().is_some() {
+            counts[2] += 1;
+        }
+        if window.elapsed() >= Duration::from_secs(1) {
+            let dt = window.elapsed().as_secs_f64();
+            window = Instant::now();
+            println!(
+                "\ndomain {domain}  t+{:.0} s   nav {:.1} Hz  samples {:.1} Hz  commands {:.1} Hz",
+                start.elapsed().as_secs_f64(),
+                counts[0] as f64 / dt,
+                counts[1] as f64 / dt,
+                counts[2] as f64 / dt
+            );
+            counts = [0; 3];
+            println!(
+                "{:<14} {:>8} {:>9} {:>9} {:>9} {:>9} {:>10} {:>7} {:>7} {:>11}",
+                "process",
+                "cycles",
+                "late p50",
+                "p99",
+                "p99.9",
+                "max us",
+                "compute p99",
+                "misses",
+                "skips",
+                "total miss"
+            );
+            for p in Process::ALL {
+                match &latest[p as usize] {
+                    Some(m) => {
+                        let w = &m.window;
+                        println!(
+                            "{:<14} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10.1} {:>7} {:>7} {:>11}",
+                            p.name(),
+                            w.cycles,
+                            us(w.late_p50_ns),
+                            us(w.late_p99_ns),
+                            us(w.late_p999_ns),
+                            us(w.late_max_ns),
+                            us(w.compute_p99_ns),
+                            w.misses,
+                            w.skips,
+                            m.total.misses
+                        );
+                        if p == Process::Executive && m.reaction_ns[4] > 0 {
+                            let r = m.reaction_ns;
+                            println!(
+                                "{:<14} reaction p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us  ({} commands)",
+                                "",
+                                us(r[0]),
+                                us(r[1]),
+                                us(r[2]),
+                                us(r[3]),
+                                r[4]
+                            );
+                        }
+                    }
+                    None => println!("{:<14} (no statistics yet)", p.name()),
+                }
+            }
+        }
+    }
+    Ok(())
+}
