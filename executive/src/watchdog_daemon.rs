@@ -66,14 +66,7 @@ fn write_latch(path: &Path, cause: AbortCause) -> std::io::Result<()> {
 
 pub fn main() -> ExitCode {
     let args = Args::parse();
-    daemon::init_logging(args.common.log_format);
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e}");
-            ExitCode::FAILURE
-        }
-    }
+    daemon::main_with(args.common.log_format, || run(&args))
 }
 
 fn run(args: &Args) -> Result<(), String> {

@@ -745,14 +745,16 @@ impl MissionConfig {
     }
 }
 
-/// Collects violations; each helper also rejects non-finite numbers.
+/// Collects violations, in the order checked; each helper also rejects
+/// non-finite numbers. Shared by every file format that validates this way
+/// (the mission file here, the simulator's scenario files).
 #[derive(Default)]
-struct Checks {
-    out: Vec<Violation>,
+pub struct Checks {
+    pub out: Vec<Violation>,
 }
 
 impl Checks {
-    fn require(
+    pub fn require(
         &mut self,
         ok: bool,
         field: &str,
@@ -768,24 +770,24 @@ impl Checks {
         }
     }
 
-    fn finite(&mut self, field: &str, x: f64) -> bool {
+    pub fn finite(&mut self, field: &str, x: f64) -> bool {
         self.require(x.is_finite(), field, x, "must be a finite number");
         x.is_finite()
     }
 
-    fn positive(&mut self, field: &str, x: f64) {
+    pub fn positive(&mut self, field: &str, x: f64) {
         if self.finite(field, x) {
             self.require(x > 0.0, field, x, "must be > 0");
         }
     }
 
-    fn at_least(&mut self, field: &str, x: f64, lo: f64) {
+    pub fn at_least(&mut self, field: &str, x: f64, lo: f64) {
         if self.finite(field, x) {
             self.require(x >= lo, field, x, format!("must be >= {lo}"));
         }
     }
 
-    fn within(&mut self, field: &str, x: f64, lo: f64, hi: f64) {
+    pub fn within(&mut self, field: &str, x: f64, lo: f64, hi: f64) {
         if self.finite(field, x) && lo <= hi {
             self.require(
                 (lo..=hi).contains(&x),
@@ -796,7 +798,7 @@ impl Checks {
         }
     }
 
-    fn open_interval(&mut self, field: &str, x: f64, lo: f64, hi: f64) {
+    pub fn open_interval(&mut self, field: &str, x: f64, lo: f64, hi: f64) {
         if self.finite(field, x) {
             self.require(
                 x > lo && x < hi,
@@ -807,7 +809,7 @@ impl Checks {
         }
     }
 
-    fn less(&mut self, field: &str, x: f64, other: &str, y: f64) {
+    pub fn less(&mut self, field: &str, x: f64, other: &str, y: f64) {
         let fx = self.finite(field, x);
         let fy = self.finite(other, y);
         if fx && fy {

@@ -95,6 +95,22 @@ pub fn init_logging(format: LogFormat) {
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Warn);
 }
 
+/// A daemon's `main`: logging set up, the daemon run, its error logged
+/// once and turned into the exit status.
+pub fn main_with(
+    format: LogFormat,
+    run: impl FnOnce() -> Result<(), String>,
+) -> std::process::ExitCode {
+    init_logging(format);
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 /// `CLOCK_MONOTONIC`, ns.
 pub fn monotonic_ns() -> u64 {
     let mut ts = libc::timespec {

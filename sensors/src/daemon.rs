@@ -32,14 +32,7 @@ pub struct Args {
 
 pub fn main() -> ExitCode {
     let args = Args::parse();
-    daemon::init_logging(args.common.log_format);
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e}");
-            ExitCode::FAILURE
-        }
-    }
+    daemon::main_with(args.common.log_format, || run(&args))
 }
 
 /// A raw stream with one message held back: the first one stamped after

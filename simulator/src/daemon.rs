@@ -52,14 +52,7 @@ const SYNC_WAIT: Duration = Duration::from_secs(2);
 
 pub fn main() -> ExitCode {
     let args = Args::parse();
-    daemon::init_logging(args.common.log_format);
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e}");
-            ExitCode::FAILURE
-        }
-    }
+    daemon::main_with(args.common.log_format, || run(&args))
 }
 
 fn run(args: &Args) -> Result<(), String> {

@@ -15,10 +15,9 @@
 //!   files, directories, binary garbage, syntax errors and invalid values all
 //!   come back as a [`ScenarioError`] naming the file.
 
-use std::fmt;
 use std::path::{Path, PathBuf};
 
-use cpt_protocol::config::{MissionConfig, Violation};
+use cpt_protocol::config::{Checks, MissionConfig, Violation};
 use serde::Deserialize;
 
 /// Largest flow grid accepted (nodes), so a typo in the spacing cannot ask
@@ -686,57 +685,5 @@ fn finish(
             path: path.to_path_buf(),
             violations,
         })
-    }
-}
-
-/// Collects violations; each helper also rejects non-finite numbers.
-#[derive(Default)]
-struct Checks {
-    out: Vec<Violation>,
-}
-
-impl Checks {
-    fn require(
-        &mut self,
-        ok: bool,
-        field: &str,
-        value: impl fmt::Display,
-        requirement: impl Into<String>,
-    ) {
-        if !ok {
-            self.out.push(Violation {
-                field: field.to_string(),
-                value: value.to_string(),
-                requirement: requirement.into(),
-            });
-        }
-    }
-
-    fn finite(&mut self, field: &str, x: f64) -> bool {
-        self.require(x.is_finite(), field, x, "must be a finite number");
-        x.is_finite()
-    }
-
-    fn positive(&mut self, field: &str, x: f64) {
-        if self.finite(field, x) {
-            self.require(x > 0.0, field, x, "must be > 0");
-        }
-    }
-
-    fn at_least(&mut self, field: &str, x: f64, lo: f64) {
-        if self.finite(field, x) {
-            self.require(x >= lo, field, x, format!("must be >= {lo}"));
-        }
-    }
-
-    fn within(&mut self, field: &str, x: f64, lo: f64, hi: f64) {
-        if self.finite(field, x) {
-            self.require(
-                (lo..=hi).contains(&x),
-                field,
-                x,
-                format!("must be in [{lo}, {hi}]"),
-            );
-        }
     }
 }
