@@ -2,6 +2,7 @@
 //! `cpt sim` and the campaigns, the mission summary and the charts.
 
 pub mod campaign;
+pub mod charts;
 pub mod latency;
 pub mod lockstep;
 pub mod plot;

@@ -679,7 +679,15 @@ fn bench(
         jobs,
         per_minute
     );
-    println!("wrote {} and {}", bench_json.display(), csv.display());
+    if let Err(e) = cpt::charts::campaign(&rows, &per, success_radius_m, out) {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
+    println!(
+        "wrote {}, {} and the charts (declarations.png, errors.png, time_to_declare.png, success.png)",
+        bench_json.display(),
+        csv.display()
+    );
     ExitCode::SUCCESS
 }
 

@@ -1,0 +1,201 @@
+//! Campaign charts: declaration scatter around the true source (along and
+//! across the flow), error and time histograms, success rate per scenario
+//! with its 95 % interval.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use plotters::prelude::*;
+
+use crate::campaign::{Row, Stats};
+use crate::plot::{fonts_available, PlotError};
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
+fn err(path: &Path, e: impl std::fmt::Display) -> PlotError {
+    PlotError {
+        path: path.display().to_string(),
+        why: e.to_string(),
+    }
+}
+
+/// Every chart of a campaign into `dir`.
+pub fn campaign(
+    rows: &[Row],
+    per: &BTreeMap<String, Stats>,
+    radius_m: f64,
+    dir: &Path,
+) -> Result<(), PlotError> {
+    fonts_available();
+    scatter(rows, radius_m, &dir.join("declarations.png"))?;
+    histogram(
+        rows.iter().filter_map(|r| r.error_m),
+        "declaration error (m)",
+        &dir.join("errors.png"),
+    )?;
+    histogram(
+        rows.iter().filter_map(|r| r.time_to_declare_s),
+        "time to declare (s)",
+        &dir.join("time_to_declare.png"),
+    )?;
+    success(per, &dir.join("success.png"))
+}
+
+fn scatter(rows: &[Row], radius_m: f64, path: &Path) -> Result<(), PlotError> {
+    let root = BitMapBackend::new(path, (900, 900)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let pts: Vec<(f64, f64, &str)> = rows
+        .iter()
+        .filter_map(|r| {
+            Some((
+                r.error_cross_flow_m?,
+                r.error_along_flow_m?,
+                r.scenario.as_str(),
+            ))
+        })
+        .collect();
+    let lim = pts
+        .iter()
+        .map(|p| p.0.abs().max(p.1.abs()))
+        .fold(radius_m * 2.0, f64::max)
+        * 1.1;
+    let mut chart = ChartBuilder::on(&root)
+        .margin(15)
+        .caption(
+            "declared source relative to the true source",
+            ("sans-serif", 22),
+        )
+        .x_label_area_size(45)
+        .y_label_area_size(55)
+        .build_cartesian_2d(-lim..lim, -lim..lim)
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("across the flow (m)")
+        .y_desc("along the flow (m, downflow positive)")
+        .draw()
+        .map_err(|e| err(path, e))?;
+    let circle: Vec<(f64, f64)> = (0..=100)
+        .map(|i| {
+            let a = i as f64 / 100.0 * std::f64::consts::TAU;
+            (radius_m * a.cos(), radius_m * a.sin())
+        })
+        .collect();
+    chart
+        .draw_series(LineSeries::new(circle, GREEN.stroke_width(2)))
+        .map_err(|e| err(path, e))?;
+    let mut names: Vec<&str> = pts.iter().map(|p| p.2).collect();
+    names.sort_unstable();
+    names.dedup();
+    for (i, name) in names.iter().enumerate() {
+        let c = PALETTE[i % PALETTE.len()];
+        chart
+            .draw_series(
+                pts.iter()
+                    .filter(|p| p.2 == *name)
+                    .map(|p| Circle::new((p.0, p.1), 4, c.filled())),
+            )
+            .map_err(|e| err(path, e))?
+            .label(*name)
+            .legend(move |(x, y)| Circle::new((x, y), 4, c.filled()));
+    }
+    chart
+        .draw_series([Cross::new((0.0, 0.0), 8, BLACK.stroke_width(2))])
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    root.present().map_err(|e| err(path, e))
+}
+
+fn histogram(values: impl Iterator<Item = f64>, what: &str, path: &Path) -> Result<(), PlotError> {
+    let v: Vec<f64> = values.filter(|x| x.is_finite()).collect();
+    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let max = v.iter().copied().fold(1.0, f64::max);
+    let bins = 30usize;
+    let width = max / bins as f64;
+    let mut counts = vec![0u32; bins];
+    for x in &v {
+        counts[((x / width) as usize).min(bins - 1)] += 1;
+    }
+    let top = counts.iter().copied().max().unwrap_or(1).max(1);
+    let mut chart = ChartBuilder::on(&root)
+        .margin(15)
+        .caption(format!("{what}: {} missions", v.len()), ("sans-serif", 22))
+        .x_label_area_size(45)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..max, 0u32..top + 1)
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc(what)
+        .y_desc("missions")
+        .draw()
+        .map_err(|e| err(path, e))?;
+    chart
+        .draw_series(counts.iter().enumerate().map(|(i, c)| {
+            let x0 = i as f64 * width;
+            Rectangle::new([(x0, 0), (x0 + width, *c)], PALETTE[0].filled())
+        }))
+        .map_err(|e| err(path, e))?;
+    root.present().map_err(|e| err(path, e))
+}
+
+fn success(per: &BTreeMap<String, Stats>, path: &Path) -> Result<(), PlotError> {
+    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let n = per.len().max(1);
+    let mut chart = ChartBuilder::on(&root)
+        .margin(15)
+        .caption(
+            "success rate per scenario (95 % Wilson interval)",
+            ("sans-serif", 22),
+        )
+        .x_label_area_size(60)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..n as f64, 0.0..100.0)
+        .map_err(|e| err(path, e))?;
+    let names: Vec<&String> = per.keys().collect();
+    chart
+        .configure_mesh()
+        .x_labels(n)
+        .x_label_formatter(&|x| {
+            let i = (*x - 0.5).round() as usize;
+            names.get(i).map_or(String::new(), |s| s.to_string())
+        })
+        .y_desc("success (%)")
+        .draw()
+        .map_err(|e| err(path, e))?;
+    for (i, s) in per.values().enumerate() {
+        let x = i as f64;
+        chart
+            .draw_series([Rectangle::new(
+                [(x + 0.2, 0.0), (x + 0.8, s.success_rate * 100.0)],
+                PALETTE[i % PALETTE.len()].filled(),
+            )])
+            .map_err(|e| err(path, e))?;
+        chart
+            .draw_series([PathElement::new(
+                vec![
+                    (x + 0.5, s.success_ci95[0] * 100.0),
+                    (x + 0.5, s.success_ci95[1] * 100.0),
+                ],
+                BLACK.stroke_width(2),
+            )])
+            .map_err(|e| err(path, e))?;
+    }
+    root.present().map_err(|e| err(path, e))
+}
