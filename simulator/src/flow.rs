@@ -117,6 +117,10 @@ pub struct FlowField {
     /// Node velocities (east, north), row-major (j * nx + i).
     uv: Vec<[f64; 2]>,
     scratch: Vec<[f64; 2]>,
+    /// Per grid cell ((nx - 1) x (ny - 1), row-major) the bilinear
+    /// coefficients of the plume's hot loop, refreshed after every change of
+    /// `uv`: see [`CellCoef`].
+    coef: Vec<CellCoef>,
     mean_speed_mps: f64,
     direction0_deg: f64,
     tide_dps: f64,
@@ -155,6 +159,7 @@ impl FlowField {
             inv_spacing: 1.0 / spec.grid_spacing_m,
             uv: vec![[0.0; 2]; nx * ny],
             scratch: vec![[0.0; 2]; nx * ny],
+            coef: vec![CellCoef::default(); (nx - 1) * (ny - 1)],
             mean_speed_mps: spec.mean_speed_mps,
             direction0_deg: spec.direction_deg,
             tide_dps: spec.tide_rotation_dph.unwrap_or(0.0) / 3600.0,
@@ -181,6 +186,7 @@ impl FlowField {
                 f.uv[j * nx + i] = v;
             }
         }
+        f.update_coef();
         f
     }
 
@@ -269,7 +275,38 @@ impl FlowField {
             }
             self.set_boundary(t0 + (s + 1) as f64 * h);
         }
+        self.update_coef();
         self.k += 1;
+    }
+
+    /// Refresh the per-cell coefficients from `uv`.
+    fn update_coef(&mut self) {
+        let nx = self.nx;
+        let rows = self.uv.chunks_exact(nx);
+        let coef_rows = self.coef.chunks_exact_mut(nx - 1);
+        for ((lo, hi), out) in rows.clone().zip(rows.skip(1)).zip(coef_rows) {
+            for (i, c) in out.iter_mut().enumerate() {
+                let (a, b, d, e) = (lo[i], lo[i + 1], hi[i], hi[i + 1]);
+                *c = CellCoef {
+                    a,
+                    ba: [b[0] - a[0], b[1] - a[1]],
+                    d,
+                    ed: [e[0] - d[0], e[1] - d[1]],
+                };
+            }
+        }
+    }
+
+    /// Lookup view for the plume's hot loop (copied into registers).
+    #[inline(always)]
+    pub(crate) fn inside_lookup(&self) -> InsideLookup<'_> {
+        InsideLookup {
+            x0: self.x0,
+            y0: self.y0,
+            inv_spacing: self.inv_spacing,
+            ncx: self.nx - 1,
+            coef: &self.coef,
+        }
     }
 
     fn interior_update(&mut self, h: f64) {
@@ -342,30 +379,68 @@ impl FlowField {
     }
 }
 
-impl FlowField {
-    /// [`FlowField::velocity_at`] for a point known to lie inside the grid
-    /// (the plume's hot loop): no clamping of the coordinates; a point
-    /// outside would still give a finite value, only from the wrong cell.
+/// Bilinear coefficients of one grid cell with corners `a` (i, j),
+/// `b` (i + 1, j), `d` (i, j + 1), `e` (i + 1, j + 1), per component:
+/// `lo = a + tx·ba`, `hi = d + tx·ed`, `v = lo + ty·(hi - lo)` — the same
+/// operations in the same order as [`FlowField::velocity_at`], so both give
+/// bit-identical values.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct CellCoef {
+    a: [f64; 2],
+    ba: [f64; 2],
+    d: [f64; 2],
+    ed: [f64; 2],
+}
+
+/// [`FlowField::velocity_at`] for points known to lie inside the grid (the
+/// plume's hot loop): no clamping, one 64-byte cell record per lookup.
+#[derive(Clone, Copy)]
+pub(crate) struct InsideLookup<'a> {
+    x0: f64,
+    y0: f64,
+    inv_spacing: f64,
+    ncx: usize,
+    coef: &'a [CellCoef],
+}
+
+impl InsideLookup<'_> {
+    /// Velocity at `(x, y)`, which must lie inside the grid (a point
+    /// outside gives a finite value from the wrong cell, or panics on the
+    /// bounds check; never undefined behaviour).
     #[inline(always)]
-    pub(crate) fn uv_at_inside(&self, x: f64, y: f64) -> [f64; 2] {
+    pub(crate) fn uv(&self, x: f64, y: f64) -> [f64; 2] {
         let fx = (x - self.x0) * self.inv_spacing;
         let fy = (y - self.y0) * self.inv_spacing;
-        // Inside the grid fx < nx - 1, so the truncation is a valid column;
-        // the slices below are still bounds-checked.
-        let i = fx as u32;
-        let j = fy as u32;
-        let tx = fx - i as f64;
-        let ty = fy - j as f64;
-        let c = j as usize * self.nx + i as usize;
-        let lo = &self.uv[c..c + 2];
-        let hi = &self.uv[c + self.nx..c + self.nx + 2];
+        let i = trunc_i32(fx);
+        let j = trunc_i32(fy);
+        let tx = fx - f64::from(i);
+        let ty = fy - f64::from(j);
+        let c = &self.coef[j as u32 as usize * self.ncx + i as u32 as usize];
         let mut out = [0.0; 2];
         for k in 0..2 {
-            let a = lo[0][k] + tx * (lo[1][k] - lo[0][k]);
-            let b = hi[0][k] + tx * (hi[1][k] - hi[0][k]);
-            out[k] = a + ty * (b - a);
+            let lo = c.a[k] + tx * c.ba[k];
+            let hi = c.d[k] + tx * c.ed[k];
+            out[k] = lo + ty * (hi - lo);
         }
         out
+    }
+}
+
+/// `f` truncated toward zero, for an index: one `cvttsd2si` instead of the
+/// saturating `as` sequence. A value outside the i32 range (or NaN) gives
+/// `i32::MIN`, which as an index every bounds check rejects.
+#[inline(always)]
+pub(crate) fn trunc_i32(f: f64) -> i32 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_cvttsd_si32, _mm_set_sd};
+        // SAFETY: SSE2 is part of the x86_64 baseline; the instruction is
+        // defined for every input.
+        unsafe { _mm_cvttsd_si32(_mm_set_sd(f)) }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        f as i32
     }
 }
 

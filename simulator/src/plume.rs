@@ -25,7 +25,7 @@ use std::f64::consts::TAU;
 
 use cpt_protocol::config::OpArea;
 
-use crate::flow::FlowField;
+use crate::flow::{trunc_i32, FlowField, InsideLookup};
 use crate::rng::{Rng, Stream};
 use crate::scenario::{Domain, FlowSpec, PlumeSpec};
 
@@ -97,7 +97,7 @@ impl Buckets {
         let fx = (x - self.x0) * self.inv_cell;
         let fy = (y - self.y0) * self.inv_cell;
         if fx >= 0.0 && fx < self.w_cells && fy >= 0.0 && fy < self.h_cells {
-            Some(fy as u32 * self.ncx as u32 + fx as u32)
+            Some(trunc_i32(fy) as u32 * self.ncx as u32 + trunc_i32(fx) as u32)
         } else {
             None
         }
@@ -129,7 +129,7 @@ impl Move {
     #[inline(always)]
     fn advect<const PER: usize>(
         &self,
-        flow: &FlowField,
+        flow: InsideLookup<'_>,
         soa: &mut Soa,
         cells: &mut [u32],
         kicks: &[f64],
@@ -144,7 +144,7 @@ impl Move {
         let mut alive = 0usize;
         for (i, k) in kicks.chunks_exact(PER).enumerate() {
             let (x, y) = (xs[i], ys[i]);
-            let [u, v] = flow.uv_at_inside(x, y);
+            let [u, v] = flow.uv(x, y);
             let nx = x + u * dt + sd * k[0];
             let ny = y + v * dt + sd * k[1];
             xs[i] = nx;
@@ -360,9 +360,21 @@ impl Plume {
         starts.fill(0);
         let mv = Move { dt, sd, szd, grid };
         let alive = if vertical {
-            mv.advect::<3>(flow, &mut self.cur, &mut self.cell[..n], kicks, starts)
+            mv.advect::<3>(
+                flow.inside_lookup(),
+                &mut self.cur,
+                &mut self.cell[..n],
+                kicks,
+                starts,
+            )
         } else {
-            mv.advect::<2>(flow, &mut self.cur, &mut self.cell[..n], kicks, starts)
+            mv.advect::<2>(
+                flow.inside_lookup(),
+                &mut self.cur,
+                &mut self.cell[..n],
+                kicks,
+                starts,
+            )
         };
         self.removed += (n - alive) as u64;
 
@@ -379,7 +391,12 @@ impl Plume {
         }
         let fill = &mut self.fill[..ncells];
         fill.copy_from_slice(&starts[..ncells]);
-        let (cur, next) = (&self.cur, &mut self.next);
+        let total = alive + new as usize;
+        // Equal-length slices: one bounds check on `p` covers all four.
+        let (nx, ny) = (&mut self.next.x[..total], &mut self.next.y[..total]);
+        let (nz, nb) = (&mut self.next.z[..total], &mut self.next.b[..total]);
+        let cur = &self.cur;
+        let (cx, cy, cz, cb) = (&cur.x[..n], &cur.y[..n], &cur.z[..n], &cur.b[..n]);
         let mut oldest_alive = if new > 0 { t_new } else { f64::INFINITY };
         for (i, &c) in self.cell[..n].iter().enumerate() {
             if c == DEAD {
@@ -387,15 +404,19 @@ impl Plume {
             }
             let p = fill[c as usize] as usize;
             fill[c as usize] += 1;
-            let b = cur.b[i];
-            next.x[p] = cur.x[i];
-            next.y[p] = cur.y[i];
-            next.z[p] = cur.z[i];
-            next.b[p] = b;
+            if p >= total {
+                unreachable!("bucket prefix sums exceed the population");
+            }
+            let b = cb[i];
+            nx[p] = cx[i];
+            ny[p] = cy[i];
+            nz[p] = cz[i];
+            nb[p] = b;
             if b < oldest_alive {
                 oldest_alive = b;
             }
         }
+        let next = &mut self.next;
         let p0 = fill[src_cell] as usize;
         let p1 = p0 + new as usize;
         next.x[p0..p1].fill(self.source[0]);
@@ -403,7 +424,7 @@ impl Plume {
         next.z[p0..p1].fill(self.source[2]);
         next.b[p0..p1].fill(t_new);
         std::mem::swap(&mut self.cur, &mut self.next);
-        self.n = alive + new as usize;
+        self.n = total;
         self.oldest_birth_s = if self.n > 0 { oldest_alive } else { t_new };
         self.k += 1;
     }
