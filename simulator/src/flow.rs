@@ -416,13 +416,11 @@ impl InsideLookup<'_> {
         let tx = fx - f64::from(i);
         let ty = fy - f64::from(j);
         let c = &self.coef[j as u32 as usize * self.ncx + i as u32 as usize];
-        let mut out = [0.0; 2];
-        for k in 0..2 {
+        std::array::from_fn(|k| {
             let lo = c.a[k] + tx * c.ba[k];
             let hi = c.d[k] + tx * c.ed[k];
-            out[k] = lo + ty * (hi - lo);
-        }
-        out
+            lo + ty * (hi - lo)
+        })
     }
 }
 

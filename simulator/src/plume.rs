@@ -386,11 +386,15 @@ impl Plume {
         let src_cell = grid.cell_of(self.source[0], self.source[1]) as usize;
         let starts = &mut self.starts[..=ncells];
         starts[src_cell + 1] += new as u32;
-        for c in 0..ncells {
-            starts[c + 1] += starts[c];
-        }
+        // Prefix sums into `starts`, and the write cursors `fill` in the
+        // same pass.
         let fill = &mut self.fill[..ncells];
-        fill.copy_from_slice(&starts[..ncells]);
+        let mut acc = 0u32;
+        for (count, cursor) in starts[1..].iter_mut().zip(fill.iter_mut()) {
+            *cursor = acc;
+            acc += *count;
+            *count = acc;
+        }
         let total = alive + new as usize;
         // Equal-length slices: one bounds check on `p` covers all four.
         let (nx, ny) = (&mut self.next.x[..total], &mut self.next.y[..total]);

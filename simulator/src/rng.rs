@@ -103,7 +103,6 @@ impl Rng {
     /// [`Rng::normal`] up to that quantisation; the rare slow path uses full
     /// precision. The state lives in registers for the whole batch.
     pub fn fill_normals(&mut self, out: &mut [f64]) {
-        const SCALE: f64 = 1.0 / (1u64 << 23) as f64;
         let t = self.zig;
         let mut s = self.s;
         let mut pairs = out.chunks_exact_mut(2);
@@ -111,7 +110,11 @@ impl Rng {
             let bits = xoshiro_next(&mut s);
             for (h, word) in [bits as u32, (bits >> 32) as u32].into_iter().enumerate() {
                 let i = (word & 0xff) as usize;
-                let z = (((word >> 8) as f64 + 0.5) * SCALE - 1.0) * t.x[i];
+                // u = ((word >> 8) + 0.5)·2^-23 - 1 = s·2^-24 with the odd
+                // integer s = 2·(word >> 8) + 1 - 2^24, and z = u·x[i]
+                // = s·(x[i]·2^-24): the same single rounding, fewer steps.
+                let s_odd = ((word >> 7) | 1) as i32 - (1 << 24);
+                let z = f64::from(s_odd) * t.x_half_ulp[i];
                 pair[h] = if z.abs() < t.x[i + 1] {
                     z
                 } else {
@@ -195,6 +198,8 @@ const ZIG_V: f64 = 0.004_928_673_233_99;
 #[derive(Debug)]
 struct Ziggurat {
     x: [f64; ZIG_N + 1],
+    /// `x[i]·2^-24` (exact), for the 24-bit abscissae of `fill_normals`.
+    x_half_ulp: [f64; ZIG_N + 1],
     f: [f64; ZIG_N + 1],
 }
 
@@ -214,7 +219,8 @@ fn ziggurat() -> &'static Ziggurat {
             f[i] = pdf(x[i]);
         }
         f[0] = 0.0; // the base strip starts at y = 0
-        Ziggurat { x, f }
+        let x_half_ulp = x.map(|v| v * (1.0 / (1u64 << 24) as f64));
+        Ziggurat { x, x_half_ulp, f }
     })
 }
 
