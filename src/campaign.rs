@@ -21,6 +21,7 @@ pub const FALSE_DECLARATION_M: f64 = 25.0;
 /// One scenario of a campaign.
 pub struct Entry {
     pub name: String,
+    pub path: std::path::PathBuf,
     pub scenario: Scenario,
 }
 
@@ -46,7 +47,7 @@ pub struct Row {
 }
 
 impl Row {
-    fn new(scenario: &str, run: &MissionRun, start: (f64, f64), radius_m: f64) -> Row {
+    pub fn new(scenario: &str, run: &MissionRun, start: (f64, f64), radius_m: f64) -> Row {
         let e = run.errors();
         let start_dist = (run.source.x - start.0)
             .hypot(run.source.y - start.1)
@@ -215,6 +216,54 @@ pub fn run(
     let mut results = results.into_inner().unwrap_or_else(|p| p.into_inner());
     results.sort_by_key(|(i, _)| *i);
     results.into_iter().map(|(_, r)| r).collect()
+}
+
+/// The same missions through the real four-process stack (`cpt run`),
+/// one after the other: the HIL bench. Each mission's outputs go to
+/// `<out>/hil/<scenario>-<seed>/`.
+#[allow(clippy::too_many_arguments)]
+pub fn run_hil(
+    mission: &MissionConfig,
+    config: &std::path::Path,
+    entries: &[Entry],
+    runs: u64,
+    seed: u64,
+    warp: f64,
+    sync: bool,
+    success_radius_m: f64,
+    out: &std::path::Path,
+    progress: &dyn Fn(usize),
+) -> Result<Vec<Row>, String> {
+    let signals = cpt_protocol::daemon::Signals::install().map_err(|e| e.to_string())?;
+    let mut rows = Vec::new();
+    for entry in entries {
+        let start = entry
+            .scenario
+            .start
+            .as_ref()
+            .map_or((mission.start.x_m, mission.start.y_m), |p| (p.x_m, p.y_m));
+        for i in 0..runs {
+            if signals.stop_requested() {
+                return Err("interrupted".into());
+            }
+            let s = seed.wrapping_add(i);
+            let opts = crate::run::RunOptions {
+                config: config.to_path_buf(),
+                scenario: entry.path.clone(),
+                seed: s,
+                warp,
+                sync,
+                out: out.join("hil").join(format!("{}-{s}", entry.name)),
+                ipc_root: std::path::PathBuf::from(cpt_protocol::ipc::DEFAULT_IPC_ROOT),
+                domain: None,
+                quiet: true,
+            };
+            let res = crate::run::run(&opts, mission, &signals)?;
+            rows.push(Row::new(&entry.name, &res.run, start, success_radius_m));
+            progress(rows.len());
+        }
+    }
+    Ok(rows)
 }
 
 /// Statistics per scenario and over all.

@@ -165,6 +165,17 @@ enum Cmd {
         success_radius_m: f64,
         #[arg(long, default_value = "out/bench")]
         out: PathBuf,
+        /// Run the missions through the real four-process stack, one after
+        /// the other (the HIL bench), instead of in-process.
+        #[arg(long)]
+        hil: bool,
+        /// HIL time-warp factor.
+        #[arg(long, default_value_t = 30.0)]
+        speed: f64,
+        /// HIL: the simulator waits for each command (deterministic, as fast
+        /// as the stack answers).
+        #[arg(long)]
+        sync: bool,
     },
     /// Fly the planner against a scripted corridor plume with a kinematic
     /// vehicle and report what it did.
@@ -257,7 +268,19 @@ fn main() -> ExitCode {
             jobs,
             success_radius_m,
             out,
-        } => bench(&config, &scenario, runs, seed, jobs, success_radius_m, &out),
+            hil,
+            speed,
+            sync,
+        } => bench(
+            &config,
+            &scenario,
+            runs,
+            seed,
+            jobs,
+            success_radius_m,
+            &out,
+            hil.then_some((speed, sync)),
+        ),
         Cmd::Demo {
             config,
             seed,
@@ -554,6 +577,7 @@ fn abort(
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn bench(
     config: &Path,
     scenarios: &[PathBuf],
@@ -562,6 +586,7 @@ fn bench(
     jobs: Option<usize>,
     success_radius_m: f64,
     out: &Path,
+    hil: Option<(f64, bool)>,
 ) -> ExitCode {
     let cfg = match load(config) {
         Ok(c) => c,
@@ -575,6 +600,7 @@ fn bench(
     for path in scenarios {
         match Scenario::load_for(path, &cfg) {
             Ok(s) => entries.push(campaign::Entry {
+                path: path.clone(),
                 name: path.file_stem().map_or_else(
                     || path.display().to_string(),
                     |s| s.to_string_lossy().into_owned(),
@@ -608,15 +634,31 @@ fn bench(
         }
     };
     let wall = Instant::now();
-    let rows = match campaign::run(
-        &cfg,
-        &entries,
-        runs,
-        seed,
-        jobs,
-        success_radius_m,
-        &progress,
-    ) {
+    let result = match hil {
+        Some((speed, sync)) => campaign::run_hil(
+            &cfg,
+            config,
+            &entries,
+            runs,
+            seed,
+            speed,
+            sync,
+            success_radius_m,
+            out,
+            &progress,
+        ),
+        None => campaign::run(
+            &cfg,
+            &entries,
+            runs,
+            seed,
+            jobs,
+            success_radius_m,
+            &progress,
+        )
+        .map_err(|e| e.to_string()),
+    };
+    let rows = match result {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");
@@ -635,7 +677,8 @@ fn bench(
         "scenarios": per,
         "overall": overall,
         "wall_time_s": wall_s,
-        "wall_jobs": jobs,
+        "wall_jobs": if hil.is_some() { 1 } else { jobs },
+        "hil": hil.map(|(speed, sync)| serde_json::json!({"speed": speed, "sync": sync})),
         "missions_per_second": rows.len() as f64 / wall_s,
     });
     let bench_json = out.join("bench.json");
@@ -676,7 +719,7 @@ fn bench(
         "{} missions in {:.1} s on {} threads: {:.0} missions/minute",
         rows.len(),
         wall_s,
-        jobs,
+        if hil.is_some() { 1 } else { jobs },
         per_minute
     );
     if let Err(e) = cpt::charts::campaign(&rows, &per, success_radius_m, out) {
