@@ -86,6 +86,8 @@ pub struct Report {
     pub rate_hz: f64,
     pub seconds: f64,
     pub load: bool,
+    /// `cpt-executive --spin-us` used for the stack paths.
+    pub executive_spin_us: u64,
     pub payload_bytes: usize,
     pub iceoryx2_poll: PathStats,
     pub iceoryx2_event: PathStats,
@@ -314,7 +316,11 @@ fn t_ideal(t: &Ticker) -> u64 {
 }
 
 /// The stack, free-running at real time, observed for `seconds`.
-fn through_stack(seconds: f64, ipc_root: &Path) -> Result<(PathStats, PathStats), String> {
+fn through_stack(
+    seconds: f64,
+    ipc_root: &Path,
+    spin_us: u64,
+) -> Result<(PathStats, PathStats), String> {
     let name = format!("lat-{}", std::process::id());
     let domain = Domain::new(&name, DomainKind::Sim, ipc_root).map_err(|e| e.to_string())?;
     let cfg = domain.config().map_err(|e| e.to_string())?;
@@ -328,7 +334,11 @@ fn through_stack(seconds: f64, ipc_root: &Path) -> Result<(PathStats, PathStats)
         Process::Sensors,
         Process::Executive,
     ] {
-        let child = Proc::new(exe_dir.join(p.name()))
+        let mut cmd = Proc::new(exe_dir.join(p.name()));
+        if p == Process::Executive && spin_us > 0 {
+            cmd.args(["--spin-us", &spin_us.to_string()]);
+        }
+        let child = cmd
             .args([
                 "--config",
                 "config/mission.toml",
@@ -410,7 +420,13 @@ fn through_stack(seconds: f64, ipc_root: &Path) -> Result<(PathStats, PathStats)
 }
 
 /// Run everything; `load` adds a CPU hog per core for the duration.
-pub fn run(rate_hz: f64, seconds: f64, load: bool, ipc_root: &Path) -> Result<Report, String> {
+pub fn run(
+    rate_hz: f64,
+    seconds: f64,
+    load: bool,
+    ipc_root: &Path,
+    spin_us: u64,
+) -> Result<Report, String> {
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let mut hogs = Vec::new();
     if load {
@@ -441,7 +457,7 @@ pub fn run(rate_hz: f64, seconds: f64, load: bool, ipc_root: &Path) -> Result<Re
     eprintln!("  UDP loopback hop");
     let udp = hop_udp(rate_hz, count)?;
     eprintln!("  the stack: reaction and end-to-end latency ({seconds} s)");
-    let (reaction, end_to_end) = through_stack(seconds, ipc_root)?;
+    let (reaction, end_to_end) = through_stack(seconds, ipc_root, spin_us)?;
     eprintln!("  fixed-rate loop at {rate_hz} Hz");
     let fixed_rate_loop = fixed_rate_loop(rate_hz, count);
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -452,6 +468,7 @@ pub fn run(rate_hz: f64, seconds: f64, load: bool, ipc_root: &Path) -> Result<Re
         rate_hz,
         seconds,
         load,
+        executive_spin_us: spin_us,
         payload_bytes: std::mem::size_of::<wire::SampleMsg>(),
         iceoryx2_poll: poll,
         iceoryx2_event: event,

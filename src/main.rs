@@ -109,6 +109,10 @@ enum Cmd {
         /// Add a CPU hog on every core for the duration.
         #[arg(long)]
         load: bool,
+        /// Run the stack's executive with `--spin-us N` (busy-poll for the
+        /// sample from N us before it is due).
+        #[arg(long, default_value_t = 0)]
+        executive_spin_us: u64,
         #[arg(long, default_value = "out/latency")]
         out: PathBuf,
         #[arg(long, default_value = cpt_protocol::ipc::DEFAULT_IPC_ROOT, env = "CPT_IPC_ROOT")]
@@ -232,9 +236,10 @@ fn main() -> ExitCode {
             rate,
             seconds,
             load,
+            executive_spin_us,
             out,
             ipc_root,
-        } => latency_cmd(rate, seconds, load, &out, &ipc_root),
+        } => latency_cmd(rate, seconds, load, executive_spin_us, &out, &ipc_root),
         Cmd::Top {
             domain,
             ipc_root,
@@ -734,7 +739,14 @@ fn bench(
     ExitCode::SUCCESS
 }
 
-fn latency_cmd(rate: f64, seconds: f64, load: bool, out: &Path, ipc_root: &Path) -> ExitCode {
+fn latency_cmd(
+    rate: f64,
+    seconds: f64,
+    load: bool,
+    spin_us: u64,
+    out: &Path,
+    ipc_root: &Path,
+) -> ExitCode {
     if !(rate.is_finite() && rate > 0.0 && rate <= 10_000.0) {
         eprintln!("error: --rate ({rate}) must be in (0, 10000] Hz");
         return ExitCode::from(EXIT_INVALID);
@@ -755,7 +767,7 @@ fn latency_cmd(rate: f64, seconds: f64, load: bool, out: &Path, ipc_root: &Path)
             ""
         }
     );
-    let r = match cpt::latency::run(rate, seconds, load, ipc_root) {
+    let r = match cpt::latency::run(rate, seconds, load, ipc_root, spin_us) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");

@@ -24,7 +24,17 @@ use crate::planner::{Behavior, Event, Observation, Planner};
 pub struct Args {
     #[command(flatten)]
     pub common: DaemonArgs,
+    /// Busy-poll for the next sample from this many microseconds before it
+    /// is due (0: always sleep on the sample event). Cuts the reaction
+    /// latency by the event wake-up (~80 us here) for about spin/period of
+    /// a core; for a dedicated vehicle computer, not for a shared bench.
+    #[arg(long, default_value_t = 0)]
+    pub spin_us: u64,
 }
+
+/// How long past the expected sample time the spin goes on before the
+/// loop falls back to sleeping on the event.
+const SPIN_OVERRUN_NS: u64 = 2_000_000;
 
 pub fn main() -> ExitCode {
     let args = Args::parse();
@@ -74,8 +84,11 @@ fn run(args: &Args) -> Result<(), String> {
     let mut next_heartbeat = last_sample_wall;
     let mut ticks = 0u64;
     let mut last_behavior = planner.behavior();
+    let period_wall_ns = (1e9 / mission.rates.sample_hz / c.warp()) as u64;
+    let spin_ns = args.spin_us.saturating_mul(1000);
+    let mut expected_ns: Option<u64> = None;
     while !signals.stop_requested() {
-        Wake::wait(&sample_ev, budget.min(Duration::from_millis(50)));
+        wait_for_sample(&sample_ev, &samples, expected_ns, spin_ns, budget);
         while let Some(a) = aborts.take() {
             if a.latched && !abort_latched {
                 abort_latched = true;
@@ -134,6 +147,7 @@ fn run(args: &Args) -> Result<(), String> {
         let now = daemon::monotonic_ns();
         if got {
             last_sample_wall = now;
+            expected_ns = Some(woke + period_wall_ns);
             if stale {
                 stale = false;
                 tracing::info!("samples back");
@@ -185,6 +199,40 @@ fn run(args: &Args) -> Result<(), String> {
         "cpt-executive stopping"
     );
     Ok(())
+}
+
+/// Sleep on the sample event; with `spin_ns`, wake `spin_ns` before the
+/// expected sample and busy-poll for it (up to [`SPIN_OVERRUN_NS`] late).
+fn wait_for_sample(
+    ev: &ipc::EventListener,
+    samples: &Sub<wire::SampleMsg>,
+    expected_ns: Option<u64>,
+    spin_ns: u64,
+    budget: Duration,
+) {
+    let sleep = budget.min(Duration::from_millis(50));
+    let Some(expected) = expected_ns.filter(|_| spin_ns > 0) else {
+        Wake::wait(ev, sleep);
+        return;
+    };
+    let now = daemon::monotonic_ns();
+    let spin_from = expected.saturating_sub(spin_ns);
+    if now < spin_from {
+        let d = Duration::from_nanos(spin_from - now).min(sleep);
+        if Wake::wait(ev, d) {
+            return;
+        }
+    }
+    let until = expected + SPIN_OVERRUN_NS;
+    while daemon::monotonic_ns() < until {
+        if samples.has_samples() {
+            // Consume the event too, so the next wait does not wake at once.
+            Wake::drain(ev);
+            return;
+        }
+        std::hint::spin_loop();
+    }
+    Wake::wait(ev, sleep);
 }
 
 fn update_status(st: &mut wire::StatusMsg, planner: &Planner, out: &crate::planner::Output) {

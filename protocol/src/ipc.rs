@@ -30,6 +30,9 @@ use crate::wire::{self, Header, Process, ServiceSpec};
 
 pub type Svc = ipc::Service;
 
+/// The listening side of a wake-up event.
+pub type EventListener = Listener<Svc>;
+
 /// What kind of stack a domain holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DomainKind {
@@ -444,6 +447,11 @@ impl<T: Message> Sub<T> {
         self.any_epoch = any;
     }
 
+    /// Whether a message is waiting (no syscall).
+    pub fn has_samples(&self) -> bool {
+        self.port.has_samples().unwrap_or(false)
+    }
+
     /// Drain the queue and keep the newest message.
     pub fn latest(&mut self) -> Option<T> {
         let mut last = None;
@@ -493,6 +501,11 @@ impl Wake {
             .listener_builder()
             .create()
             .map_err(|e| svc_err(spec.name, e))
+    }
+
+    /// Consume pending notifications without sleeping.
+    pub fn drain(listener: &Listener<Svc>) {
+        let _ = listener.try_wait(|_| {});
     }
 
     /// Sleep until notified or `timeout`; true when notified.
