@@ -88,7 +88,7 @@ fn run(args: &Args) -> Result<(), String> {
     let spin_ns = args.spin_us.saturating_mul(1000);
     let mut expected_ns: Option<u64> = None;
     while !signals.stop_requested() {
-        wait_for_sample(&sample_ev, &samples, expected_ns, spin_ns, budget);
+        let mut first = wait_for_sample(&sample_ev, &mut samples, expected_ns, spin_ns, budget);
         while let Some(a) = aborts.take() {
             if a.latched && !abort_latched {
                 abort_latched = true;
@@ -100,7 +100,7 @@ fn run(args: &Args) -> Result<(), String> {
         }
         let mut got = false;
         let woke = daemon::monotonic_ns();
-        while let Some(m) = samples.take() {
+        while let Some(m) = first.take().or_else(|| samples.take()) {
             got = true;
             let out = planner.step(&Observation::from(&m.sample));
             let safe = abort_latched || out.behavior.is_terminal();
@@ -202,37 +202,40 @@ fn run(args: &Args) -> Result<(), String> {
 }
 
 /// Sleep on the sample event; with `spin_ns`, wake `spin_ns` before the
-/// expected sample and busy-poll for it (up to [`SPIN_OVERRUN_NS`] late).
+/// expected sample and busy-poll the subscriber for it (up to
+/// [`SPIN_OVERRUN_NS`] late). A sample taken while polling is returned.
 fn wait_for_sample(
     ev: &ipc::EventListener,
-    samples: &Sub<wire::SampleMsg>,
+    samples: &mut Sub<wire::SampleMsg>,
     expected_ns: Option<u64>,
     spin_ns: u64,
     budget: Duration,
-) {
+) -> Option<wire::SampleMsg> {
     let sleep = budget.min(Duration::from_millis(50));
     let Some(expected) = expected_ns.filter(|_| spin_ns > 0) else {
         Wake::wait(ev, sleep);
-        return;
+        return None;
     };
     let now = daemon::monotonic_ns();
     let spin_from = expected.saturating_sub(spin_ns);
     if now < spin_from {
         let d = Duration::from_nanos(spin_from - now).min(sleep);
         if Wake::wait(ev, d) {
-            return;
+            return None;
         }
     }
     let until = expected + SPIN_OVERRUN_NS;
     while daemon::monotonic_ns() < until {
-        if samples.has_samples() {
+        // receive() is a shared-memory read, no syscall.
+        if let Some(m) = samples.take() {
             // Consume the event too, so the next wait does not wake at once.
             Wake::drain(ev);
-            return;
+            return Some(m);
         }
         std::hint::spin_loop();
     }
     Wake::wait(ev, sleep);
+    None
 }
 
 fn update_status(st: &mut wire::StatusMsg, planner: &Planner, out: &crate::planner::Output) {

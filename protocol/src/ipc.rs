@@ -447,11 +447,6 @@ impl<T: Message> Sub<T> {
         self.any_epoch = any;
     }
 
-    /// Whether a message is waiting (no syscall).
-    pub fn has_samples(&self) -> bool {
-        self.port.has_samples().unwrap_or(false)
-    }
-
     /// Drain the queue and keep the newest message.
     pub fn latest(&mut self) -> Option<T> {
         let mut last = None;
