@@ -52,9 +52,14 @@ impl TestDomain {
     /// No daemon of this domain runs and no iceoryx2 object of it is left.
     fn assert_clean(&self) {
         let ps = Command::new("pgrep")
-            .args(["-f", &format!("--domain {} ", self.name())])
+            .args(["-f", "--", &format!("--domain {} ", self.name())])
             .output()
             .unwrap();
+        // pgrep exits 1 when nothing matches, 2 or more on a usage error.
+        assert!(
+            ps.status.code().is_some_and(|c| c <= 1),
+            "pgrep failed: {ps:?}"
+        );
         let running = String::from_utf8_lossy(&ps.stdout).trim().to_string();
         assert!(
             running.is_empty(),
@@ -72,7 +77,7 @@ impl TestDomain {
 impl Drop for TestDomain {
     fn drop(&mut self) {
         let _ = Command::new("pkill")
-            .args(["-KILL", "-f", &format!("--domain {} ", self.name())])
+            .args(["-KILL", "-f", "--", &format!("--domain {} ", self.name())])
             .status();
         self.domain.purge();
         let _ = std::fs::remove_file(latch(&self.domain));
@@ -296,7 +301,7 @@ fn killing_the_executive_mid_mission_makes_the_watchdog_abort() {
         d.name()
     );
     let killed = Command::new("pkill")
-        .args(["-KILL", "-f", &pattern])
+        .args(["-KILL", "-f", "--", &pattern])
         .status()
         .unwrap();
     assert!(killed.success(), "no executive to kill");
@@ -363,7 +368,7 @@ fn every_daemon_answers_help_and_version_and_refuses_a_bad_mission_file_by_name(
 
 fn signal(pattern: &str, sig: &str) -> bool {
     Command::new("pkill")
-        .args([sig, "-f", pattern])
+        .args([sig, "-f", "--", pattern])
         .status()
         .unwrap()
         .success()
