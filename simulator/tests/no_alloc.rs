@@ -14,16 +14,28 @@ struct Counting;
 
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
 
+// Only the test's own thread counts: the test harness's other threads may
+// allocate while the steps run.
+thread_local! {
+    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+fn count() {
+    if COUNTING.try_with(std::cell::Cell::get).unwrap_or(false) {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -44,6 +56,7 @@ fn stepping_the_world_allocates_nothing() {
     s.flow.tide_rotation_dph = Some(10.0);
     let mut w = World::new(&m, &s, 1).unwrap();
     let before = ALLOCS.load(Ordering::SeqCst);
+    COUNTING.with(|c| c.set(true));
     let mut seen = 0usize;
     for k in 0..5000 {
         let cmd = Command {
@@ -54,6 +67,7 @@ fn stepping_the_world_allocates_nothing() {
         seen += usize::from(r.fluorometer.is_some());
         std::hint::black_box(w.concentration_at(-60.0, 0.0, 2.0));
     }
+    COUNTING.with(|c| c.set(false));
     let after = ALLOCS.load(Ordering::SeqCst);
     assert!(seen > 0);
     assert_eq!(
