@@ -121,7 +121,7 @@ enum Cmd {
     /// Live view of a running stack: every process's loop statistics and
     /// the stream rates.
     Top {
-        /// iceoryx2 domain name of the stack (cpt run prints it in its logs:
+        /// iceoryx2 domain name of the stack (cpt run prints it at start:
         /// run-<pid>, or the --domain it was given).
         #[arg(long, default_value = "cpt")]
         domain: String,

@@ -169,6 +169,9 @@ pub fn run(
         v.extend(extra.iter().map(|s| s.to_string()));
         v
     };
+    if !opts.quiet {
+        eprintln!("  iceoryx2 domain {name} (watch it with: cpt top --domain {name})");
+    }
     let mut children = Children { procs: Vec::new() };
     let seed = opts.seed.to_string();
     let scenario = opts.scenario.display().to_string();
