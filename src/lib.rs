@@ -5,6 +5,7 @@ pub mod campaign;
 pub mod charts;
 pub mod latency;
 pub mod lockstep;
+pub mod logtools;
 pub mod plot;
 pub mod report;
 pub mod run;

@@ -9,8 +9,10 @@
 //! and everything it reports depend only on the mission, scenario, seed and
 //! commands, so a run is reproducible bit for bit.
 
+use cpt_executive::missionlog::{self, CommandKind, CommandRecord, Entry, LogWriter, SampleRecord};
 use cpt_executive::{Behavior, Event, Observation, Planner, V2};
 use cpt_protocol::sample::{RawFlow, RawFluorometer, RawHeading, RawNav, SensorSample};
+use cpt_protocol::wire::{Header, StatusMsg};
 use cpt_protocol::{Command, MissionConfig, Nanos};
 use cpt_sensors::Ingestor;
 use cpt_simulator::{Readings, Scenario, World};
@@ -200,6 +202,18 @@ pub fn run(
     seed: u64,
     record: Record,
 ) -> Result<MissionRun, SetupError> {
+    run_logged(mission, scenario, seed, record, None)
+}
+
+/// [`run`], writing every sample, command, status and planner event to a
+/// mission log as well.
+pub fn run_logged(
+    mission: &MissionConfig,
+    scenario: &Scenario,
+    seed: u64,
+    record: Record,
+    log: Option<&LogWriter>,
+) -> Result<MissionRun, SetupError> {
     let mut planner = Planner::new(mission).map_err(SetupError::Mission)?;
     let mut world = World::new(mission, scenario, seed)?;
     let mut ingest = Ingestor::new(mission);
@@ -223,6 +237,7 @@ pub fn run(
     let checkpoint = Nanos::from_secs(PLUME_CHECKPOINT_S);
     let mut next_checkpoint = checkpoint;
     let mut find_entries = 0u64;
+    let mut status = StatusMsg::default();
     let truth = world.vehicle();
     let mut last_pos = V2::new(truth.x_m, truth.y_m);
 
@@ -247,6 +262,28 @@ pub fn run(
 
         let sample = ingest.sample(t);
         let step = planner.step(&Observation::from(&sample));
+        if let Some(l) = log {
+            l.push(Entry::Sample(SampleRecord {
+                stamp_ns: 0,
+                sample,
+            }));
+            l.push(Entry::Command(CommandRecord {
+                t_ns: t.0,
+                stamp_ns: 0,
+                sample_seq: sample.seq,
+                heading_deg: step.command.heading_deg,
+                speed_mps: step.command.speed_mps,
+                kind: CommandKind::Planner,
+            }));
+            missionlog::push_events(l, t.0, &step, &planner);
+            cpt_executive::daemon::update_status(&mut status, &planner, &step);
+            status.header = Header {
+                seq: sample.seq,
+                t_ns: t.0,
+                ..Header::default()
+            };
+            l.push(Entry::Status(status));
+        }
         out.time_in_s[behavior as usize] += t.saturating_sub(last_sample_t).as_secs_f64();
         last_sample_t = t;
         behavior = step.behavior;

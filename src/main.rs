@@ -8,9 +8,11 @@ use std::time::Instant;
 use clap::{Parser, Subcommand};
 use cpt::campaign;
 use cpt::lockstep::{self, Outcome, Record};
+use cpt::logtools;
 use cpt::plot;
 use cpt::report::Summary;
 use cpt::run;
+use cpt_executive::missionlog::{self, LogMeta, LogWriter, Overflow};
 use cpt_executive::planner::geometry::Rect;
 use cpt_executive::scripted::{CorridorPlume, EventTally, ScriptedMission};
 use cpt_executive::{Behavior, V2};
@@ -181,6 +183,25 @@ enum Cmd {
         #[arg(long)]
         sync: bool,
     },
+    /// Re-run the planner on a mission log's samples and compare its
+    /// commands with the recorded ones, bit for bit (exit 0: identical,
+    /// 1: the first divergence, 2: the log cannot be replayed).
+    Replay {
+        /// Mission log (mission.mcap from cpt run or cpt sim).
+        log: PathBuf,
+    },
+    /// Redraw trajectory.png from a mission log.
+    Plot {
+        log: PathBuf,
+        /// Output file (default: trajectory.png beside the log).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Read a mission log.
+    Log {
+        #[command(subcommand)]
+        command: LogCmd,
+    },
     /// Fly the planner against a scripted corridor plume with a kinematic
     /// vehicle and report what it did.
     Demo {
@@ -196,6 +217,13 @@ enum Cmd {
         #[arg(long)]
         csv: Option<PathBuf>,
     },
+}
+
+#[derive(Subcommand)]
+enum LogCmd {
+    /// Print what the mission did: behaviors, detections, declaration,
+    /// aborts, loop statistics, and whether the log was closed.
+    Summary { log: PathBuf },
 }
 
 fn main() -> ExitCode {
@@ -286,6 +314,11 @@ fn main() -> ExitCode {
             &out,
             hil.then_some((speed, sync)),
         ),
+        Cmd::Replay { log } => replay(&log),
+        Cmd::Plot { log, out } => plot_log(&log, out.as_deref()),
+        Cmd::Log {
+            command: LogCmd::Summary { log },
+        } => log_summary(&log),
         Cmd::Demo {
             config,
             seed,
@@ -300,6 +333,91 @@ fn load(path: &Path) -> Result<MissionConfig, ExitCode> {
         eprintln!("error: {e}");
         ExitCode::from(EXIT_INVALID)
     })
+}
+
+fn read_log(path: &Path) -> Result<missionlog::MissionLog, ExitCode> {
+    missionlog::read(path).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(EXIT_INVALID)
+    })
+}
+
+fn replay(path: &Path) -> ExitCode {
+    let log = match read_log(path) {
+        Ok(l) => l,
+        Err(code) => return code,
+    };
+    match logtools::replay(&log) {
+        Ok(r) => match r.divergence {
+            None => {
+                println!("identical ({} commands)", r.compared);
+                ExitCode::SUCCESS
+            }
+            Some(d) => {
+                println!(
+                    "DIVERGED at sample {} (seq {}, t {:.3} s) after {} identical commands: {}",
+                    d.index,
+                    d.sample_seq,
+                    Nanos(d.t_ns).as_secs_f64(),
+                    r.compared,
+                    d.what
+                );
+                ExitCode::FAILURE
+            }
+        },
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(EXIT_INVALID)
+        }
+    }
+}
+
+fn log_summary(path: &Path) -> ExitCode {
+    match read_log(path) {
+        Ok(log) => {
+            print!("{}", logtools::summary(&log));
+            ExitCode::SUCCESS
+        }
+        Err(code) => code,
+    }
+}
+
+fn plot_log(path: &Path, out: Option<&Path>) -> ExitCode {
+    let log = match read_log(path) {
+        Ok(l) => l,
+        Err(code) => return code,
+    };
+    let mission = match log.mission() {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_INVALID);
+        }
+    };
+    let run = logtools::run_from_log(&log, &mission);
+    let out = out.map_or_else(|| path.with_file_name("trajectory.png"), Path::to_path_buf);
+    let title = format!(
+        "{} / {} seed {}: {} (from the log, navigated track)",
+        mission.mission.name,
+        log.facts
+            .get("scenario")
+            .and_then(|s| Path::new(s).file_stem())
+            .map_or(String::from("vehicle"), |s| s
+                .to_string_lossy()
+                .into_owned()),
+        log.facts.get("seed").map_or("?", String::as_str),
+        run.outcome.name()
+    );
+    match plot::trajectory(&run, &mission.oparea, &title, &out) {
+        Ok(()) => {
+            println!("wrote {}", out.display());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
 }
 
 fn check(file: &Path) -> ExitCode {
@@ -341,13 +459,25 @@ fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> Ex
         stream: true,
         ..record
     };
-    let run = match lockstep::run(&cfg, &scenario, seed, record) {
+    let log_path = out.join(run::MISSION_LOG);
+    let log = match sim_log(&log_path, config, scenario_path, seed) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let run = match lockstep::run_logged(&cfg, &scenario, seed, record, Some(&log)) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::from(EXIT_INVALID);
         }
     };
+    if let Err(e) = log.finish() {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
     let wall_s = wall.elapsed().as_secs_f64();
     let summary = Summary::new(
         &run,
@@ -370,7 +500,7 @@ fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> Ex
         eprintln!("warning: no DejaVu/Liberation font found: trajectory.png has no labels (install fonts-dejavu-core)");
     }
     println!(
-        "  wrote {}/summary.json, trajectory.png and commands.csv",
+        "  wrote {}/summary.json, trajectory.png, commands.csv and mission.mcap",
         out.display()
     );
     if run.outcome == Outcome::Declared {
@@ -378,6 +508,30 @@ fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> Ex
     } else {
         ExitCode::FAILURE
     }
+}
+
+/// The mission log of a lockstep run, with the mission file, the scenario
+/// and the seed embedded.
+fn sim_log(path: &Path, config: &Path, scenario: &Path, seed: u64) -> Result<LogWriter, String> {
+    let read =
+        |p: &Path| std::fs::read(p).map_err(|e| format!("{}: cannot read: {e}", p.display()));
+    let meta = LogMeta::default()
+        .fact("mode", "sim")
+        .fact("launcher", "cpt sim")
+        .fact("seed", seed)
+        .fact("scenario", scenario.display())
+        .fact("mission_file", config.display())
+        .attach(
+            missionlog::MISSION_ATTACHMENT,
+            "application/toml",
+            read(config)?,
+        )
+        .attach(
+            missionlog::SCENARIO_ATTACHMENT,
+            "application/toml",
+            read(scenario)?,
+        );
+    LogWriter::create(path, &meta, Overflow::Wait).map_err(|e| e.to_string())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -478,7 +632,7 @@ fn hil(
         return ExitCode::FAILURE;
     }
     println!(
-        "  wrote {}/summary.json, trajectory.png, commands.csv and the daemons' logs",
+        "  wrote {}/summary.json, trajectory.png, commands.csv, mission.mcap and the daemons' logs",
         out.display()
     );
     if res.run.outcome == Outcome::Declared {

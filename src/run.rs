@@ -19,6 +19,9 @@ use cpt_protocol::{MissionConfig, Nanos};
 
 use crate::lockstep::{Counts, MissionRun, Outcome, TrackPoint};
 
+/// File name of the mission log in the output directory.
+pub const MISSION_LOG: &str = "mission.mcap";
+
 /// What `cpt run` was asked to do.
 #[derive(Clone, Debug)]
 pub struct RunOptions {
@@ -182,7 +185,37 @@ pub fn run(
     children.spawn(Process::Watchdog, &common(&[]), &opts.out)?;
     children.spawn(Process::Sim, &common(&sim_args), &opts.out)?;
     children.spawn(Process::Sensors, &common(&[]), &opts.out)?;
-    children.spawn(Process::Executive, &common(&[]), &opts.out)?;
+    // The executive writes the mission log; the launcher gives it what
+    // the executive itself must not know (scenario, seed) to embed.
+    let log_path = opts.out.join(MISSION_LOG);
+    let log = log_path.display().to_string();
+    let attach = format!(
+        "{}={scenario}",
+        cpt_executive::missionlog::SCENARIO_ATTACHMENT
+    );
+    let meta_seed = format!("seed={seed}");
+    let meta_scenario = format!("scenario={scenario}");
+    let mode = format!(
+        "launcher={}",
+        if opts.sync {
+            "cpt run --sync"
+        } else {
+            "cpt run"
+        }
+    );
+    let exec_args = [
+        "--log",
+        log.as_str(),
+        "--log-attach",
+        attach.as_str(),
+        "--log-meta",
+        meta_seed.as_str(),
+        "--log-meta",
+        meta_scenario.as_str(),
+        "--log-meta",
+        mode.as_str(),
+    ];
+    children.spawn(Process::Executive, &common(&exec_args), &opts.out)?;
 
     // The launcher's own node: an observer, not a process of the stack.
     let observer = ipc::node_named(&cfg, "cpt-run").map_err(|e| e.to_string())?;

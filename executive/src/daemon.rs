@@ -4,6 +4,7 @@
 //! publishes the planner's safe command; a latched `Abort` from the
 //! watchdog turns every command into the safe one.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -13,6 +14,9 @@ use cpt_protocol::ipc::{self, Pub, Sub, Wake};
 use cpt_protocol::wire::{self, services, Process, STATUS_LIST_HEAD};
 use cpt_protocol::{MissionConfig, Nanos};
 
+use crate::missionlog::{
+    self, CommandKind, CommandRecord, Entry, LogMeta, LogWriter, Overflow, SampleRecord,
+};
 use crate::planner::{Behavior, Event, Observation, Planner};
 
 #[derive(Parser, Debug)]
@@ -30,6 +34,47 @@ pub struct Args {
     /// a core; for a dedicated vehicle computer, not for a shared bench.
     #[arg(long, default_value_t = 0)]
     pub spin_us: u64,
+    /// Write the mission log (MCAP) here: every sample, command, status,
+    /// planner event, abort and every process's loop statistics.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// A fact for the log's metadata, KEY=VALUE (repeatable; the launcher
+    /// records the seed and the scenario this way).
+    #[arg(long = "log-meta", value_name = "KEY=VALUE")]
+    pub log_meta: Vec<String>,
+    /// A file to embed in the log, NAME=PATH (repeatable). The mission file
+    /// is always embedded.
+    #[arg(long = "log-attach", value_name = "NAME=PATH")]
+    pub log_attach: Vec<String>,
+}
+
+/// The log's metadata and attachments from the command line.
+fn log_meta(args: &Args, mission_text: Vec<u8>) -> Result<LogMeta, String> {
+    let mut meta = LogMeta::default()
+        .fact("mode", "hil")
+        .fact("domain", &args.common.domain)
+        .fact("epoch", args.common.epoch)
+        .fact("mission_file", args.common.config.display())
+        .attach(
+            missionlog::MISSION_ATTACHMENT,
+            "application/toml",
+            mission_text,
+        );
+    for kv in &args.log_meta {
+        let (k, v) = kv
+            .split_once('=')
+            .ok_or_else(|| format!("--log-meta {kv:?}: expected KEY=VALUE"))?;
+        meta = meta.fact(k, v);
+    }
+    for kv in &args.log_attach {
+        let (name, path) = kv
+            .split_once('=')
+            .ok_or_else(|| format!("--log-attach {kv:?}: expected NAME=PATH"))?;
+        let bytes =
+            std::fs::read(path).map_err(|e| format!("--log-attach {path}: cannot read: {e}"))?;
+        meta = meta.attach(name, "application/toml", bytes);
+    }
+    Ok(meta)
 }
 
 /// How long past the expected sample time the spin goes on before the
@@ -62,6 +107,20 @@ fn run(args: &Args) -> Result<(), String> {
     let mut aborts: Sub<wire::AbortMsg> = Sub::new(&node, &services::ABORT, me, e).map_err(err)?;
     let mut stats: Pub<wire::LoopStatsMsg> =
         Pub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?;
+    let log = match &args.log {
+        Some(path) => {
+            let text = std::fs::read(&c.config)
+                .map_err(|e| format!("{}: cannot read: {e}", c.config.display()))?;
+            let meta = log_meta(args, text)?;
+            Some(LogWriter::create(path, &meta, Overflow::Drop).map_err(|e| e.to_string())?)
+        }
+        None => None,
+    };
+    // Every process's loop statistics, for the log.
+    let mut peer_stats: Option<Sub<wire::LoopStatsMsg>> = match log {
+        Some(_) => Some(Sub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?),
+        None => None,
+    };
     let mut accounting = cpt_protocol::loopstats::LoopAccounting::new();
     let mut reaction = cpt_protocol::loopstats::Latency::default();
     // A command is late when it leaves more than a sample period (wall)
@@ -90,6 +149,11 @@ fn run(args: &Args) -> Result<(), String> {
     while !signals.stop_requested() {
         let mut first = wait_for_sample(&sample_ev, &mut samples, expected_ns, spin_ns, budget);
         while let Some(a) = aborts.take() {
+            if a.latched != abort_latched {
+                if let Some(l) = &log {
+                    l.push(Entry::Abort(a));
+                }
+            }
             if a.latched && !abort_latched {
                 abort_latched = true;
                 tracing::warn!(
@@ -102,6 +166,12 @@ fn run(args: &Args) -> Result<(), String> {
         let woke = daemon::monotonic_ns();
         while let Some(m) = first.take().or_else(|| samples.take()) {
             got = true;
+            if let Some(l) = &log {
+                l.push(Entry::Sample(SampleRecord {
+                    stamp_ns: m.header.stamp_ns,
+                    sample: m.sample,
+                }));
+            }
             let out = planner.step(&Observation::from(&m.sample));
             let safe = abort_latched || out.behavior.is_terminal();
             let cmd = if abort_latched {
@@ -123,6 +193,20 @@ fn run(args: &Args) -> Result<(), String> {
                 daemon::monotonic_ns(),
             );
             let _ = command_ev.notify();
+            if let Some(l) = &log {
+                l.push(Entry::Command(CommandRecord {
+                    t_ns: last_t,
+                    stamp_ns: sent.stamp_ns,
+                    sample_seq: m.header.seq,
+                    heading_deg: cmd.heading_deg,
+                    speed_mps: cmd.speed_mps,
+                    kind: if abort_latched {
+                        CommandKind::Abort
+                    } else {
+                        CommandKind::Planner
+                    },
+                }));
+            }
             let react = sent.stamp_ns.saturating_sub(m.header.stamp_ns);
             reaction.record(react);
             accounting.record(
@@ -132,7 +216,11 @@ fn run(args: &Args) -> Result<(), String> {
                 0,
             );
             update_status(&mut st, &planner, &out);
-            status.send(st, last_t, daemon::monotonic_ns());
+            let h = status.send(st, last_t, daemon::monotonic_ns());
+            if let Some(l) = &log {
+                missionlog::push_events(l, last_t, &out, &planner);
+                l.push(Entry::Status(wire::StatusMsg { header: h, ..st }));
+            }
             if out.behavior != last_behavior {
                 tracing::info!(
                     t_s = Nanos(last_t).as_secs_f64(),
@@ -158,7 +246,7 @@ fn run(args: &Args) -> Result<(), String> {
                 tracing::warn!("no sample within {budget:?}: safe command");
             }
             let cmd = planner.safe_command();
-            commands.send(
+            let h = commands.send(
                 wire::CommandMsg {
                     heading_deg: cmd.heading_deg,
                     speed_mps: cmd.speed_mps,
@@ -168,7 +256,22 @@ fn run(args: &Args) -> Result<(), String> {
                 last_t,
                 now,
             );
+            if let Some(l) = &log {
+                l.push(Entry::Command(CommandRecord {
+                    t_ns: last_t,
+                    stamp_ns: h.stamp_ns,
+                    sample_seq: 0,
+                    heading_deg: cmd.heading_deg,
+                    speed_mps: cmd.speed_mps,
+                    kind: CommandKind::Stale,
+                }));
+            }
             last_sample_wall = now;
+        }
+        if let (Some(l), Some(sub)) = (&log, peer_stats.as_mut()) {
+            while let Some(m) = sub.take() {
+                l.push(Entry::LoopStats(m));
+            }
         }
         if now >= next_heartbeat {
             next_heartbeat = now + 1_000_000_000;
@@ -193,6 +296,18 @@ fn run(args: &Args) -> Result<(), String> {
         }
     }
     daemon::notify_stopping();
+    if let Some(l) = log {
+        let dropped_so_far = l.dropped();
+        match l.finish() {
+            Ok(w) if w.dropped > 0 => tracing::warn!(
+                messages = w.messages,
+                dropped = w.dropped,
+                "mission log closed; entries were dropped (queue full)"
+            ),
+            Ok(w) => tracing::info!(messages = w.messages, "mission log closed"),
+            Err(e) => tracing::error!(dropped = dropped_so_far, "{e}"),
+        }
+    }
     tracing::info!(
         ticks,
         behavior = planner.behavior().name(),
@@ -238,7 +353,9 @@ fn wait_for_sample(
     None
 }
 
-fn update_status(st: &mut wire::StatusMsg, planner: &Planner, out: &crate::planner::Output) {
+/// Fold one tick's output into the running status (counters, list head,
+/// declaration, faults).
+pub fn update_status(st: &mut wire::StatusMsg, planner: &Planner, out: &crate::planner::Output) {
     st.behavior = out.behavior as u8;
     st.cage_active = out.cage_active;
     st.outside_m = out.outside_m;

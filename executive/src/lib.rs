@@ -2,6 +2,7 @@
 //! executive and watchdog daemons that wrap it come with the HIL stack.
 
 pub mod daemon;
+pub mod missionlog;
 pub mod planner;
 pub mod scripted;
 pub mod watchdog;

@@ -8,11 +8,12 @@
 //! budget. Nothing is ever encoded as NaN-for-missing.
 
 use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
 
 use crate::Nanos;
 
 /// A scalar field of a sample.
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("cpt::Scalar.v1")]
 pub struct Scalar {
@@ -23,7 +24,7 @@ pub struct Scalar {
 }
 
 /// A 2-vector field of a sample (x east, y north).
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("cpt::Vector2.v1")]
 pub struct Vector2 {
@@ -34,7 +35,7 @@ pub struct Vector2 {
 }
 
 /// One fixed-rate sample of everything the planner sees.
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("cpt::SensorSample.v1")]
 pub struct SensorSample {

@@ -298,7 +298,9 @@ pub mod services {
         name: "cpt/loopstats",
         owner: Process::Watchdog,
         max_publishers: 4,
-        max_subscribers: 4,
+        // The watchdog, the executive (for the mission log), cpt top,
+        // cpt latency, and room for a user's tool.
+        max_subscribers: 8,
         buffer: 64,
         history: 0,
     };

@@ -1,0 +1,287 @@
+//! Reading a mission log back: what `cpt log summary`, `cpt plot` and
+//! `cpt replay` work from.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use cpt_protocol::MissionConfig;
+use serde::Deserialize;
+use serde_json::Value;
+
+use super::{CommandRecord, SampleRecord, Topic, METADATA_NAME, MISSION_ATTACHMENT};
+
+/// Why a log could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum LogReadError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: not a cpt mission log (MCAP): {why}")]
+    NotMcap { path: PathBuf, why: String },
+    #[error("{path}: message {sequence} on {topic} is malformed: {why}")]
+    Record {
+        path: PathBuf,
+        topic: &'static str,
+        sequence: u32,
+        why: String,
+    },
+    #[error("{path}: has no attachment {name:?} (needed to rebuild the {what})")]
+    MissingAttachment {
+        path: PathBuf,
+        name: &'static str,
+        what: &'static str,
+    },
+    #[error("{path}: embedded {name}: {why}")]
+    Embedded {
+        path: PathBuf,
+        name: &'static str,
+        why: String,
+    },
+}
+
+/// A behavior switch.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+pub struct Switch {
+    #[serde(skip)]
+    pub t_ns: u64,
+    pub from: String,
+    pub to: String,
+    pub reason: String,
+}
+
+/// A detection, at the navigated position.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+pub struct Detection {
+    #[serde(skip)]
+    pub t_ns: u64,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub concentration: f64,
+}
+
+/// The end of a tracking episode.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+pub struct EpisodeEnd {
+    #[serde(skip)]
+    pub t_ns: u64,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub listed: bool,
+}
+
+/// The declared source.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+pub struct Declared {
+    #[serde(skip)]
+    pub t_ns: u64,
+    pub x_m: f64,
+    pub y_m: f64,
+}
+
+/// An abort: the watchdog's latched abort or the planner's cage abort.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+pub struct AbortRecord {
+    #[serde(skip)]
+    pub t_ns: u64,
+    pub source: String,
+    pub cause: String,
+    pub outside_m: f64,
+}
+
+#[derive(Deserialize)]
+struct Point {
+    x_m: f64,
+    y_m: f64,
+}
+
+#[derive(Deserialize)]
+struct ListRecord {
+    points: Vec<Point>,
+}
+
+#[derive(Deserialize)]
+struct LogRecord {
+    dropped: u64,
+    #[serde(rename = "final")]
+    last: bool,
+}
+
+/// Everything a mission log holds, decoded.
+#[derive(Clone, Debug, Default)]
+pub struct MissionLog {
+    pub path: PathBuf,
+    pub profile: String,
+    pub facts: BTreeMap<String, String>,
+    pub attachments: BTreeMap<String, Vec<u8>>,
+    pub samples: Vec<SampleRecord>,
+    pub commands: Vec<CommandRecord>,
+    pub switches: Vec<Switch>,
+    pub detections: Vec<Detection>,
+    pub episode_ends: Vec<EpisodeEnd>,
+    /// The declaration list as last logged, most upflow first.
+    pub declaration_list: Vec<(f64, f64)>,
+    pub declaration: Option<Declared>,
+    pub aborts: Vec<AbortRecord>,
+    /// Other planner events (cage override, cloverleaf, faults), as logged.
+    pub events: Vec<(u64, Value)>,
+    /// Loop statistics of every process, in arrival order.
+    pub loop_stats: Vec<(u64, Value)>,
+    pub last_status: Option<Value>,
+    /// Messages per topic.
+    pub counts: BTreeMap<String, u64>,
+    /// Entries the writer dropped (queue full), as last recorded.
+    pub dropped: u64,
+    /// The writer's final record was found (the log was closed normally).
+    pub closed: bool,
+    /// The file ended early (a crash): what the reader hit.
+    pub truncated: Option<String>,
+}
+
+impl MissionLog {
+    /// The embedded mission file, parsed and validated.
+    pub fn mission(&self) -> Result<MissionConfig, LogReadError> {
+        let text = self.attachment_text(MISSION_ATTACHMENT, "planner")?;
+        let label = PathBuf::from(format!("{}:{MISSION_ATTACHMENT}", self.path.display()));
+        MissionConfig::from_toml_str(&text, &label).map_err(|e| LogReadError::Embedded {
+            path: self.path.clone(),
+            name: MISSION_ATTACHMENT,
+            why: e.to_string(),
+        })
+    }
+
+    /// An attachment as text.
+    pub fn attachment_text(
+        &self,
+        name: &'static str,
+        what: &'static str,
+    ) -> Result<String, LogReadError> {
+        let bytes = self
+            .attachments
+            .get(name)
+            .ok_or_else(|| LogReadError::MissingAttachment {
+                path: self.path.clone(),
+                name,
+                what,
+            })?;
+        String::from_utf8(bytes.clone()).map_err(|e| LogReadError::Embedded {
+            path: self.path.clone(),
+            name,
+            why: format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
+        })
+    }
+
+    /// Mission time of the last message, s.
+    pub fn duration_s(&self) -> f64 {
+        let last = self
+            .samples
+            .last()
+            .map_or(0, |s| s.sample.t_ns)
+            .max(self.commands.last().map_or(0, |c| c.t_ns));
+        last as f64 * 1e-9
+    }
+}
+
+/// Read a mission log. A file cut short (no footer, a partial chunk) is
+/// read up to its last complete record and marked [`MissionLog::truncated`].
+pub fn read(path: &Path) -> Result<MissionLog, LogReadError> {
+    let bytes = std::fs::read(path).map_err(|source| LogReadError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse(path, &bytes)
+}
+
+fn parse(path: &Path, bytes: &[u8]) -> Result<MissionLog, LogReadError> {
+    let not_mcap = |why: String| LogReadError::NotMcap {
+        path: path.to_path_buf(),
+        why,
+    };
+    if bytes.len() < mcap::MAGIC.len() || &bytes[..mcap::MAGIC.len()] != mcap::MAGIC {
+        return Err(not_mcap("it does not start with the MCAP magic".into()));
+    }
+    let records = mcap::read::ChunkFlattener::new_with_options(
+        bytes,
+        mcap::read::Options::IgnoreEndMagic.into(),
+    )
+    .map_err(|e| not_mcap(e.to_string()))?;
+    let mut log = MissionLog {
+        path: path.to_path_buf(),
+        ..MissionLog::default()
+    };
+    let mut topics: BTreeMap<u16, Topic> = BTreeMap::new();
+    for r in records {
+        let r = match r {
+            Ok(r) => r,
+            Err(e) => {
+                log.truncated = Some(e.to_string());
+                break;
+            }
+        };
+        use mcap::records::Record;
+        match r {
+            Record::Header(h) => log.profile = h.profile,
+            Record::Channel(c) => {
+                if let Some(t) = Topic::from_name(&c.topic) {
+                    topics.insert(c.id, t);
+                }
+            }
+            Record::Metadata(m) if m.name == METADATA_NAME => log.facts = m.metadata,
+            Record::Attachment { header, data, .. } => {
+                log.attachments.insert(header.name, data.into_owned());
+            }
+            Record::Message { header, data } => {
+                let Some(&topic) = topics.get(&header.channel_id) else {
+                    continue;
+                };
+                *log.counts.entry(topic.name().to_string()).or_insert(0) += 1;
+                decode(&mut log, topic, header.log_time, &data).map_err(|why| {
+                    LogReadError::Record {
+                        path: path.to_path_buf(),
+                        topic: topic.name(),
+                        sequence: header.sequence,
+                        why,
+                    }
+                })?;
+            }
+            Record::DataEnd(_) => break,
+            _ => {}
+        }
+    }
+    if log.profile.is_empty() && log.counts.is_empty() {
+        return Err(not_mcap(
+            log.truncated.clone().unwrap_or_else(|| "no records".into()),
+        ));
+    }
+    Ok(log)
+}
+
+fn decode(log: &mut MissionLog, topic: Topic, t_ns: u64, data: &[u8]) -> Result<(), String> {
+    fn de<'a, T: Deserialize<'a>>(data: &'a [u8]) -> Result<T, String> {
+        serde_json::from_slice(data).map_err(|e| e.to_string())
+    }
+    match topic {
+        Topic::Sample => log.samples.push(de(data)?),
+        Topic::Command => log.commands.push(de(data)?),
+        Topic::Status => log.last_status = Some(de(data)?),
+        Topic::Behavior => log.switches.push(Switch { t_ns, ..de(data)? }),
+        Topic::Detection => log.detections.push(Detection { t_ns, ..de(data)? }),
+        Topic::DeclarationPoint => log.episode_ends.push(EpisodeEnd { t_ns, ..de(data)? }),
+        Topic::DeclarationList => {
+            let l: ListRecord = de(data)?;
+            log.declaration_list = l.points.iter().map(|p| (p.x_m, p.y_m)).collect();
+        }
+        Topic::Declaration => log.declaration = Some(Declared { t_ns, ..de(data)? }),
+        Topic::Abort => log.aborts.push(AbortRecord { t_ns, ..de(data)? }),
+        Topic::Event => log.events.push((t_ns, de(data)?)),
+        Topic::LoopStats => log.loop_stats.push((t_ns, de(data)?)),
+        Topic::Log => {
+            let r: LogRecord = de(data)?;
+            log.dropped = r.dropped;
+            log.closed |= r.last;
+        }
+    }
+    Ok(())
+}
