@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+use cpt_executive::missionlog;
 use cpt_protocol::ipc::{Domain, DomainKind, DEFAULT_IPC_ROOT};
 
 fn root() -> &'static Path {
@@ -176,6 +177,20 @@ fn a_synchronous_hil_mission_declares_and_commands_exactly_as_cpt_sim() {
         b[a.len()..].iter().all(|c| c.ends_with(&safe_speed)),
         "commands after the end were not safe"
     );
+    // The executive's log of the four-process run replays bit for bit.
+    let mcap = run_out.join("mission.mcap");
+    let log = missionlog::read(&mcap).unwrap();
+    assert!(log.closed && log.dropped == 0, "log not closed cleanly");
+    assert_eq!(log.facts["seed"], seed);
+    assert!(log
+        .attachments
+        .contains_key(missionlog::SCENARIO_ATTACHMENT));
+    assert!(log.samples.len() >= a.len());
+    assert!(log.declaration.is_some());
+    let replay = cpt().arg("replay").arg(&mcap).output().unwrap();
+    let (stdout, stderr) = check(&replay);
+    assert!(replay.status.success(), "{stdout}{stderr}");
+    assert!(stdout.starts_with("identical ("), "{stdout}");
     d.assert_clean();
 }
 
@@ -212,6 +227,18 @@ fn a_current_that_pushes_the_vehicle_out_is_a_latched_cage_abort() {
         s["vehicle_safe_action"], true,
         "the vehicle must obey the abort"
     );
+    let log = missionlog::read(&d.out.join("mission.mcap")).unwrap();
+    assert!(
+        log.aborts
+            .iter()
+            .any(|a| a.source == "watchdog" && a.cause == "cage" && a.outside_m > 30.0),
+        "no cage abort in the log: {:?}",
+        log.aborts
+    );
+    assert!(log
+        .commands
+        .iter()
+        .any(|c| c.kind == missionlog::CommandKind::Abort));
     d.assert_clean();
 
     // The latch survives the stack: a restarted watchdog comes up aborted.
@@ -296,6 +323,16 @@ fn killing_the_executive_mid_mission_makes_the_watchdog_abort() {
         wait_for_log(&log, "behavior", Duration::from_secs(60)),
         "mission never started"
     );
+    // ... and its log holds samples on disk (flushed at least once a second).
+    let mcap = d.out.join("mission.mcap");
+    let start = Instant::now();
+    while missionlog::read(&mcap).map_or(true, |l| l.samples.is_empty()) {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "no sample reached the log on disk"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
     let pattern = format!(
         "cpt-executive --config config/mission.toml --domain {} ",
         d.name()
@@ -325,6 +362,10 @@ fn killing_the_executive_mid_mission_makes_the_watchdog_abort() {
         "abort cause {cause:?}:\n{stdout}\n{stderr}"
     );
     assert_eq!(s["vehicle_safe_action"], true);
+    // The killed executive never closed its log: what it wrote is readable.
+    let log = missionlog::read(&mcap).unwrap();
+    assert!(!log.closed, "a killed writer cannot have closed the log");
+    assert!(!log.samples.is_empty());
     d.assert_clean();
 }
 
@@ -460,5 +501,23 @@ fn an_injected_slow_cycle_is_a_recorded_deadline_miss() {
         line.contains("cpt-sim") && line.contains("misses=1"),
         "{line}"
     );
+    // ... and the mission log, through the executive's LoopStats stream.
+    let log = missionlog::read(&d.out.join("mission.mcap")).unwrap();
+    let sim_misses = log
+        .loop_stats
+        .iter()
+        .filter(|(_, v)| v["process"] == "cpt-sim")
+        .filter_map(|(_, v)| v["total"]["misses"].as_u64())
+        .max();
+    assert!(
+        sim_misses >= Some(1),
+        "the log's cpt-sim LoopStats show no miss: {sim_misses:?}"
+    );
+    let processes: std::collections::BTreeSet<&str> = log
+        .loop_stats
+        .iter()
+        .filter_map(|(_, v)| v["process"].as_str())
+        .collect();
+    assert!(processes.len() >= 3, "LoopStats of {processes:?} only");
     d.assert_clean();
 }

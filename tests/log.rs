@@ -1,0 +1,200 @@
+//! Mission logs of `cpt sim`: complete, replayable bit for bit, readable by
+//! the summary and the plot; a tampered log is caught by the replay.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use cpt_executive::missionlog::{self, CommandKind, Entry, LogMeta, LogWriter, Overflow};
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn cpt(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cpt"))
+        .args(args)
+        .current_dir(root())
+        .output()
+        .expect("run cpt")
+}
+
+fn text(o: &Output) -> String {
+    let s = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(!s.contains("panicked"), "{s}");
+    s
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("cpt-log-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// A declaring mission (se_fast_12, seed 13), its log read back.
+fn sim_log(out: &Path) -> missionlog::MissionLog {
+    let o = cpt(&[
+        "sim",
+        "--scenario",
+        "config/scenarios/se_fast_12.toml",
+        "--seed",
+        "13",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let t = text(&o);
+    assert!(o.status.success(), "the mission did not declare:\n{t}");
+    missionlog::read(&out.join("mission.mcap")).unwrap()
+}
+
+#[test]
+fn a_sim_log_holds_the_whole_mission_and_replays_identically() {
+    let out = out_dir("sim");
+    let log = sim_log(&out);
+    assert!(log.closed && log.truncated.is_none() && log.dropped == 0);
+    assert_eq!(log.facts["seed"], "13");
+    assert_eq!(log.facts["mode"], "sim");
+    assert!(log.attachments.contains_key(missionlog::MISSION_ATTACHMENT));
+    assert!(log
+        .attachments
+        .contains_key(missionlog::SCENARIO_ATTACHMENT));
+    assert!(log.samples.len() > 1000);
+    assert_eq!(log.samples.len(), log.commands.len());
+    assert!(log.commands.iter().all(|c| c.kind == CommandKind::Planner));
+    assert!(!log.detections.is_empty() && !log.switches.is_empty());
+    assert!(!log.declaration_list.is_empty());
+    // The log's declaration is the one summary.json reports.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let d = log.declaration.expect("a declaration in the log");
+    assert_eq!(summary["declared"]["x_m"].as_f64().unwrap(), d.x_m);
+    assert_eq!(summary["declared"]["y_m"].as_f64().unwrap(), d.y_m);
+    // The log's commands are commands.csv's, bit for bit.
+    let csv = std::fs::read_to_string(out.join("commands.csv")).unwrap();
+    for (line, c) in csv.lines().skip(1).zip(&log.commands) {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f[4], format!("{:016x}", c.heading_deg.to_bits()), "{line}");
+        assert_eq!(f[5], format!("{:016x}", c.speed_mps.to_bits()), "{line}");
+    }
+
+    let mcap = out.join("mission.mcap");
+    let o = cpt(&["replay", mcap.to_str().unwrap()]);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert_eq!(
+        t.trim(),
+        format!("identical ({} commands)", log.commands.len())
+    );
+
+    let o = cpt(&["log", "summary", mcap.to_str().unwrap()]);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(
+        t.contains("closed normally") && t.contains("DECLARED"),
+        "{t}"
+    );
+    assert!(t.contains(&format!("{} samples", log.samples.len())), "{t}");
+
+    let png = out.join("replot.png");
+    let o = cpt(&[
+        "plot",
+        mcap.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(&std::fs::read(&png).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Write `log` back with command `i` changed by one ulp of heading.
+fn tamper(log: &missionlog::MissionLog, i: usize, path: &Path) {
+    let mut meta = LogMeta::default();
+    for (k, v) in &log.facts {
+        meta = meta.fact(k, v);
+    }
+    for (name, bytes) in &log.attachments {
+        meta = meta.attach(name, "application/toml", bytes.clone());
+    }
+    let w = LogWriter::create(path, &meta, Overflow::Wait).unwrap();
+    for (k, (s, c)) in log.samples.iter().zip(&log.commands).enumerate() {
+        w.push(Entry::Sample(*s));
+        let mut c = *c;
+        if k == i {
+            c.heading_deg = f64::from_bits(c.heading_deg.to_bits() + 1);
+        }
+        w.push(Entry::Command(c));
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn a_replay_names_the_first_command_that_differs_by_one_ulp() {
+    let out = out_dir("tamper");
+    let log = sim_log(&out);
+    let bad = out.join("tampered.mcap");
+    let i = log.samples.len() / 2;
+    tamper(&log, i, &bad);
+    let o = cpt(&["replay", bad.to_str().unwrap()]);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(
+        t.contains(&format!("DIVERGED at sample {i} "))
+            && t.contains(&format!("after {i} identical")),
+        "{t}"
+    );
+    // A file that is no log at all: exit 2, named.
+    let o = cpt(&["replay", "config/mission.toml"]);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{t}");
+    assert!(
+        t.contains("config/mission.toml") && t.contains("not a cpt mission log"),
+        "{t}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The Python interpreter with the official `mcap` reader: `.ci/run`
+/// installs it and sets `CPT_MCAP_PYTHON`; elsewhere the test says it
+/// was not run.
+fn mcap_python() -> Option<String> {
+    std::env::var("CPT_MCAP_PYTHON").ok()
+}
+
+#[test]
+fn the_official_python_mcap_reader_opens_a_sim_log() {
+    let Some(python) = mcap_python() else {
+        eprintln!("CPT_MCAP_PYTHON is not set (.ci/run sets it): not checked");
+        return;
+    };
+    let out = out_dir("python");
+    let log = sim_log(&out);
+    let o = Command::new(&python)
+        .arg(root().join("scripts/mcap_check.py"))
+        .arg(out.join("mission.mcap"))
+        .output()
+        .expect("run the Python mcap reader");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let seen: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        seen["counts"]["/cpt/sample"].as_u64(),
+        Some(log.samples.len() as u64)
+    );
+    assert_eq!(
+        seen["counts"]["/cpt/command"].as_u64(),
+        Some(log.commands.len() as u64)
+    );
+    assert_eq!(seen["encodings"]["/cpt/sample"][0], "jsonschema");
+    assert_eq!(seen["metadata"]["cpt"]["seed"], "13");
+    assert_eq!(
+        seen["attachments"],
+        serde_json::json!([
+            missionlog::MISSION_ATTACHMENT,
+            missionlog::SCENARIO_ATTACHMENT
+        ])
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
