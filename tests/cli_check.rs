@@ -67,7 +67,8 @@ fn every_violation_is_named_with_field_value_and_requirement() {
 
 #[test]
 fn unknown_keys_and_syntax_errors_give_line_and_column() {
-    let text = default_text().replace("lambda_s = 10.0", "lambda = 10.0");
+    let text = default_text().replace("lambda_s = 20.0", "lambda = 20.0");
+    assert!(text.contains("lambda = 20.0"), "the shipped file changed");
     let out = cpt(&[
         "check",
         scratch("unknown.toml", text.as_bytes()).to_str().unwrap(),

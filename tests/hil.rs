@@ -123,8 +123,8 @@ fn check(out: &Output) -> (String, String) {
 #[test]
 fn a_synchronous_hil_mission_declares_and_commands_exactly_as_cpt_sim() {
     let d = TestDomain::new("sync");
-    let scenario = "config/scenarios/se_fast_12.toml";
-    let seed = "13"; // a seed on which the planner declares (cpt sim says so)
+    let scenario = "config/scenarios/default.toml";
+    let seed = "1"; // the default mission, which declares (cpt sim says so)
     let sim_out = d.out.join("sim");
     let run_out = d.out.join("run");
     let sim = cpt()

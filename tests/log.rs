@@ -34,14 +34,14 @@ fn out_dir(name: &str) -> PathBuf {
     d
 }
 
-/// A declaring mission (se_fast_12, seed 13), its log read back.
+/// The default mission (seed 1, which declares), its log read back.
 fn sim_log(out: &Path) -> missionlog::MissionLog {
     let o = cpt(&[
         "sim",
         "--scenario",
-        "config/scenarios/se_fast_12.toml",
+        "config/scenarios/default.toml",
         "--seed",
-        "13",
+        "1",
         "--out",
         out.to_str().unwrap(),
     ]);
@@ -55,7 +55,7 @@ fn a_sim_log_holds_the_whole_mission_and_replays_identically() {
     let out = out_dir("sim");
     let log = sim_log(&out);
     assert!(log.closed && log.truncated.is_none() && log.dropped == 0);
-    assert_eq!(log.facts["seed"], "13");
+    assert_eq!(log.facts["seed"], "1");
     assert_eq!(log.facts["mode"], "sim");
     assert!(log.attachments.contains_key(missionlog::MISSION_ATTACHMENT));
     assert!(log
@@ -188,7 +188,7 @@ fn the_official_python_mcap_reader_opens_a_sim_log() {
         Some(log.commands.len() as u64)
     );
     assert_eq!(seen["encodings"]["/cpt/sample"][0], "jsonschema");
-    assert_eq!(seen["metadata"]["cpt"]["seed"], "13");
+    assert_eq!(seen["metadata"]["cpt"]["seed"], "1");
     assert_eq!(
         seen["attachments"],
         serde_json::json!([

@@ -278,6 +278,14 @@ pub struct Declaration {
     /// such points would let three crossings of one spot declare a source
     /// far downflow of the true one. Absent = the paper: every episode counts.
     pub max_heading_off_upflow_deg: Option<f64>,
+    /// A loss of contact puts its last detection point on the list once it
+    /// has lasted this long (each loss at most once). 0 = the paper's words,
+    /// "each time that the Track-In ends"; absent = `track.lambda_s`, only
+    /// losses that end the tracking episode. In between, brief dropouts of
+    /// an intermittent signal are ignored but every real loss counts, also
+    /// one regained within lambda.
+    #[serde(default)]
+    pub point_after_loss_s: Option<f64>,
 }
 
 impl Default for Declaration {
@@ -286,6 +294,7 @@ impl Default for Declaration {
             along_flow_spread_m: 4.0,
             points_compared: 3,
             max_heading_off_upflow_deg: None,
+            point_after_loss_s: None,
         }
     }
 }
@@ -682,6 +691,9 @@ impl MissionConfig {
         if let Some(tol) = d.max_heading_off_upflow_deg {
             v.open_interval("declaration.max_heading_off_upflow_deg", tol, 0.0, 180.0);
         }
+        if let Some(g) = d.point_after_loss_s {
+            v.at_least("declaration.point_after_loss_s", g, 0.0);
+        }
 
         if let Some(fb) = &self.flyby {
             v.at_least("flyby.offset_m", fb.offset_m, 0.0);
@@ -940,6 +952,18 @@ threshold = 1.0
         assert!(
             got.iter().any(|g| g
                 .starts_with("reacquire.d_leaf_m (20) must be >= twice the turn radius (34.4 m")),
+            "{got:?}"
+        );
+    }
+
+    #[test]
+    fn a_negative_point_after_loss_is_rejected_by_name() {
+        let got = violations(&format!(
+            "{MINIMAL}\n[declaration]\npoint_after_loss_s = -1.0\n"
+        ));
+        assert!(
+            got.iter()
+                .any(|g| g == "declaration.point_after_loss_s (-1) must be >= 0"),
             "{got:?}"
         );
     }

@@ -181,8 +181,12 @@ pub struct TrackPlume {
     /// (0 when the heading was not valid).
     off_upflow_deg: f64,
     max_off_upflow_deg: Option<f64>,
-    /// Whether the last finished episode put a point on the list.
+    /// Whether the last loss of contact put a point on the list.
     last_listed: bool,
+    /// How long a loss lasts before its point is listed (at most lambda).
+    point_after: Nanos,
+    /// The current loss has had its listing decision.
+    loss_decided: bool,
 }
 
 /// Below this cross-flow offset of the contact's centroid the side of the
@@ -212,6 +216,13 @@ impl TrackPlume {
             off_upflow_deg: 0.0,
             max_off_upflow_deg: cfg.declaration.max_heading_off_upflow_deg,
             last_listed: true,
+            point_after: Nanos::from_secs_f64(
+                cfg.declaration
+                    .point_after_loss_s
+                    .unwrap_or(cfg.track.lambda_s)
+                    .min(cfg.track.lambda_s),
+            ),
+            loss_decided: false,
         }
     }
 
@@ -297,21 +308,34 @@ impl TrackPlume {
         if self.tracking_in {
             self.choose_side(ctx.t, ctx.p, &flow);
             self.tracking_in = false;
+            self.loss_decided = false;
             return Proposal::Switch(Behavior::TrackOut, SwitchReason::ContactLost);
         }
-        if ctx.t.saturating_sub(self.t_last) < self.lambda {
+        let lost_for = ctx.t.saturating_sub(self.t_last);
+        if !self.loss_decided && lost_for >= self.point_after {
+            self.loss_decided = true;
+            if let Some(at) = self.list_point(ctx, &flow) {
+                ctx.events.push(Event::SourceDeclared { at });
+                return Proposal::Switch(Behavior::FlyBy, SwitchReason::SourceDeclared);
+            }
+        }
+        if lost_for < self.lambda {
             return Proposal::Steer(flow.at_offset_from_up(self.beta_rad(ctx.t), self.side));
         }
-        // Track-Out lasted lambda: the tracking episode is over. Its last
-        // detection point joins the list (if the vehicle was flying upflow
-        // there, when so configured) and the declaration function runs
-        // (III.H).
+        // Track-Out lasted lambda: the tracking episode is over.
+        Proposal::Switch(Behavior::Reacquire, SwitchReason::LambdaExpired)
+    }
+
+    /// The loss has lasted `point_after`: its last detection point joins
+    /// the list (if the vehicle was flying upflow there, when so
+    /// configured) and the declaration function runs (III.H).
+    fn list_point(&mut self, ctx: &mut Ctx, flow: &FlowFrame) -> Option<V2> {
         let aligned = self
             .max_off_upflow_deg
             .is_none_or(|tol| self.off_upflow_deg <= tol);
         self.last_listed = aligned;
         if aligned {
-            let along = ctx.declaration.add(self.p_last, &flow);
+            let along = ctx.declaration.add(self.p_last, flow);
             ctx.events.push(Event::DeclarationPoint {
                 at: self.p_last,
                 along_flow_m: along,
@@ -323,13 +347,7 @@ impl TrackPlume {
                 off_upflow_deg: self.off_upflow_deg,
             });
         }
-        match ctx.declaration.check(&flow) {
-            Some(at) => {
-                ctx.events.push(Event::SourceDeclared { at });
-                Proposal::Switch(Behavior::FlyBy, SwitchReason::SourceDeclared)
-            }
-            None => Proposal::Switch(Behavior::Reacquire, SwitchReason::LambdaExpired),
-        }
+        ctx.declaration.check(flow)
     }
 }
 

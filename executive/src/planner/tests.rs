@@ -8,9 +8,17 @@ use crate::scripted::{CorridorPlume, EventTally, ScriptedMission};
 use cpt_protocol::angle::diff_deg;
 use std::path::Path;
 
+/// The shipped mission with the values the scripted corridor plume and
+/// these tables were written for (the shipped defaults are tuned on the
+/// simulated plume by `cpt bench`, and may move).
 fn default_config() -> MissionConfig {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/mission.toml");
-    MissionConfig::load(&path).expect("the shipped mission file is valid")
+    let mut cfg = MissionConfig::load(&path).expect("the shipped mission file is valid");
+    cfg.detection.threshold = 1.0;
+    cfg.track.lambda_s = 10.0;
+    cfg.declaration.max_heading_off_upflow_deg = Some(45.0);
+    cfg.declaration.point_after_loss_s = None;
+    cfg
 }
 
 fn obs(t_s: f64, p: V2, flow: V2, c: f64) -> Observation {
@@ -708,4 +716,78 @@ fn a_brief_dropout_keeps_the_track_out_side_and_a_long_cast_alternates_it() {
         -first,
         "after a long cast, counter-turn"
     );
+}
+
+fn listed(out: &Output) -> Option<V2> {
+    out.events.as_slice().iter().find_map(|e| match e {
+        Event::DeclarationPoint { at, .. } => Some(*at),
+        _ => None,
+    })
+}
+
+/// Detect at `p` at `t`, then lose contact: the sample 0.1 s later is
+/// below the threshold.
+fn contact_then_loss(pl: &mut Planner, t: f64, p: V2, flow: V2) {
+    pl.step(&obs(t, p, flow, 5.0));
+    let out = pl.step(&obs(t + 0.1, p - V2::new(0.1, 0.0), flow, 0.0));
+    assert_eq!(out.behavior, Behavior::TrackOut);
+}
+
+#[test]
+fn a_loss_lists_its_point_after_point_after_loss_s_even_when_contact_returns_within_lambda() {
+    let east = V2::new(0.05, 0.0);
+    let mut cfg = default_config();
+    cfg.declaration.max_heading_off_upflow_deg = None;
+    cfg.track.lambda_s = 20.0;
+    cfg.declaration.point_after_loss_s = Some(3.0);
+    let (mut pl, _) = planner_in_find(&cfg, V2::zeros(), east);
+    contact_then_loss(&mut pl, 1.0, V2::zeros(), east);
+    // A dropout shorter than 3 s lists nothing.
+    let out = pl.step(&obs(3.0, V2::new(-3.0, 0.0), east, 0.0));
+    assert_eq!(listed(&out), None);
+    // At 3 s of loss the last detection point joins the list, once.
+    let out = pl.step(&obs(4.0, V2::new(-4.5, 0.0), east, 0.0));
+    assert_eq!(listed(&out), Some(V2::zeros()));
+    assert_eq!(
+        out.behavior,
+        Behavior::TrackOut,
+        "still casting within lambda"
+    );
+    let out = pl.step(&obs(5.0, V2::new(-6.0, 0.0), east, 0.0));
+    assert_eq!(listed(&out), None, "a loss lists its point once");
+    // Contact within lambda, then a second loss: a second point.
+    contact_then_loss(&mut pl, 6.0, V2::new(-8.0, 0.0), east);
+    let out = pl.step(&obs(9.2, V2::new(-12.0, 0.0), east, 0.0));
+    assert_eq!(listed(&out), Some(V2::new(-8.0, 0.0)));
+    assert_eq!(pl.declaration_list().len(), 2);
+}
+
+#[test]
+fn without_point_after_loss_s_only_a_loss_that_ends_the_episode_lists_a_point() {
+    let east = V2::new(0.05, 0.0);
+    let mut cfg = default_config();
+    cfg.declaration.max_heading_off_upflow_deg = None;
+    cfg.declaration.point_after_loss_s = None;
+    let lambda = cfg.track.lambda_s;
+    let (mut pl, _) = planner_in_find(&cfg, V2::zeros(), east);
+    contact_then_loss(&mut pl, 1.0, V2::zeros(), east);
+    let out = pl.step(&obs(1.0 + lambda * 0.9, V2::new(-9.0, 0.0), east, 0.0));
+    assert_eq!(listed(&out), None);
+    let out = pl.step(&obs(1.0 + lambda, V2::new(-10.0, 0.0), east, 0.0));
+    assert_eq!(listed(&out), Some(V2::zeros()));
+    assert!(switched_to(&out, Behavior::Reacquire));
+}
+
+#[test]
+fn the_paper_preset_lists_every_track_in_end_at_once() {
+    let east = V2::new(0.05, 0.0);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/mission-paper.toml");
+    let cfg = MissionConfig::load(&path).expect("the paper preset is valid");
+    assert_eq!(cfg.declaration.point_after_loss_s, Some(0.0));
+    assert_eq!(cfg.declaration.max_heading_off_upflow_deg, None);
+    let (mut pl, _) = planner_in_find(&cfg, V2::zeros(), east);
+    pl.step(&obs(1.0, V2::zeros(), east, 5.0));
+    let out = pl.step(&obs(1.1, V2::new(-0.1, 0.0), east, 0.0));
+    assert_eq!(out.behavior, Behavior::TrackOut);
+    assert_eq!(listed(&out), Some(V2::zeros()));
 }
