@@ -19,7 +19,7 @@ use std::path::Path;
 use std::process::{Command as Proc, Stdio};
 use std::time::{Duration, Instant};
 
-use cpt_protocol::daemon::{self, Ticker};
+use cpt_protocol::daemon::{self, Signals, Ticker};
 use cpt_protocol::ipc::{self, Domain, DomainKind, Pub, Sub, Wake};
 use cpt_protocol::loopstats::Latency;
 use cpt_protocol::wire::{self, services, Process, ServiceSpec};
@@ -106,8 +106,11 @@ pub fn peer(
     ipc_root: &Path,
     port: u16,
     count: u64,
+    timeout_s: f64,
 ) -> Result<(), String> {
-    let deadline = Instant::now() + Duration::from_secs(600);
+    // SIGINT/SIGTERM end the peer cleanly (ports and node dropped).
+    let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
+    let deadline = Instant::now() + Duration::from_secs_f64(timeout_s.max(1.0));
     let mut lat: Vec<u64> = Vec::with_capacity(count as usize);
     match mode {
         "poll" | "event" => {
@@ -115,14 +118,17 @@ pub fn peer(
             let cfg = d.config().map_err(|e| e.to_string())?;
             let node = ipc::node_named(&cfg, "cpt-latency-peer").map_err(|e| e.to_string())?;
             let mut sub: Sub<wire::SampleMsg> =
-                Sub::observer(&node, &HOP, 1).map_err(|e| e.to_string())?;
+                Sub::observer(&node, &HOP, HOP_EPOCH).map_err(|e| e.to_string())?;
             let listener = if mode == "event" {
                 Some(Wake::listener(&node, &HOP).map_err(|e| e.to_string())?)
             } else {
                 None
             };
             println!("ready");
-            while (lat.len() as u64) < count && Instant::now() < deadline {
+            while (lat.len() as u64) < count
+                && Instant::now() < deadline
+                && !signals.stop_requested()
+            {
                 if let Some(l) = &listener {
                     Wake::wait(l, Duration::from_millis(100));
                 }
@@ -140,7 +146,10 @@ pub fn peer(
                 .map_err(|e| e.to_string())?;
             println!("ready");
             let mut buf = [0u8; 2048];
-            while (lat.len() as u64) < count && Instant::now() < deadline {
+            while (lat.len() as u64) < count
+                && Instant::now() < deadline
+                && !signals.stop_requested()
+            {
                 let Ok(n) = sock.recv(&mut buf) else { break };
                 let now = daemon::monotonic_ns();
                 if n < 16 {
@@ -174,7 +183,11 @@ fn spawn_peer(
     ipc_root: &Path,
     port: u16,
     count: u64,
+    rate_hz: f64,
 ) -> Result<std::process::Child, String> {
+    // The peer gives up this long after it started: the whole run plus a
+    // margin, so that a long run never loses its tail.
+    let timeout_s = count as f64 / rate_hz + PEER_TIMEOUT_MARGIN_S;
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
     let mut child = Proc::new(exe)
         .args([
@@ -187,6 +200,8 @@ fn spawn_peer(
             &port.to_string(),
             "--count",
             &count.to_string(),
+            "--timeout-s",
+            &timeout_s.to_string(),
         ])
         .arg("--ipc-root")
         .arg(ipc_root)
@@ -231,21 +246,31 @@ fn collect_peer(mut child: std::process::Child) -> Vec<u64> {
         .unwrap_or_default()
 }
 
+/// Run epoch of the hop's messages (the peer drops any other).
+const HOP_EPOCH: u64 = 1;
+
+/// Seconds a hop's peer waits beyond the run's own length.
+const PEER_TIMEOUT_MARGIN_S: f64 = 60.0;
+
 fn hop_iceoryx2(
     mode: &str,
     domain: &Domain,
     rate_hz: f64,
     count: u64,
+    signals: &Signals,
 ) -> Result<PathStats, String> {
     let cfg = domain.config().map_err(|e| e.to_string())?;
     let node = ipc::node_named(&cfg, "cpt-latency").map_err(|e| e.to_string())?;
     let mut publ: Pub<wire::SampleMsg> =
-        Pub::new(&node, &HOP, Process::Sensors, 1).map_err(|e| e.to_string())?;
+        Pub::new(&node, &HOP, Process::Sensors, HOP_EPOCH).map_err(|e| e.to_string())?;
     let notifier = Wake::notifier(&node, &HOP).map_err(|e| e.to_string())?;
-    let child = spawn_peer(mode, &domain.name, &domain.parent, 0, count)?;
+    let child = spawn_peer(mode, &domain.name, &domain.parent, 0, count, rate_hz)?;
     std::thread::sleep(Duration::from_millis(100));
     let mut ticker = Ticker::new(Nanos::from_secs_f64(1.0 / rate_hz));
     for i in 0..count {
+        if signals.stop_requested() {
+            break;
+        }
         ticker.wait();
         publ.send(wire::SampleMsg::default(), i, daemon::monotonic_ns());
         let _ = notifier.notify();
@@ -254,6 +279,8 @@ fn hop_iceoryx2(
     std::thread::sleep(Duration::from_millis(50));
     let mut end = wire::SampleMsg::default();
     end.header.seq = u64::MAX;
+    // Of the hop's epoch, or the peer would drop it as foreign.
+    end.header.epoch = HOP_EPOCH;
     // The end marker bypasses the sequence: send it raw.
     for _ in 0..3 {
         publ.send_raw(end);
@@ -264,17 +291,20 @@ fn hop_iceoryx2(
     Ok(PathStats::of(&mut lat, count))
 }
 
-fn hop_udp(rate_hz: f64, count: u64) -> Result<PathStats, String> {
+fn hop_udp(rate_hz: f64, count: u64, signals: &Signals) -> Result<PathStats, String> {
     let probe = UdpSocket::bind("127.0.0.1:0").map_err(|e| e.to_string())?;
     let port = probe.local_addr().map_err(|e| e.to_string())?.port();
     drop(probe);
-    let child = spawn_peer("udp", "unused", Path::new("/tmp"), port, count)?;
+    let child = spawn_peer("udp", "unused", Path::new("/tmp"), port, count, rate_hz)?;
     let sock = UdpSocket::bind("127.0.0.1:0").map_err(|e| e.to_string())?;
     sock.connect(("127.0.0.1", port))
         .map_err(|e| e.to_string())?;
     let mut buf = vec![0u8; std::mem::size_of::<wire::SampleMsg>()];
     let mut ticker = Ticker::new(Nanos::from_secs_f64(1.0 / rate_hz));
     for i in 0..count {
+        if signals.stop_requested() {
+            break;
+        }
         ticker.wait();
         buf[0..8].copy_from_slice(&i.to_le_bytes());
         buf[8..16].copy_from_slice(&daemon::monotonic_ns().to_le_bytes());
@@ -290,10 +320,13 @@ fn hop_udp(rate_hz: f64, count: u64) -> Result<PathStats, String> {
     Ok(PathStats::of(&mut lat, count))
 }
 
-fn fixed_rate_loop(rate_hz: f64, count: u64) -> LoopFigures {
+fn fixed_rate_loop(rate_hz: f64, count: u64, signals: &Signals) -> LoopFigures {
     let mut t = Ticker::new(Nanos::from_secs_f64(1.0 / rate_hz));
     let mut lat = Latency::default();
     for _ in 0..count {
+        if signals.stop_requested() {
+            break;
+        }
         let woke = t.wait();
         lat.record(woke.saturating_sub(t_ideal(&t)));
         t.finish();
@@ -320,6 +353,7 @@ fn through_stack(
     seconds: f64,
     ipc_root: &Path,
     spin_us: u64,
+    signals: &Signals,
 ) -> Result<(PathStats, PathStats), String> {
     let name = format!("lat-{}", std::process::id());
     let domain = Domain::new(&name, DomainKind::Sim, ipc_root).map_err(|e| e.to_string())?;
@@ -367,7 +401,7 @@ fn through_stack(
     let mut reaction = [0u64; 6];
     let mut commands = 0u64;
     let start = Instant::now();
-    while start.elapsed().as_secs_f64() < seconds {
+    while start.elapsed().as_secs_f64() < seconds && !signals.stop_requested() {
         std::thread::sleep(Duration::from_millis(2));
         while let Some(m) = nav.take() {
             nav_stamp.push_back((m.header.t_ns, m.header.stamp_ns));
@@ -427,6 +461,9 @@ pub fn run(
     ipc_root: &Path,
     spin_us: u64,
 ) -> Result<Report, String> {
+    // Ctrl-C or SIGTERM ends the measurement early, still cleaning up (the
+    // peers, the stack's daemons and every shared-memory object).
+    let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let mut hogs = Vec::new();
     if load {
@@ -449,21 +486,44 @@ pub fn run(
     )
     .map_err(|e| e.to_string())?;
     eprintln!("  iceoryx2 hop, polling consumer ({count} messages at {rate_hz} Hz)");
-    let poll = hop_iceoryx2("poll", &domain, rate_hz, count)?;
-    eprintln!("  iceoryx2 hop, event-driven consumer");
-    let event = hop_iceoryx2("event", &domain, rate_hz, count)?;
+    let interrupted = || -> Result<(), String> {
+        if signals.stop_requested() {
+            Err("interrupted: no figures written (everything was cleaned up)".into())
+        } else {
+            Ok(())
+        }
+    };
+    let hops = (|| {
+        let poll = hop_iceoryx2("poll", &domain, rate_hz, count, &signals)?;
+        interrupted()?;
+        eprintln!("  iceoryx2 hop, event-driven consumer");
+        let event = hop_iceoryx2("event", &domain, rate_hz, count, &signals)?;
+        Ok::<_, String>((poll, event))
+    })();
     let _ = domain.clean_dead_nodes();
     domain.purge();
-    eprintln!("  UDP loopback hop");
-    let udp = hop_udp(rate_hz, count)?;
-    eprintln!("  the stack: reaction and end-to-end latency ({seconds} s)");
-    let (reaction, end_to_end) = through_stack(seconds, ipc_root, spin_us)?;
-    eprintln!("  fixed-rate loop at {rate_hz} Hz");
-    let fixed_rate_loop = fixed_rate_loop(rate_hz, count);
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let finish_hogs = || {
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    };
+    let measured = (|| {
+        let (poll, event) = hops?;
+        interrupted()?;
+        eprintln!("  UDP loopback hop");
+        let udp = hop_udp(rate_hz, count, &signals)?;
+        interrupted()?;
+        eprintln!("  the stack: reaction and end-to-end latency ({seconds} s)");
+        let (reaction, end_to_end) = through_stack(seconds, ipc_root, spin_us, &signals)?;
+        interrupted()?;
+        eprintln!("  fixed-rate loop at {rate_hz} Hz");
+        let fixed_rate_loop = fixed_rate_loop(rate_hz, count, &signals);
+        interrupted()?;
+        Ok::<_, String>((poll, event, udp, reaction, end_to_end, fixed_rate_loop))
+    })();
+    finish_hogs();
     for h in hogs {
         let _ = h.join();
     }
+    let (poll, event, udp, reaction, end_to_end, fixed_rate_loop) = measured?;
     Ok(Report {
         rate_hz,
         seconds,

@@ -146,6 +146,9 @@ enum Cmd {
         port: u16,
         #[arg(long)]
         count: u64,
+        /// Give up this many seconds after starting.
+        #[arg(long, default_value_t = 660.0)]
+        timeout_s: f64,
         #[arg(long, default_value = cpt_protocol::ipc::DEFAULT_IPC_ROOT)]
         ipc_root: PathBuf,
     },
@@ -285,8 +288,9 @@ fn main() -> ExitCode {
             domain,
             port,
             count,
+            timeout_s,
             ipc_root,
-        } => match cpt::latency::peer(&mode, &domain, &ipc_root, port, count) {
+        } => match cpt::latency::peer(&mode, &domain, &ipc_root, port, count, timeout_s) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("error: {e}");
