@@ -369,7 +369,7 @@ fn through_stack(
         Process::Executive,
     ] {
         let mut cmd = Proc::new(exe_dir.join(p.name()));
-        if p == Process::Executive && spin_us > 0 {
+        if p == Process::Executive {
             cmd.args(["--spin-us", &spin_us.to_string()]);
         }
         let child = cmd

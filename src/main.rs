@@ -112,8 +112,8 @@ enum Cmd {
         #[arg(long)]
         load: bool,
         /// Run the stack's executive with `--spin-us N` (busy-poll for the
-        /// sample from N us before it is due).
-        #[arg(long, default_value_t = 0)]
+        /// sample from N us before it is due; 0: event wake-up only).
+        #[arg(long, default_value_t = 1000)]
         executive_spin_us: u64,
         #[arg(long, default_value = "out/latency")]
         out: PathBuf,

@@ -30,9 +30,10 @@ pub struct Args {
     pub common: DaemonArgs,
     /// Busy-poll for the next sample from this many microseconds before it
     /// is due (0: always sleep on the sample event). Cuts the reaction
-    /// latency by the event wake-up (~80 us here) for about spin/period of
-    /// a core; for a dedicated vehicle computer, not for a shared bench.
-    #[arg(long, default_value_t = 0)]
+    /// latency by the event wake-up (~60 us here) for about
+    /// (spin + 2 ms overrun) / period of a core: 3 % at 10 Hz. Used only
+    /// while that is at most 5 % of the (time-warped) sample period.
+    #[arg(long, default_value_t = 1000)]
     pub spin_us: u64,
     /// Write the mission log (MCAP) here: every sample, command, status,
     /// planner event, abort and every process's loop statistics.
@@ -80,6 +81,11 @@ fn log_meta(args: &Args, mission_text: Vec<u8>) -> Result<LogMeta, String> {
 /// How long past the expected sample time the spin goes on before the
 /// loop falls back to sleeping on the event.
 const SPIN_OVERRUN_NS: u64 = 2_000_000;
+
+/// The spin is used only while spin + overrun is at most this share of the
+/// wall-clock sample period (a time-warped run has short periods, and a
+/// shared bench has no core to spare).
+const SPIN_MAX_SHARE_OF_PERIOD: f64 = 0.05;
 
 pub fn main() -> ExitCode {
     let args = Args::parse();
@@ -144,10 +150,33 @@ fn run(args: &Args) -> Result<(), String> {
     let mut ticks = 0u64;
     let mut last_behavior = planner.behavior();
     let period_wall_ns = (1e9 / mission.rates.sample_hz / c.warp()) as u64;
-    let spin_ns = args.spin_us.saturating_mul(1000);
+    let requested_spin_ns = args.spin_us.saturating_mul(1000);
+    let spin_ns = if (requested_spin_ns + SPIN_OVERRUN_NS) as f64
+        <= SPIN_MAX_SHARE_OF_PERIOD * period_wall_ns as f64
+    {
+        requested_spin_ns
+    } else {
+        0
+    };
+    if requested_spin_ns > 0 {
+        tracing::info!(
+            spin_us = spin_ns / 1000,
+            requested_spin_us = args.spin_us,
+            period_us = period_wall_ns / 1000,
+            "sample wait: {}",
+            if spin_ns > 0 {
+                "busy-poll before each sample"
+            } else {
+                "event only (the period is too short to spin)"
+            }
+        );
+    }
     let mut expected_ns: Option<u64> = None;
     while !signals.stop_requested() {
         let mut first = wait_for_sample(&sample_ev, &mut samples, expected_ns, spin_ns, budget);
+        // A sample taken by the spin left its event pending: consume it
+        // once the command is out, not before (three syscalls).
+        let spun = first.is_some();
         while let Some(a) = aborts.take() {
             if a.latched != abort_latched {
                 if let Some(l) = &log {
@@ -231,6 +260,9 @@ fn run(args: &Args) -> Result<(), String> {
                 last_behavior = out.behavior;
             }
             ticks += 1;
+        }
+        if spun {
+            Wake::drain(&sample_ev);
         }
         let now = daemon::monotonic_ns();
         if got {
@@ -343,8 +375,7 @@ fn wait_for_sample(
     while daemon::monotonic_ns() < until {
         // receive() is a shared-memory read, no syscall.
         if let Some(m) = samples.take() {
-            // Consume the event too, so the next wait does not wake at once.
-            Wake::drain(ev);
+            // The caller consumes the event after answering the sample.
             return Some(m);
         }
         std::hint::spin_loop();
