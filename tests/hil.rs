@@ -239,6 +239,14 @@ fn a_current_that_pushes_the_vehicle_out_is_a_latched_cage_abort() {
         .commands
         .iter()
         .any(|c| c.kind == missionlog::CommandKind::Abort));
+    // Commands under the abort replay too (as the planner's safe command).
+    let replay = cpt()
+        .arg("replay")
+        .arg(d.out.join("mission.mcap"))
+        .output()
+        .unwrap();
+    let (rout, rerr) = check(&replay);
+    assert!(replay.status.success(), "{rout}{rerr}");
     d.assert_clean();
 
     // The latch survives the stack: a restarted watchdog comes up aborted.
