@@ -91,6 +91,42 @@ impl Rect {
         }
     }
 
+    pub fn center(&self) -> V2 {
+        (self.min + self.max) * 0.5
+    }
+
+    /// The Cage's steering direction at `p` outside, flying `heading`
+    /// (unit) with turn radius `turn_radius_m`: the inward normal, which
+    /// the autopilot reaches by turning the short way, unless the other
+    /// turn keeps the vehicle nearer the rectangle (its turning circle's
+    /// centre lies less far outside); then 90 degrees off the current
+    /// heading on that side, until the heading is within 90 degrees of
+    /// the normal. The short way can lead outward: near a corner it can
+    /// sweep a full turn diameter (34 m for a REMUS at 1.5 m/s) beyond
+    /// the other edge, past the 30 m abort distance.
+    pub fn cage_direction(&self, p: V2, heading: V2, turn_radius_m: f64) -> Option<V2> {
+        let n = self.inward_normal(p)?;
+        if heading.dot(&n) >= 0.0 {
+            return Some(n);
+        }
+        let left = V2::new(-heading.y, heading.x);
+        let cross = heading.x * n.y - heading.y * n.x;
+        // The short way to n: left (counter-clockwise) when n lies to the
+        // left of the heading; straight behind counts as left.
+        let short_is_left = cross >= 0.0;
+        let out_left = self.distance_outside(p + left * turn_radius_m);
+        let out_right = self.distance_outside(p - left * turn_radius_m);
+        let (short_out, other_out) = if short_is_left {
+            (out_left, out_right)
+        } else {
+            (out_right, out_left)
+        };
+        if short_out <= other_out {
+            return Some(n);
+        }
+        Some(if short_is_left { -left } else { left })
+    }
+
     pub fn contains(&self, p: V2) -> bool {
         p.x >= self.min.x && p.x <= self.max.x && p.y >= self.min.y && p.y <= self.max.y
     }
@@ -274,6 +310,41 @@ mod tests {
         assert!((compass_of(h) - 150.0).abs() < 1e-9); // downflow, south side
         let h = f.at_offset_from_up(30f64.to_radians(), 1.0);
         assert!((compass_of(h) - 300.0).abs() < 1e-9); // upflow (west) turned 30 deg toward north
+    }
+
+    #[test]
+    fn cage_turns_toward_the_inside_not_the_short_way_through_the_outside() {
+        let r = Rect {
+            min: V2::new(-150.0, -50.0),
+            max: V2::new(150.0, 50.0),
+        };
+        let unit = |deg: f64| rotate(V2::new(0.0, 1.0), -deg.to_radians());
+        // Just out of the north edge near the west corner, heading 339:
+        // the short way to south (180) is a left turn through the west,
+        // out past the corner. The Cage asks for a right turn instead.
+        let radius = 17.2;
+        let d = r
+            .cage_direction(V2::new(-146.0, 52.0), unit(339.0), radius)
+            .unwrap();
+        assert!((compass_of(d) - 69.0).abs() < 1e-9, "{}", compass_of(d));
+        // Mirror: near the east corner heading 021 turns left.
+        let d = r
+            .cage_direction(V2::new(146.0, 52.0), unit(21.0), radius)
+            .unwrap();
+        assert!((compass_of(d) - 291.0).abs() < 1e-9, "{}", compass_of(d));
+        // Away from the corners the short way is the inside way: heading
+        // 304 out of the north edge turns left, through the west, to 180.
+        let d = r
+            .cage_direction(V2::new(-112.0, 51.0), unit(304.0), radius)
+            .unwrap();
+        assert!((compass_of(d) - 180.0).abs() < 1e-9, "{}", compass_of(d));
+        // Heading within 90 degrees of inward: the inward normal itself.
+        let d = r
+            .cage_direction(V2::new(-146.0, 52.0), unit(100.0), radius)
+            .unwrap();
+        assert!((compass_of(d) - 180.0).abs() < 1e-9);
+        // Inside: no steering.
+        assert_eq!(r.cage_direction(V2::zeros(), unit(0.0), radius), None);
     }
 
     #[test]

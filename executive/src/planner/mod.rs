@@ -32,7 +32,7 @@ use cpt_protocol::{Command, Nanos};
 use behaviors::{Ctx, FindPlume, FlyBy, GoTo, Proposal, Reacquire, TrackPlume};
 use declaration::DeclarationList;
 pub use geometry::V2;
-use geometry::{compass_of, FlowFrame, Rect};
+use geometry::{compass_of, rotate, FlowFrame, Rect};
 
 /// The active behavior. `Complete` and `Aborted` are terminal.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -584,7 +584,17 @@ impl Planner {
 
         let override_heading = self.behavior.is_caged() && outside_m > 0.0;
         if override_heading {
-            if let Some(n) = self.area.inward_normal(p) {
+            let heading = obs
+                .heading_deg
+                .filter(|h| h.is_finite())
+                .map(|h| rotate(V2::new(0.0, 1.0), -h.to_radians()));
+            let steer = match heading {
+                Some(h) => self
+                    .area
+                    .cage_direction(p, h, self.cfg.vehicle.turn_radius_m()),
+                None => self.area.inward_normal(p),
+            };
+            if let Some(n) = steer {
                 dir = n;
             }
             if !self.cage_active {
