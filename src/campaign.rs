@@ -259,6 +259,11 @@ pub fn run_hil(
                 quiet: true,
             };
             let res = crate::run::run(&opts, mission, &signals)?;
+            if res.domain.leftovers().is_empty() {
+                // Nothing runs in the mission's domain any more: remove
+                // iceoryx2's node counter as well.
+                res.domain.purge();
+            }
             rows.push(Row::new(&entry.name, &res.run, start, success_radius_m));
             progress(rows.len());
         }

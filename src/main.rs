@@ -42,7 +42,8 @@ enum Cmd {
         file: PathBuf,
     },
     /// Run one simulated mission, planner and world lockstep in one process,
-    /// as fast as the machine allows; writes summary.json and trajectory.png.
+    /// as fast as the machine allows; writes summary.json, trajectory.png,
+    /// commands.csv and the mission log mission.mcap.
     Sim {
         #[arg(long, default_value = "config/mission.toml")]
         config: PathBuf,
@@ -58,7 +59,8 @@ enum Cmd {
     },
     /// The HIL mission: start the four daemons (cpt-sim, cpt-sensors,
     /// cpt-executive, cpt-watchdog) over iceoryx2, show a live status line,
-    /// stop them at the end; writes summary.json, trajectory.png, commands.csv.
+    /// stop them at the end; writes summary.json, trajectory.png, commands.csv
+    /// and the mission log mission.mcap.
     Run {
         #[arg(long, default_value = "config/mission.toml")]
         config: PathBuf,
@@ -572,6 +574,7 @@ fn hil(
             return ExitCode::FAILURE;
         }
     };
+    let own_domain = domain.is_none();
     let opts = run::RunOptions {
         config,
         scenario: scenario_path.clone(),
@@ -621,6 +624,10 @@ fn hil(
             leftovers.len(),
             res.domain.name
         );
+    } else if own_domain {
+        // The run's own domain, every process gone: remove iceoryx2's node
+        // counter too (16 bytes per run would pile up over campaigns).
+        res.domain.purge();
     }
     let written = write_outputs(
         &out,
