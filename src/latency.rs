@@ -88,6 +88,11 @@ pub struct Report {
     pub load: bool,
     /// `cpt-executive --spin-us` used for the stack paths.
     pub executive_spin_us: u64,
+    /// SCHED_FIFO priority requested for the measuring thread, its peers
+    /// and the stack's daemons (None: SCHED_OTHER).
+    pub rt_priority: Option<u8>,
+    /// Whether SCHED_FIFO was granted to the measuring thread.
+    pub realtime: bool,
     pub payload_bytes: usize,
     pub iceoryx2_poll: PathStats,
     pub iceoryx2_event: PathStats,
@@ -105,9 +110,15 @@ pub fn peer(
     domain: &str,
     ipc_root: &Path,
     port: u16,
-    count: u64,
-    timeout_s: f64,
+    (count, timeout_s): (u64, f64),
+    rt_priority: Option<u8>,
 ) -> Result<(), String> {
+    // The sleeping consumers run at the measurement's priority; the
+    // polling one never sleeps, and SCHED_FIFO would let it starve the
+    // core (until the kernel's RT throttling stalls it for tens of ms).
+    if mode != "poll" {
+        daemon::realtime(rt_priority);
+    }
     // SIGINT/SIGTERM end the peer cleanly (ports and node dropped).
     let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
     let deadline = Instant::now() + Duration::from_secs_f64(timeout_s.max(1.0));
@@ -184,6 +195,7 @@ fn spawn_peer(
     port: u16,
     count: u64,
     rate_hz: f64,
+    rt_priority: Option<u8>,
 ) -> Result<std::process::Child, String> {
     // The peer gives up this long after it started: the whole run plus a
     // margin, so that a long run never loses its tail.
@@ -203,6 +215,7 @@ fn spawn_peer(
             "--timeout-s",
             &timeout_s.to_string(),
         ])
+        .args(rt_priority.map(|p| format!("--rt-priority={p}")))
         .arg("--ipc-root")
         .arg(ipc_root)
         .stdout(Stdio::piped())
@@ -255,8 +268,8 @@ const PEER_TIMEOUT_MARGIN_S: f64 = 60.0;
 fn hop_iceoryx2(
     mode: &str,
     domain: &Domain,
-    rate_hz: f64,
-    count: u64,
+    (rate_hz, count): (f64, u64),
+    rt_priority: Option<u8>,
     signals: &Signals,
 ) -> Result<PathStats, String> {
     let cfg = domain.config().map_err(|e| e.to_string())?;
@@ -264,7 +277,15 @@ fn hop_iceoryx2(
     let mut publ: Pub<wire::SampleMsg> =
         Pub::new(&node, &HOP, Process::Sensors, HOP_EPOCH).map_err(|e| e.to_string())?;
     let notifier = Wake::notifier(&node, &HOP).map_err(|e| e.to_string())?;
-    let child = spawn_peer(mode, &domain.name, &domain.parent, 0, count, rate_hz)?;
+    let child = spawn_peer(
+        mode,
+        &domain.name,
+        &domain.parent,
+        0,
+        count,
+        rate_hz,
+        rt_priority,
+    )?;
     std::thread::sleep(Duration::from_millis(100));
     let mut ticker = Ticker::new(Nanos::from_secs_f64(1.0 / rate_hz));
     for i in 0..count {
@@ -291,11 +312,24 @@ fn hop_iceoryx2(
     Ok(PathStats::of(&mut lat, count))
 }
 
-fn hop_udp(rate_hz: f64, count: u64, signals: &Signals) -> Result<PathStats, String> {
+fn hop_udp(
+    rate_hz: f64,
+    count: u64,
+    rt_priority: Option<u8>,
+    signals: &Signals,
+) -> Result<PathStats, String> {
     let probe = UdpSocket::bind("127.0.0.1:0").map_err(|e| e.to_string())?;
     let port = probe.local_addr().map_err(|e| e.to_string())?.port();
     drop(probe);
-    let child = spawn_peer("udp", "unused", Path::new("/tmp"), port, count, rate_hz)?;
+    let child = spawn_peer(
+        "udp",
+        "unused",
+        Path::new("/tmp"),
+        port,
+        count,
+        rate_hz,
+        rt_priority,
+    )?;
     let sock = UdpSocket::bind("127.0.0.1:0").map_err(|e| e.to_string())?;
     sock.connect(("127.0.0.1", port))
         .map_err(|e| e.to_string())?;
@@ -353,6 +387,7 @@ fn through_stack(
     seconds: f64,
     ipc_root: &Path,
     spin_us: u64,
+    rt_priority: Option<u8>,
     signals: &Signals,
 ) -> Result<(PathStats, PathStats), String> {
     let name = format!("lat-{}", std::process::id());
@@ -371,6 +406,9 @@ fn through_stack(
         let mut cmd = Proc::new(exe_dir.join(p.name()));
         if p == Process::Executive {
             cmd.args(["--spin-us", &spin_us.to_string()]);
+        }
+        if let Some(prio) = rt_priority {
+            cmd.args(["--rt-priority", &prio.to_string()]);
         }
         let child = cmd
             .args([
@@ -460,6 +498,7 @@ pub fn run(
     load: bool,
     ipc_root: &Path,
     spin_us: u64,
+    rt_priority: Option<u8>,
 ) -> Result<Report, String> {
     // Ctrl-C or SIGTERM ends the measurement early, still cleaning up (the
     // peers, the stack's daemons and every shared-memory object).
@@ -478,6 +517,12 @@ pub fn run(
             }));
         }
     }
+    // After the hogs exist (they must not inherit SCHED_FIFO): the
+    // measuring thread, and the peers it spawns, run at this priority.
+    let realtime = daemon::realtime(rt_priority);
+    if rt_priority.is_some() && !realtime {
+        eprintln!("  warning: SCHED_FIFO not permitted: measuring under SCHED_OTHER");
+    }
     let count = (rate_hz * seconds).max(10.0) as u64;
     let domain = Domain::new(
         &format!("latency-{}", std::process::id()),
@@ -494,10 +539,10 @@ pub fn run(
         }
     };
     let hops = (|| {
-        let poll = hop_iceoryx2("poll", &domain, rate_hz, count, &signals)?;
+        let poll = hop_iceoryx2("poll", &domain, (rate_hz, count), rt_priority, &signals)?;
         interrupted()?;
         eprintln!("  iceoryx2 hop, event-driven consumer");
-        let event = hop_iceoryx2("event", &domain, rate_hz, count, &signals)?;
+        let event = hop_iceoryx2("event", &domain, (rate_hz, count), rt_priority, &signals)?;
         Ok::<_, String>((poll, event))
     })();
     let _ = domain.clean_dead_nodes();
@@ -509,10 +554,11 @@ pub fn run(
         let (poll, event) = hops?;
         interrupted()?;
         eprintln!("  UDP loopback hop");
-        let udp = hop_udp(rate_hz, count, &signals)?;
+        let udp = hop_udp(rate_hz, count, rt_priority, &signals)?;
         interrupted()?;
         eprintln!("  the stack: reaction and end-to-end latency ({seconds} s)");
-        let (reaction, end_to_end) = through_stack(seconds, ipc_root, spin_us, &signals)?;
+        let (reaction, end_to_end) =
+            through_stack(seconds, ipc_root, spin_us, rt_priority, &signals)?;
         interrupted()?;
         eprintln!("  fixed-rate loop at {rate_hz} Hz");
         let fixed_rate_loop = fixed_rate_loop(rate_hz, count, &signals);
@@ -529,6 +575,8 @@ pub fn run(
         seconds,
         load,
         executive_spin_us: spin_us,
+        rt_priority,
+        realtime,
         payload_bytes: std::mem::size_of::<wire::SampleMsg>(),
         iceoryx2_poll: poll,
         iceoryx2_event: event,

@@ -117,6 +117,11 @@ enum Cmd {
         /// sample from N us before it is due; 0: event wake-up only).
         #[arg(long, default_value_t = 1000)]
         executive_spin_us: u64,
+        /// SCHED_FIFO priority (1-99) for the measuring thread, its peers
+        /// and the stack's daemons (with mlockall); falls back with a
+        /// warning where not permitted.
+        #[arg(long)]
+        rt_priority: Option<u8>,
         #[arg(long, default_value = "out/latency")]
         out: PathBuf,
         #[arg(long, default_value = cpt_protocol::ipc::DEFAULT_IPC_ROOT, env = "CPT_IPC_ROOT")]
@@ -151,6 +156,8 @@ enum Cmd {
         /// Give up this many seconds after starting.
         #[arg(long, default_value_t = 660.0)]
         timeout_s: f64,
+        #[arg(long)]
+        rt_priority: Option<u8>,
         #[arg(long, default_value = cpt_protocol::ipc::DEFAULT_IPC_ROOT)]
         ipc_root: PathBuf,
     },
@@ -270,9 +277,17 @@ fn main() -> ExitCode {
             seconds,
             load,
             executive_spin_us,
+            rt_priority,
             out,
             ipc_root,
-        } => latency_cmd(rate, seconds, load, executive_spin_us, &out, &ipc_root),
+        } => latency_cmd(
+            rate,
+            seconds,
+            load,
+            (executive_spin_us, rt_priority),
+            &out,
+            &ipc_root,
+        ),
         Cmd::Top {
             domain,
             ipc_root,
@@ -291,8 +306,16 @@ fn main() -> ExitCode {
             port,
             count,
             timeout_s,
+            rt_priority,
             ipc_root,
-        } => match cpt::latency::peer(&mode, &domain, &ipc_root, port, count, timeout_s) {
+        } => match cpt::latency::peer(
+            &mode,
+            &domain,
+            &ipc_root,
+            port,
+            (count, timeout_s),
+            rt_priority,
+        ) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("error: {e}");
@@ -908,7 +931,7 @@ fn latency_cmd(
     rate: f64,
     seconds: f64,
     load: bool,
-    spin_us: u64,
+    (spin_us, rt_priority): (u64, Option<u8>),
     out: &Path,
     ipc_root: &Path,
 ) -> ExitCode {
@@ -932,7 +955,7 @@ fn latency_cmd(
             ""
         }
     );
-    let r = match cpt::latency::run(rate, seconds, load, ipc_root, spin_us) {
+    let r = match cpt::latency::run(rate, seconds, load, ipc_root, spin_us, rt_priority) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");

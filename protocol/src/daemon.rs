@@ -285,8 +285,13 @@ pub fn realtime(priority: Option<u8>) -> bool {
     let param = libc::sched_param {
         sched_priority: i32::from(prio.clamp(1, 99)),
     };
-    // SAFETY: plain syscalls on this process with a valid parameter.
-    let fifo = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0;
+    // SCHED_RESET_ON_FORK: processes this one starts (a launcher's
+    // children, a measurement's peers) do not inherit the real-time class
+    // by accident; each asks for its own.
+    // SAFETY: plain syscalls on this thread with a valid parameter.
+    let fifo = unsafe {
+        libc::sched_setscheduler(0, libc::SCHED_FIFO | libc::SCHED_RESET_ON_FORK, &param)
+    } == 0;
     if !fifo {
         tracing::warn!(
             "SCHED_FIFO priority {prio} not permitted ({}); running SCHED_OTHER",
