@@ -547,9 +547,6 @@ pub fn run(
     })();
     let _ = domain.clean_dead_nodes();
     domain.purge();
-    let finish_hogs = || {
-        stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    };
     let measured = (|| {
         let (poll, event) = hops?;
         interrupted()?;
@@ -565,7 +562,7 @@ pub fn run(
         interrupted()?;
         Ok::<_, String>((poll, event, udp, reaction, end_to_end, fixed_rate_loop))
     })();
-    finish_hogs();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
     for h in hogs {
         let _ = h.join();
     }

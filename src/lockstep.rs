@@ -9,7 +9,7 @@
 //! and everything it reports depend only on the mission, scenario, seed and
 //! commands, so a run is reproducible bit for bit.
 
-use cpt_executive::missionlog::{self, CommandKind, CommandRecord, Entry, LogWriter, SampleRecord};
+use cpt_executive::missionlog::{self, CommandKind, CommandRecord, LogWriter, SampleRecord};
 use cpt_executive::{Behavior, Event, Observation, Planner, V2};
 use cpt_protocol::sample::{RawFlow, RawFluorometer, RawHeading, RawNav, SensorSample};
 use cpt_protocol::wire::{Header, StatusMsg};
@@ -263,26 +263,25 @@ pub fn run_logged(
         let sample = ingest.sample(t);
         let step = planner.step(&Observation::from(&sample));
         if let Some(l) = log {
-            l.push(Entry::Sample(SampleRecord {
-                stamp_ns: 0,
-                sample,
-            }));
-            l.push(Entry::Command(CommandRecord {
+            let command = CommandRecord {
                 t_ns: t.0,
                 stamp_ns: 0,
                 sample_seq: sample.seq,
                 heading_deg: step.command.heading_deg,
                 speed_mps: step.command.speed_mps,
                 kind: CommandKind::Planner,
-            }));
-            missionlog::push_events(l, t.0, &step, &planner);
+            };
             cpt_executive::daemon::update_status(&mut status, &planner, &step);
             status.header = Header {
                 seq: sample.seq,
                 t_ns: t.0,
                 ..Header::default()
             };
-            l.push(Entry::Status(status));
+            let sample = SampleRecord {
+                stamp_ns: 0,
+                sample,
+            };
+            missionlog::push_tick(l, sample, command, &step, &planner, status);
         }
         out.time_in_s[behavior as usize] += t.saturating_sub(last_sample_t).as_secs_f64();
         last_sample_t = t;

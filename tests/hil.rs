@@ -86,6 +86,19 @@ impl Drop for TestDomain {
     }
 }
 
+/// `cpt run` of the default mission at 10x in the test's domain, output
+/// piped, with `env` set for the whole stack.
+fn spawn_run_10x(d: &TestDomain, env: &[(&str, &str)]) -> Child {
+    cpt()
+        .args(["run", "--speed", "10", "--domain", d.name(), "--out"])
+        .arg(&d.out)
+        .envs(env.iter().copied())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
 fn latch(d: &Domain) -> PathBuf {
     cpt_executive::watchdog_daemon::default_latch_file(d)
 }
@@ -318,13 +331,7 @@ fn wait_for_log(path: &Path, needle: &str, limit: Duration) -> bool {
 #[test]
 fn killing_the_executive_mid_mission_makes_the_watchdog_abort() {
     let d = TestDomain::new("kill");
-    let mut run = cpt()
-        .args(["run", "--speed", "10", "--domain", d.name(), "--out"])
-        .arg(&d.out)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut run = spawn_run_10x(&d, &[]);
     // Wait until the mission runs (the executive logs its first switch).
     let log = d.out.join("cpt-executive.log");
     assert!(
@@ -437,13 +444,7 @@ fn wait_run(mut run: Child, limit: Duration) -> Output {
 #[test]
 fn a_stalled_sensors_process_is_stale_for_the_executive_and_the_watchdog_and_stays_aborted() {
     let d = TestDomain::new("stall");
-    let run = cpt()
-        .args(["run", "--speed", "10", "--domain", d.name(), "--out"])
-        .arg(&d.out)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let run = spawn_run_10x(&d, &[]);
     assert!(wait_for_log(
         &d.out.join("cpt-executive.log"),
         "behavior",
@@ -476,16 +477,14 @@ fn a_stalled_sensors_process_is_stale_for_the_executive_and_the_watchdog_and_sta
 #[test]
 fn an_injected_slow_cycle_is_a_recorded_deadline_miss() {
     let d = TestDomain::new("slow");
-    let run = cpt()
-        .args(["run", "--speed", "10", "--domain", d.name(), "--out"])
-        .arg(&d.out)
-        // cpt-sim's 100th cycle takes 60 ms more (10 ms period at 10x).
-        .env(cpt_protocol::daemon::SLOW_CYCLE_AT_ENV, "100")
-        .env(cpt_protocol::daemon::SLOW_CYCLE_MS_ENV, "60")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    // cpt-sim's 100th cycle takes 60 ms more (10 ms period at 10x).
+    let run = spawn_run_10x(
+        &d,
+        &[
+            (cpt_protocol::daemon::SLOW_CYCLE_AT_ENV, "100"),
+            (cpt_protocol::daemon::SLOW_CYCLE_MS_ENV, "60"),
+        ],
+    );
     let wd_log = d.out.join("cpt-watchdog.log");
     let reported = wait_for_log(&wd_log, "deadline misses reported", Duration::from_secs(30));
     let sim_log = d.out.join("cpt-sim.log");

@@ -195,12 +195,6 @@ fn run(args: &Args) -> Result<(), String> {
         let woke = daemon::monotonic_ns();
         while let Some(m) = first.take().or_else(|| samples.take()) {
             got = true;
-            if let Some(l) = &log {
-                l.push(Entry::Sample(SampleRecord {
-                    stamp_ns: m.header.stamp_ns,
-                    sample: m.sample,
-                }));
-            }
             let out = planner.step(&Observation::from(&m.sample));
             let safe = abort_latched || out.behavior.is_terminal();
             let cmd = if abort_latched {
@@ -222,20 +216,6 @@ fn run(args: &Args) -> Result<(), String> {
                 daemon::monotonic_ns(),
             );
             let _ = command_ev.notify();
-            if let Some(l) = &log {
-                l.push(Entry::Command(CommandRecord {
-                    t_ns: last_t,
-                    stamp_ns: sent.stamp_ns,
-                    sample_seq: m.header.seq,
-                    heading_deg: cmd.heading_deg,
-                    speed_mps: cmd.speed_mps,
-                    kind: if abort_latched {
-                        CommandKind::Abort
-                    } else {
-                        CommandKind::Planner
-                    },
-                }));
-            }
             let react = sent.stamp_ns.saturating_sub(m.header.stamp_ns);
             reaction.record(react);
             accounting.record(
@@ -247,8 +227,24 @@ fn run(args: &Args) -> Result<(), String> {
             update_status(&mut st, &planner, &out);
             let h = status.send(st, last_t, daemon::monotonic_ns());
             if let Some(l) = &log {
-                missionlog::push_events(l, last_t, &out, &planner);
-                l.push(Entry::Status(wire::StatusMsg { header: h, ..st }));
+                let sample = SampleRecord {
+                    stamp_ns: m.header.stamp_ns,
+                    sample: m.sample,
+                };
+                let command = CommandRecord {
+                    t_ns: last_t,
+                    stamp_ns: sent.stamp_ns,
+                    sample_seq: m.header.seq,
+                    heading_deg: cmd.heading_deg,
+                    speed_mps: cmd.speed_mps,
+                    kind: if abort_latched {
+                        CommandKind::Abort
+                    } else {
+                        CommandKind::Planner
+                    },
+                };
+                let status = wire::StatusMsg { header: h, ..st };
+                missionlog::push_tick(l, sample, command, &out, &planner, status);
             }
             if out.behavior != last_behavior {
                 tracing::info!(

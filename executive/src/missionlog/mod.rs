@@ -175,6 +175,23 @@ impl Entry {
     }
 }
 
+/// Queue one tick: the sample the planner received, the command that
+/// answered it, the planner's events and the status after the tick. The
+/// executive daemon and the lockstep engine both log through this.
+pub fn push_tick(
+    log: &LogWriter,
+    sample: SampleRecord,
+    command: CommandRecord,
+    out: &crate::Output,
+    planner: &crate::Planner,
+    status: StatusMsg,
+) {
+    log.push(Entry::Sample(sample));
+    log.push(Entry::Command(command));
+    push_events(log, command.t_ns, out, planner);
+    log.push(Entry::Status(status));
+}
+
 /// Queue the planner events of one tick (and the declaration list when it
 /// changed); shared by the executive daemon and the lockstep engine.
 pub fn push_events(log: &LogWriter, t_ns: u64, out: &crate::Output, planner: &crate::Planner) {

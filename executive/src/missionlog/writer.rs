@@ -335,7 +335,7 @@ impl Sink {
             "messages": self.written.messages,
             "final": last,
         });
-        self.write_value(Topic::Log, self.last_t, 0, &v);
+        self.write_ser(Topic::Log, self.last_t, 0, &v);
     }
 
     fn write_entry(&mut self, e: &Entry) {
@@ -346,11 +346,11 @@ impl Sink {
             Entry::Command(c) => self.write_ser(Topic::Command, c.t_ns, c.stamp_ns, c),
             Entry::Status(s) => {
                 let v = status_json(s);
-                self.write_value(Topic::Status, s.header.t_ns, s.header.stamp_ns, &v);
+                self.write_ser(Topic::Status, s.header.t_ns, s.header.stamp_ns, &v);
             }
             Entry::Event { t_ns, event } => {
                 let (topic, v) = event_json(event);
-                self.write_value(topic, *t_ns, 0, &v);
+                self.write_ser(topic, *t_ns, 0, &v);
             }
             Entry::ListPoint {
                 t_ns,
@@ -368,7 +368,7 @@ impl Sink {
                         "len": len,
                         "points": self.list.2.iter().map(|p| json!({"x_m": p[0], "y_m": p[1]})).collect::<Vec<_>>(),
                     });
-                    self.write_value(Topic::DeclarationList, *t_ns, 0, &v);
+                    self.write_ser(Topic::DeclarationList, *t_ns, 0, &v);
                 }
             }
             Entry::Abort(a) => {
@@ -381,7 +381,7 @@ impl Sink {
                     "verdict": a.verdict,
                     "outside_m": a.outside_m,
                 });
-                self.write_value(Topic::Abort, a.header.t_ns, a.header.stamp_ns, &v);
+                self.write_ser(Topic::Abort, a.header.t_ns, a.header.stamp_ns, &v);
             }
             Entry::LoopStats(m) => {
                 let v = json!({
@@ -396,7 +396,7 @@ impl Sink {
                     "foreign_epoch": m.foreign_epoch,
                     "seq_gaps": m.seq_gaps,
                 });
-                self.write_value(Topic::LoopStats, m.header.t_ns, m.header.stamp_ns, &v);
+                self.write_ser(Topic::LoopStats, m.header.t_ns, m.header.stamp_ns, &v);
             }
         }
     }
@@ -408,10 +408,6 @@ impl Sink {
             return;
         }
         self.write_buf(topic, t_ns, stamp_ns);
-    }
-
-    fn write_value(&mut self, topic: Topic, t_ns: u64, stamp_ns: u64, v: &Value) {
-        self.write_ser(topic, t_ns, stamp_ns, v);
     }
 
     fn write_buf(&mut self, topic: Topic, t_ns: u64, stamp_ns: u64) {
