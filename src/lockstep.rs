@@ -355,7 +355,7 @@ pub fn run_logged(
     out.filaments_capped = world.plume().counts().capped;
     if record.trajectory {
         let f = world.plume().filaments();
-        out.plume_snapshot = f.x_m.iter().copied().zip(f.y_m.iter().copied()).collect();
+        out.plume_snapshot = f.iter().map(|p| (p.x_m, p.y_m)).collect();
     }
     Ok(out)
 }
@@ -370,7 +370,7 @@ impl MissionRun {
 fn fingerprint(world: &World) -> u64 {
     let f = world.plume().filaments();
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for v in f.x_m.iter().chain(f.y_m).chain(f.z_m) {
+    for v in f.iter().flat_map(|p| [p.x_m, p.y_m, p.z_m]) {
         for b in v.to_bits().to_le_bytes() {
             h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
         }

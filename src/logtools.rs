@@ -391,7 +391,7 @@ pub fn run_from_log(log: &MissionLog, mission: &MissionConfig) -> MissionRun {
                 world.step(&hold);
             }
             let f = world.plume().filaments();
-            run.plume_snapshot = f.x_m.iter().copied().zip(f.y_m.iter().copied()).collect();
+            run.plume_snapshot = f.iter().map(|p| (p.x_m, p.y_m)).collect();
         }
     } else {
         // No truth in a vehicle log: the source marker sits on the

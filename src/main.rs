@@ -819,7 +819,7 @@ fn bench(
     let total = entries.len() * runs as usize;
     let step = (total / 20).max(1);
     let progress = |done: usize| {
-        if done % step == 0 || done == total {
+        if done.is_multiple_of(step) || done == total {
             eprint!("\r  {done}/{total} missions");
             if done == total {
                 eprintln!();

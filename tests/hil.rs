@@ -137,7 +137,13 @@ fn check(out: &Output) -> (String, String) {
 fn a_synchronous_hil_mission_declares_and_commands_exactly_as_cpt_sim() {
     let d = TestDomain::new("sync");
     let scenario = "config/scenarios/default.toml";
-    let seed = "1"; // the default mission, which declares (cpt sim says so)
+    // The default mission, which declares (cpt sim says so).
+    let seed = cpt_simulator::Scenario::load(&root().join(scenario))
+        .unwrap()
+        .seed
+        .expect("the default scenario names its seed")
+        .to_string();
+    let seed = seed.as_str();
     let sim_out = d.out.join("sim");
     let run_out = d.out.join("run");
     let sim = cpt()

@@ -28,20 +28,29 @@ fn text(o: &Output) -> String {
     s
 }
 
+/// The default scenario's seed: the demonstration mission, which
+/// declares (the scenario file says why that seed).
+fn default_seed() -> String {
+    let path = root().join("config/scenarios/default.toml");
+    let s = cpt_simulator::Scenario::load(&path).unwrap();
+    s.seed
+        .expect("the default scenario names its seed")
+        .to_string()
+}
+
 fn out_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("cpt-log-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
 }
 
-/// The default mission (seed 1, which declares), its log read back.
+/// The default mission (the default scenario's seed, which declares), its
+/// log read back.
 fn sim_log(out: &Path) -> missionlog::MissionLog {
     let o = cpt(&[
         "sim",
         "--scenario",
         "config/scenarios/default.toml",
-        "--seed",
-        "1",
         "--out",
         out.to_str().unwrap(),
     ]);
@@ -55,7 +64,7 @@ fn a_sim_log_holds_the_whole_mission_and_replays_identically() {
     let out = out_dir("sim");
     let log = sim_log(&out);
     assert!(log.closed && log.truncated.is_none() && log.dropped == 0);
-    assert_eq!(log.facts["seed"], "1");
+    assert_eq!(log.facts["seed"], default_seed());
     assert_eq!(log.facts["mode"], "sim");
     assert!(log.attachments.contains_key(missionlog::MISSION_ATTACHMENT));
     assert!(log
@@ -188,7 +197,7 @@ fn the_official_python_mcap_reader_opens_a_sim_log() {
         Some(log.commands.len() as u64)
     );
     assert_eq!(seen["encodings"]["/cpt/sample"][0], "jsonschema");
-    assert_eq!(seen["metadata"]["cpt"]["seed"], "1");
+    assert_eq!(seen["metadata"]["cpt"]["seed"], default_seed().as_str());
     assert_eq!(
         seen["attachments"],
         serde_json::json!([

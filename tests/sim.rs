@@ -103,29 +103,30 @@ fn planner_settings_leave_the_plume_realisation_unchanged() {
 }
 
 /// The mission-level oracle of the simulator issue, on the shipped mission
-/// and default scenario: the main job's mission (seed 1) declares within
-/// 10 m, and a fixed campaign of seeds 1-20 keeps its measured quality
-/// (5 of 20 within 10 m, none beyond 25 m, with `cpt bench`'s figures in
-/// the README). Deterministic: the same seeds give the same missions.
+/// and default scenario: the main job's mission (the scenario's default
+/// seed) declares within 10 m, and a fixed campaign of seeds 1-40 keeps
+/// its measured quality (14 of 40 within 10 m, none beyond 25 m, with
+/// `cpt bench`'s figures in the README). Deterministic: the same seeds give
+/// the same missions; a change to the simulator's random streams or to the
+/// planner must re-measure these numbers, not loosen them blindly.
 #[test]
-fn the_default_mission_declares_within_10_m_and_a_20_seed_campaign_keeps_its_quality() {
+fn the_default_mission_declares_within_10_m_and_a_40_seed_campaign_keeps_its_quality() {
     let cfg = mission();
     let sc = scenario(&cfg);
+    let demo = sc.seed.expect("the default scenario names its seed");
+    let run = lockstep::run(&cfg, &sc, demo, Record::default()).unwrap();
+    let (e, _, _) = run.errors().expect("the default mission declares");
+    assert!(e < 10.0, "seed {demo} declared {e:.1} m from the source");
     let mut within = 0;
-    for seed in 1..=20 {
+    for seed in 1..=40 {
         let run = lockstep::run(&cfg, &sc, seed, Record::default()).unwrap();
-        let err = run.errors().map(|(e, _, _)| e);
-        if seed == 1 {
-            let e = err.expect("seed 1 declares");
-            assert!(e < 10.0, "seed 1 declared {e:.1} m from the source");
-        }
-        if let Some(e) = err {
+        if let Some((e, _, _)) = run.errors() {
             assert!(e <= 25.0, "seed {seed}: false declaration {e:.1} m away");
             within += usize::from(e < 10.0);
         }
     }
     assert!(
-        within >= 5,
-        "only {within} of 20 seeds declared within 10 m"
+        within >= 14,
+        "only {within} of 40 seeds declared within 10 m"
     );
 }

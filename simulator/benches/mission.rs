@@ -41,7 +41,7 @@ impl Zigzag {
             self.eastward = true;
         }
         let base = if self.eastward { 90.0 } else { 270.0 };
-        let side = if ((t_s / 40.0) as u64) % 2 == 0 {
+        let side = if ((t_s / 40.0) as u64).is_multiple_of(2) {
             30.0
         } else {
             -30.0
@@ -62,12 +62,13 @@ fn main() {
     scenario.plume.max_filaments = Some(100_000);
 
     println!(
-        "mission bench: OpArea 300 x 100 m, {:.0} cm/s toward {:.0} deg, release {} /s, {} s per mission, fluorometer {} Hz",
+        "mission bench: OpArea 300 x 100 m, {:.0} cm/s toward {:.0} deg, release {} /s, {} s per mission, fluorometer {} Hz, kernels {:?}",
         scenario.flow.mean_speed_mps * 100.0,
         scenario.flow.direction_deg,
         RELEASE_RATE_HZ,
         MISSION_S,
-        mission.rates.fluorometer_hz
+        mission.rates.fluorometer_hz,
+        cpt_simulator::isa::Isa::detect(),
     );
     let mut best = f64::INFINITY;
     for seed in 1..=MISSIONS {

@@ -384,7 +384,10 @@ impl FlowField {
 /// `lo = a + tx·ba`, `hi = d + tx·ed`, `v = lo + ty·(hi - lo)` — the same
 /// operations in the same order as [`FlowField::velocity_at`], so both give
 /// bit-identical values.
+/// `repr(C)`: the plume's vector kernel gathers the fields by offset
+/// (`[a, ba, d, ed]` × `[u, v]`, 8 f64).
 #[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
 pub(crate) struct CellCoef {
     a: [f64; 2],
     ba: [f64; 2],
@@ -396,11 +399,12 @@ pub(crate) struct CellCoef {
 /// plume's hot loop): no clamping, one 64-byte cell record per lookup.
 #[derive(Clone, Copy)]
 pub(crate) struct InsideLookup<'a> {
-    x0: f64,
-    y0: f64,
-    inv_spacing: f64,
-    ncx: usize,
-    coef: &'a [CellCoef],
+    pub(crate) x0: f64,
+    pub(crate) y0: f64,
+    pub(crate) inv_spacing: f64,
+    /// Cells per row.
+    pub(crate) ncx: usize,
+    pub(crate) coef: &'a [CellCoef],
 }
 
 impl InsideLookup<'_> {

@@ -195,12 +195,13 @@ impl Fluorometer {
         let dt = t.saturating_sub(self.last).as_secs_f64();
         self.last = t;
         let tau = self.spec.lag_tau_s;
-        let a = if tau > 0.0 {
-            1.0 - (-dt / tau).exp()
+        if tau > 0.0 {
+            self.state += (c - self.state) * (1.0 - (-dt / tau).exp());
         } else {
-            1.0
-        };
-        self.state += (c - self.state) * a;
+            // Without a lag the reading is the concentration itself
+            // (`state + (c - state)` can be an ulp off).
+            self.state = c;
+        }
         FluorometerReading {
             t,
             concentration: self.state + self.spec.noise_std * self.rng.normal(),

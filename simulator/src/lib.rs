@@ -18,6 +18,8 @@
 pub mod daemon;
 pub mod flow;
 pub mod instruments;
+pub mod isa;
+pub mod normals;
 pub mod plume;
 pub mod rng;
 pub mod scenario;
@@ -26,7 +28,7 @@ pub mod world;
 
 pub use flow::Velocity;
 pub use instruments::{FlowReading, FluorometerReading, HeadingReading, NavFix, Readings};
-pub use plume::{Filaments, PlumeCounts};
+pub use plume::{Filament, Filaments, PlumeCounts};
 pub use scenario::{Scenario, ScenarioError};
 pub use vehicle::VehicleTruth;
 pub use world::{MeanFlow, SetupError, World};

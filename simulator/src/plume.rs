@@ -16,16 +16,25 @@
 //!   filaments not released because of it are counted in [`Plume::capped`].
 //! * The plume reads only the flow field, never the vehicle: the same seed
 //!   gives the same plume whatever the vehicle does.
-//! * After every step the filaments are stored sorted by bucket (a uniform
-//!   grid of cells at least 5·R_max wide), so a query reads the 3x3 cells
-//!   around the point as three contiguous runs. No allocation after
-//!   construction.
+//! * The filaments are kept sorted by bucket (a uniform grid of cells), so
+//!   a query reads the 3x3 cells around the point as three contiguous runs,
+//!   plus the few filaments released since the last sort. Re-sorting costs
+//!   as much as moving, so it happens only every few steps: between sorts a
+//!   filament may stray from the cell it is filed under by at most the
+//!   drift the steps have accumulated (an exact bound, the sum of each
+//!   step's largest displacement), and the cells are at least
+//!   `5·R_max + drift` wide, so the 3x3 cells still hold every filament
+//!   within 5R of the point. A filament that leaves the domain between
+//!   sorts is parked (its x is NaN, which no query can match) and dropped
+//!   at the next sort. No allocation after construction.
 
 use std::f64::consts::TAU;
 
 use cpt_protocol::config::OpArea;
 
-use crate::flow::{trunc_i32, FlowField, InsideLookup};
+use crate::flow::{FlowField, InsideLookup};
+use crate::isa::Isa;
+use crate::normals::NormalLanes;
 use crate::rng::{Rng, Stream};
 use crate::scenario::{Domain, FlowSpec, PlumeSpec};
 
@@ -33,17 +42,52 @@ use crate::scenario::{Domain, FlowSpec, PlumeSpec};
 pub const CUTOFF_RADII: f64 = 5.0;
 /// Upper bound on bucket cells (sets the smallest cell size).
 const MAX_CELLS: f64 = 16_384.0;
-const DEAD: u32 = u32::MAX;
+/// Largest number of steps between two re-sorts.
+pub const MAX_STEPS_UNSORTED: u32 = 4;
+/// Drift allowance (m) added to the cells at a sort; a re-sort comes early
+/// once the accumulated drift bound exceeds it.
+pub const DRIFT_ALLOWANCE_M: f64 = 4.0;
+/// Entries beyond the capacity for filaments parked until the next sort.
+const PARKING: usize = 1024;
 
-/// Read-only view of the live filaments, for plotting.
+/// Read-only view of the filaments, for plotting and statistics.
 #[derive(Clone, Copy, Debug)]
 pub struct Filaments<'a> {
-    pub x_m: &'a [f64],
-    pub y_m: &'a [f64],
+    x_m: &'a [f64],
+    y_m: &'a [f64],
+    z_m: &'a [f64],
+    birth_s: &'a [f64],
+}
+
+/// One live filament.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Filament {
+    pub x_m: f64,
+    pub y_m: f64,
     /// Height above the bed.
-    pub z_m: &'a [f64],
+    pub z_m: f64,
     /// Release time (mission time, s; negative during spin-up).
-    pub birth_s: &'a [f64],
+    pub birth_s: f64,
+}
+
+impl<'a> Filaments<'a> {
+    /// The live filaments, in storage order (parked ones skipped).
+    pub fn iter(&self) -> impl Iterator<Item = Filament> + 'a {
+        let Filaments {
+            x_m,
+            y_m,
+            z_m,
+            birth_s,
+        } = *self;
+        (0..x_m.len())
+            .filter(|&i| !x_m[i].is_nan())
+            .map(move |i| Filament {
+                x_m: x_m[i],
+                y_m: y_m[i],
+                z_m: z_m[i],
+                birth_s: birth_s[i],
+            })
+    }
 }
 
 /// Running totals of the plume.
@@ -76,33 +120,17 @@ impl Soa {
     }
 }
 
-/// Copy of the bucket geometry for the hot loop.
+/// Bucket geometry of the current arrangement.
 #[derive(Clone, Copy)]
 struct Buckets {
     x0: f64,
     y0: f64,
     inv_cell: f64,
-    /// Domain extent in cell units: inside means 0 <= f < w_cells.
-    w_cells: f64,
-    h_cells: f64,
     ncx: usize,
     ncy: usize,
 }
 
 impl Buckets {
-    /// Cell of a point, or None when it lies outside the domain. Since
-    /// `w_cells <= ncx`, a point inside truncates to a valid column.
-    #[inline(always)]
-    fn cell_if_inside(&self, x: f64, y: f64) -> Option<u32> {
-        let fx = (x - self.x0) * self.inv_cell;
-        let fy = (y - self.y0) * self.inv_cell;
-        if fx >= 0.0 && fx < self.w_cells && fy >= 0.0 && fy < self.h_cells {
-            Some(trunc_i32(fy) as u32 * self.ncx as u32 + trunc_i32(fx) as u32)
-        } else {
-            None
-        }
-    }
-
     /// Cell of a point inside the domain.
     #[inline(always)]
     fn cell_of(&self, x: f64, y: f64) -> u32 {
@@ -119,50 +147,253 @@ struct Move {
     dt: f64,
     sd: f64,
     szd: f64,
-    grid: Buckets,
+    /// The domain, its upper edges pulled in by a millionth of a flow cell
+    /// so that a point inside always indexes a valid flow cell.
+    x0: f64,
+    x1: f64,
+    y0: f64,
+    y1: f64,
+}
+
+/// What one advection pass did.
+struct Moved {
+    /// Filaments that left the domain (now parked).
+    left: usize,
+    /// Largest |displacement| along either axis.
+    max_step_m: f64,
 }
 
 impl Move {
-    /// Move every filament by flow + kicks (`PER` = 2 horizontal, 3 with
-    /// the vertical walk), mark the ones that left as DEAD, count the rest
-    /// per cell into `starts[c + 1]`. Returns the number alive.
+    /// Move every unparked filament by flow + kicks (`VERTICAL`: with the
+    /// vertical walk) and park the ones that left the domain.
     #[inline(always)]
-    fn advect<const PER: usize>(
+    fn advect<const VERTICAL: bool>(
+        &self,
+        isa: Isa,
+        flow: InsideLookup<'_>,
+        soa: &mut Soa,
+        m: usize,
+        kicks: &Kicks,
+    ) -> Moved {
+        match isa {
+            Isa::Portable => self.advect_portable::<VERTICAL>(flow, soa, 0, m, kicks),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Plume` keeps this variant only when the CPU reports
+            // the features it was compiled for.
+            Isa::Avx512 => unsafe { self.advect_avx512::<VERTICAL>(flow, soa, m, kicks) },
+        }
+    }
+
+    /// The portable variant, over entries `from..to`.
+    #[inline(always)]
+    fn advect_portable<const VERTICAL: bool>(
         &self,
         flow: InsideLookup<'_>,
         soa: &mut Soa,
-        cells: &mut [u32],
-        kicks: &[f64],
-        starts: &mut [u32],
-    ) -> usize {
-        let n = cells.len();
-        let xs = &mut soa.x[..n];
-        let ys = &mut soa.y[..n];
-        let zs = &mut soa.z[..n];
-        let kicks = &kicks[..PER * n];
-        let (dt, sd, szd, grid) = (self.dt, self.sd, self.szd, self.grid);
-        let mut alive = 0usize;
-        for (i, k) in kicks.chunks_exact(PER).enumerate() {
+        from: usize,
+        to: usize,
+        kicks: &Kicks,
+    ) -> Moved {
+        let xs = &mut soa.x[from..to];
+        let ys = &mut soa.y[from..to];
+        let zs = &mut soa.z[from..to];
+        let (kx, ky, kz) = (&kicks.x[from..to], &kicks.y[from..to], &kicks.z[from..to]);
+        let (dt, sd, szd) = (self.dt, self.sd, self.szd);
+        let mut left = 0usize;
+        // Two chains of plain compares (maxsd): `f64::max`'s NaN handling
+        // in one chain cost more than the rest of the loop.
+        let (mut max_dx, mut max_dy) = (0.0f64, 0.0f64);
+        for i in 0..xs.len() {
             let (x, y) = (xs[i], ys[i]);
-            let [u, v] = flow.uv(x, y);
-            let nx = x + u * dt + sd * k[0];
-            let ny = y + v * dt + sd * k[1];
-            xs[i] = nx;
-            ys[i] = ny;
-            if PER == 3 {
-                zs[i] = (zs[i] + szd * k[PER - 1]).abs();
+            if x.is_nan() {
+                continue; // parked
             }
-            match grid.cell_if_inside(nx, ny) {
-                Some(c) => {
-                    cells[i] = c;
-                    starts[c as usize + 1] += 1;
-                    alive += 1;
-                }
-                None => cells[i] = DEAD,
+            let [u, v] = flow.uv(x, y);
+            let dx = u * dt + sd * kx[i];
+            let dy = v * dt + sd * ky[i];
+            let (adx, ady) = (dx.abs(), dy.abs());
+            max_dx = if adx > max_dx { adx } else { max_dx };
+            max_dy = if ady > max_dy { ady } else { max_dy };
+            let (nx, ny) = (x + dx, y + dy);
+            if VERTICAL {
+                zs[i] = (zs[i] + szd * kz[i]).abs();
+            }
+            if nx >= self.x0 && nx < self.x1 && ny >= self.y0 && ny < self.y1 {
+                xs[i] = nx;
+                ys[i] = ny;
+            } else {
+                xs[i] = f64::NAN;
+                left += 1;
             }
         }
-        alive
+        Moved {
+            left,
+            max_step_m: if max_dx > max_dy { max_dx } else { max_dy },
+        }
     }
+
+    /// AVX-512 variant: eight filaments per iteration, the flow cell's
+    /// coefficients by masked gathers (parked lanes read nothing), the same
+    /// operations as the portable variant lane by lane; the last `m % 8`
+    /// entries go through the portable loop.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512vl,avx512dq")]
+    fn advect_avx512<const VERTICAL: bool>(
+        &self,
+        flow: InsideLookup<'_>,
+        soa: &mut Soa,
+        m: usize,
+        kicks: &Kicks,
+    ) -> Moved {
+        use std::arch::x86_64::*;
+        const W: usize = 8;
+        let full = m - m % W;
+        assert!(
+            soa.x.len() >= m && soa.y.len() >= m && soa.z.len() >= m,
+            "filament arrays shorter than the entries"
+        );
+        assert!(kicks.x.len() >= m && kicks.y.len() >= m && kicks.z.len() >= m);
+        assert!(
+            flow.coef.len() * 8 < i32::MAX as usize,
+            "flow grid too large to gather"
+        );
+        let mut left = 0usize;
+        // SAFETY: loads and stores touch entries below `full <= m`, which
+        // the asserts above keep inside every array; the gathers run under
+        // the mask of lanes whose flow cell index was checked against the
+        // coefficient table's length.
+        let max_step = unsafe {
+            let (xs, ys, zs) = (soa.x.as_mut_ptr(), soa.y.as_mut_ptr(), soa.z.as_mut_ptr());
+            let (kx, ky, kz) = (kicks.x.as_ptr(), kicks.y.as_ptr(), kicks.z.as_ptr());
+            let coef = flow.coef.as_ptr().cast::<f64>();
+            let n_coef = _mm256_set1_epi32(flow.coef.len() as i32);
+            let ncx = _mm256_set1_epi32(flow.ncx as i32);
+            let (fx0, fy0, finv) = (
+                _mm512_set1_pd(flow.x0),
+                _mm512_set1_pd(flow.y0),
+                _mm512_set1_pd(flow.inv_spacing),
+            );
+            let (dt, sd, szd) = (
+                _mm512_set1_pd(self.dt),
+                _mm512_set1_pd(self.sd),
+                _mm512_set1_pd(self.szd),
+            );
+            let (x0, x1) = (_mm512_set1_pd(self.x0), _mm512_set1_pd(self.x1));
+            let (y0, y1) = (_mm512_set1_pd(self.y0), _mm512_set1_pd(self.y1));
+            let nan = _mm512_set1_pd(f64::NAN);
+            let mut mx = _mm512_setzero_pd();
+            let mut my = _mm512_setzero_pd();
+            let mut i = 0;
+            while i < full {
+                let x = _mm512_loadu_pd(xs.add(i));
+                let y = _mm512_loadu_pd(ys.add(i));
+                let live = _mm512_cmp_pd_mask::<_CMP_ORD_Q>(x, x);
+                // flow.uv, lane by lane.
+                let fx = _mm512_mul_pd(_mm512_sub_pd(x, fx0), finv);
+                let fy = _mm512_mul_pd(_mm512_sub_pd(y, fy0), finv);
+                let ix = _mm512_cvttpd_epi32(fx);
+                let iy = _mm512_cvttpd_epi32(fy);
+                let tx = _mm512_sub_pd(fx, _mm512_cvtepi32_pd(ix));
+                let ty = _mm512_sub_pd(fy, _mm512_cvtepi32_pd(iy));
+                let cell = _mm256_add_epi32(_mm256_mullo_epi32(iy, ncx), ix);
+                // Unsigned compare: a negative index fails too.
+                let ok = _mm256_cmplt_epu32_mask(cell, n_coef);
+                let mask = live & ok;
+                let idx = _mm256_slli_epi32::<3>(cell);
+                let g = |k: usize| {
+                    _mm512_mask_i32gather_pd::<8>(_mm512_setzero_pd(), mask, idx, coef.add(k))
+                };
+                let (a_u, a_v, ba_u, ba_v) = (g(0), g(1), g(2), g(3));
+                let (d_u, d_v, ed_u, ed_v) = (g(4), g(5), g(6), g(7));
+                let lo_u = _mm512_add_pd(a_u, _mm512_mul_pd(tx, ba_u));
+                let hi_u = _mm512_add_pd(d_u, _mm512_mul_pd(tx, ed_u));
+                let u = _mm512_add_pd(lo_u, _mm512_mul_pd(ty, _mm512_sub_pd(hi_u, lo_u)));
+                let lo_v = _mm512_add_pd(a_v, _mm512_mul_pd(tx, ba_v));
+                let hi_v = _mm512_add_pd(d_v, _mm512_mul_pd(tx, ed_v));
+                let v = _mm512_add_pd(lo_v, _mm512_mul_pd(ty, _mm512_sub_pd(hi_v, lo_v)));
+                let dx = _mm512_add_pd(
+                    _mm512_mul_pd(u, dt),
+                    _mm512_mul_pd(sd, _mm512_loadu_pd(kx.add(i))),
+                );
+                let dy = _mm512_add_pd(
+                    _mm512_mul_pd(v, dt),
+                    _mm512_mul_pd(sd, _mm512_loadu_pd(ky.add(i))),
+                );
+                mx = _mm512_mask_max_pd(mx, live, mx, _mm512_abs_pd(dx));
+                my = _mm512_mask_max_pd(my, live, my, _mm512_abs_pd(dy));
+                let nx = _mm512_add_pd(x, dx);
+                let ny = _mm512_add_pd(y, dy);
+                if VERTICAL {
+                    let z = _mm512_loadu_pd(zs.add(i));
+                    let kzv = _mm512_loadu_pd(kz.add(i));
+                    let nz = _mm512_abs_pd(_mm512_add_pd(z, _mm512_mul_pd(szd, kzv)));
+                    _mm512_mask_storeu_pd(zs.add(i), live, nz);
+                }
+                let inside = live
+                    & _mm512_cmp_pd_mask::<_CMP_GE_OQ>(nx, x0)
+                    & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(nx, x1)
+                    & _mm512_cmp_pd_mask::<_CMP_GE_OQ>(ny, y0)
+                    & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(ny, y1);
+                // Inside: the new position; leaving: parked (NaN); parked
+                // lanes keep their NaN.
+                _mm512_storeu_pd(xs.add(i), _mm512_mask_blend_pd(inside, nan, nx));
+                _mm512_mask_storeu_pd(ys.add(i), inside, ny);
+                left += (live & !inside).count_ones() as usize;
+                i += W;
+            }
+            let m = _mm512_max_pd(mx, my);
+            let mut lanes = [0.0f64; W];
+            _mm512_storeu_pd(lanes.as_mut_ptr(), m);
+            lanes
+                .into_iter()
+                .fold(0.0, |a, b| if b > a { b } else { a })
+        };
+        let tail = self.advect_portable::<VERTICAL>(flow, soa, full, m, kicks);
+        Moved {
+            left: left + tail.left,
+            max_step_m: if tail.max_step_m > max_step {
+                tail.max_step_m
+            } else {
+                max_step
+            },
+        }
+    }
+}
+
+/// Cell index of a parked entry.
+const PARKED: u32 = u32::MAX;
+
+/// The oldest live filament's release time (infinite when none).
+/// Branch-free, so that the compiler vectorises it.
+#[inline(always)]
+fn oldest_live(xs: &[f64], bs: &[f64]) -> f64 {
+    let bs = &bs[..xs.len()];
+    let mut oldest = f64::INFINITY;
+    for (x, &b) in xs.iter().zip(bs) {
+        oldest = oldest.min(if x.is_nan() { f64::INFINITY } else { b });
+    }
+    oldest
+}
+
+/// The cell of every entry (parked: [`PARKED`]). Branch-free, so that the
+/// compiler vectorises it.
+#[inline(always)]
+fn file_cells(grid: Buckets, xs: &[f64], ys: &[f64], cells: &mut [u32]) {
+    let n = xs.len();
+    let (ys, cells) = (&ys[..n], &mut cells[..n]);
+    for i in 0..n {
+        // A NaN converts to cell 0 here and is replaced.
+        let c = grid.cell_of(xs[i], ys[i]);
+        cells[i] = if xs[i].is_nan() { PARKED } else { c };
+    }
+}
+
+/// Standard-normal kicks of one step, one array per axis.
+#[derive(Clone, Debug)]
+struct Kicks {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
 }
 
 /// The filament plume.
@@ -180,13 +411,19 @@ pub struct Plume {
     x1: f64,
     y0: f64,
     y1: f64,
+    /// Flow grid spacing (for the inside test's safety margin).
+    flow_spacing: f64,
     capacity: usize,
-    n: usize,
+    /// Live filaments.
+    live: usize,
+    /// Entries in use: `sorted` filed by bucket, then the filaments released
+    /// since the last sort; parked entries among them.
+    entries: usize,
+    sorted: usize,
     cur: Soa,
     next: Soa,
     cell: Vec<u32>,
-    /// Dispersion kicks of one step (3 per filament).
-    kicks: Vec<f64>,
+    kicks: Kicks,
     /// Bucket grid of the current arrangement.
     cell_size: f64,
     inv_cell: f64,
@@ -196,14 +433,19 @@ pub struct Plume {
     /// starts[c]..starts[c+1] are the filaments of cell c.
     starts: Vec<u32>,
     fill: Vec<u32>,
+    /// Bound on any filament's distance (per axis) from where it was filed.
+    drift_m: f64,
+    steps_unsorted: u32,
     oldest_birth_s: f64,
     k: i64,
     t_start_s: f64,
     released: u64,
     removed: u64,
     capped: u64,
+    sorts: u64,
     release_rng: Rng,
-    dispersion_rng: Rng,
+    dispersion_rng: NormalLanes,
+    isa: Isa,
 }
 
 impl Plume {
@@ -222,6 +464,7 @@ impl Plume {
         let capacity = spec.capacity(w.hypot(h), flow.mean_speed_mps);
         let min_cell = (CUTOFF_RADII * spec.r0_sq_m2.sqrt()).max((w * h / MAX_CELLS).sqrt());
         let max_cells = ((w / min_cell).ceil() as usize + 1) * ((h / min_cell).ceil() as usize + 1);
+        let slots = capacity + PARKING;
         let mut p = Plume {
             source: [spec.source_x_m, spec.source_y_m, spec.source_altitude_m],
             q_norm: spec.q_per_filament / TAU.powf(1.5),
@@ -235,12 +478,19 @@ impl Plume {
             x1: d.x1,
             y0: d.y0,
             y1: d.y1,
+            flow_spacing: d.spacing,
             capacity,
-            n: 0,
-            cur: Soa::with_len(capacity),
-            next: Soa::with_len(capacity),
-            cell: vec![DEAD; capacity],
-            kicks: vec![0.0; 3 * capacity],
+            live: 0,
+            entries: 0,
+            sorted: 0,
+            cur: Soa::with_len(slots),
+            next: Soa::with_len(slots),
+            cell: vec![0; slots],
+            kicks: Kicks {
+                x: vec![0.0; slots],
+                y: vec![0.0; slots],
+                z: vec![0.0; slots],
+            },
             cell_size: min_cell,
             inv_cell: 1.0 / min_cell,
             ncx: 1,
@@ -248,14 +498,18 @@ impl Plume {
             min_cell,
             starts: vec![0; max_cells + 1],
             fill: vec![0; max_cells],
+            drift_m: 0.0,
+            steps_unsorted: 0,
             oldest_birth_s: t_start_s,
             k: 0,
             t_start_s,
             released: 0,
             removed: 0,
             capped: 0,
+            sorts: 0,
             release_rng: Rng::new(seed, Stream::Release),
-            dispersion_rng: Rng::new(seed, Stream::Dispersion),
+            dispersion_rng: NormalLanes::new(seed, Stream::Dispersion),
+            isa: Isa::detect(),
         };
         p.set_cells(min_cell);
         p
@@ -275,12 +529,12 @@ impl Plume {
     }
 
     pub fn live(&self) -> usize {
-        self.n
+        self.live
     }
 
     pub fn counts(&self) -> PlumeCounts {
         PlumeCounts {
-            live: self.n,
+            live: self.live,
             capacity: self.capacity,
             released: self.released,
             removed: self.removed,
@@ -288,14 +542,43 @@ impl Plume {
         }
     }
 
-    /// Live filaments (positions, heights, release times).
+    /// Run the vector kernels' variant `isa` (falls back to
+    /// [`Isa::Portable`] when the CPU lacks it). Results never depend on
+    /// it; tests compare the variants.
+    pub fn use_isa(&mut self, isa: Isa) {
+        let isa = if Isa::available().contains(&isa) {
+            isa
+        } else {
+            Isa::Portable
+        };
+        self.isa = isa;
+        self.dispersion_rng.use_isa(isa);
+    }
+
+    /// The vector kernels' variant in use.
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
+
+    /// Storage entries in use: the live filaments plus those parked since
+    /// the last sort.
+    pub fn entries(&self) -> usize {
+        self.entries
+    }
+
+    /// Bucket re-sorts so far (for benchmarks and tests).
+    pub fn sorts(&self) -> u64 {
+        self.sorts
+    }
+
+    /// The filaments (positions, heights, release times).
     pub fn filaments(&self) -> Filaments<'_> {
-        let n = self.n;
+        let m = self.entries;
         Filaments {
-            x_m: &self.cur.x[..n],
-            y_m: &self.cur.y[..n],
-            z_m: &self.cur.z[..n],
-            birth_s: &self.cur.b[..n],
+            x_m: &self.cur.x[..m],
+            y_m: &self.cur.y[..m],
+            z_m: &self.cur.z[..m],
+            birth_s: &self.cur.b[..m],
         }
     }
 
@@ -304,9 +587,16 @@ impl Plume {
         self.r0_sq + self.gamma * age_s
     }
 
-    /// Current bucket cell size, m (>= 5·R_max).
+    /// Current bucket cell size, m (>= 5·R_max + the drift since the last
+    /// sort).
     pub fn cell_size_m(&self) -> f64 {
         self.cell_size
+    }
+
+    /// Bound on how far (per axis) a filament has strayed from the cell it
+    /// is filed under.
+    pub fn drift_m(&self) -> f64 {
+        self.drift_m
     }
 
     fn set_cells(&mut self, size: f64) {
@@ -317,74 +607,148 @@ impl Plume {
         self.ncy = (((self.y1 - self.y0) * self.inv_cell).ceil() as usize).max(1);
     }
 
+    /// Largest filament radius at mission time `t_s` (from the oldest
+    /// filament that may still be alive).
+    fn r_max_at(&self, t_s: f64) -> f64 {
+        let oldest = if self.live > 0 {
+            self.oldest_birth_s
+        } else {
+            t_s
+        };
+        self.radius_sq_m2(t_s - oldest).sqrt()
+    }
+
     /// Advance every filament by one step in `flow` (sampled at the current
-    /// time), release new ones, drop those that left, and re-bucket.
+    /// time), release new ones, park those that left, and re-sort when the
+    /// bucket invariant would not hold for the next queries.
     pub fn step(&mut self, flow: &FlowField) {
         let dt = self.step_s;
         let t_new = self.time_s() + dt;
-        // Cells must be >= 5 R_max after this step; the oldest surviving
-        // filament is no older than the oldest before the step.
-        let oldest = if self.n > 0 {
-            self.oldest_birth_s
-        } else {
-            t_new
-        };
-        let r_max = self.radius_sq_m2(t_new - oldest).sqrt();
-        self.set_cells(CUTOFF_RADII * r_max);
-        let ncells = self.ncx * self.ncy;
-        let n = self.n;
-
-        // Hot loop on locals only, so the random state and the slice bounds
-        // stay in registers (a field of `self` may alias the arrays).
-        let grid = Buckets {
-            x0: self.x0,
-            y0: self.y0,
-            inv_cell: self.inv_cell,
-            w_cells: (self.x1 - self.x0) * self.inv_cell,
-            h_cells: (self.y1 - self.y0) * self.inv_cell,
-            ncx: self.ncx,
-            ncy: self.ncy,
-        };
+        let m = self.entries;
         let sd = self.sigma_v * dt.sqrt();
         let szd = self.sigma_z * dt.sqrt();
         let vertical = szd > 0.0;
 
-        // Pass 1: standard-normal kicks, in filament order (x, y[, z]), in
-        // a tight loop that keeps the random state in registers.
-        let per = if vertical { 3 } else { 2 };
-        let kicks = &mut self.kicks[..per * n];
-        self.dispersion_rng.fill_normals(kicks);
+        // Pass 1: standard-normal kicks, x then y then z, one per entry.
+        let kicks = &mut self.kicks;
+        self.dispersion_rng.fill(&mut kicks.x[..m]);
+        self.dispersion_rng.fill(&mut kicks.y[..m]);
+        if vertical {
+            self.dispersion_rng.fill(&mut kicks.z[..m]);
+        }
 
-        // Pass 2: advection, removal and bucket counts.
-        let starts = &mut self.starts[..=ncells];
-        starts.fill(0);
-        let mv = Move { dt, sd, szd, grid };
-        let alive = if vertical {
-            mv.advect::<3>(
+        // Pass 2: advection; filaments leaving the domain are parked.
+        let margin = 1e-6 * self.flow_spacing;
+        let mv = Move {
+            dt,
+            sd,
+            szd,
+            x0: self.x0,
+            x1: self.x1 - margin,
+            y0: self.y0,
+            y1: self.y1 - margin,
+        };
+        let moved = if vertical {
+            mv.advect::<true>(
+                self.isa,
                 flow.inside_lookup(),
                 &mut self.cur,
-                &mut self.cell[..n],
-                kicks,
-                starts,
+                m,
+                &self.kicks,
             )
         } else {
-            mv.advect::<2>(
+            mv.advect::<false>(
+                self.isa,
                 flow.inside_lookup(),
                 &mut self.cur,
-                &mut self.cell[..n],
-                kicks,
-                starts,
+                m,
+                &self.kicks,
             )
         };
-        self.removed += (n - alive) as u64;
+        self.live -= moved.left;
+        self.removed += moved.left as u64;
+        // x + dx rounds to within half an ulp of x + dx: a nanometre covers it.
+        self.drift_m += moved.max_step_m + 1e-9;
+        self.steps_unsorted += 1;
 
         let wanted = self.release_rng.poisson(self.release_rate_hz * dt);
-        let room = (self.capacity - alive) as u64;
-        let new = wanted.min(room);
+        let new = wanted.min((self.capacity - self.live) as u64);
         self.capped += wanted - new;
         self.released += new;
-        let src_cell = grid.cell_of(self.source[0], self.source[1]) as usize;
+        self.k += 1;
+        let new = new as usize;
+
+        // The invariant for the queries until the next step, at t_new.
+        let holds = CUTOFF_RADII * self.r_max_at(t_new) + self.drift_m <= self.cell_size;
+        if holds && self.steps_unsorted < MAX_STEPS_UNSORTED && m + new <= self.cur.x.len() {
+            self.append_new(new, t_new);
+        } else {
+            self.resort(new, t_new);
+        }
+        self.live += new;
+    }
+
+    /// Release `new` filaments at the source, unsorted after the entries.
+    fn append_new(&mut self, new: usize, t_new: f64) {
+        let (p0, p1) = (self.entries, self.entries + new);
+        let cur = &mut self.cur;
+        cur.x[p0..p1].fill(self.source[0]);
+        cur.y[p0..p1].fill(self.source[1]);
+        cur.z[p0..p1].fill(self.source[2]);
+        cur.b[p0..p1].fill(t_new);
+        self.entries = p1;
+    }
+
+    /// File every live filament and `new` ones released at the source by
+    /// bucket, with cells wide enough for `MAX_STEPS_UNSORTED` steps.
+    fn resort(&mut self, new: usize, t_new: f64) {
+        let m = self.entries;
+        let isa = self.isa;
+        let (cx, cb) = (&self.cur.x[..m], &self.cur.b[..m]);
+        // The oldest live filament first, for the radius bound.
+        let oldest = isa.run(
+            #[inline(always)]
+            || oldest_live(cx, cb),
+        );
+        self.oldest_birth_s = if oldest.is_finite() { oldest } else { t_new };
+        let horizon = t_new + f64::from(MAX_STEPS_UNSORTED) * self.step_s;
+        let r_max = self.r_max_at(horizon);
+        self.set_cells(CUTOFF_RADII * r_max + DRIFT_ALLOWANCE_M);
+        let grid = Buckets {
+            x0: self.x0,
+            y0: self.y0,
+            inv_cell: self.inv_cell,
+            ncx: self.ncx,
+            ncy: self.ncy,
+        };
+        let ncells = self.ncx * self.ncy;
+        let (cx, cy) = (&self.cur.x[..m], &self.cur.y[..m]);
+        let cells = &mut self.cell[..m];
+        isa.run(
+            #[inline(always)]
+            || file_cells(grid, cx, cy, cells),
+        );
+
+        // Count per cell into starts[c + 1], a run of equal cells at a
+        // time (sorted input is mostly runs; an increment per filament
+        // would wait on the previous one's store).
         let starts = &mut self.starts[..=ncells];
+        starts.fill(0);
+        let (mut run_cell, mut run) = (PARKED, 0u32);
+        for &c in self.cell[..m].iter() {
+            if c == run_cell {
+                run += 1;
+            } else if c != PARKED {
+                if run_cell != PARKED {
+                    starts[run_cell as usize + 1] += run;
+                }
+                (run_cell, run) = (c, 1);
+            }
+        }
+        if run_cell != PARKED {
+            starts[run_cell as usize + 1] += run;
+        }
+        let src_cell = grid.cell_of(self.source[0], self.source[1]) as usize;
         starts[src_cell + 1] += new as u32;
         // Prefix sums into `starts`, and the write cursors `fill` in the
         // same pass.
@@ -395,87 +759,106 @@ impl Plume {
             acc += *count;
             *count = acc;
         }
-        let total = alive + new as usize;
+        let total = acc as usize;
         // Equal-length slices: one bounds check on `p` covers all four.
         let (nx, ny) = (&mut self.next.x[..total], &mut self.next.y[..total]);
         let (nz, nb) = (&mut self.next.z[..total], &mut self.next.b[..total]);
         let cur = &self.cur;
-        let (cx, cy, cz, cb) = (&cur.x[..n], &cur.y[..n], &cur.z[..n], &cur.b[..n]);
-        let mut oldest_alive = if new > 0 { t_new } else { f64::INFINITY };
-        for (i, &c) in self.cell[..n].iter().enumerate() {
-            if c == DEAD {
-                continue;
+        let (cx, cy, cz, cb) = (&cur.x[..m], &cur.y[..m], &cur.z[..m], &cur.b[..m]);
+        // The write cursor of the current run stays in a register.
+        let (mut run_cell, mut p) = (PARKED, 0usize);
+        for (i, &c) in self.cell[..m].iter().enumerate() {
+            if c != run_cell {
+                if c == PARKED {
+                    continue;
+                }
+                if run_cell != PARKED {
+                    fill[run_cell as usize] = p as u32;
+                }
+                (run_cell, p) = (c, fill[c as usize] as usize);
             }
-            let p = fill[c as usize] as usize;
-            fill[c as usize] += 1;
-            if p >= total {
-                unreachable!("bucket prefix sums exceed the population");
-            }
-            let b = cb[i];
             nx[p] = cx[i];
             ny[p] = cy[i];
             nz[p] = cz[i];
-            nb[p] = b;
-            if b < oldest_alive {
-                oldest_alive = b;
-            }
+            nb[p] = cb[i];
+            p += 1;
         }
-        let next = &mut self.next;
+        if run_cell != PARKED {
+            fill[run_cell as usize] = p as u32;
+        }
         let p0 = fill[src_cell] as usize;
-        let p1 = p0 + new as usize;
-        next.x[p0..p1].fill(self.source[0]);
-        next.y[p0..p1].fill(self.source[1]);
-        next.z[p0..p1].fill(self.source[2]);
-        next.b[p0..p1].fill(t_new);
+        let p1 = p0 + new;
+        nx[p0..p1].fill(self.source[0]);
+        ny[p0..p1].fill(self.source[1]);
+        nz[p0..p1].fill(self.source[2]);
+        nb[p0..p1].fill(t_new);
         std::mem::swap(&mut self.cur, &mut self.next);
-        self.n = total;
-        self.oldest_birth_s = if self.n > 0 { oldest_alive } else { t_new };
-        self.k += 1;
+        self.entries = total;
+        self.sorted = total;
+        self.drift_m = 0.0;
+        self.steps_unsorted = 0;
+        self.sorts += 1;
     }
 
     /// Concentration at `(x, y)` and height `h_m` above the bed, at the
     /// current plume time. Non-finite input gives 0.
     pub fn concentration(&self, x: f64, y: f64, h_m: f64) -> f64 {
-        if !(x.is_finite() && y.is_finite() && h_m.is_finite()) || self.n == 0 {
-            return 0.0;
-        }
-        let fi = ((x - self.x0) * self.inv_cell).floor();
-        let fj = ((y - self.y0) * self.inv_cell).floor();
-        if fi < -1.0 || fj < -1.0 || fi > self.ncx as f64 || fj > self.ncy as f64 {
-            return 0.0;
-        }
-        let (fi, fj) = (fi as i64, fj as i64);
-        let i0 = (fi - 1).max(0) as usize;
-        let i1 = (fi + 1).min(self.ncx as i64 - 1) as usize;
-        let j0 = (fj - 1).max(0) as usize;
-        let j1 = (fj + 1).min(self.ncy as i64 - 1) as usize;
-        if i0 > i1 || j0 > j1 {
+        if !(x.is_finite() && y.is_finite() && h_m.is_finite()) || self.live == 0 {
             return 0.0;
         }
         // R² = r2_now - γ·birth
         let r2_now = self.r0_sq + self.gamma * self.time_s();
-        let cut2 = CUTOFF_RADII * CUTOFF_RADII;
-        let (xs, ys, zs, bs) = (&self.cur.x, &self.cur.y, &self.cur.z, &self.cur.b);
-        let mut sum = 0.0;
-        for j in j0..=j1 {
-            let lo = self.starts[j * self.ncx + i0] as usize;
-            let hi = self.starts[j * self.ncx + i1 + 1] as usize;
-            for k in lo..hi {
-                let dx = x - xs[k];
-                let dy = y - ys[k];
-                let dz = h_m - zs[k];
-                let d2 = dx * dx + dy * dy;
-                let r2 = r2_now - self.gamma * bs[k];
-                if d2 + dz * dz < cut2 * r2 {
-                    let inv = 1.0 / r2;
-                    let zi = h_m + zs[k];
-                    let e =
-                        (-0.5 * (d2 + dz * dz) * inv).exp() + (-0.5 * (d2 + zi * zi) * inv).exp();
-                    sum += e * inv * inv.sqrt();
+        let sum_range = |lo: usize, hi: usize| {
+            let (xs, ys) = (&self.cur.x[lo..hi], &self.cur.y[lo..hi]);
+            let (zs, bs) = (&self.cur.z[lo..hi], &self.cur.b[lo..hi]);
+            let mut sum = 0.0;
+            for k in 0..xs.len() {
+                sum += self.kernel(
+                    x - xs[k],
+                    y - ys[k],
+                    h_m,
+                    zs[k],
+                    r2_now - self.gamma * bs[k],
+                );
+            }
+            sum
+        };
+        // The filaments released since the last sort, then the buckets.
+        let mut sum = sum_range(self.sorted, self.entries);
+        let fi = ((x - self.x0) * self.inv_cell).floor();
+        let fj = ((y - self.y0) * self.inv_cell).floor();
+        if fi >= -1.0 && fj >= -1.0 && fi <= self.ncx as f64 && fj <= self.ncy as f64 {
+            let (fi, fj) = (fi as i64, fj as i64);
+            let i0 = (fi - 1).max(0) as usize;
+            let i1 = (fi + 1).min(self.ncx as i64 - 1) as usize;
+            let j0 = (fj - 1).max(0) as usize;
+            let j1 = (fj + 1).min(self.ncy as i64 - 1) as usize;
+            if i0 <= i1 {
+                for j in j0..=j1 {
+                    let lo = self.starts[j * self.ncx + i0] as usize;
+                    let hi = self.starts[j * self.ncx + i1 + 1] as usize;
+                    sum += sum_range(lo, hi);
                 }
             }
         }
         sum * self.q_norm
+    }
+
+    /// One filament's contribution (without `q_norm`) at horizontal offset
+    /// `(dx, dy)`, height `h_m`, for a filament at height `z` with squared
+    /// radius `r2`; 0 beyond the cutoff and for parked filaments (NaN).
+    #[inline(always)]
+    fn kernel(&self, dx: f64, dy: f64, h_m: f64, z: f64, r2: f64) -> f64 {
+        let d2 = dx * dx + dy * dy;
+        let dz = h_m - z;
+        if d2 + dz * dz < CUTOFF_RADII * CUTOFF_RADII * r2 {
+            let inv = 1.0 / r2;
+            let zi = h_m + z;
+            let e = (-0.5 * (d2 + dz * dz) * inv).exp() + (-0.5 * (d2 + zi * zi) * inv).exp();
+            e * inv * inv.sqrt()
+        } else {
+            0.0
+        }
     }
 
     /// The same sum over every filament without the bucket grid, with or
@@ -488,7 +871,7 @@ impl Plume {
             f64::INFINITY
         };
         let mut sum = 0.0;
-        for k in 0..self.n {
+        for k in 0..self.entries {
             let dx = x - self.cur.x[k];
             let dy = y - self.cur.y[k];
             let dz = h_m - self.cur.z[k];

@@ -31,7 +31,7 @@ pub struct Rng {
     zig: &'static Ziggurat,
 }
 
-fn splitmix64(state: &mut u64) -> u64 {
+pub(crate) fn splitmix64(state: &mut u64) -> u64 {
     *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
     let mut z = *state;
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -97,44 +97,11 @@ impl Rng {
         self.normal_slow(i, z)
     }
 
-    /// Fill `out` with independent standard normals, two per 64-bit draw
-    /// (each half gives an 8-bit layer and a 24-bit abscissa, symmetric
-    /// about 0: ample resolution for dispersion kicks). Same distribution as
-    /// [`Rng::normal`] up to that quantisation; the rare slow path uses full
-    /// precision. The state lives in registers for the whole batch.
-    pub fn fill_normals(&mut self, out: &mut [f64]) {
-        let t = self.zig;
-        let mut s = self.s;
-        let mut pairs = out.chunks_exact_mut(2);
-        for pair in &mut pairs {
-            let bits = xoshiro_next(&mut s);
-            for (h, word) in [bits as u32, (bits >> 32) as u32].into_iter().enumerate() {
-                let i = (word & 0xff) as usize;
-                // u = ((word >> 8) + 0.5)·2^-23 - 1 = s·2^-24 with the odd
-                // integer s = 2·(word >> 8) + 1 - 2^24, and z = u·x[i]
-                // = s·(x[i]·2^-24): the same single rounding, fewer steps.
-                let s_odd = ((word >> 7) | 1) as i32 - (1 << 24);
-                let z = f64::from(s_odd) * t.x_half_ulp[i];
-                pair[h] = if z.abs() < t.x[i + 1] {
-                    z
-                } else {
-                    // Cold: the state goes through a copy so that `s` itself
-                    // never has its address taken.
-                    let mut tmp = Rng { s, zig: t };
-                    let v = tmp.normal_slow(i, z);
-                    s = tmp.s;
-                    v
-                };
-            }
-        }
-        self.s = s;
-        for x in pairs.into_remainder() {
-            *x = self.normal();
-        }
-    }
-
+    /// The ziggurat's rejection branch for layer `i` and candidate `z`
+    /// (already outside the layer's inner rectangle): continues with fresh
+    /// draws from this stream until it accepts.
     #[cold]
-    fn normal_slow(&mut self, mut i: usize, mut z: f64) -> f64 {
+    pub(crate) fn normal_slow(&mut self, mut i: usize, mut z: f64) -> f64 {
         loop {
             if i == 0 {
                 // Tail beyond R (Marsaglia 1964).
@@ -196,14 +163,17 @@ const ZIG_V: f64 = 0.004_928_673_233_99;
 /// `x[0]` is the virtual width of the base strip `V / f(R)`, `x[1] = R`,
 /// `x[i]` decreases to `x[ZIG_N] = 0`; `f[i] = exp(-x[i]^2 / 2)`.
 #[derive(Debug)]
-struct Ziggurat {
-    x: [f64; ZIG_N + 1],
-    /// `x[i]·2^-24` (exact), for the 24-bit abscissae of `fill_normals`.
-    x_half_ulp: [f64; ZIG_N + 1],
+pub(crate) struct Ziggurat {
+    pub(crate) x: [f64; ZIG_N + 1],
+    /// `x[i]·2^-24` (exact), for the 24-bit abscissae of
+    /// [`crate::normals`].
+    pub(crate) x_half_ulp: [f64; ZIG_N + 1],
+    /// `x[i + 1]`, indexed like `x_half_ulp` (one gather index for both).
+    pub(crate) x_next: [f64; ZIG_N],
     f: [f64; ZIG_N + 1],
 }
 
-fn ziggurat() -> &'static Ziggurat {
+pub(crate) fn ziggurat() -> &'static Ziggurat {
     static TABLES: OnceLock<Ziggurat> = OnceLock::new();
     TABLES.get_or_init(|| {
         let pdf = |x: f64| (-0.5 * x * x).exp();
@@ -220,7 +190,13 @@ fn ziggurat() -> &'static Ziggurat {
         }
         f[0] = 0.0; // the base strip starts at y = 0
         let x_half_ulp = x.map(|v| v * (1.0 / (1u64 << 24) as f64));
-        Ziggurat { x, x_half_ulp, f }
+        let x_next = std::array::from_fn(|i| x[i + 1]);
+        Ziggurat {
+            x,
+            x_half_ulp,
+            x_next,
+            f,
+        }
     })
 }
 
@@ -269,30 +245,6 @@ mod tests {
         assert!((s4 / nf - 3.0).abs() < 0.06, "kurtosis {}", s4 / nf);
         // P(|z| > 3) = 0.0026998
         let p3 = tail3 as f64 / nf;
-        assert!((p3 - 0.0027).abs() < 0.0006, "P(|z|>3) = {p3}");
-    }
-
-    #[test]
-    fn batched_normals_have_unit_variance_and_no_correlation() {
-        let mut r = Rng::new(9, Stream::Dispersion);
-        let n = 200_000;
-        let (mut sa, mut sb, mut saa, mut sbb, mut sab, mut tail) = (0.0, 0.0, 0.0, 0.0, 0.0, 0);
-        let mut buf = vec![0.0; 2 * n + 1];
-        r.fill_normals(&mut buf);
-        for ab in buf.chunks_exact(2) {
-            let (a, b) = (ab[0], ab[1]);
-            sa += a;
-            sb += b;
-            saa += a * a;
-            sbb += b * b;
-            sab += a * b;
-            tail += usize::from(a.abs() > 3.0) + usize::from(b.abs() > 3.0);
-        }
-        let nf = n as f64;
-        assert!((sa / nf).abs() < 0.01 && (sb / nf).abs() < 0.01);
-        assert!((saa / nf - 1.0).abs() < 0.015 && (sbb / nf - 1.0).abs() < 0.015);
-        assert!((sab / nf).abs() < 0.01, "correlation {}", sab / nf);
-        let p3 = tail as f64 / (2.0 * nf);
         assert!((p3 - 0.0027).abs() < 0.0006, "P(|z|>3) = {p3}");
     }
 

@@ -20,18 +20,19 @@ fn scenario() -> cpt_simulator::Scenario {
 
 fn zigzag(k: usize) -> Command {
     Command {
-        heading_deg: if (k / 300) % 2 == 0 { 250.0 } else { 340.0 },
+        heading_deg: if (k / 300).is_multiple_of(2) {
+            250.0
+        } else {
+            340.0
+        },
         speed_mps: 1.5,
     }
 }
 
 fn fingerprint(w: &World) -> Vec<u64> {
     let f = w.plume().filaments();
-    f.x_m
-        .iter()
-        .chain(f.y_m)
-        .chain(f.z_m)
-        .chain(f.birth_s)
+    f.iter()
+        .flat_map(|p| [p.x_m, p.y_m, p.z_m, p.birth_s])
         .map(|v| v.to_bits())
         .chain([w.true_flow_at(3.0, 4.0).east_mps.to_bits()])
         .collect()

@@ -15,7 +15,7 @@ use cpt_protocol::angle::unit_of_compass_deg;
 use cpt_protocol::config::MissionConfig;
 use cpt_protocol::Command;
 use cpt_simulator::flow::FlowField;
-use cpt_simulator::plume::Plume;
+use cpt_simulator::plume::{self, Plume};
 use cpt_simulator::{Scenario, World};
 
 const SIGMA_V: f64 = 0.21;
@@ -46,13 +46,13 @@ fn spread_stats(p: &Plume, s: &Scenario, min_age: f64) -> (f64, f64, usize) {
     let f = p.filaments();
     let t = p.time_s();
     let (mut r, mut a, mut n) = (0.0, 0.0, 0usize);
-    for i in 0..f.x_m.len() {
-        let age = t - f.birth_s[i];
+    for fil in f.iter() {
+        let age = t - fil.birth_s;
         if age < min_age {
             continue;
         }
-        let dx = f.x_m[i] - s.plume.source_x_m;
-        let dy = f.y_m[i] - s.plume.source_y_m;
+        let dx = fil.x_m - s.plume.source_x_m;
+        let dy = fil.y_m - s.plume.source_y_m;
         let cross = dx * un - dy * ue;
         let along = dx * ue + dy * un;
         r += cross * cross / (SIGMA_V * SIGMA_V * age);
@@ -158,49 +158,63 @@ fn a_bottom_source_reaches_the_vehicle_altitude_only_downflow() {
     );
     // And no filament rises far near the source: heights ~ half-normal.
     let fl = p.filaments();
-    for i in 0..fl.x_m.len() {
-        let age = p.time_s() - fl.birth_s[i];
+    for fil in fl.iter() {
+        let age = p.time_s() - fil.birth_s;
         if age < 40.0 {
             assert!(
-                fl.z_m[i] < 6.0 * 0.05 * age.sqrt() + 1e-9,
+                fil.z_m < 6.0 * 0.05 * age.sqrt() + 1e-9,
                 "z {} at age {age}",
-                fl.z_m[i]
+                fil.z_m
             );
         }
     }
 }
 
 #[test]
-fn bucket_grid_query_equals_the_brute_force_sum() {
+fn bucket_grid_query_equals_the_brute_force_sum_at_every_step_between_sorts() {
     let (mut f, mut p, s) = build(1.0, |s| s.plume.release_rate_hz = 2.0);
     run(&mut f, &mut p, 600.0);
     let (ue, un) = unit_of_compass_deg(s.flow.direction_deg);
     let mut checked = 0;
-    for k in 0..400 {
-        let along = (k % 40) as f64;
-        let off = (k / 40) as f64 * 0.7 - 3.5;
-        let x = s.plume.source_x_m + along * ue + off * un;
-        let y = s.plume.source_y_m + along * un - off * ue;
-        for h in [0.0, 1.0, 2.0] {
-            let fast = p.concentration(x, y, h);
-            let slow = p.concentration_brute_force(x, y, h, true);
-            assert!(
-                (fast - slow).abs() <= 1e-12 * slow.max(1.0),
-                "({x:.1}, {y:.1}, {h}): buckets {fast} vs brute force {slow}"
-            );
-            // The 5R cutoff changes nothing near the threshold (1.0).
-            let all = p.concentration_brute_force(x, y, h, false);
-            assert!(
-                all - slow < 1e-2,
-                "cutoff drops {} at ({x:.1}, {y:.1}, {h})",
-                all - slow
-            );
-            if slow > 0.1 {
-                checked += 1;
+    let mut max_drift = 0.0f64;
+    let sorts_before = p.sorts();
+    // One step more than the longest unsorted run: every phase is queried.
+    for _ in 0..=plume::MAX_STEPS_UNSORTED {
+        p.step(&f);
+        f.advance();
+        max_drift = max_drift.max(p.drift_m());
+        for k in 0..400 {
+            let along = (k % 40) as f64;
+            let off = (k / 40) as f64 * 0.7 - 3.5;
+            let x = s.plume.source_x_m + along * ue + off * un;
+            let y = s.plume.source_y_m + along * un - off * ue;
+            for h in [0.0, 1.0, 2.0] {
+                let fast = p.concentration(x, y, h);
+                let slow = p.concentration_brute_force(x, y, h, true);
+                assert!(
+                    (fast - slow).abs() <= 1e-12 * slow.max(1.0),
+                    "({x:.1}, {y:.1}, {h}), drift {:.2} m: buckets {fast} vs brute force {slow}",
+                    p.drift_m()
+                );
+                // The 5R cutoff changes nothing near the threshold (1.0):
+                // it drops at most exp(-12.5) ≈ 4e-6 of a filament's peak,
+                // which only near the source (fresh, tiny filaments with
+                // peaks of thousands) reaches 1e-2, a thousandth of the sum.
+                let all = p.concentration_brute_force(x, y, h, false);
+                assert!(
+                    all - slow < 1e-2_f64.max(1e-3 * all),
+                    "cutoff drops {} at ({x:.1}, {y:.1}, {h})",
+                    all - slow
+                );
+                if slow > 0.1 {
+                    checked += 1;
+                }
             }
         }
     }
-    assert!(checked > 50, "only {checked} points inside the plume");
+    assert!(checked > 250, "only {checked} points inside the plume");
+    assert!(p.sorts() > sorts_before, "no re-sort in the window");
+    assert!(max_drift > 0.5, "never queried between sorts: {max_drift}");
     assert_eq!(p.concentration(f64::NAN, 0.0, 2.0), 0.0);
     assert_eq!(p.concentration(1e9, 0.0, 2.0), 0.0);
 }
@@ -221,19 +235,45 @@ fn the_cap_is_enforced_and_every_refused_filament_is_counted() {
 }
 
 #[test]
-fn filaments_leaving_the_domain_are_removed() {
+fn filaments_leaving_the_domain_are_removed_and_never_counted_or_summed() {
     // 0.5 m/s so the plume crosses the 380 m domain quickly.
     let (mut f, mut p, s) = build(1.0, |s| s.flow.mean_speed_mps = 0.5);
     run(&mut f, &mut p, 1500.0);
-    let c = p.counts();
-    assert!(c.removed > 100, "{c:?}");
-    assert_eq!(c.released, c.live as u64 + c.removed);
-    let fl = p.filaments();
     let m = common::mission();
     let margin = s.flow.grid_margin_m;
-    for i in 0..fl.x_m.len() {
-        assert!(m.oparea.distance_outside_m(fl.x_m[i], fl.y_m[i]) <= margin * 2f64.sqrt());
+    let (ue, un) = unit_of_compass_deg(s.flow.direction_deg);
+    let mut parked_seen = false;
+    // About one filament leaves every 4 s: 10 sort cycles see some parked.
+    for _ in 0..10 * plume::MAX_STEPS_UNSORTED {
+        p.step(&f);
+        f.advance();
+        let c = p.counts();
+        assert!(c.removed > 100, "{c:?}");
+        assert_eq!(c.released, c.live as u64 + c.removed);
+        let fl = p.filaments();
+        assert_eq!(fl.iter().count(), c.live);
+        parked_seen |= p.filaments().iter().count() < p.entries();
+        for fil in fl.iter() {
+            assert!(m.oparea.distance_outside_m(fil.x_m, fil.y_m) <= margin * 2f64.sqrt());
+        }
+        // Queries along the axis to the downflow edge, where filaments
+        // leave (and are parked until the next sort).
+        for k in 0..60 {
+            let along = k as f64 * 5.0;
+            let (x, y) = (
+                s.plume.source_x_m + along * ue,
+                s.plume.source_y_m + along * un,
+            );
+            let fast = p.concentration(x, y, 1.0);
+            let slow = p.concentration_brute_force(x, y, 1.0, true);
+            assert!(
+                (fast - slow).abs() <= 1e-12 * slow.max(1.0),
+                "{along} m: {fast} vs {slow}"
+            );
+            assert!(fast.is_finite());
+        }
     }
+    assert!(parked_seen, "no parked filament in the window");
 }
 
 /// Concentration at which the default scenario's plume is intermittent.
@@ -289,4 +329,51 @@ fn default_scenario_plume_is_intermittent_and_detectable_over_100_m() {
         "width at 50 m: {} m",
         width(1)
     );
+}
+
+#[test]
+fn every_vector_variant_moves_the_plume_to_the_same_bits() {
+    use cpt_simulator::isa::Isa;
+    let variants = Isa::available();
+    let mut runs: Vec<(FlowField, Plume)> = variants
+        .iter()
+        .map(|&isa| {
+            // Fast flow: filaments leave (and are parked) within the run.
+            let (f, mut p, _) = build(1.0, |s| {
+                s.plume.release_rate_hz = 3.0;
+                s.flow.mean_speed_mps = 0.3;
+            });
+            p.use_isa(isa);
+            assert_eq!(p.isa(), isa);
+            (f, p)
+        })
+        .collect();
+    let bits = |p: &Plume| -> Vec<u64> {
+        p.filaments()
+            .iter()
+            .flat_map(|f| [f.x_m, f.y_m, f.z_m, f.birth_s])
+            .map(f64::to_bits)
+            .collect()
+    };
+    for step in 0..2000 {
+        for (f, p) in &mut runs {
+            p.step(f);
+            f.advance();
+        }
+        if step % 50 == 0 || step > 1990 {
+            let want = bits(&runs[0].1);
+            for (k, (_, p)) in runs.iter().enumerate().skip(1) {
+                assert_eq!(
+                    p.counts(),
+                    runs[0].1.counts(),
+                    "{:?} at step {step}",
+                    variants[k]
+                );
+                assert!(bits(p) == want, "{:?} differs at step {step}", variants[k]);
+                assert_eq!(p.drift_m().to_bits(), runs[0].1.drift_m().to_bits());
+            }
+        }
+    }
+    assert!(runs[0].1.counts().removed > 100, "{:?}", runs[0].1.counts());
+    println!("variants compared: {variants:?}");
 }

@@ -33,7 +33,7 @@ fn sample(seq: u64) -> SensorSample {
             x: 0.05 / f(1.0),
             y: -0.0,
             age_ns: 99,
-            valid: seq % 2 == 0,
+            valid: seq.is_multiple_of(2),
         },
         concentration: Scalar {
             value: f64::MIN_POSITIVE * seq as f64,

@@ -1,0 +1,52 @@
+//! Where a plume step's time goes, kernel by kernel: standard-normal draws
+//! (the dispersion kicks, three per filament-step) by the scalar ziggurat
+//! of `rng` (baseline, same run) and by every variant of the batched lanes
+//! this CPU runs. Prints ns per normal, best of several repetitions.
+//!
+//! `cargo bench -p cpt-simulator --bench kernels`
+
+use std::time::Instant;
+
+use cpt_simulator::isa::Isa;
+use cpt_simulator::normals::NormalLanes;
+use cpt_simulator::rng::{Rng, Stream};
+
+/// Three kicks for 11 000 filaments: one step of the paper-scale mission.
+const PER_STEP: usize = 33_000;
+const STEPS: usize = 300;
+const REPEATS: usize = 5;
+
+fn best_ns_per_value(mut f: impl FnMut(&mut [f64])) -> f64 {
+    let mut buf = vec![0.0; PER_STEP];
+    let mut best = f64::INFINITY;
+    let mut sink = 0.0;
+    for _ in 0..REPEATS {
+        let t = Instant::now();
+        for _ in 0..STEPS {
+            f(&mut buf);
+            sink += buf[PER_STEP / 2];
+        }
+        best = best.min(t.elapsed().as_secs_f64() * 1e9 / (PER_STEP * STEPS) as f64);
+    }
+    std::hint::black_box(sink);
+    best
+}
+
+fn main() {
+    let mut scalar = Rng::new(1, Stream::Dispersion);
+    let base = best_ns_per_value(|b| {
+        for x in b.iter_mut() {
+            *x = scalar.normal();
+        }
+    });
+    println!("normals: scalar ziggurat (baseline)   {base:6.2} ns/normal");
+    for isa in Isa::available() {
+        let mut lanes = NormalLanes::with_isa(1, Stream::Dispersion, isa);
+        let ns = best_ns_per_value(|b| lanes.fill(b));
+        println!(
+            "normals: {:<28} {ns:6.2} ns/normal  ({:.1}x baseline)",
+            format!("{isa:?} lanes"),
+            base / ns
+        );
+    }
+}

@@ -1,0 +1,69 @@
+//! Run-time choice of the vector kernels (dispersion kicks, advection).
+//!
+//! Contract: every variant of a kernel performs the same IEEE operations
+//! in the same order as the portable one (no fused multiply-add, no
+//! reassociation), so the choice changes speed, never a result; each
+//! kernel's tests compare all variants this CPU runs bit for bit.
+
+/// Which compiled variant of a vector kernel this CPU runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    Portable,
+    /// AVX-512 F + VL + DQ (Intel since Skylake-SP, AMD since Zen 4).
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Isa {
+    /// The best variant this CPU supports.
+    pub fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx512vl")
+                && std::arch::is_x86_feature_detected!("avx512dq")
+            {
+                return Isa::Avx512;
+            }
+        }
+        Isa::Portable
+    }
+
+    /// Every variant this CPU can run (for tests that compare them).
+    pub fn available() -> Vec<Isa> {
+        let mut v = vec![Isa::Portable];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if Isa::detect() == Isa::Avx512 {
+                v.push(Isa::Avx512);
+            }
+        }
+        v
+    }
+}
+
+impl Isa {
+    /// Run `f` compiled for this variant's features: for loops the
+    /// compiler vectorises by itself. Only for code whose results cannot
+    /// depend on the instruction set (integer work, exact comparisons,
+    /// IEEE operations in source order: Rust never fuses or reassociates
+    /// floating-point operations by itself).
+    ///
+    /// Crate-private: the caller's `Isa` must have been checked against
+    /// the CPU (as `detect`, `available` and the kernels' `use_isa` do).
+    #[inline(always)]
+    pub(crate) fn run<R>(self, f: impl FnOnce() -> R) -> R {
+        match self {
+            Isa::Portable => f(),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the caller checked this variant against the CPU.
+            Isa::Avx512 => unsafe { run_avx512(f) },
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq")]
+fn run_avx512<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
