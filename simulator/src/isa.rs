@@ -9,7 +9,10 @@
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Isa {
     Portable,
-    /// AVX-512 F + VL + DQ (Intel since Skylake-SP, AMD since Zen 4).
+    /// AVX2 (Intel since Haswell, AMD since Excavator/Zen).
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    /// AVX-512 F + VL + DQ (Intel Xeon since Skylake-SP, AMD since Zen 4).
     #[cfg(target_arch = "x86_64")]
     Avx512,
 }
@@ -25,6 +28,9 @@ impl Isa {
             {
                 return Isa::Avx512;
             }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Isa::Avx2;
+            }
         }
         Isa::Portable
     }
@@ -34,7 +40,11 @@ impl Isa {
         let mut v = vec![Isa::Portable];
         #[cfg(target_arch = "x86_64")]
         {
-            if Isa::detect() == Isa::Avx512 {
+            let best = Isa::detect();
+            if best == Isa::Avx2 || best == Isa::Avx512 {
+                v.push(Isa::Avx2);
+            }
+            if best == Isa::Avx512 {
                 v.push(Isa::Avx512);
             }
         }
@@ -57,9 +67,18 @@ impl Isa {
             Isa::Portable => f(),
             #[cfg(target_arch = "x86_64")]
             // SAFETY: the caller checked this variant against the CPU.
+            Isa::Avx2 => unsafe { run_avx2(f) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
             Isa::Avx512 => unsafe { run_avx512(f) },
         }
     }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn run_avx2<R>(f: impl FnOnce() -> R) -> R {
+    f()
 }
 
 #[cfg(target_arch = "x86_64")]

@@ -92,8 +92,11 @@ impl NormalLanes {
         match self.isa {
             Isa::Portable => fill_portable(&mut self.s, &mut self.slow, self.zig, out),
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: `with_isa` keeps this variant only when the CPU
+            // SAFETY: `with_isa`/`use_isa` keep a variant only when the CPU
             // reports the features it was compiled for.
+            Isa::Avx2 => unsafe { fill_avx2(&mut self.s, &mut self.slow, self.zig, out) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
             Isa::Avx512 => unsafe { fill_avx512(&mut self.s, &mut self.slow, self.zig, out) },
         }
     }
@@ -144,12 +147,25 @@ fn block(bits: &[u64; LANES], slow: &mut Rng, t: &Ziggurat, z: &mut [f64]) {
     }
 }
 
-/// The portable variant (the reference the vector ones must match).
+/// The portable variant (the reference the vector ones must match): the
+/// block's entries in order, each rejected one finished as it comes (the
+/// same order as [`finish_rejected`]).
 fn fill_portable(s: &mut [[u64; LANES]; 4], slow: &mut Rng, t: &Ziggurat, out: &mut [f64]) {
     let mut blocks = out.chunks_exact_mut(BLOCK);
     for z in &mut blocks {
         let bits = next_lanes(s);
-        block(&bits, slow, t, z);
+        let (lo, hi) = z.split_at_mut(LANES);
+        for (h, half) in [lo, hi].into_iter().enumerate() {
+            for (zk, &b) in half.iter_mut().zip(&bits) {
+                let (i, s_odd) = layer_and_abscissa((b >> (32 * h)) as u32);
+                let v = f64::from(s_odd) * t.x_half_ulp[i];
+                *zk = if v.abs() < t.x_next[i] {
+                    v
+                } else {
+                    slow.normal_slow(i, v)
+                };
+            }
+        }
     }
     fill_tail(s, slow, t, blocks.into_remainder());
 }
@@ -225,6 +241,91 @@ fn fill_avx512(s: &mut [[u64; LANES]; 4], slow: &mut Rng, t: &Ziggurat, out: &mu
         store(&mut s[1], s1);
         store(&mut s[2], s2);
         store(&mut s[3], s3);
+        fill_tail(s, slow, t, blocks.into_remainder());
+    }
+}
+
+/// AVX2 variant: each state word in two ymm registers (lanes 0-3, 4-7);
+/// 4-wide gathers; the 25-bit abscissa converted exactly through the
+/// 2^52 bias (AVX2 has no 64-bit integer to double conversion).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn fill_avx2(s: &mut [[u64; LANES]; 4], slow: &mut Rng, t: &Ziggurat, out: &mut [f64]) {
+    use std::arch::x86_64::*;
+    const H: usize = LANES / 2;
+    // SAFETY: unaligned loads and stores of 4 u64 / f64 inside arrays and
+    // chunks that hold at least that many past the offset; gathers index
+    // tables of 256 or more entries with indices masked to 0..=255.
+    unsafe {
+        let ld = |w: &[u64; LANES], h: usize| _mm256_loadu_si256(w.as_ptr().add(h * H).cast());
+        let mut st = [[_mm256_setzero_si256(); 2]; 4];
+        for (w, words) in s.iter().enumerate() {
+            st[w] = [ld(words, 0), ld(words, 1)];
+        }
+        let layer = _mm256_set1_epi64x(0xff);
+        let low25 = _mm256_set1_epi64x(0x1ff_ffff);
+        let one = _mm256_set1_epi64x(1);
+        // (2^52 + s) as bits, minus 2^52 + 2^24: s - 2^24 exactly.
+        let bias_bits = _mm256_set1_epi64x(0x4330_0000_0000_0000);
+        let bias = _mm256_set1_pd(4_503_599_627_370_496.0 + 16_777_216.0);
+        let sign = _mm256_set1_pd(-0.0);
+        let xh = t.x_half_ulp.as_ptr();
+        let xn = t.x_next.as_ptr();
+        let mut blocks = out.chunks_exact_mut(BLOCK);
+        for z in &mut blocks {
+            let mut reject = 0u32;
+            let mut res = [_mm256_setzero_si256(); 2];
+            for (h, r) in res.iter_mut().enumerate() {
+                let [s0, s1, s2, s3] = [st[0][h], st[1][h], st[2][h], st[3][h]];
+                let sum = _mm256_add_epi64(s0, s3);
+                let rot =
+                    _mm256_or_si256(_mm256_slli_epi64::<23>(sum), _mm256_srli_epi64::<41>(sum));
+                *r = _mm256_add_epi64(rot, s0);
+                let tt = _mm256_slli_epi64::<17>(s1);
+                let s2 = _mm256_xor_si256(s2, s0);
+                let s3 = _mm256_xor_si256(s3, s1);
+                let s1 = _mm256_xor_si256(s1, s2);
+                let s0 = _mm256_xor_si256(s0, s3);
+                let s2 = _mm256_xor_si256(s2, tt);
+                let s3 = _mm256_or_si256(_mm256_slli_epi64::<45>(s3), _mm256_srli_epi64::<19>(s3));
+                (st[0][h], st[1][h], st[2][h], st[3][h]) = (s0, s1, s2, s3);
+            }
+            // Entries: low halves of lanes 0-3, 4-7, then high halves.
+            for (q, (h, high)) in [(0, false), (1, false), (0, true), (1, true)]
+                .into_iter()
+                .enumerate()
+            {
+                let r = res[h];
+                let (i, a) = if high {
+                    (
+                        _mm256_and_si256(_mm256_srli_epi64::<32>(r), layer),
+                        _mm256_or_si256(_mm256_srli_epi64::<39>(r), one),
+                    )
+                } else {
+                    (
+                        _mm256_and_si256(r, layer),
+                        _mm256_or_si256(_mm256_and_si256(_mm256_srli_epi64::<7>(r), low25), one),
+                    )
+                };
+                let f = _mm256_sub_pd(_mm256_castsi256_pd(_mm256_or_si256(a, bias_bits)), bias);
+                let v = _mm256_mul_pd(f, _mm256_i64gather_pd::<8>(xh, i));
+                let lim = _mm256_i64gather_pd::<8>(xn, i);
+                let r_mask = _mm256_cmp_pd::<_CMP_GE_OQ>(_mm256_andnot_pd(sign, v), lim);
+                reject |= (_mm256_movemask_pd(r_mask) as u32) << (q * H);
+                _mm256_storeu_pd(z.as_mut_ptr().add(q * H), v);
+            }
+            if reject != 0 {
+                let mut bits = [0u64; LANES];
+                _mm256_storeu_si256(bits.as_mut_ptr().cast(), res[0]);
+                _mm256_storeu_si256(bits.as_mut_ptr().add(H).cast(), res[1]);
+                let z: &mut [f64; BLOCK] = z.try_into().expect("a block is BLOCK long");
+                finish_rejected(&bits, reject, slow, t, z);
+            }
+        }
+        for (w, words) in s.iter_mut().enumerate() {
+            _mm256_storeu_si256(words.as_mut_ptr().cast(), st[w][0]);
+            _mm256_storeu_si256(words.as_mut_ptr().add(H).cast(), st[w][1]);
+        }
         fill_tail(s, slow, t, blocks.into_remainder());
     }
 }

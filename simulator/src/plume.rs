@@ -178,8 +178,11 @@ impl Move {
         match isa {
             Isa::Portable => self.advect_portable::<VERTICAL>(flow, soa, 0, m, kicks),
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: `Plume` keeps this variant only when the CPU reports
-            // the features it was compiled for.
+            // SAFETY: `Plume` keeps a variant only when the CPU reports the
+            // features it was compiled for.
+            Isa::Avx2 => unsafe { self.advect_avx2::<VERTICAL>(flow, soa, m, kicks) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
             Isa::Avx512 => unsafe { self.advect_avx512::<VERTICAL>(flow, soa, m, kicks) },
         }
     }
@@ -229,6 +232,134 @@ impl Move {
         Moved {
             left,
             max_step_m: if max_dx > max_dy { max_dx } else { max_dy },
+        }
+    }
+
+    /// AVX2 variant: four filaments per iteration, otherwise as the
+    /// AVX-512 one (masks are vectors, not mask registers).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn advect_avx2<const VERTICAL: bool>(
+        &self,
+        flow: InsideLookup<'_>,
+        soa: &mut Soa,
+        m: usize,
+        kicks: &Kicks,
+    ) -> Moved {
+        use std::arch::x86_64::*;
+        const W: usize = 4;
+        let full = m - m % W;
+        assert!(
+            soa.x.len() >= m && soa.y.len() >= m && soa.z.len() >= m,
+            "filament arrays shorter than the entries"
+        );
+        assert!(kicks.x.len() >= m && kicks.y.len() >= m && kicks.z.len() >= m);
+        assert!(
+            flow.coef.len() * 8 < i32::MAX as usize,
+            "flow grid too large to gather"
+        );
+        let mut left = 0usize;
+        // SAFETY: as in `advect_avx512`.
+        let max_step = unsafe {
+            let (xs, ys, zs) = (soa.x.as_mut_ptr(), soa.y.as_mut_ptr(), soa.z.as_mut_ptr());
+            let (kx, ky, kz) = (kicks.x.as_ptr(), kicks.y.as_ptr(), kicks.z.as_ptr());
+            let coef = flow.coef.as_ptr().cast::<f64>();
+            let n_coef = _mm_set1_epi32(flow.coef.len() as i32);
+            let minus_one = _mm_set1_epi32(-1);
+            let ncx = _mm_set1_epi32(flow.ncx as i32);
+            let (fx0, fy0, finv) = (
+                _mm256_set1_pd(flow.x0),
+                _mm256_set1_pd(flow.y0),
+                _mm256_set1_pd(flow.inv_spacing),
+            );
+            let (dt, sd, szd) = (
+                _mm256_set1_pd(self.dt),
+                _mm256_set1_pd(self.sd),
+                _mm256_set1_pd(self.szd),
+            );
+            let (x0, x1) = (_mm256_set1_pd(self.x0), _mm256_set1_pd(self.x1));
+            let (y0, y1) = (_mm256_set1_pd(self.y0), _mm256_set1_pd(self.y1));
+            let nan = _mm256_set1_pd(f64::NAN);
+            let sign = _mm256_set1_pd(-0.0);
+            let zero = _mm256_setzero_pd();
+            let mut mx = zero;
+            let mut my = zero;
+            let mut i = 0;
+            while i < full {
+                let x = _mm256_loadu_pd(xs.add(i));
+                let y = _mm256_loadu_pd(ys.add(i));
+                let live = _mm256_cmp_pd::<_CMP_ORD_Q>(x, x);
+                let fx = _mm256_mul_pd(_mm256_sub_pd(x, fx0), finv);
+                let fy = _mm256_mul_pd(_mm256_sub_pd(y, fy0), finv);
+                let ix = _mm256_cvttpd_epi32(fx);
+                let iy = _mm256_cvttpd_epi32(fy);
+                let tx = _mm256_sub_pd(fx, _mm256_cvtepi32_pd(ix));
+                let ty = _mm256_sub_pd(fy, _mm256_cvtepi32_pd(iy));
+                let cell = _mm_add_epi32(_mm_mullo_epi32(iy, ncx), ix);
+                let ok = _mm_and_si128(
+                    _mm_cmpgt_epi32(cell, minus_one),
+                    _mm_cmplt_epi32(cell, n_coef),
+                );
+                let mask = _mm256_and_pd(live, _mm256_castsi256_pd(_mm256_cvtepi32_epi64(ok)));
+                let idx = _mm_slli_epi32::<3>(cell);
+                let g = |k: usize| _mm256_mask_i32gather_pd::<8>(zero, coef.add(k), idx, mask);
+                let (a_u, a_v, ba_u, ba_v) = (g(0), g(1), g(2), g(3));
+                let (d_u, d_v, ed_u, ed_v) = (g(4), g(5), g(6), g(7));
+                let lo_u = _mm256_add_pd(a_u, _mm256_mul_pd(tx, ba_u));
+                let hi_u = _mm256_add_pd(d_u, _mm256_mul_pd(tx, ed_u));
+                let u = _mm256_add_pd(lo_u, _mm256_mul_pd(ty, _mm256_sub_pd(hi_u, lo_u)));
+                let lo_v = _mm256_add_pd(a_v, _mm256_mul_pd(tx, ba_v));
+                let hi_v = _mm256_add_pd(d_v, _mm256_mul_pd(tx, ed_v));
+                let v = _mm256_add_pd(lo_v, _mm256_mul_pd(ty, _mm256_sub_pd(hi_v, lo_v)));
+                let dx = _mm256_add_pd(
+                    _mm256_mul_pd(u, dt),
+                    _mm256_mul_pd(sd, _mm256_loadu_pd(kx.add(i))),
+                );
+                let dy = _mm256_add_pd(
+                    _mm256_mul_pd(v, dt),
+                    _mm256_mul_pd(sd, _mm256_loadu_pd(ky.add(i))),
+                );
+                mx = _mm256_max_pd(mx, _mm256_and_pd(live, _mm256_andnot_pd(sign, dx)));
+                my = _mm256_max_pd(my, _mm256_and_pd(live, _mm256_andnot_pd(sign, dy)));
+                let nx = _mm256_add_pd(x, dx);
+                let ny = _mm256_add_pd(y, dy);
+                if VERTICAL {
+                    let z = _mm256_loadu_pd(zs.add(i));
+                    let kzv = _mm256_loadu_pd(kz.add(i));
+                    let nz = _mm256_andnot_pd(sign, _mm256_add_pd(z, _mm256_mul_pd(szd, kzv)));
+                    _mm256_maskstore_pd(zs.add(i), _mm256_castpd_si256(live), nz);
+                }
+                let inside = _mm256_and_pd(
+                    _mm256_and_pd(
+                        _mm256_and_pd(live, _mm256_cmp_pd::<_CMP_GE_OQ>(nx, x0)),
+                        _mm256_cmp_pd::<_CMP_LT_OQ>(nx, x1),
+                    ),
+                    _mm256_and_pd(
+                        _mm256_cmp_pd::<_CMP_GE_OQ>(ny, y0),
+                        _mm256_cmp_pd::<_CMP_LT_OQ>(ny, y1),
+                    ),
+                );
+                _mm256_storeu_pd(xs.add(i), _mm256_blendv_pd(nan, nx, inside));
+                _mm256_maskstore_pd(ys.add(i), _mm256_castpd_si256(inside), ny);
+                let (lv, ins) = (_mm256_movemask_pd(live), _mm256_movemask_pd(inside));
+                left += (lv & !ins).count_ones() as usize;
+                i += W;
+            }
+            let m = _mm256_max_pd(mx, my);
+            let mut lanes = [0.0f64; W];
+            _mm256_storeu_pd(lanes.as_mut_ptr(), m);
+            lanes
+                .into_iter()
+                .fold(0.0, |a, b| if b > a { b } else { a })
+        };
+        let tail = self.advect_portable::<VERTICAL>(flow, soa, full, m, kicks);
+        Moved {
+            left: left + tail.left,
+            max_step_m: if tail.max_step_m > max_step {
+                tail.max_step_m
+            } else {
+                max_step
+            },
         }
     }
 
