@@ -70,7 +70,10 @@ fn main() {
         mission.rates.fluorometer_hz,
         cpt_simulator::isa::Isa::detect(),
     );
-    let mut best = f64::INFINITY;
+    // Seconds per mission, and the same scaled to 10 000 live filaments
+    // (the seeds' meanders give 10.7k-14k).
+    let mut per_mission = Vec::new();
+    let mut per_10k = Vec::new();
     for seed in 1..=MISSIONS {
         let wall = Instant::now();
         let c0 = cpu_s(&wall);
@@ -81,6 +84,7 @@ fn main() {
         let steps = (MISSION_S / w.dt().as_secs_f64()).round() as usize;
         let mut zig = Zigzag { eastward: false };
         let mut filament_steps = 0u64;
+        let mut plume_steps = 0u64;
         let mut queries = 0u64;
         let mut detections = 0u64;
         let mut min_live = usize::MAX;
@@ -94,6 +98,7 @@ fn main() {
             if w.plume().time_s() != last_plume_t {
                 last_plume_t = w.plume().time_s();
                 filament_steps += live as u64;
+                plume_steps += 1;
                 min_live = min_live.min(live);
             }
             if let Some(f) = r.fluorometer {
@@ -103,7 +108,9 @@ fn main() {
         }
         let c2 = cpu_s(&wall);
         let mission_s = c2 - c1;
-        best = best.min(mission_s);
+        per_mission.push(mission_s);
+        let mean_live = filament_steps as f64 / plume_steps as f64;
+        per_10k.push(mission_s * 10_000.0 / mean_live);
         let counts = w.plume().counts();
         println!(
             "seed {seed}: spin-up {:.0} s simulated in {:.3} s ({} live after); mission {:.3} s CPU ({:.3} s wall) for {} filament-steps = {:.2e} filament-steps/s; live {}..{}, capped {}; {} fluorometer queries, {} detections",
@@ -121,5 +128,13 @@ fn main() {
             detections,
         );
     }
-    println!("best: {best:.3} s per 1800 s mission (target <= 0.4 s)");
+    let range = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        format!("{:.3}-{:.3} s", v[0], v[v.len() - 1])
+    };
+    println!(
+        "per 1800 s mission: {} over seeds 1-{MISSIONS}; scaled to 10 000 live filaments: {} (target <= 0.4 s)",
+        range(&mut per_mission),
+        range(&mut per_10k)
+    );
 }
