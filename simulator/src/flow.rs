@@ -20,6 +20,7 @@
 use cpt_protocol::angle::unit_of_compass_deg;
 use cpt_protocol::config::OpArea;
 
+use crate::isa::Isa;
 use crate::rng::{Rng, Stream};
 use crate::scenario::{flow_substeps, Domain, FlowSpec};
 
@@ -117,10 +118,6 @@ pub struct FlowField {
     /// Node velocities (east, north), row-major (j * nx + i).
     uv: Vec<[f64; 2]>,
     scratch: Vec<[f64; 2]>,
-    /// Per grid cell ((nx - 1) x (ny - 1), row-major) the bilinear
-    /// coefficients of the plume's hot loop, refreshed after every change of
-    /// `uv`: see [`CellCoef`].
-    coef: Vec<CellCoef>,
     mean_speed_mps: f64,
     direction0_deg: f64,
     tide_dps: f64,
@@ -132,6 +129,7 @@ pub struct FlowField {
     k: i64,
     t_start_s: f64,
     rng: Rng,
+    isa: Isa,
 }
 
 impl FlowField {
@@ -159,7 +157,6 @@ impl FlowField {
             inv_spacing: 1.0 / spec.grid_spacing_m,
             uv: vec![[0.0; 2]; nx * ny],
             scratch: vec![[0.0; 2]; nx * ny],
-            coef: vec![CellCoef::default(); (nx - 1) * (ny - 1)],
             mean_speed_mps: spec.mean_speed_mps,
             direction0_deg: spec.direction_deg,
             tide_dps: spec.tide_rotation_dph.unwrap_or(0.0) / 3600.0,
@@ -170,6 +167,7 @@ impl FlowField {
             k: 0,
             t_start_s,
             rng,
+            isa: Isa::detect(),
         };
         // Start from the bilinear blend of the corners everywhere.
         let c = f.corners(t_start_s);
@@ -186,7 +184,6 @@ impl FlowField {
                 f.uv[j * nx + i] = v;
             }
         }
-        f.update_coef();
         f
     }
 
@@ -264,8 +261,29 @@ impl FlowField {
         }
     }
 
+    /// Compile the grid updates for variant `isa` (or [`Isa::Portable`]
+    /// when the CPU lacks it); results never depend on it.
+    pub fn use_isa(&mut self, isa: Isa) {
+        self.isa = if Isa::available().contains(&isa) {
+            isa
+        } else {
+            Isa::Portable
+        };
+    }
+
     /// Advance the field by one step.
     pub fn advance(&mut self) {
+        // The stencil in source order, compiled for
+        // the CPU's vector unit (the same results: see `isa`).
+        let isa = self.isa;
+        isa.run(
+            #[inline(always)]
+            || self.advance_inner(),
+        );
+    }
+
+    #[inline(always)]
+    fn advance_inner(&mut self) {
         let h = self.step_s / self.substeps as f64;
         let t0 = self.time_s();
         for s in 0..self.substeps {
@@ -275,26 +293,7 @@ impl FlowField {
             }
             self.set_boundary(t0 + (s + 1) as f64 * h);
         }
-        self.update_coef();
         self.k += 1;
-    }
-
-    /// Refresh the per-cell coefficients from `uv`.
-    fn update_coef(&mut self) {
-        let nx = self.nx;
-        let rows = self.uv.chunks_exact(nx);
-        let coef_rows = self.coef.chunks_exact_mut(nx - 1);
-        for ((lo, hi), out) in rows.clone().zip(rows.skip(1)).zip(coef_rows) {
-            for (i, c) in out.iter_mut().enumerate() {
-                let (a, b, d, e) = (lo[i], lo[i + 1], hi[i], hi[i + 1]);
-                *c = CellCoef {
-                    a,
-                    ba: [b[0] - a[0], b[1] - a[1]],
-                    d,
-                    ed: [e[0] - d[0], e[1] - d[1]],
-                };
-            }
-        }
     }
 
     /// Lookup view for the plume's hot loop (copied into registers).
@@ -304,41 +303,44 @@ impl FlowField {
             x0: self.x0,
             y0: self.y0,
             inv_spacing: self.inv_spacing,
-            ncx: self.nx - 1,
-            coef: &self.coef,
+            nx: self.nx,
+            cells_x: self.nx - 1,
+            cells_y: self.ny - 1,
+            uv: &self.uv,
         }
     }
 
+    #[inline(always)]
     fn interior_update(&mut self, h: f64) {
         let (nx, ny) = (self.nx, self.ny);
         let inv = self.inv_spacing;
         let diff = self.half_k * inv * inv;
         self.scratch.copy_from_slice(&self.uv);
+        let (hi, hd) = (h * inv, h * diff);
         for j in 1..ny.saturating_sub(1) {
-            for i in 1..nx - 1 {
-                let c = j * nx + i;
-                let here = self.uv[c];
-                let w = self.uv[c - 1];
-                let e = self.uv[c + 1];
-                let s = self.uv[c - nx];
-                let n = self.uv[c + nx];
+            // Row slices, so the inner loop has no index arithmetic and
+            // vectorises; both upwind differences are computed and one is
+            // selected (the same values as a branch).
+            let (s_row, c_row, n_row) = (
+                &self.uv[(j - 1) * nx..j * nx],
+                &self.uv[j * nx..(j + 1) * nx],
+                &self.uv[(j + 1) * nx..(j + 2) * nx],
+            );
+            let out_row = &mut self.scratch[j * nx + 1..(j + 1) * nx - 1];
+            for (i, out) in out_row.iter_mut().enumerate() {
+                let (w, here, e) = (c_row[i], c_row[i + 1], c_row[i + 2]);
+                let (s, n) = (s_row[i + 1], n_row[i + 1]);
                 let (u, v) = (here[0], here[1]);
-                let mut out = [0.0; 2];
                 for k in 0..2 {
-                    let ddx = if u > 0.0 {
-                        here[k] - w[k]
-                    } else {
-                        e[k] - here[k]
-                    };
-                    let ddy = if v > 0.0 {
-                        here[k] - s[k]
-                    } else {
-                        n[k] - here[k]
-                    };
+                    let back_x = here[k] - w[k];
+                    let fwd_x = e[k] - here[k];
+                    let ddx = if u > 0.0 { back_x } else { fwd_x };
+                    let back_y = here[k] - s[k];
+                    let fwd_y = n[k] - here[k];
+                    let ddy = if v > 0.0 { back_y } else { fwd_y };
                     let lap = w[k] + e[k] + s[k] + n[k] - 4.0 * here[k];
-                    out[k] = here[k] - h * inv * (u * ddx + v * ddy) + h * diff * lap;
+                    out[k] = here[k] - hi * (u * ddx + v * ddy) + hd * lap;
                 }
-                self.scratch[c] = out;
             }
         }
         std::mem::swap(&mut self.uv, &mut self.scratch);
@@ -379,32 +381,21 @@ impl FlowField {
     }
 }
 
-/// Bilinear coefficients of one grid cell with corners `a` (i, j),
-/// `b` (i + 1, j), `d` (i, j + 1), `e` (i + 1, j + 1), per component:
-/// `lo = a + tx·ba`, `hi = d + tx·ed`, `v = lo + ty·(hi - lo)` — the same
-/// operations in the same order as [`FlowField::velocity_at`], so both give
-/// bit-identical values.
-/// `repr(C)`: the plume's vector kernel gathers the fields by offset
-/// (`[a, ba, d, ed]` × `[u, v]`, 8 f64).
-#[derive(Clone, Copy, Debug, Default)]
-#[repr(C)]
-pub(crate) struct CellCoef {
-    a: [f64; 2],
-    ba: [f64; 2],
-    d: [f64; 2],
-    ed: [f64; 2],
-}
-
 /// [`FlowField::velocity_at`] for points known to lie inside the grid (the
-/// plume's hot loop): no clamping, one 64-byte cell record per lookup.
+/// plume's hot loop): no clamping; the same operations in the same order,
+/// so both give bit-identical values.
 #[derive(Clone, Copy)]
 pub(crate) struct InsideLookup<'a> {
     pub(crate) x0: f64,
     pub(crate) y0: f64,
     pub(crate) inv_spacing: f64,
-    /// Cells per row.
-    pub(crate) ncx: usize,
-    pub(crate) coef: &'a [CellCoef],
+    /// Nodes per row.
+    pub(crate) nx: usize,
+    /// Cells per row and per column (nodes - 1).
+    pub(crate) cells_x: usize,
+    pub(crate) cells_y: usize,
+    /// Node velocities (east, north), row-major.
+    pub(crate) uv: &'a [[f64; 2]],
 }
 
 impl InsideLookup<'_> {
@@ -419,12 +410,16 @@ impl InsideLookup<'_> {
         let j = trunc_i32(fy);
         let tx = fx - f64::from(i);
         let ty = fy - f64::from(j);
-        let c = &self.coef[j as u32 as usize * self.ncx + i as u32 as usize];
-        std::array::from_fn(|k| {
-            let lo = c.a[k] + tx * c.ba[k];
-            let hi = c.d[k] + tx * c.ed[k];
-            lo + ty * (hi - lo)
-        })
+        let c = j as u32 as usize * self.nx + i as u32 as usize;
+        let (a, b) = (self.uv[c], self.uv[c + 1]);
+        let (d, e) = (self.uv[c + self.nx], self.uv[c + self.nx + 1]);
+        let mut out = [0.0; 2];
+        for k in 0..2 {
+            let lo = a[k] + tx * (b[k] - a[k]);
+            let hi = d[k] + tx * (e[k] - d[k]);
+            out[k] = lo + ty * (hi - lo);
+        }
+        out
     }
 }
 

@@ -106,8 +106,10 @@ impl NormalLanes {
 #[inline(always)]
 fn next_lanes(s: &mut [[u64; LANES]; 4]) -> [u64; LANES] {
     let [s0, s1, s2, s3] = s;
-    std::array::from_fn(|l| {
-        let out = s0[l]
+    // A plain loop: `array::from_fn` was left as a call per block.
+    let mut out = [0u64; LANES];
+    for (l, o) in out.iter_mut().enumerate() {
+        *o = s0[l]
             .wrapping_add(s3[l])
             .rotate_left(23)
             .wrapping_add(s0[l]);
@@ -118,8 +120,8 @@ fn next_lanes(s: &mut [[u64; LANES]; 4]) -> [u64; LANES] {
         s0[l] ^= s3[l];
         s2[l] ^= t;
         s3[l] = s3[l].rotate_left(45);
-        out
-    })
+    }
+    out
 }
 
 /// Layer and 24-bit odd signed abscissa of one 32-bit half.

@@ -255,18 +255,23 @@ impl Move {
         );
         assert!(kicks.x.len() >= m && kicks.y.len() >= m && kicks.z.len() >= m);
         assert!(
-            flow.coef.len() * 8 < i32::MAX as usize,
+            flow.uv.len() * 2 < i32::MAX as usize,
             "flow grid too large to gather"
         );
+        assert!(flow.cells_x < flow.nx && (flow.cells_y + 1) * flow.nx <= flow.uv.len());
         let mut left = 0usize;
         // SAFETY: as in `advect_avx512`.
         let max_step = unsafe {
             let (xs, ys, zs) = (soa.x.as_mut_ptr(), soa.y.as_mut_ptr(), soa.z.as_mut_ptr());
             let (kx, ky, kz) = (kicks.x.as_ptr(), kicks.y.as_ptr(), kicks.z.as_ptr());
-            let coef = flow.coef.as_ptr().cast::<f64>();
-            let n_coef = _mm_set1_epi32(flow.coef.len() as i32);
+            let uv = flow.uv.as_ptr().cast::<f64>();
+            let row = 2 * flow.nx; // f64 per node row
+            let (cells_x, cells_y) = (
+                _mm_set1_epi32(flow.cells_x as i32),
+                _mm_set1_epi32(flow.cells_y as i32),
+            );
             let minus_one = _mm_set1_epi32(-1);
-            let ncx = _mm_set1_epi32(flow.ncx as i32);
+            let nx = _mm_set1_epi32(flow.nx as i32);
             let (fx0, fy0, finv) = (
                 _mm256_set1_pd(flow.x0),
                 _mm256_set1_pd(flow.y0),
@@ -295,16 +300,21 @@ impl Move {
                 let iy = _mm256_cvttpd_epi32(fy);
                 let tx = _mm256_sub_pd(fx, _mm256_cvtepi32_pd(ix));
                 let ty = _mm256_sub_pd(fy, _mm256_cvtepi32_pd(iy));
-                let cell = _mm_add_epi32(_mm_mullo_epi32(iy, ncx), ix);
-                let ok = _mm_and_si128(
-                    _mm_cmpgt_epi32(cell, minus_one),
-                    _mm_cmplt_epi32(cell, n_coef),
-                );
+                // 0 <= i < cells (signed compares: the counts are < 2^31).
+                let in_x =
+                    _mm_and_si128(_mm_cmpgt_epi32(ix, minus_one), _mm_cmplt_epi32(ix, cells_x));
+                let in_y =
+                    _mm_and_si128(_mm_cmpgt_epi32(iy, minus_one), _mm_cmplt_epi32(iy, cells_y));
+                let ok = _mm_and_si128(in_x, in_y);
                 let mask = _mm256_and_pd(live, _mm256_castsi256_pd(_mm256_cvtepi32_epi64(ok)));
-                let idx = _mm_slli_epi32::<3>(cell);
-                let g = |k: usize| _mm256_mask_i32gather_pd::<8>(zero, coef.add(k), idx, mask);
-                let (a_u, a_v, ba_u, ba_v) = (g(0), g(1), g(2), g(3));
-                let (d_u, d_v, ed_u, ed_v) = (g(4), g(5), g(6), g(7));
+                let node = _mm_add_epi32(_mm_mullo_epi32(iy, nx), ix);
+                let idx = _mm_slli_epi32::<1>(node);
+                let g = |k: usize| _mm256_mask_i32gather_pd::<8>(zero, uv.add(k), idx, mask);
+                // Corners a (i, j), b (i + 1, j), d (i, j + 1), e (i + 1, j + 1).
+                let (a_u, a_v, b_u, b_v) = (g(0), g(1), g(2), g(3));
+                let (d_u, d_v, e_u, e_v) = (g(row), g(row + 1), g(row + 2), g(row + 3));
+                let (ba_u, ba_v) = (_mm256_sub_pd(b_u, a_u), _mm256_sub_pd(b_v, a_v));
+                let (ed_u, ed_v) = (_mm256_sub_pd(e_u, d_u), _mm256_sub_pd(e_v, d_v));
                 let lo_u = _mm256_add_pd(a_u, _mm256_mul_pd(tx, ba_u));
                 let hi_u = _mm256_add_pd(d_u, _mm256_mul_pd(tx, ed_u));
                 let u = _mm256_add_pd(lo_u, _mm256_mul_pd(ty, _mm256_sub_pd(hi_u, lo_u)));
@@ -364,7 +374,7 @@ impl Move {
     }
 
     /// AVX-512 variant: eight filaments per iteration, the flow cell's
-    /// coefficients by masked gathers (parked lanes read nothing), the same
+    /// corner velocities by masked gathers (parked lanes read nothing), the same
     /// operations as the portable variant lane by lane; the last `m % 8`
     /// entries go through the portable loop.
     #[cfg(target_arch = "x86_64")]
@@ -385,20 +395,25 @@ impl Move {
         );
         assert!(kicks.x.len() >= m && kicks.y.len() >= m && kicks.z.len() >= m);
         assert!(
-            flow.coef.len() * 8 < i32::MAX as usize,
+            flow.uv.len() * 2 < i32::MAX as usize,
             "flow grid too large to gather"
         );
+        assert!(flow.cells_x < flow.nx && (flow.cells_y + 1) * flow.nx <= flow.uv.len());
         let mut left = 0usize;
         // SAFETY: loads and stores touch entries below `full <= m`, which
         // the asserts above keep inside every array; the gathers run under
-        // the mask of lanes whose flow cell index was checked against the
-        // coefficient table's length.
+        // the mask of lanes whose flow cell (i, j) was checked against the
+        // grid's cell counts, so every corner node read is inside `uv`.
         let max_step = unsafe {
             let (xs, ys, zs) = (soa.x.as_mut_ptr(), soa.y.as_mut_ptr(), soa.z.as_mut_ptr());
             let (kx, ky, kz) = (kicks.x.as_ptr(), kicks.y.as_ptr(), kicks.z.as_ptr());
-            let coef = flow.coef.as_ptr().cast::<f64>();
-            let n_coef = _mm256_set1_epi32(flow.coef.len() as i32);
-            let ncx = _mm256_set1_epi32(flow.ncx as i32);
+            let uv = flow.uv.as_ptr().cast::<f64>();
+            let row = 2 * flow.nx; // f64 per node row
+            let (cells_x, cells_y) = (
+                _mm256_set1_epi32(flow.cells_x as i32),
+                _mm256_set1_epi32(flow.cells_y as i32),
+            );
+            let nx = _mm256_set1_epi32(flow.nx as i32);
             let (fx0, fy0, finv) = (
                 _mm512_set1_pd(flow.x0),
                 _mm512_set1_pd(flow.y0),
@@ -426,16 +441,20 @@ impl Move {
                 let iy = _mm512_cvttpd_epi32(fy);
                 let tx = _mm512_sub_pd(fx, _mm512_cvtepi32_pd(ix));
                 let ty = _mm512_sub_pd(fy, _mm512_cvtepi32_pd(iy));
-                let cell = _mm256_add_epi32(_mm256_mullo_epi32(iy, ncx), ix);
-                // Unsigned compare: a negative index fails too.
-                let ok = _mm256_cmplt_epu32_mask(cell, n_coef);
+                // Unsigned compares: a negative index fails too.
+                let ok =
+                    _mm256_cmplt_epu32_mask(ix, cells_x) & _mm256_cmplt_epu32_mask(iy, cells_y);
                 let mask = live & ok;
-                let idx = _mm256_slli_epi32::<3>(cell);
+                let node = _mm256_add_epi32(_mm256_mullo_epi32(iy, nx), ix);
+                let idx = _mm256_slli_epi32::<1>(node);
                 let g = |k: usize| {
-                    _mm512_mask_i32gather_pd::<8>(_mm512_setzero_pd(), mask, idx, coef.add(k))
+                    _mm512_mask_i32gather_pd::<8>(_mm512_setzero_pd(), mask, idx, uv.add(k))
                 };
-                let (a_u, a_v, ba_u, ba_v) = (g(0), g(1), g(2), g(3));
-                let (d_u, d_v, ed_u, ed_v) = (g(4), g(5), g(6), g(7));
+                // Corners a (i, j), b (i + 1, j), d (i, j + 1), e (i + 1, j + 1).
+                let (a_u, a_v, b_u, b_v) = (g(0), g(1), g(2), g(3));
+                let (d_u, d_v, e_u, e_v) = (g(row), g(row + 1), g(row + 2), g(row + 3));
+                let (ba_u, ba_v) = (_mm512_sub_pd(b_u, a_u), _mm512_sub_pd(b_v, a_v));
+                let (ed_u, ed_v) = (_mm512_sub_pd(e_u, d_u), _mm512_sub_pd(e_v, d_v));
                 let lo_u = _mm512_add_pd(a_u, _mm512_mul_pd(tx, ba_u));
                 let hi_u = _mm512_add_pd(d_u, _mm512_mul_pd(tx, ed_u));
                 let u = _mm512_add_pd(lo_u, _mm512_mul_pd(ty, _mm512_sub_pd(hi_u, lo_u)));

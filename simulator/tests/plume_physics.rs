@@ -332,26 +332,32 @@ fn default_scenario_plume_is_intermittent_and_detectable_over_100_m() {
 }
 
 #[test]
-fn every_vector_variant_moves_the_plume_to_the_same_bits() {
+fn every_vector_variant_moves_the_flow_and_the_plume_to_the_same_bits() {
     use cpt_simulator::isa::Isa;
     let variants = Isa::available();
     let mut runs: Vec<(FlowField, Plume)> = variants
         .iter()
         .map(|&isa| {
             // Fast flow: filaments leave (and are parked) within the run.
-            let (f, mut p, _) = build(1.0, |s| {
+            let (mut f, mut p, _) = build(1.0, |s| {
                 s.plume.release_rate_hz = 3.0;
                 s.flow.mean_speed_mps = 0.3;
             });
+            f.use_isa(isa);
             p.use_isa(isa);
             assert_eq!(p.isa(), isa);
             (f, p)
         })
         .collect();
-    let bits = |p: &Plume| -> Vec<u64> {
+    let bits = |f: &FlowField, p: &Plume| -> Vec<u64> {
+        let flow = (0..40).flat_map(|k| {
+            let v = f.velocity_at(-150.0 + 7.3 * k as f64, -45.0 + 2.2 * k as f64);
+            [v.east_mps, v.north_mps]
+        });
         p.filaments()
             .iter()
             .flat_map(|f| [f.x_m, f.y_m, f.z_m, f.birth_s])
+            .chain(flow)
             .map(f64::to_bits)
             .collect()
     };
@@ -361,15 +367,19 @@ fn every_vector_variant_moves_the_plume_to_the_same_bits() {
             f.advance();
         }
         if step % 50 == 0 || step > 1990 {
-            let want = bits(&runs[0].1);
-            for (k, (_, p)) in runs.iter().enumerate().skip(1) {
+            let want = bits(&runs[0].0, &runs[0].1);
+            for (k, (f, p)) in runs.iter().enumerate().skip(1) {
                 assert_eq!(
                     p.counts(),
                     runs[0].1.counts(),
                     "{:?} at step {step}",
                     variants[k]
                 );
-                assert!(bits(p) == want, "{:?} differs at step {step}", variants[k]);
+                assert!(
+                    bits(f, p) == want,
+                    "{:?} differs at step {step}",
+                    variants[k]
+                );
                 assert_eq!(p.drift_m().to_bits(), runs[0].1.drift_m().to_bits());
             }
         }
