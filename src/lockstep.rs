@@ -15,6 +15,7 @@ use cpt_protocol::sample::{RawFlow, RawFluorometer, RawHeading, RawNav, SensorSa
 use cpt_protocol::wire::{Header, StatusMsg};
 use cpt_protocol::{Command, MissionConfig, Nanos};
 use cpt_sensors::Ingestor;
+use cpt_simulator::isa::Isa;
 use cpt_simulator::{Readings, Scenario, World};
 
 /// How a mission ended.
@@ -50,6 +51,9 @@ pub struct Record {
     /// Keep a fingerprint of the plume (its filament positions) every
     /// [`PLUME_CHECKPOINT_S`] of mission time.
     pub plume_checkpoints: bool,
+    /// The simulator's kernel variant (default: the best this CPU runs);
+    /// changes speed only, never a result.
+    pub kernels: Option<Isa>,
 }
 
 /// Interval of the plume fingerprints, mission seconds.
@@ -215,7 +219,8 @@ pub fn run_logged(
     log: Option<&LogWriter>,
 ) -> Result<MissionRun, SetupError> {
     let mut planner = Planner::new(mission).map_err(SetupError::Mission)?;
-    let mut world = World::new(mission, scenario, seed)?;
+    let isa = record.kernels.unwrap_or_else(Isa::detect);
+    let mut world = World::with_kernels(mission, scenario, seed, isa)?;
     let mut ingest = Ingestor::new(mission);
 
     let period = Nanos::from_secs_f64(1.0 / mission.rates.sample_hz);

@@ -18,6 +18,7 @@ use cpt_executive::scripted::{CorridorPlume, EventTally, ScriptedMission};
 use cpt_executive::{Behavior, V2};
 use cpt_protocol::geo::format_dm;
 use cpt_protocol::{MissionConfig, Nanos};
+use cpt_simulator::isa::Isa;
 use cpt_simulator::Scenario;
 
 /// Exit status for a mission file that was read but is not acceptable.
@@ -56,6 +57,10 @@ enum Cmd {
         /// Output directory.
         #[arg(long, default_value = "out/sim")]
         out: PathBuf,
+        /// Simulator kernels: auto (the best this CPU runs), portable,
+        /// avx2 or avx512. Results are identical whatever the choice.
+        #[arg(long, default_value = "auto")]
+        kernels: String,
     },
     /// The HIL mission: start the four daemons (cpt-sim, cpt-sensors,
     /// cpt-executive, cpt-watchdog) over iceoryx2, show a live status line,
@@ -254,7 +259,8 @@ fn main() -> ExitCode {
             scenario,
             seed,
             out,
-        } => sim(&config, &scenario, seed, &out),
+            kernels,
+        } => sim(&config, &scenario, seed, &out, &kernels),
         Cmd::Run {
             config,
             scenario,
@@ -459,7 +465,24 @@ fn check(file: &Path) -> ExitCode {
     }
 }
 
-fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> ExitCode {
+fn sim(
+    config: &Path,
+    scenario_path: &Path,
+    seed: Option<u64>,
+    out: &Path,
+    kernels: &str,
+) -> ExitCode {
+    let isa = if kernels == "auto" {
+        Isa::detect()
+    } else {
+        match Isa::by_name(kernels) {
+            Ok(i) => i,
+            Err(e) => {
+                eprintln!("error: --kernels: {e}");
+                return ExitCode::from(EXIT_INVALID);
+            }
+        }
+    };
     let cfg = match load(config) {
         Ok(c) => c,
         Err(code) => return code,
@@ -486,10 +509,11 @@ fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> Ex
     };
     let record = Record {
         stream: true,
+        kernels: Some(isa),
         ..record
     };
     let log_path = out.join(run::MISSION_LOG);
-    let log = match sim_log(&log_path, config, scenario_path, seed) {
+    let log = match sim_log(&log_path, config, scenario_path, seed, isa) {
         Ok(l) => l,
         Err(e) => {
             eprintln!("error: {e}");
@@ -529,8 +553,9 @@ fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> Ex
         eprintln!("warning: no DejaVu/Liberation font found: trajectory.png has no labels (install fonts-dejavu-core)");
     }
     println!(
-        "  wrote {}/summary.json, trajectory.png, commands.csv and mission.mcap",
-        out.display()
+        "  wrote {}/summary.json, trajectory.png, commands.csv and mission.mcap (simulator kernels: {})",
+        out.display(),
+        isa.name()
     );
     if run.outcome == Outcome::Declared {
         ExitCode::SUCCESS
@@ -541,13 +566,20 @@ fn sim(config: &Path, scenario_path: &Path, seed: Option<u64>, out: &Path) -> Ex
 
 /// The mission log of a lockstep run, with the mission file, the scenario
 /// and the seed embedded.
-fn sim_log(path: &Path, config: &Path, scenario: &Path, seed: u64) -> Result<LogWriter, String> {
+fn sim_log(
+    path: &Path,
+    config: &Path,
+    scenario: &Path,
+    seed: u64,
+    kernels: Isa,
+) -> Result<LogWriter, String> {
     let read =
         |p: &Path| std::fs::read(p).map_err(|e| format!("{}: cannot read: {e}", p.display()));
     let meta = LogMeta::default()
         .fact("mode", "sim")
         .fact("launcher", "cpt sim")
         .fact("seed", seed)
+        .fact("simulator_kernels", kernels.name())
         .fact("scenario", scenario.display())
         .fact("mission_file", config.display())
         .attach(

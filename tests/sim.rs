@@ -27,9 +27,14 @@ fn out_dir(name: &str) -> PathBuf {
 }
 
 fn sim(seed: u64, out: &Path) -> serde_json::Value {
+    sim_with(seed, out, &[])
+}
+
+fn sim_with(seed: u64, out: &Path, extra: &[&str]) -> serde_json::Value {
     let status = Command::new(env!("CARGO_BIN_EXE_cpt"))
         .args(["sim", "--seed", &seed.to_string(), "--out"])
         .arg(out)
+        .args(extra)
         .current_dir(root())
         .output()
         .expect("run cpt sim");
@@ -46,6 +51,60 @@ fn without_wall_fields(mut v: serde_json::Value) -> serde_json::Value {
         map.retain(|k, _| !k.starts_with("wall_"));
     }
     v
+}
+
+/// The vector kernels change speed only: every variant this CPU runs gives
+/// the same mission, command for command (the same seed gives the same
+/// result on any machine).
+#[test]
+fn every_kernel_variant_flies_the_same_mission() {
+    let variants = cpt_simulator::isa::Isa::available();
+    let dirs: Vec<PathBuf> = variants
+        .iter()
+        .map(|i| out_dir(&format!("kernels-{}", i.name())))
+        .collect();
+    let runs: Vec<(serde_json::Value, Vec<u8>)> = variants
+        .iter()
+        .zip(&dirs)
+        .map(|(i, d)| {
+            let s = sim_with(5, d, &["--kernels", i.name()]);
+            (
+                without_wall_fields(s),
+                std::fs::read(d.join("commands.csv")).unwrap(),
+            )
+        })
+        .collect();
+    for (k, (s, c)) in runs.iter().enumerate().skip(1) {
+        assert_eq!(
+            *s, runs[0].0,
+            "{:?}: summary differs from portable",
+            variants[k]
+        );
+        assert!(
+            *c == runs[0].1,
+            "{:?}: commands differ from portable",
+            variants[k]
+        );
+    }
+    let bad = Command::new(env!("CARGO_BIN_EXE_cpt"))
+        .args(["sim", "--kernels", "sse9", "--out"])
+        .arg(out_dir("kernels-bad"))
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert_eq!(
+        bad.status.code(),
+        Some(2),
+        "an unknown variant is invalid input"
+    );
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("--kernels") && err.contains("sse9") && err.contains("portable"),
+        "{err}"
+    );
+    for d in dirs {
+        let _ = std::fs::remove_dir_all(d);
+    }
 }
 
 #[test]

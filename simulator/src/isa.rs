@@ -18,6 +18,27 @@ pub enum Isa {
 }
 
 impl Isa {
+    /// Lower-case name (`portable`, `avx2`, `avx512`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Portable => "portable",
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => "avx2",
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => "avx512",
+        }
+    }
+
+    /// The variant named `name` if this CPU runs it; otherwise an error
+    /// that lists what it does run.
+    pub fn by_name(name: &str) -> Result<Isa, String> {
+        let have = Isa::available();
+        let list = have.iter().map(|i| i.name()).collect::<Vec<_>>().join(", ");
+        have.into_iter()
+            .find(|i| i.name() == name)
+            .ok_or_else(|| format!("kernels {name:?}: not available on this CPU (it runs: {list})"))
+    }
+
     /// The best variant this CPU supports.
     pub fn detect() -> Isa {
         #[cfg(target_arch = "x86_64")]

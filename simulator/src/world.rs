@@ -22,6 +22,7 @@ use cpt_protocol::{Command, Nanos};
 
 use crate::flow::{FlowField, Velocity};
 use crate::instruments::{FlowSensor, Fluorometer, HeadingSensor, NavSensor, Readings};
+use crate::isa::Isa;
 use crate::plume::Plume;
 use crate::scenario::{Domain, Scenario};
 use crate::vehicle::{Vehicle, VehicleParams, VehicleTruth};
@@ -70,6 +71,18 @@ impl World {
         scenario: &Scenario,
         seed: u64,
     ) -> Result<World, SetupError> {
+        World::with_kernels(mission, scenario, seed, Isa::detect())
+    }
+
+    /// As [`World::new`], with the flow and plume kernels compiled for
+    /// `isa` (or the portable ones when the CPU lacks it): the same world,
+    /// bit for bit, only faster or slower.
+    pub fn with_kernels(
+        mission: &MissionConfig,
+        scenario: &Scenario,
+        seed: u64,
+        isa: Isa,
+    ) -> Result<World, SetupError> {
         let mut v = scenario.validate();
         if v.is_empty() {
             v.extend(scenario.check_against(mission));
@@ -105,6 +118,8 @@ impl World {
             t_start,
             seed,
         );
+        flow.use_isa(isa);
+        plume.use_isa(isa);
         for _ in 0..spinup_steps {
             plume.step(&flow);
             flow.advance();
