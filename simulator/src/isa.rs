@@ -43,13 +43,10 @@ impl Isa {
     pub fn detect() -> Isa {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx512f")
-                && std::arch::is_x86_feature_detected!("avx512vl")
-                && std::arch::is_x86_feature_detected!("avx512dq")
-            {
+            if has_avx512() {
                 return Isa::Avx512;
             }
-            if std::arch::is_x86_feature_detected!("avx2") {
+            if has_avx2() {
                 return Isa::Avx2;
             }
         }
@@ -61,16 +58,36 @@ impl Isa {
         let mut v = vec![Isa::Portable];
         #[cfg(target_arch = "x86_64")]
         {
-            let best = Isa::detect();
-            if best == Isa::Avx2 || best == Isa::Avx512 {
+            if has_avx2() {
                 v.push(Isa::Avx2);
             }
-            if best == Isa::Avx512 {
+            if has_avx512() {
                 v.push(Isa::Avx512);
             }
         }
         v
     }
+}
+
+/// AVX2 as the `Avx2` kernels are compiled (`target_feature = "avx2"`).
+#[cfg(target_arch = "x86_64")]
+fn has_avx2() -> bool {
+    std::arch::is_x86_feature_detected!("avx2")
+}
+
+/// Every feature the `Avx512` kernels are compiled with, including those
+/// `avx512f` implies for the compiler (AVX2, FMA, F16C) and the AVX2
+/// instructions the kernels use: a virtual machine may expose AVX-512 and
+/// mask one of them.
+#[cfg(target_arch = "x86_64")]
+fn has_avx512() -> bool {
+    use std::arch::is_x86_feature_detected as has;
+    has!("avx512f")
+        && has!("avx512vl")
+        && has!("avx512dq")
+        && has!("avx2")
+        && has!("fma")
+        && has!("f16c")
 }
 
 impl Isa {

@@ -258,7 +258,13 @@ impl Move {
             flow.uv.len() * 2 < i32::MAX as usize,
             "flow grid too large to gather"
         );
-        assert!(flow.cells_x < flow.nx && (flow.cells_y + 1) * flow.nx <= flow.uv.len());
+        assert!(
+            flow.cells_x >= 1
+                && flow.cells_y >= 1
+                && flow.cells_x < flow.nx
+                && (flow.cells_y + 1) * flow.nx <= flow.uv.len(),
+            "flow grid of at least 2 x 2 nodes"
+        );
         let mut left = 0usize;
         // SAFETY: as in `advect_avx512`.
         let max_step = unsafe {
@@ -329,8 +335,10 @@ impl Move {
                     _mm256_mul_pd(v, dt),
                     _mm256_mul_pd(sd, _mm256_loadu_pd(ky.add(i))),
                 );
-                mx = _mm256_max_pd(mx, _mm256_and_pd(live, _mm256_andnot_pd(sign, dx)));
-                my = _mm256_max_pd(my, _mm256_and_pd(live, _mm256_andnot_pd(sign, dy)));
+                // New value first: maxpd(a, b) = a > b ? a : b, the portable
+                // `if a > max { a } else { max }` (also for a NaN).
+                mx = _mm256_max_pd(_mm256_and_pd(live, _mm256_andnot_pd(sign, dx)), mx);
+                my = _mm256_max_pd(_mm256_and_pd(live, _mm256_andnot_pd(sign, dy)), my);
                 let nx = _mm256_add_pd(x, dx);
                 let ny = _mm256_add_pd(y, dy);
                 if VERTICAL {
@@ -398,7 +406,13 @@ impl Move {
             flow.uv.len() * 2 < i32::MAX as usize,
             "flow grid too large to gather"
         );
-        assert!(flow.cells_x < flow.nx && (flow.cells_y + 1) * flow.nx <= flow.uv.len());
+        assert!(
+            flow.cells_x >= 1
+                && flow.cells_y >= 1
+                && flow.cells_x < flow.nx
+                && (flow.cells_y + 1) * flow.nx <= flow.uv.len(),
+            "flow grid of at least 2 x 2 nodes"
+        );
         let mut left = 0usize;
         // SAFETY: loads and stores touch entries below `full <= m`, which
         // the asserts above keep inside every array; the gathers run under
@@ -469,8 +483,9 @@ impl Move {
                     _mm512_mul_pd(v, dt),
                     _mm512_mul_pd(sd, _mm512_loadu_pd(ky.add(i))),
                 );
-                mx = _mm512_mask_max_pd(mx, live, mx, _mm512_abs_pd(dx));
-                my = _mm512_mask_max_pd(my, live, my, _mm512_abs_pd(dy));
+                // New value first, as in the AVX2 variant.
+                mx = _mm512_mask_max_pd(mx, live, _mm512_abs_pd(dx), mx);
+                my = _mm512_mask_max_pd(my, live, _mm512_abs_pd(dy), my);
                 let nx = _mm512_add_pd(x, dx);
                 let ny = _mm512_add_pd(y, dy);
                 if VERTICAL {
@@ -561,8 +576,11 @@ pub struct Plume {
     x1: f64,
     y0: f64,
     y1: f64,
-    /// Flow grid spacing (for the inside test's safety margin).
-    flow_spacing: f64,
+    /// [`Domain::upper_margin`].
+    upper_margin: f64,
+    /// The flow grid this plume was built for (nodes x, y), checked at
+    /// every step.
+    flow_nodes: (usize, usize),
     capacity: usize,
     /// Live filaments.
     live: usize,
@@ -628,7 +646,8 @@ impl Plume {
             x1: d.x1,
             y0: d.y0,
             y1: d.y1,
-            flow_spacing: d.spacing,
+            upper_margin: d.upper_margin(),
+            flow_nodes: d.node_counts().unwrap_or((2, 2)),
             capacity,
             live: 0,
             entries: 0,
@@ -772,6 +791,11 @@ impl Plume {
     /// time), release new ones, park those that left, and re-sort when the
     /// bucket invariant would not hold for the next queries.
     pub fn step(&mut self, flow: &FlowField) {
+        let (fx0, fy0, _, _) = flow.extent();
+        assert!(
+            flow.grid_size() == self.flow_nodes && fx0 == self.x0 && fy0 == self.y0,
+            "the plume steps in the flow field of its own domain"
+        );
         let dt = self.step_s;
         let t_new = self.time_s() + dt;
         let m = self.entries;
@@ -788,7 +812,7 @@ impl Plume {
         }
 
         // Pass 2: advection; filaments leaving the domain are parked.
-        let margin = 1e-6 * self.flow_spacing;
+        let margin = self.upper_margin;
         let mv = Move {
             dt,
             sd,
@@ -918,10 +942,13 @@ impl Plume {
         // The write cursor of the current run stays in a register.
         let (mut run_cell, mut p) = (PARKED, 0usize);
         for (i, &c) in self.cell[..m].iter().enumerate() {
+            // Parked first: the run starts as PARKED, and leading parked
+            // entries must not be written (they would index past `total`
+            // when the plume empties).
+            if c == PARKED {
+                continue;
+            }
             if c != run_cell {
-                if c == PARKED {
-                    continue;
-                }
                 if run_cell != PARKED {
                     fill[run_cell as usize] = p as u32;
                 }

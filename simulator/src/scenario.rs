@@ -619,8 +619,17 @@ impl Domain {
         self.node_counts().map(|(a, b)| a * b)
     }
 
+    /// Inside the domain as the plume keeps filaments: the upper edges
+    /// pulled in by [`Domain::upper_margin`].
     pub fn strictly_inside(&self, x: f64, y: f64) -> bool {
-        x > self.x0 && x < self.x1 && y > self.y0 && y < self.y1
+        let m = self.upper_margin();
+        x > self.x0 && x < self.x1 - m && y > self.y0 && y < self.y1 - m
+    }
+
+    /// A millionth of a flow cell: a point this far inside the upper edges
+    /// always indexes a valid flow cell, whatever the rounding.
+    pub fn upper_margin(&self) -> f64 {
+        1e-6 * self.spacing
     }
 }
 

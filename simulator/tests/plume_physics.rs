@@ -333,6 +333,15 @@ fn default_scenario_plume_is_intermittent_and_detectable_over_100_m() {
 
 #[test]
 fn every_vector_variant_moves_the_flow_and_the_plume_to_the_same_bits() {
+    for vertical in [true, false] {
+        compare_variants(vertical);
+    }
+}
+
+/// Every variant against the portable one in a meandering flow (so the
+/// four corners of a flow cell differ and a wrong corner would show),
+/// with (`vertical`) or without the vertical walk.
+fn compare_variants(vertical: bool) {
     use cpt_simulator::isa::Isa;
     let variants = Isa::available();
     let mut runs: Vec<(FlowField, Plume)> = variants
@@ -342,6 +351,15 @@ fn every_vector_variant_moves_the_flow_and_the_plume_to_the_same_bits() {
             let (mut f, mut p, _) = build(1.0, |s| {
                 s.plume.release_rate_hz = 3.0;
                 s.flow.mean_speed_mps = 0.3;
+                s.flow.meander = Some(cpt_simulator::scenario::Meander {
+                    corner_std_fraction: Some(0.5),
+                    corner_std_mps: None,
+                    period_s: 300.0,
+                    damping: 0.3,
+                });
+                if !vertical {
+                    s.plume.sigma_z_m_per_sqrt_s = 0.0;
+                }
             });
             f.use_isa(isa);
             p.use_isa(isa);
@@ -385,5 +403,93 @@ fn every_vector_variant_moves_the_flow_and_the_plume_to_the_same_bits() {
         }
     }
     assert!(runs[0].1.counts().removed > 100, "{:?}", runs[0].1.counts());
-    println!("variants compared: {variants:?}");
+    println!("variants compared (vertical walk {vertical}): {variants:?}");
+}
+
+#[test]
+fn a_plume_that_empties_and_refills_keeps_its_books_and_its_queries() {
+    // One filament every ~600 s in 0.5 m/s water: the plume is often empty,
+    // and the filaments that leave are the first entries (the lowest
+    // cells, downflow to the south-east), parked ahead of the live ones.
+    let (mut f, mut p, s) = build(1.0, |s| {
+        s.plume.release_rate_hz = 1.0 / 600.0;
+        s.flow.mean_speed_mps = 0.5;
+    });
+    let (ue, un) = unit_of_compass_deg(s.flow.direction_deg);
+    let (mut empty, mut refilled) = (0, 0);
+    for step in 0..8000 {
+        let before = p.live();
+        p.step(&f);
+        f.advance();
+        let c = p.counts();
+        assert_eq!(c.released, c.live as u64 + c.removed, "step {step}");
+        assert_eq!(p.filaments().iter().count(), c.live);
+        empty += usize::from(c.live == 0);
+        refilled += usize::from(before == 0 && c.live > 0);
+        if step % 10 == 0 {
+            for k in 0..20 {
+                let along = k as f64 * 10.0;
+                let (x, y) = (
+                    s.plume.source_x_m + along * ue,
+                    s.plume.source_y_m + along * un,
+                );
+                let fast = p.concentration(x, y, 0.5);
+                let slow = p.concentration_brute_force(x, y, 0.5, true);
+                assert!(
+                    (fast - slow).abs() <= 1e-12 * slow.max(1.0),
+                    "step {step}: {fast} vs {slow}"
+                );
+            }
+        }
+    }
+    assert!(
+        empty > 1000 && refilled >= 5,
+        "empty {empty} steps, refilled {refilled} times"
+    );
+}
+
+#[test]
+fn strong_dispersion_re_sorts_early_on_the_drift_bound_and_queries_stay_exact() {
+    // σ_v = 1.5 m/√s: the largest kick of a step is about 6 m, beyond the
+    // 4 m drift allowance, so re-sorts come from the drift bound, not the
+    // step count, and a bound that under-counted would let filaments stray
+    // outside the cells the queries read.
+    let (mut f, mut p, s) = build(1.0, |s| {
+        s.plume.release_rate_hz = 2.0;
+        s.plume.sigma_v_m_per_sqrt_s = 1.5;
+    });
+    run(&mut f, &mut p, 300.0);
+    let (ue, un) = unit_of_compass_deg(s.flow.direction_deg);
+    let (mut early, mut last_sort, mut checked) = (0, 0, 0);
+    for step in 1..=60 {
+        let sorts = p.sorts();
+        p.step(&f);
+        f.advance();
+        if p.sorts() > sorts {
+            early += usize::from(step - last_sort < plume::MAX_STEPS_UNSORTED as usize);
+            last_sort = step;
+        }
+        assert!(
+            p.drift_m() <= p.cell_size_m(),
+            "{} > {}",
+            p.drift_m(),
+            p.cell_size_m()
+        );
+        for k in 0..200 {
+            let along = (k % 20) as f64 * 2.0;
+            let off = (k / 20) as f64 * 2.0 - 10.0;
+            let x = s.plume.source_x_m + along * ue + off * un;
+            let y = s.plume.source_y_m + along * un - off * ue;
+            let fast = p.concentration(x, y, 1.0);
+            let slow = p.concentration_brute_force(x, y, 1.0, true);
+            assert!(
+                (fast - slow).abs() <= 1e-12 * slow.max(1.0),
+                "step {step}, drift {:.2} m: {fast} vs {slow}",
+                p.drift_m()
+            );
+            checked += usize::from(slow > 0.01);
+        }
+    }
+    assert!(early > 5, "only {early} re-sorts came early");
+    assert!(checked > 500, "only {checked} points in the plume");
 }
