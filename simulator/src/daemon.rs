@@ -100,7 +100,8 @@ fn run(args: &Args) -> Result<(), String> {
     let mut next_sample = sample_period;
     tracing::info!(
         domain = %domain.name, seed, warp, sync = args.sync, realtime = rt,
-        period_us = period.0 / 1000, "cpt-sim ready: spin-up {:.0} s done", world.spinup_s()
+        period_us = period.0 / 1000, kernels = crate::isa::Isa::detect().name(),
+        "cpt-sim ready: spin-up {:.0} s done", world.spinup_s()
     );
     daemon::notify_ready();
 
