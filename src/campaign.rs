@@ -10,6 +10,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use cpt_protocol::MissionConfig;
+use cpt_simulator::isa::Isa;
 use cpt_simulator::Scenario;
 use serde::Serialize;
 
@@ -170,18 +171,38 @@ impl Stats {
     }
 }
 
-/// Run `runs` missions per scenario with seeds `seed..seed + runs` on
-/// `jobs` threads; `progress` is called after each mission with the number
-/// done. Rows come back ordered by scenario, then seed.
+/// What a campaign flies: `runs` missions per scenario with seeds
+/// `first_seed..first_seed + runs`, scored against `success_radius_m`.
+#[derive(Clone, Copy)]
+pub struct Plan<'a> {
+    pub mission: &'a MissionConfig,
+    pub entries: &'a [Entry],
+    pub runs: u64,
+    pub first_seed: u64,
+    pub success_radius_m: f64,
+}
+
+/// Run the plan's missions in-process on `jobs` threads, the simulator's
+/// kernels in variant `kernels` (results do not depend on it); `progress`
+/// is called after each mission with the number done. Rows come back
+/// ordered by scenario, then seed.
 pub fn run(
-    mission: &MissionConfig,
-    entries: &[Entry],
-    runs: u64,
-    seed: u64,
+    plan: &Plan<'_>,
     jobs: usize,
-    success_radius_m: f64,
+    kernels: Isa,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Vec<Row>, SetupError> {
+    let &Plan {
+        mission,
+        entries,
+        runs,
+        first_seed: seed,
+        success_radius_m,
+    } = plan;
+    let record = Record {
+        kernels: Some(kernels),
+        ..Record::default()
+    };
     let tasks: Vec<(usize, u64)> = (0..entries.len())
         .flat_map(|e| (0..runs).map(move |i| (e, seed.wrapping_add(i))))
         .collect();
@@ -203,7 +224,7 @@ pub fn run(
                     .start
                     .as_ref()
                     .map_or(start, |p| (p.x_m, p.y_m));
-                let row = lockstep::run(mission, &entry.scenario, seed, Record::default())
+                let row = lockstep::run(mission, &entry.scenario, seed, record)
                     .map(|r| Row::new(&entry.name, &r, start, success_radius_m));
                 results
                     .lock()
@@ -218,22 +239,24 @@ pub fn run(
     results.into_iter().map(|(_, r)| r).collect()
 }
 
-/// The same missions through the real four-process stack (`cpt run`),
-/// one after the other: the HIL bench. Each mission's outputs go to
-/// `<out>/hil/<scenario>-<seed>/`.
-#[allow(clippy::too_many_arguments)]
+/// The plan's missions through the real four-process stack (`cpt run`
+/// with the mission file `config`), one after the other: the HIL bench.
+/// Each mission's outputs go to `<out>/hil/<scenario>-<seed>/`.
 pub fn run_hil(
-    mission: &MissionConfig,
+    plan: &Plan<'_>,
     config: &std::path::Path,
-    entries: &[Entry],
-    runs: u64,
-    seed: u64,
     warp: f64,
     sync: bool,
-    success_radius_m: f64,
     out: &std::path::Path,
     progress: &dyn Fn(usize),
 ) -> Result<Vec<Row>, String> {
+    let &Plan {
+        mission,
+        entries,
+        runs,
+        first_seed: seed,
+        success_radius_m,
+    } = plan;
     let signals = cpt_protocol::daemon::Signals::install().map_err(|e| e.to_string())?;
     let mut rows = Vec::new();
     for entry in entries {

@@ -168,38 +168,7 @@ enum Cmd {
     },
     /// Monte Carlo campaign: N seeded lockstep missions per scenario on J
     /// threads; writes bench.json and runs.csv.
-    Bench {
-        #[arg(long, default_value = "config/mission.toml")]
-        config: PathBuf,
-        /// Scenario files (one or more).
-        #[arg(long, num_args = 1.., required = true)]
-        scenario: Vec<PathBuf>,
-        /// Missions per scenario.
-        #[arg(long, default_value_t = 100)]
-        runs: u64,
-        /// First seed; mission i of each scenario uses seed + i.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Worker threads (default: all cores).
-        #[arg(long)]
-        jobs: Option<usize>,
-        /// A declaration within this distance of the true source is a success.
-        #[arg(long, default_value_t = 10.0)]
-        success_radius_m: f64,
-        #[arg(long, default_value = "out/bench")]
-        out: PathBuf,
-        /// Run the missions through the real four-process stack, one after
-        /// the other (the HIL bench), instead of in-process.
-        #[arg(long)]
-        hil: bool,
-        /// HIL time-warp factor.
-        #[arg(long, default_value_t = 30.0)]
-        speed: f64,
-        /// HIL: the simulator waits for each command (deterministic, as fast
-        /// as the stack answers).
-        #[arg(long)]
-        sync: bool,
-    },
+    Bench(BenchArgs),
     /// Re-run the planner on a mission log's samples and compare its
     /// commands with the recorded ones, bit for bit (exit 0: identical,
     /// 1: the first divergence, 2: the log cannot be replayed).
@@ -241,6 +210,45 @@ enum LogCmd {
     /// Print what the mission did: behaviors, detections, declaration,
     /// aborts, loop statistics, and whether the log was closed.
     Summary { log: PathBuf },
+}
+
+/// `cpt bench`.
+#[derive(clap::Args)]
+struct BenchArgs {
+    #[arg(long, default_value = "config/mission.toml")]
+    config: PathBuf,
+    /// Scenario files (one or more).
+    #[arg(long, num_args = 1.., required = true)]
+    scenario: Vec<PathBuf>,
+    /// Missions per scenario.
+    #[arg(long, default_value_t = 100)]
+    runs: u64,
+    /// First seed; mission i of each scenario uses seed + i.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// A declaration within this distance of the true source is a success.
+    #[arg(long, default_value_t = 10.0)]
+    success_radius_m: f64,
+    #[arg(long, default_value = "out/bench")]
+    out: PathBuf,
+    /// Run the missions through the real four-process stack, one after
+    /// the other (the HIL bench), instead of in-process.
+    #[arg(long)]
+    hil: bool,
+    /// HIL time-warp factor.
+    #[arg(long, default_value_t = 30.0)]
+    speed: f64,
+    /// HIL: the simulator waits for each command (deterministic, as fast
+    /// as the stack answers).
+    #[arg(long)]
+    sync: bool,
+    /// Simulator kernels of the in-process missions: auto (the best this
+    /// CPU runs), portable, avx2 or avx512. Results are identical.
+    #[arg(long, default_value = "auto")]
+    kernels: String,
 }
 
 fn main() -> ExitCode {
@@ -328,27 +336,7 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
-        Cmd::Bench {
-            config,
-            scenario,
-            runs,
-            seed,
-            jobs,
-            success_radius_m,
-            out,
-            hil,
-            speed,
-            sync,
-        } => bench(
-            &config,
-            &scenario,
-            runs,
-            seed,
-            jobs,
-            success_radius_m,
-            &out,
-            hil.then_some((speed, sync)),
-        ),
+        Cmd::Bench(args) => bench(&args),
         Cmd::Replay { log } => replay(&log),
         Cmd::Plot { log, out } => plot_log(&log, out.as_deref()),
         Cmd::Log {
@@ -472,16 +460,9 @@ fn sim(
     out: &Path,
     kernels: &str,
 ) -> ExitCode {
-    let isa = if kernels == "auto" {
-        Isa::detect()
-    } else {
-        match Isa::by_name(kernels) {
-            Ok(i) => i,
-            Err(e) => {
-                eprintln!("error: --kernels: {e}");
-                return ExitCode::from(EXIT_INVALID);
-            }
-        }
+    let isa = match kernels_arg(kernels) {
+        Ok(i) => i,
+        Err(code) => return code,
     };
     let cfg = match load(config) {
         Ok(c) => c,
@@ -803,16 +784,25 @@ fn abort(
 }
 
 #[allow(clippy::too_many_arguments)]
-fn bench(
-    config: &Path,
-    scenarios: &[PathBuf],
-    runs: u64,
-    seed: u64,
-    jobs: Option<usize>,
-    success_radius_m: f64,
-    out: &Path,
-    hil: Option<(f64, bool)>,
-) -> ExitCode {
+/// `--kernels`: auto is the best variant this CPU runs.
+fn kernels_arg(name: &str) -> Result<Isa, ExitCode> {
+    if name == "auto" {
+        return Ok(Isa::detect());
+    }
+    Isa::by_name(name).map_err(|e| {
+        eprintln!("error: --kernels: {e}");
+        ExitCode::from(EXIT_INVALID)
+    })
+}
+
+fn bench(a: &BenchArgs) -> ExitCode {
+    let (config, scenarios, runs, seed) = (&a.config, &a.scenario, a.runs, a.seed);
+    let (success_radius_m, out) = (a.success_radius_m, a.out.as_path());
+    let hil = a.hil.then_some((a.speed, a.sync));
+    let kernels = match kernels_arg(&a.kernels) {
+        Ok(k) => k,
+        Err(code) => return code,
+    };
     let cfg = match load(config) {
         Ok(c) => c,
         Err(code) => return code,
@@ -838,7 +828,8 @@ fn bench(
             }
         }
     }
-    let jobs = jobs
+    let jobs = a
+        .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
     if let Err(e) = std::fs::create_dir_all(out) {
@@ -859,29 +850,16 @@ fn bench(
         }
     };
     let wall = Instant::now();
+    let plan = campaign::Plan {
+        mission: &cfg,
+        entries: &entries,
+        runs,
+        first_seed: seed,
+        success_radius_m,
+    };
     let result = match hil {
-        Some((speed, sync)) => campaign::run_hil(
-            &cfg,
-            config,
-            &entries,
-            runs,
-            seed,
-            speed,
-            sync,
-            success_radius_m,
-            out,
-            &progress,
-        ),
-        None => campaign::run(
-            &cfg,
-            &entries,
-            runs,
-            seed,
-            jobs,
-            success_radius_m,
-            &progress,
-        )
-        .map_err(|e| e.to_string()),
+        Some((speed, sync)) => campaign::run_hil(&plan, config, speed, sync, out, &progress),
+        None => campaign::run(&plan, jobs, kernels, &progress).map_err(|e| e.to_string()),
     };
     let rows = match result {
         Ok(r) => r,
@@ -903,6 +881,7 @@ fn bench(
         "overall": overall,
         "wall_time_s": wall_s,
         "wall_jobs": if hil.is_some() { 1 } else { jobs },
+        "wall_kernels": kernels.name(),
         "hil": hil.map(|(speed, sync)| serde_json::json!({"speed": speed, "sync": sync})),
         "missions_per_second": rows.len() as f64 / wall_s,
     });

@@ -1,10 +1,15 @@
 //! `cpt bench`: same seeds give the same campaign figures, whatever the
-//! thread count; the outputs are all written.
+//! thread count and the simulator's kernel variant; the outputs are all
+//! written.
 
 use std::path::Path;
 use std::process::Command;
 
 fn bench(jobs: &str, out: &Path) -> serde_json::Value {
+    bench_with(jobs, out, &[])
+}
+
+fn bench_with(jobs: &str, out: &Path, extra: &[&str]) -> serde_json::Value {
     let o = Command::new(env!("CARGO_BIN_EXE_cpt"))
         .args([
             "bench",
@@ -20,6 +25,7 @@ fn bench(jobs: &str, out: &Path) -> serde_json::Value {
             "--out",
         ])
         .arg(out)
+        .args(extra)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .unwrap();
@@ -69,6 +75,12 @@ fn the_same_seeds_give_the_same_bench_json_on_one_or_two_threads() {
         assert!(o.get(key).is_some(), "overall lacks {key}");
     }
     assert_eq!(a["scenarios"].as_object().unwrap().len(), 2);
-    assert_eq!(without_timing(a), without_timing(b));
+    assert_eq!(without_timing(a.clone()), without_timing(b));
+    // The portable kernels: the same figures, mission for mission.
+    let c = bench_with("2", &base.join("c"), &["--kernels", "portable"]);
+    assert_eq!(c["wall_kernels"], "portable");
+    assert_eq!(without_timing(a), without_timing(c));
+    let runs = |d: &str| std::fs::read_to_string(base.join(d).join("runs.csv")).unwrap();
+    assert_eq!(runs("a"), runs("c"));
     let _ = std::fs::remove_dir_all(base);
 }
