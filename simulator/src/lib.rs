@@ -11,6 +11,9 @@
 //! * [`instruments`]: navigation, heading, fluorometer, current sensor.
 //! * [`world`]: everything together, stepped by `Command`s.
 //! * [`rng`]: the deterministic random streams.
+//! * [`normals`]: batched standard normals (the dispersion kicks).
+//! * [`isa`]: the run-time choice of the vector kernels; every variant
+//!   gives the same bits.
 //!
 //! No I/O except [`Scenario::load`]/[`Scenario::load_for`]; no clock reads;
 //! no allocation in [`World::step`].
