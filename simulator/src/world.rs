@@ -271,7 +271,7 @@ impl World {
 }
 
 /// Time for the mean flow to carry a filament from the source to the far
-/// edge of the domain, times [`SPINUP_MARGIN`].
+/// edge of the domain, times `SPINUP_MARGIN`.
 pub fn auto_spinup_s(mission: &MissionConfig, scenario: &Scenario) -> f64 {
     let d = Domain::new(&mission.oparea, &scenario.flow);
     let (ue, un) = unit_of_compass_deg(scenario.flow.direction_deg);

@@ -13,7 +13,7 @@
 //!   mass is conserved), skipping filaments beyond 5R.
 //! * Filaments leaving the domain (OpArea plus grid margin) are removed.
 //!   The population never exceeds the capacity fixed at construction;
-//!   filaments not released because of it are counted in [`Plume::capped`].
+//!   filaments not released because of it are counted in [`PlumeCounts::capped`].
 //! * The plume reads only the flow field, never the vehicle: the same seed
 //!   gives the same plume whatever the vehicle does.
 //! * The filaments are kept sorted by bucket (a uniform grid of cells), so
