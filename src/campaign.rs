@@ -182,6 +182,24 @@ pub struct Plan<'a> {
     pub success_radius_m: f64,
 }
 
+impl Plan<'_> {
+    /// Seed of mission `i` of a scenario.
+    fn seed(&self, i: u64) -> u64 {
+        self.first_seed.wrapping_add(i)
+    }
+
+    /// Where the missions of `entry` start: the scenario's start, else the
+    /// mission's (the path-length ratio is measured from it).
+    fn start(&self, entry: &Entry) -> (f64, f64) {
+        let m = &self.mission.start;
+        entry
+            .scenario
+            .start
+            .as_ref()
+            .map_or((m.x_m, m.y_m), |p| (p.x_m, p.y_m))
+    }
+}
+
 /// Run the plan's missions in-process on `jobs` threads, the simulator's
 /// kernels in variant `kernels` (results do not depend on it); `progress`
 /// is called after each mission with the number done. Rows come back
@@ -192,25 +210,17 @@ pub fn run(
     kernels: Isa,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Vec<Row>, SetupError> {
-    let &Plan {
-        mission,
-        entries,
-        runs,
-        first_seed: seed,
-        success_radius_m,
-    } = plan;
     let record = Record {
         kernels: Some(kernels),
         ..Record::default()
     };
-    let tasks: Vec<(usize, u64)> = (0..entries.len())
-        .flat_map(|e| (0..runs).map(move |i| (e, seed.wrapping_add(i))))
+    let tasks: Vec<(usize, u64)> = (0..plan.entries.len())
+        .flat_map(|e| (0..plan.runs).map(move |i| (e, plan.seed(i))))
         .collect();
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
     let results: Mutex<Vec<(usize, Result<Row, SetupError>)>> =
         Mutex::new(Vec::with_capacity(tasks.len()));
-    let start = (mission.start.x_m, mission.start.y_m);
     std::thread::scope(|s| {
         for _ in 0..jobs.max(1) {
             s.spawn(|| loop {
@@ -218,14 +228,9 @@ pub fn run(
                 let Some(&(e, seed)) = tasks.get(i) else {
                     break;
                 };
-                let entry = &entries[e];
-                let start = entry
-                    .scenario
-                    .start
-                    .as_ref()
-                    .map_or(start, |p| (p.x_m, p.y_m));
-                let row = lockstep::run(mission, &entry.scenario, seed, record)
-                    .map(|r| Row::new(&entry.name, &r, start, success_radius_m));
+                let entry = &plan.entries[e];
+                let row = lockstep::run(plan.mission, &entry.scenario, seed, record)
+                    .map(|r| Row::new(&entry.name, &r, plan.start(entry), plan.success_radius_m));
                 results
                     .lock()
                     .unwrap_or_else(|p| p.into_inner())
@@ -250,26 +255,14 @@ pub fn run_hil(
     out: &std::path::Path,
     progress: &dyn Fn(usize),
 ) -> Result<Vec<Row>, String> {
-    let &Plan {
-        mission,
-        entries,
-        runs,
-        first_seed: seed,
-        success_radius_m,
-    } = plan;
     let signals = cpt_protocol::daemon::Signals::install().map_err(|e| e.to_string())?;
     let mut rows = Vec::new();
-    for entry in entries {
-        let start = entry
-            .scenario
-            .start
-            .as_ref()
-            .map_or((mission.start.x_m, mission.start.y_m), |p| (p.x_m, p.y_m));
-        for i in 0..runs {
+    for entry in plan.entries {
+        for i in 0..plan.runs {
             if signals.stop_requested() {
                 return Err("interrupted".into());
             }
-            let s = seed.wrapping_add(i);
+            let s = plan.seed(i);
             let opts = crate::run::RunOptions {
                 config: config.to_path_buf(),
                 scenario: entry.path.clone(),
@@ -281,13 +274,19 @@ pub fn run_hil(
                 domain: None,
                 quiet: true,
             };
-            let res = crate::run::run(&opts, mission, &signals)?;
+            let res = crate::run::run(&opts, plan.mission, &signals)?;
             if res.domain.leftovers().is_empty() {
                 // Nothing runs in the mission's domain any more: remove
                 // iceoryx2's node counter as well.
                 res.domain.purge();
             }
-            rows.push(Row::new(&entry.name, &res.run, start, success_radius_m));
+            let start = plan.start(entry);
+            rows.push(Row::new(
+                &entry.name,
+                &res.run,
+                start,
+                plan.success_radius_m,
+            ));
             progress(rows.len());
         }
     }

@@ -264,11 +264,7 @@ impl FlowField {
     /// Compile the grid updates for variant `isa` (or [`Isa::Portable`]
     /// when the CPU lacks it); results never depend on it.
     pub fn use_isa(&mut self, isa: Isa) {
-        self.isa = if Isa::available().contains(&isa) {
-            isa
-        } else {
-            Isa::Portable
-        };
+        self.isa = isa.or_portable();
     }
 
     /// Advance the field by one step.
@@ -366,19 +362,25 @@ impl FlowField {
         let j = (fy as u32 as usize).min(self.ny - 2);
         let tx = fx - i as f64;
         let ty = fy - j as f64;
-        let c = j * self.nx + i;
-        let a = self.uv[c];
-        let b = self.uv[c + 1];
-        let d = self.uv[c + self.nx];
-        let e = self.uv[c + self.nx + 1];
-        let mut out = [0.0; 2];
-        for k in 0..2 {
-            let lo = a[k] + tx * (b[k] - a[k]);
-            let hi = d[k] + tx * (e[k] - d[k]);
-            out[k] = lo + ty * (hi - lo);
-        }
-        out
+        bilinear(&self.uv, self.nx, j * self.nx + i, tx, ty)
     }
+}
+
+/// Bilinear interpolation in the cell whose lower-left node is `c` of a
+/// row-major grid `nx` nodes wide, at fractions `(tx, ty)`; the one
+/// formula of both lookups (and, lane by lane, of the plume's vector
+/// kernels), so all give the same bits.
+#[inline(always)]
+fn bilinear(uv: &[[f64; 2]], nx: usize, c: usize, tx: f64, ty: f64) -> [f64; 2] {
+    let (a, b) = (uv[c], uv[c + 1]);
+    let (d, e) = (uv[c + nx], uv[c + nx + 1]);
+    let mut out = [0.0; 2];
+    for k in 0..2 {
+        let lo = a[k] + tx * (b[k] - a[k]);
+        let hi = d[k] + tx * (e[k] - d[k]);
+        out[k] = lo + ty * (hi - lo);
+    }
+    out
 }
 
 /// [`FlowField::velocity_at`] for points known to lie inside the grid (the
@@ -411,15 +413,7 @@ impl InsideLookup<'_> {
         let tx = fx - f64::from(i);
         let ty = fy - f64::from(j);
         let c = j as u32 as usize * self.nx + i as u32 as usize;
-        let (a, b) = (self.uv[c], self.uv[c + 1]);
-        let (d, e) = (self.uv[c + self.nx], self.uv[c + self.nx + 1]);
-        let mut out = [0.0; 2];
-        for k in 0..2 {
-            let lo = a[k] + tx * (b[k] - a[k]);
-            let hi = d[k] + tx * (e[k] - d[k]);
-            out[k] = lo + ty * (hi - lo);
-        }
-        out
+        bilinear(self.uv, self.nx, c, tx, ty)
     }
 }
 

@@ -39,6 +39,15 @@ impl Isa {
             .ok_or_else(|| format!("kernels {name:?}: not available on this CPU (it runs: {list})"))
     }
 
+    /// This variant if the CPU runs it, else [`Isa::Portable`].
+    pub fn or_portable(self) -> Isa {
+        if Isa::available().contains(&self) {
+            self
+        } else {
+            Isa::Portable
+        }
+    }
+
     /// The best variant this CPU supports.
     pub fn detect() -> Isa {
         #[cfg(target_arch = "x86_64")]

@@ -60,11 +60,7 @@ impl NormalLanes {
         }
         // Word-major for the vector code.
         let s: [[u64; LANES]; 4] = std::array::from_fn(|w| std::array::from_fn(|l| lanes[l][w]));
-        let isa = if Isa::available().contains(&isa) {
-            isa
-        } else {
-            Isa::Portable
-        };
+        let isa = isa.or_portable();
         NormalLanes {
             s,
             slow: base,
@@ -80,11 +76,7 @@ impl NormalLanes {
     /// Switch to variant `isa` (or [`Isa::Portable`] when the CPU lacks
     /// it); the stream continues unchanged.
     pub fn use_isa(&mut self, isa: Isa) {
-        self.isa = if Isa::available().contains(&isa) {
-            isa
-        } else {
-            Isa::Portable
-        };
+        self.isa = isa.or_portable();
     }
 
     /// Fill `out` with independent standard normals.

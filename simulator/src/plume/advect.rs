@@ -32,6 +32,54 @@ pub(super) struct Moved {
     pub(super) max_step_m: f64,
 }
 
+impl Moved {
+    const NONE: Moved = Moved {
+        left: 0,
+        max_step_m: 0.0,
+    };
+
+    /// Both passes together.
+    fn and(self, other: Moved) -> Moved {
+        Moved {
+            left: self.left + other.left,
+            max_step_m: larger(other.max_step_m, self.max_step_m),
+        }
+    }
+}
+
+/// `a > b ? a : b`: the compare every variant uses for the largest step
+/// (x86's maxsd/maxpd with the new value first).
+#[inline(always)]
+fn larger(a: f64, b: f64) -> f64 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
+/// What the vector variants rely on for their raw loads, stores and
+/// gathers over entries `..m`.
+#[cfg(target_arch = "x86_64")]
+fn check_vector_bounds(flow: &InsideLookup<'_>, soa: &Soa, m: usize, kicks: &Kicks) {
+    assert!(
+        soa.x.len() >= m && soa.y.len() >= m && soa.z.len() >= m,
+        "filament arrays shorter than the entries"
+    );
+    assert!(kicks.x.len() >= m && kicks.y.len() >= m && kicks.z.len() >= m);
+    assert!(
+        flow.uv.len() * 2 < i32::MAX as usize,
+        "flow grid too large to gather"
+    );
+    assert!(
+        flow.cells_x >= 1
+            && flow.cells_y >= 1
+            && flow.cells_x < flow.nx
+            && (flow.cells_y + 1) * flow.nx <= flow.uv.len(),
+        "flow grid of at least 2 x 2 nodes"
+    );
+}
+
 impl Move {
     /// Move every unparked filament by flow + kicks (`VERTICAL`: with the
     /// vertical walk) and park the ones that left the domain.
@@ -44,8 +92,10 @@ impl Move {
         m: usize,
         kicks: &Kicks,
     ) -> Moved {
-        match isa {
-            Isa::Portable => self.advect_portable::<VERTICAL>(flow, soa, 0, m, kicks),
+        // The vector variants move whole vectors of entries; the rest goes
+        // through the portable loop.
+        let (done, head) = match isa {
+            Isa::Portable => (0, Moved::NONE),
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Plume` keeps a variant only when the CPU reports the
             // features it was compiled for.
@@ -53,7 +103,8 @@ impl Move {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above.
             Isa::Avx512 => unsafe { self.advect_avx512::<VERTICAL>(flow, soa, m, kicks) },
-        }
+        };
+        head.and(self.advect_portable::<VERTICAL>(flow, soa, done, m, kicks))
     }
 
     /// The portable variant, over entries `from..to`.
@@ -84,8 +135,8 @@ impl Move {
             let dx = u * dt + sd * kx[i];
             let dy = v * dt + sd * ky[i];
             let (adx, ady) = (dx.abs(), dy.abs());
-            max_dx = if adx > max_dx { adx } else { max_dx };
-            max_dy = if ady > max_dy { ady } else { max_dy };
+            max_dx = larger(adx, max_dx);
+            max_dy = larger(ady, max_dy);
             let (nx, ny) = (x + dx, y + dy);
             if VERTICAL {
                 zs[i] = (zs[i] + szd * kz[i]).abs();
@@ -100,12 +151,13 @@ impl Move {
         }
         Moved {
             left,
-            max_step_m: if max_dx > max_dy { max_dx } else { max_dy },
+            max_step_m: larger(max_dx, max_dy),
         }
     }
 
     /// AVX2 variant: four filaments per iteration, otherwise as the
-    /// AVX-512 one (masks are vectors, not mask registers).
+    /// AVX-512 one (masks are vectors, not mask registers). Moves the
+    /// entries below the returned count (a multiple of 4).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn advect_avx2<const VERTICAL: bool>(
@@ -114,26 +166,11 @@ impl Move {
         soa: &mut Soa,
         m: usize,
         kicks: &Kicks,
-    ) -> Moved {
+    ) -> (usize, Moved) {
         use std::arch::x86_64::*;
         const W: usize = 4;
         let full = m - m % W;
-        assert!(
-            soa.x.len() >= m && soa.y.len() >= m && soa.z.len() >= m,
-            "filament arrays shorter than the entries"
-        );
-        assert!(kicks.x.len() >= m && kicks.y.len() >= m && kicks.z.len() >= m);
-        assert!(
-            flow.uv.len() * 2 < i32::MAX as usize,
-            "flow grid too large to gather"
-        );
-        assert!(
-            flow.cells_x >= 1
-                && flow.cells_y >= 1
-                && flow.cells_x < flow.nx
-                && (flow.cells_y + 1) * flow.nx <= flow.uv.len(),
-            "flow grid of at least 2 x 2 nodes"
-        );
+        check_vector_bounds(&flow, soa, m, kicks);
         let mut left = 0usize;
         // SAFETY: as in `advect_avx512`.
         let max_step = unsafe {
@@ -235,25 +272,22 @@ impl Move {
             let m = _mm256_max_pd(mx, my);
             let mut lanes = [0.0f64; W];
             _mm256_storeu_pd(lanes.as_mut_ptr(), m);
-            lanes
-                .into_iter()
-                .fold(0.0, |a, b| if b > a { b } else { a })
+            lanes.into_iter().fold(0.0, larger)
         };
-        let tail = self.advect_portable::<VERTICAL>(flow, soa, full, m, kicks);
-        Moved {
-            left: left + tail.left,
-            max_step_m: if tail.max_step_m > max_step {
-                tail.max_step_m
-            } else {
-                max_step
+        (
+            full,
+            Moved {
+                left,
+                max_step_m: max_step,
             },
-        }
+        )
     }
 
     /// AVX-512 variant: eight filaments per iteration, the flow cell's
     /// corner velocities by masked gathers (parked lanes read nothing), the same
-    /// operations as the portable variant lane by lane; the last `m % 8`
-    /// entries go through the portable loop.
+    /// operations as the portable variant lane by lane. Moves the entries
+    /// below the returned count (a multiple of 8); the rest are the
+    /// caller's.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,avx512dq")]
     fn advect_avx512<const VERTICAL: bool>(
@@ -262,26 +296,11 @@ impl Move {
         soa: &mut Soa,
         m: usize,
         kicks: &Kicks,
-    ) -> Moved {
+    ) -> (usize, Moved) {
         use std::arch::x86_64::*;
         const W: usize = 8;
         let full = m - m % W;
-        assert!(
-            soa.x.len() >= m && soa.y.len() >= m && soa.z.len() >= m,
-            "filament arrays shorter than the entries"
-        );
-        assert!(kicks.x.len() >= m && kicks.y.len() >= m && kicks.z.len() >= m);
-        assert!(
-            flow.uv.len() * 2 < i32::MAX as usize,
-            "flow grid too large to gather"
-        );
-        assert!(
-            flow.cells_x >= 1
-                && flow.cells_y >= 1
-                && flow.cells_x < flow.nx
-                && (flow.cells_y + 1) * flow.nx <= flow.uv.len(),
-            "flow grid of at least 2 x 2 nodes"
-        );
+        check_vector_bounds(&flow, soa, m, kicks);
         let mut left = 0usize;
         // SAFETY: loads and stores touch entries below `full <= m`, which
         // the asserts above keep inside every array; the gathers run under
@@ -378,18 +397,14 @@ impl Move {
             let m = _mm512_max_pd(mx, my);
             let mut lanes = [0.0f64; W];
             _mm512_storeu_pd(lanes.as_mut_ptr(), m);
-            lanes
-                .into_iter()
-                .fold(0.0, |a, b| if b > a { b } else { a })
+            lanes.into_iter().fold(0.0, larger)
         };
-        let tail = self.advect_portable::<VERTICAL>(flow, soa, full, m, kicks);
-        Moved {
-            left: left + tail.left,
-            max_step_m: if tail.max_step_m > max_step {
-                tail.max_step_m
-            } else {
-                max_step
+        (
+            full,
+            Moved {
+                left,
+                max_step_m: max_step,
             },
-        }
+        )
     }
 }

@@ -334,11 +334,7 @@ impl Plume {
     /// [`Isa::Portable`] when the CPU lacks it). Results never depend on
     /// it; tests compare the variants.
     pub fn use_isa(&mut self, isa: Isa) {
-        let isa = if Isa::available().contains(&isa) {
-            isa
-        } else {
-            Isa::Portable
-        };
+        let isa = isa.or_portable();
         self.isa = isa;
         self.dispersion_rng.use_isa(isa);
     }
