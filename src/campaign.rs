@@ -31,7 +31,7 @@ pub struct Entry {
 pub struct Row {
     pub scenario: String,
     pub seed: u64,
-    pub outcome: &'static str,
+    pub outcome: Outcome,
     pub success: bool,
     pub error_m: Option<f64>,
     pub error_along_flow_m: Option<f64>,
@@ -56,7 +56,7 @@ impl Row {
         Row {
             scenario: scenario.to_string(),
             seed: run.seed,
-            outcome: run.outcome.name(),
+            outcome: run.outcome,
             success: run.outcome == Outcome::Declared && e.is_some_and(|e| e.0 <= radius_m),
             error_m: e.map(|e| e.0),
             error_along_flow_m: e.map(|e| e.1),
@@ -139,7 +139,10 @@ impl Stats {
     pub fn of(rows: &[&Row]) -> Stats {
         let n = rows.len();
         let successes = rows.iter().filter(|r| r.success).count();
-        let declared = rows.iter().filter(|r| r.outcome == "declared").count();
+        let declared = rows
+            .iter()
+            .filter(|r| r.outcome == Outcome::Declared)
+            .count();
         Stats {
             runs: n,
             declared,
@@ -154,8 +157,14 @@ impl Stats {
                 .iter()
                 .filter(|r| r.error_m.is_some_and(|e| e > FALSE_DECLARATION_M))
                 .count(),
-            aborted: rows.iter().filter(|r| r.outcome == "aborted").count(),
-            timeouts: rows.iter().filter(|r| r.outcome == "timeout").count(),
+            aborted: rows
+                .iter()
+                .filter(|r| r.outcome == Outcome::Aborted)
+                .count(),
+            timeouts: rows
+                .iter()
+                .filter(|r| r.outcome == Outcome::Timeout)
+                .count(),
             error_m: Spread::of(rows.iter().map(|r| r.error_m)),
             error_along_flow_m: Spread::of(rows.iter().map(|r| r.error_along_flow_m.map(f64::abs))),
             error_cross_flow_m: Spread::of(rows.iter().map(|r| r.error_cross_flow_m.map(f64::abs))),
@@ -255,7 +264,7 @@ pub fn run_hil(
     out: &std::path::Path,
     progress: &dyn Fn(usize),
 ) -> Result<Vec<Row>, String> {
-    let signals = cpt_protocol::daemon::Signals::install().map_err(|e| e.to_string())?;
+    let signals = cpt_runtime::daemon::Signals::install().map_err(|e| e.to_string())?;
     let mut rows = Vec::new();
     for entry in plan.entries {
         for i in 0..plan.runs {
@@ -270,7 +279,7 @@ pub fn run_hil(
                 warp,
                 sync,
                 out: out.join("hil").join(format!("{}-{s}", entry.name)),
-                ipc_root: std::path::PathBuf::from(cpt_protocol::ipc::DEFAULT_IPC_ROOT),
+                ipc_root: std::path::PathBuf::from(cpt_runtime::ipc::DEFAULT_IPC_ROOT),
                 domain: None,
                 quiet: true,
             };
@@ -327,4 +336,87 @@ mod tests {
         assert_eq!((s.p50, s.max), (Some(2.0), Some(3.0)));
         assert_eq!(Spread::of(std::iter::empty()).p50, None);
     }
+}
+
+/// `bench.json`. Fields in alphabetical order (the order the file has
+/// always had).
+#[derive(Serialize)]
+pub struct BenchReport<'a> {
+    pub config: String,
+    pub false_declaration_m: f64,
+    pub first_seed: u64,
+    /// HIL campaigns: the stack's time warp, or synchronous.
+    pub hil: Option<HilMode>,
+    pub missions_per_second: f64,
+    pub overall: &'a Stats,
+    pub runs_per_scenario: u64,
+    pub scenarios: &'a BTreeMap<String, Stats>,
+    pub success_radius_m: f64,
+    pub wall_jobs: usize,
+    pub wall_kernels: &'static str,
+    pub wall_time_s: f64,
+}
+
+/// How a HIL campaign ran the stack.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct HilMode {
+    pub speed: f64,
+    pub sync: bool,
+}
+
+/// The per-scenario table `cpt bench` prints.
+pub fn table(per: &BTreeMap<String, Stats>, overall: &Stats) -> String {
+    use std::fmt::Write;
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "{:<16} {:>5} {:>8} {:>15} {:>6} {:>7} {:>7} {:>9}",
+        "scenario", "runs", "success", "95% CI", "false", "err p50", "err p90", "t_decl p50"
+    );
+    let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
+    let overall_name = "overall".to_string();
+    for (name, s) in per.iter().chain(std::iter::once((&overall_name, overall))) {
+        let _ = writeln!(
+            t,
+            "{:<16} {:>5} {:>7.1}% {:>6.1}-{:<6.1}% {:>6} {:>7} {:>7} {:>9}",
+            name,
+            s.runs,
+            s.success_rate * 100.0,
+            s.success_ci95[0] * 100.0,
+            s.success_ci95[1] * 100.0,
+            s.false_declarations,
+            fmt(s.error_m.p50),
+            fmt(s.error_m.p90),
+            fmt(s.time_to_declare_s.p50)
+        );
+    }
+    t
+}
+
+/// `runs.csv`: one row per mission.
+pub fn runs_csv(rows: &[Row]) -> String {
+    let mut s = String::from("scenario,seed,outcome,success,error_m,error_along_flow_m,error_cross_flow_m,time_to_first_detection_s,time_to_declare_s,path_length_m,path_ratio,track_outs,reacquires,find_reentries,cage_overrides,cage_aborts\n");
+    let o = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.3}"));
+    for r in rows {
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{:.1},{:.3},{},{},{},{},{}\n",
+            r.scenario,
+            r.seed,
+            r.outcome,
+            r.success,
+            o(r.error_m),
+            o(r.error_along_flow_m),
+            o(r.error_cross_flow_m),
+            o(r.time_to_first_detection_s),
+            o(r.time_to_declare_s),
+            r.path_length_m,
+            r.path_ratio,
+            r.track_outs,
+            r.reacquires,
+            r.find_reentries,
+            r.cage_overrides,
+            r.cage_aborts
+        ));
+    }
+    s
 }

@@ -19,11 +19,11 @@ use std::path::Path;
 use std::process::{Command as Proc, Stdio};
 use std::time::{Duration, Instant};
 
-use cpt_protocol::daemon::{self, Signals, Ticker};
-use cpt_protocol::ipc::{self, Domain, DomainKind, Pub, Sub, Wake};
-use cpt_protocol::loopstats::Latency;
 use cpt_protocol::wire::{self, services, Process, ServiceSpec};
 use cpt_protocol::Nanos;
+use cpt_runtime::daemon::{self, Signals, Ticker};
+use cpt_runtime::ipc::{self, Domain, DomainKind, Pub, Sub, Wake};
+use cpt_runtime::loopstats::Latency;
 use serde::Serialize;
 
 /// The hop benchmark's own service (same QoS shape as the sample stream).
@@ -101,6 +101,48 @@ pub struct Report {
     pub end_to_end: PathStats,
     #[serde(rename = "loop")]
     pub fixed_rate_loop: LoopFigures,
+}
+
+impl Report {
+    /// The figures as `cpt latency` prints them.
+    pub fn table(&self, rate_hz: f64) -> String {
+        use std::fmt::Write;
+        let mut t = String::new();
+        let _ = writeln!(
+            t,
+            "{:<16} {:>8} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "path", "samples", "lost", "p50 us", "p90 us", "p99 us", "p99.9 us", "max us"
+        );
+        for (name, p) in [
+            ("iceoryx2_poll", &self.iceoryx2_poll),
+            ("iceoryx2_event", &self.iceoryx2_event),
+            ("udp", &self.udp),
+            ("reaction", &self.reaction),
+            ("end_to_end", &self.end_to_end),
+        ] {
+            let _ = writeln!(
+                t,
+                "{:<16} {:>8} {:>6} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+                name, p.samples, p.lost, p.p50_us, p.p90_us, p.p99_us, p.p999_us, p.max_us
+            );
+        }
+        let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+        let _ = writeln!(
+            t,
+            "iceoryx2_event / udp: p50 {:.2}, p99 {:.2}; iceoryx2_poll / udp: p50 {:.2}, p99 {:.2}",
+            ratio(self.iceoryx2_event.p50_us, self.udp.p50_us),
+            ratio(self.iceoryx2_event.p99_us, self.udp.p99_us),
+            ratio(self.iceoryx2_poll.p50_us, self.udp.p50_us),
+            ratio(self.iceoryx2_poll.p99_us, self.udp.p99_us)
+        );
+        let l = &self.fixed_rate_loop;
+        let _ = writeln!(
+            t,
+            "fixed-rate loop at {rate_hz} Hz: {} cycles, lateness p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us; {} deadline misses, {} skipped releases",
+            l.cycles, l.p50_us, l.p99_us, l.p999_us, l.max_us, l.misses, l.skips
+        );
+        t
+    }
 }
 
 /// Consumer side of a hop (run as `cpt latency-peer`): receive `count`

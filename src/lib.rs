@@ -6,6 +6,7 @@ pub mod charts;
 pub mod latency;
 pub mod lockstep;
 pub mod logtools;
+pub mod output;
 pub mod plot;
 pub mod report;
 pub mod run;

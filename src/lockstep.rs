@@ -9,17 +9,18 @@
 //! and everything it reports depend only on the mission, scenario, seed and
 //! commands, so a run is reproducible bit for bit.
 
-use cpt_executive::missionlog::{self, CommandKind, CommandRecord, LogWriter, SampleRecord};
-use cpt_executive::{Behavior, Event, Observation, Planner, V2};
+use cpt_ingest::Ingestor;
+use cpt_missionlog::{self, CommandKind, CommandRecord, LogWriter, SampleRecord};
+use cpt_planner::{Behavior, Event, Observation, Planner, V2};
 use cpt_protocol::sample::{RawFlow, RawFluorometer, RawHeading, RawNav, SensorSample};
 use cpt_protocol::wire::{Header, StatusMsg};
 use cpt_protocol::{Command, MissionConfig, Nanos};
-use cpt_sensors::Ingestor;
 use cpt_simulator::isa::Isa;
 use cpt_simulator::{Readings, Scenario, World};
 
 /// How a mission ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Outcome {
     /// A source was declared (the vehicle then flew the Fly-By and home,
     /// or was on its way when the time limit came).
@@ -37,6 +38,12 @@ impl Outcome {
             Outcome::Aborted => "aborted",
             Outcome::Timeout => "timeout",
         }
+    }
+}
+
+impl std::fmt::Display for Outcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -68,8 +75,8 @@ pub struct TrackPoint {
     pub behavior: Behavior,
 }
 
-/// Counts of what the planner did.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// Counts of what the planner did (`counts` in summary.json).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct Counts {
     pub detections: u64,
     pub track_outs: u64,
@@ -276,7 +283,7 @@ pub fn run_logged(
                 speed_mps: step.command.speed_mps,
                 kind: CommandKind::Planner,
             };
-            cpt_executive::daemon::update_status(&mut status, &planner, &step);
+            cpt_missionlog::update_status(&mut status, &planner, &step);
             status.header = Header {
                 seq: sample.seq,
                 t_ns: t.0,
@@ -286,7 +293,7 @@ pub fn run_logged(
                 stamp_ns: 0,
                 sample,
             };
-            missionlog::push_tick(l, sample, command, &step, &planner, status);
+            cpt_missionlog::push_tick(l, sample, command, &step, &planner, status);
         }
         out.time_in_s[behavior as usize] += t.saturating_sub(last_sample_t).as_secs_f64();
         last_sample_t = t;

@@ -5,9 +5,9 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use cpt_executive::missionlog::reader::LogReadError;
-use cpt_executive::missionlog::{CommandKind, MissionLog, SCENARIO_ATTACHMENT};
-use cpt_executive::{Behavior, Observation, Planner, V2};
+use cpt_missionlog::reader::LogReadError;
+use cpt_missionlog::{CommandKind, MissionLog, SCENARIO_ATTACHMENT};
+use cpt_planner::{Behavior, Observation, Planner, V2};
 use cpt_protocol::geo::format_dm;
 use cpt_protocol::{Command, MissionConfig, Nanos};
 use cpt_simulator::{Scenario, World};

@@ -2,11 +2,12 @@
 
 use std::collections::BTreeMap;
 
-use cpt_executive::{Behavior, V2};
+use cpt_planner::{Behavior, V2};
 use cpt_protocol::geo::{format_dm, LocalFrame};
 use serde::Serialize;
 
-use crate::lockstep::{Counts, MissionRun};
+use crate::lockstep::{Counts, MissionRun, Outcome};
+use crate::run::{ReportedAbort, StopReason};
 
 #[derive(Serialize)]
 pub struct Position {
@@ -39,42 +40,11 @@ pub struct ListPoint {
     pub across_from_source_m: f64,
 }
 
-#[derive(Serialize)]
-pub struct CountsOut {
-    pub detections: u64,
-    pub track_outs: u64,
-    pub reacquires: u64,
-    pub find_reentries: u64,
-    pub declaration_points: u64,
-    pub declaration_points_skipped: u64,
-    pub cloverleaves: u64,
-    pub cage_overrides: u64,
-    pub cage_aborts: u64,
-    pub faults: u64,
-}
-
-impl From<&Counts> for CountsOut {
-    fn from(c: &Counts) -> Self {
-        CountsOut {
-            detections: c.detections,
-            track_outs: c.track_outs,
-            reacquires: c.reacquires,
-            find_reentries: c.find_reentries,
-            declaration_points: c.declaration_points,
-            declaration_points_skipped: c.declaration_points_skipped,
-            cloverleaves: c.cloverleaves,
-            cage_overrides: c.cage_overrides,
-            cage_aborts: c.cage_aborts,
-            faults: c.faults,
-        }
-    }
-}
-
 /// Everything but the `wall_` fields is a function of the mission file,
 /// the scenario and the seed.
 #[derive(Serialize)]
 pub struct Summary {
-    pub outcome: &'static str,
+    pub outcome: Outcome,
     pub declared: Option<Position>,
     pub source: Position,
     pub error_m: Option<f64>,
@@ -86,7 +56,7 @@ pub struct Summary {
     pub duration_s: f64,
     pub seed: u64,
     pub behavior_time_s: BTreeMap<&'static str, f64>,
-    pub counts: CountsOut,
+    pub counts: Counts,
     /// The declaration list at the end, most upflow first, with each
     /// point's offset from the true source along and across the true mean
     /// flow (evaluator's view).
@@ -99,10 +69,10 @@ pub struct Summary {
     pub scenario: String,
     /// HIL runs: the watchdog's abort cause, if any.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub abort_cause: Option<String>,
+    pub abort_cause: Option<ReportedAbort>,
     /// HIL runs: why the launcher stopped the stack.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub stop_reason: Option<String>,
+    pub stop_reason: Option<StopReason>,
     /// HIL runs: the simulated vehicle took the safe action (abort, or no
     /// command and no watchdog within its budget).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -126,7 +96,7 @@ impl Summary {
             .map(|b| (b.name(), run.time_in_s[*b as usize]))
             .collect();
         Summary {
-            outcome: run.outcome.name(),
+            outcome: run.outcome,
             declared: run.declared.map(|d| Position::new(frame, d)),
             source: Position::new(frame, run.source),
             error_m: errors.map(|e| e.0),
@@ -138,7 +108,7 @@ impl Summary {
             duration_s: run.duration_s,
             seed: run.seed,
             behavior_time_s,
-            counts: (&run.counts).into(),
+            counts: run.counts,
             declaration_list: run
                 .declaration_list
                 .iter()

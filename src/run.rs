@@ -10,14 +10,15 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command as Proc, Stdio};
 use std::time::{Duration, Instant};
 
-use cpt_executive::watchdog::AbortCause;
-use cpt_executive::{Behavior, V2};
-use cpt_protocol::daemon::{self, Signals};
-use cpt_protocol::ipc::{self, Domain, DomainKind, Sub};
+use cpt_planner::{Behavior, V2};
+use cpt_protocol::codes::AbortCode;
 use cpt_protocol::wire::{self, services, Process};
 use cpt_protocol::{MissionConfig, Nanos};
+use cpt_runtime::daemon::{self, Signals};
+use cpt_runtime::ipc::{self, Domain, DomainKind, Sub};
 
 use crate::lockstep::{Counts, MissionRun, Outcome, TrackPoint};
+use crate::output::CommandRow;
 
 /// File name of the mission log in the output directory.
 pub const MISSION_LOG: &str = "mission.mcap";
@@ -36,15 +37,64 @@ pub struct RunOptions {
     pub quiet: bool,
 }
 
+/// Why `cpt run` stopped the stack (`stop_reason` in summary.json).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// The planner reached Complete (declared, Fly-By done, home).
+    Complete,
+    /// The watchdog latched an abort (the launcher watched on for 0.5 s).
+    Aborted,
+    /// The planner's own Cage aborted and the watchdog did not follow.
+    PlannerCageAbort,
+    /// The simulator reached the mission's time limit.
+    TimeLimit,
+    /// Ctrl-C or SIGTERM.
+    Interrupted,
+    /// The wall-clock backstop (time limit at the warp, doubled, + 60 s).
+    WallTimeLimit,
+    /// A daemon exited and the stack was stopped 3 s later.
+    ChildExited,
+}
+
+/// The abort cause a watchdog reported: a code of the table, or a code
+/// that is in none (reported as such, never guessed).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReportedAbort {
+    Cause(AbortCode),
+    InvalidCode(u8),
+}
+
+impl ReportedAbort {
+    pub fn from_wire(code: u8) -> ReportedAbort {
+        AbortCode::try_from(code).map_or(ReportedAbort::InvalidCode(code), ReportedAbort::Cause)
+    }
+}
+
+impl std::fmt::Display for ReportedAbort {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ReportedAbort::Cause(c) => f.write_str(c.name()),
+            ReportedAbort::InvalidCode(c) => write!(f, "invalid_code_{c}"),
+        }
+    }
+}
+
+impl serde::Serialize for ReportedAbort {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
 /// The result of a HIL mission.
 pub struct HilResult {
     pub run: MissionRun,
-    pub abort_cause: Option<&'static str>,
-    pub stop_reason: &'static str,
+    pub abort_cause: Option<ReportedAbort>,
+    pub stop_reason: StopReason,
     /// The simulated vehicle reported taking the safe action.
     pub safe_action: bool,
-    /// (sample time, heading, speed, sample seq) of every command seen.
-    pub commands: Vec<(u64, f64, f64, u64)>,
+    /// Every command seen.
+    pub commands: Vec<CommandRow>,
     pub wall_s: f64,
     pub domain: Domain,
 }
@@ -145,7 +195,7 @@ pub fn run(
     let epoch = daemon::monotonic_ns() ^ (u64::from(std::process::id()) << 40);
     std::fs::create_dir_all(&opts.out).map_err(|e| format!("{}: {e}", opts.out.display()))?;
     // A latch left from an earlier run of this domain name would abort at once.
-    let latch = cpt_executive::watchdog_daemon::default_latch_file(&domain);
+    let latch = cpt_runtime::latch::default_path(&domain);
     if latch.exists() && opts.domain.is_none() {
         let _ = std::fs::remove_file(&latch);
     }
@@ -189,10 +239,7 @@ pub fn run(
     // the executive itself must not know (scenario, seed) to embed.
     let log_path = opts.out.join(MISSION_LOG);
     let log = log_path.display().to_string();
-    let attach = format!(
-        "{}={scenario}",
-        cpt_executive::missionlog::SCENARIO_ATTACHMENT
-    );
+    let attach = format!("{}={scenario}", cpt_missionlog::SCENARIO_ATTACHMENT);
     let meta_seed = format!("seed={seed}");
     let meta_scenario = format!("scenario={scenario}");
     let mode = format!(
@@ -234,8 +281,8 @@ pub fn run(
     let wall = Instant::now();
     let mut run = MissionRun::empty(opts.seed);
     let mut st = wire::StatusMsg::default();
-    let mut abort_cause: Option<&'static str> = None;
-    let mut cmd_log: Vec<(u64, f64, f64, u64)> = Vec::new();
+    let mut abort_cause: Option<ReportedAbort> = None;
+    let mut cmd_log: Vec<CommandRow> = Vec::new();
     let mut behavior = Behavior::GoToStart;
     let mut last_detections = 0u64;
     let mut last_pos = None::<V2>;
@@ -293,19 +340,20 @@ pub fn run(
                 run.declared = Some(V2::new(m.declared_x_m, m.declared_y_m));
                 run.time_to_declare_s = Some(Nanos(m.header.t_ns).as_secs_f64());
             }
-            behavior = Behavior::ALL
-                .get(usize::from(m.behavior))
-                .copied()
-                .unwrap_or(Behavior::GoToStart);
+            match Behavior::try_from(m.behavior) {
+                Ok(b) => behavior = b,
+                // Not guessed: the behavior stays what it was, and says so.
+                Err(e) => eprintln!("\nwarning: status from cpt-executive: {e}"),
+            }
             st = m;
             run.samples += 1;
         }
         while let Some(m) = commands.take() {
-            cmd_log.push((m.header.t_ns, m.heading_deg, m.speed_mps, m.sample_seq));
+            cmd_log.push(command_row(&m));
         }
         while let Some(a) = aborts.take() {
             if a.latched && abort_cause.is_none() {
-                abort_cause = Some(AbortCause::name_of_code(a.cause));
+                abort_cause = Some(ReportedAbort::from_wire(a.cause));
                 abort_seen_at = Some(Instant::now());
             }
         }
@@ -329,33 +377,33 @@ pub fn run(
             let _ = std::io::stderr().flush();
         }
         if behavior == Behavior::Complete {
-            stop_reason = "complete";
+            stop_reason = StopReason::Complete;
             break;
         }
         // After an abort, keep watching for a moment: the vehicle's safe
         // action (and, when the planner's own Cage aborted first, the
         // watchdog's abort) should show.
         if abort_seen_at.is_some_and(|t| t.elapsed() > Duration::from_millis(500)) {
-            stop_reason = "aborted";
+            stop_reason = StopReason::Aborted;
             break;
         }
         if behavior == Behavior::Aborted {
             let since = *planner_abort_at.get_or_insert_with(Instant::now);
             if abort_seen_at.is_none() && since.elapsed() > Duration::from_secs(2) {
-                stop_reason = "planner_cage_abort";
+                stop_reason = StopReason::PlannerCageAbort;
                 break;
             }
         }
         if finished {
-            stop_reason = "time_limit";
+            stop_reason = StopReason::TimeLimit;
             break;
         }
         if signals.stop_requested() {
-            stop_reason = "interrupted";
+            stop_reason = StopReason::Interrupted;
             break;
         }
         if !opts.sync && wall.elapsed() > wall_limit {
-            stop_reason = "wall_time_limit";
+            stop_reason = StopReason::WallTimeLimit;
             break;
         }
         // A daemon that died is the watchdog's business: give it a moment
@@ -373,7 +421,7 @@ pub fn run(
             }
         }
         if child_exit_at.is_some_and(|t| t.elapsed() > Duration::from_secs(3)) {
-            stop_reason = "child_exited";
+            stop_reason = StopReason::ChildExited;
             break;
         }
     }
@@ -382,7 +430,7 @@ pub fn run(
     }
     // Drain what is in flight, then stop the stack.
     while let Some(m) = commands.take() {
-        cmd_log.push((m.header.t_ns, m.heading_deg, m.speed_mps, m.sample_seq));
+        cmd_log.push(command_row(&m));
     }
     drop((truth, status, aborts, commands, clock));
     drop(observer);
@@ -397,7 +445,7 @@ pub fn run(
         find_reentries: u64::from(st.find_entries.saturating_sub(1)),
         declaration_points: u64::from(st.declaration_points),
         cage_overrides: u64::from(st.cage_overrides),
-        cage_aborts: u64::from(abort_cause == Some("cage")),
+        cage_aborts: u64::from(abort_cause == Some(ReportedAbort::Cause(AbortCode::Cage))),
         ..Counts::default()
     };
     run.outcome = if abort_cause.is_some() || behavior == Behavior::Aborted {
@@ -416,4 +464,13 @@ pub fn run(
         wall_s: wall.elapsed().as_secs_f64(),
         domain,
     })
+}
+
+fn command_row(m: &wire::CommandMsg) -> CommandRow {
+    CommandRow {
+        t_ns: m.header.t_ns,
+        heading_deg: m.heading_deg,
+        speed_mps: m.speed_mps,
+        sample_seq: m.sample_seq,
+    }
 }

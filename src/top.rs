@@ -4,9 +4,9 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use cpt_protocol::daemon::Signals;
-use cpt_protocol::ipc::{self, Domain, DomainKind, Sub};
 use cpt_protocol::wire::{self, services, LoopStatsMsg, Process};
+use cpt_runtime::daemon::Signals;
+use cpt_runtime::ipc::{self, Domain, DomainKind, Sub};
 
 fn us(ns: u64) -> f64 {
     ns as f64 / 1000.0
@@ -48,7 +48,7 @@ pub fn run(
     while !signals.stop_requested() && (seconds <= 0.0 || start.elapsed().as_secs_f64() < seconds) {
         std::thread::sleep(Duration::from_millis(10));
         while let Some(m) = stats.take() {
-            if let Some(p) = Process::from_code(m.process) {
+            if let Ok(p) = Process::try_from(m.process) {
                 latest[p as usize] = Some(m);
             }
         }

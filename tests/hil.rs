@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use cpt_executive::missionlog;
-use cpt_protocol::ipc::{Domain, DomainKind, DEFAULT_IPC_ROOT};
+use cpt_missionlog as missionlog;
+use cpt_runtime::ipc::{Domain, DomainKind, DEFAULT_IPC_ROOT};
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -100,7 +100,7 @@ fn spawn_run_10x(d: &TestDomain, env: &[(&str, &str)]) -> Child {
 }
 
 fn latch(d: &Domain) -> PathBuf {
-    cpt_executive::watchdog_daemon::default_latch_file(d)
+    cpt_runtime::latch::default_path(d)
 }
 
 fn summary(out: &Path) -> serde_json::Value {
@@ -487,8 +487,8 @@ fn an_injected_slow_cycle_is_a_recorded_deadline_miss() {
     let run = spawn_run_10x(
         &d,
         &[
-            (cpt_protocol::daemon::SLOW_CYCLE_AT_ENV, "100"),
-            (cpt_protocol::daemon::SLOW_CYCLE_MS_ENV, "60"),
+            (cpt_runtime::daemon::SLOW_CYCLE_AT_ENV, "100"),
+            (cpt_runtime::daemon::SLOW_CYCLE_MS_ENV, "60"),
         ],
     );
     let wd_log = d.out.join("cpt-watchdog.log");

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use cpt_executive::missionlog::{self, CommandKind, Entry, LogMeta, LogWriter, Overflow};
+use cpt_missionlog::{self as missionlog, CommandKind, Entry, LogMeta, LogWriter, Overflow};
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -166,19 +166,51 @@ fn a_replay_names_the_first_command_that_differs_by_one_ulp() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// The Python interpreter with the official `mcap` reader: `.ci/run`
-/// installs it and sets `CPT_MCAP_PYTHON`; elsewhere the test says it
-/// was not run.
-fn mcap_python() -> Option<String> {
-    std::env::var("CPT_MCAP_PYTHON").ok()
+/// The Python interpreter with the official `mcap` reader (PyPI `mcap`):
+/// `CPT_MCAP_PYTHON` if set (`.ci/run` sets it), else `.ci/venv`, else a
+/// `python3` that imports it, else a venv this test makes under `target/`
+/// with pip. No reader at all fails the test: it never passes unchecked.
+fn mcap_python() -> String {
+    let imports_mcap = |py: &str| {
+        Command::new(py)
+            .args(["-c", "import mcap"])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if let Ok(py) = std::env::var("CPT_MCAP_PYTHON") {
+        assert!(imports_mcap(&py), "CPT_MCAP_PYTHON={py} cannot import mcap");
+        return py;
+    }
+    let ci = root().join(".ci/venv/bin/python").display().to_string();
+    if imports_mcap(&ci) {
+        return ci;
+    }
+    if imports_mcap("python3") {
+        return "python3".into();
+    }
+    let venv = root().join("target/mcap-venv");
+    let py = venv.join("bin/python").display().to_string();
+    if !imports_mcap(&py) {
+        let made = Command::new("python3")
+            .args(["-m", "venv"])
+            .arg(&venv)
+            .status()
+            .is_ok_and(|s| s.success())
+            && Command::new(&py)
+                .args(["-m", "pip", "install", "-q", "mcap>=1.1,<2"])
+                .status()
+                .is_ok_and(|s| s.success());
+        assert!(
+            made && imports_mcap(&py),
+            "no Python with the mcap reader: install it (python3 -m pip install 'mcap>=1.1,<2') or set CPT_MCAP_PYTHON"
+        );
+    }
+    py
 }
 
 #[test]
 fn the_official_python_mcap_reader_opens_a_sim_log() {
-    let Some(python) = mcap_python() else {
-        eprintln!("CPT_MCAP_PYTHON is not set (.ci/run sets it): not checked");
-        return;
-    };
+    let python = mcap_python();
     let out = out_dir("python");
     let log = sim_log(&out);
     let o = Command::new(&python)

@@ -58,7 +58,7 @@ fn without_wall_fields(mut v: serde_json::Value) -> serde_json::Value {
 /// result on any machine).
 #[test]
 fn every_kernel_variant_flies_the_same_mission() {
-    let variants = cpt_simulator::isa::Isa::available();
+    let variants = cpt_simulator::isa::Isa::under_test();
     let dirs: Vec<PathBuf> = variants
         .iter()
         .map(|i| out_dir(&format!("kernels-{}", i.name())))

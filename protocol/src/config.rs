@@ -107,11 +107,13 @@ impl OpArea {
         (self.x_min_m..=self.x_max_m).contains(&x) && (self.y_min_m..=self.y_max_m).contains(&y)
     }
 
-    /// Distance from the rectangle (0 inside or on the edge).
+    /// Distance from the rectangle (0 inside or on the edge): the one
+    /// definition that the planner's Cage and the watchdog both use, so
+    /// that they agree to the bit on where the vehicle is.
     pub fn distance_outside_m(&self, x: f64, y: f64) -> f64 {
-        let dx = (self.x_min_m - x).max(0.0).max(x - self.x_max_m);
-        let dy = (self.y_min_m - y).max(0.0).max(y - self.y_max_m);
-        dx.hypot(dy)
+        let dx = x.clamp(self.x_min_m, self.x_max_m) - x;
+        let dy = y.clamp(self.y_min_m, self.y_max_m) - y;
+        (dx * dx + dy * dy).sqrt()
     }
 
     pub fn center(&self) -> (f64, f64) {
@@ -460,6 +462,27 @@ impl fmt::Display for Violation {
 }
 
 /// Why a mission file was not accepted.
+/// Which kind of file a [`ConfigError`] is about (said in its message).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FileKind {
+    Mission,
+    Scenario,
+}
+
+impl fmt::Display for FileKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            FileKind::Mission => "a mission file (TOML)",
+            FileKind::Scenario => "a scenario file (TOML)",
+        })
+    }
+}
+
+/// The largest mission or scenario file read (a real one is a few kB).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// Why a mission or scenario file was refused: each names the file and,
+/// where there is one, the field, its value and what was expected.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("{path}: cannot read: {source}")]
@@ -468,10 +491,22 @@ pub enum ConfigError {
         #[source]
         source: std::io::Error,
     },
-    #[error("{path}: is a directory, expected a mission file (TOML)")]
-    IsDirectory { path: PathBuf },
-    #[error("{path}: is not UTF-8 text (byte {offset}), expected a mission file (TOML)")]
-    NotText { path: PathBuf, offset: usize },
+    #[error("{path}: is a directory, expected {kind}")]
+    IsDirectory { path: PathBuf, kind: FileKind },
+    #[error("{path}: is not a regular file (a FIFO, device or socket), expected {kind}")]
+    NotRegular { path: PathBuf, kind: FileKind },
+    #[error("{path}: is larger than {limit} bytes, expected {kind}")]
+    TooLarge {
+        path: PathBuf,
+        kind: FileKind,
+        limit: u64,
+    },
+    #[error("{path}: is not UTF-8 text (byte {offset}), expected {kind}")]
+    NotText {
+        path: PathBuf,
+        offset: usize,
+        kind: FileKind,
+    },
     #[error("{path}: {message}")]
     Syntax { path: PathBuf, message: String },
     #[error("{path}: {} invalid value(s):\n{}", violations.len(), list(violations))]
@@ -481,29 +516,58 @@ pub enum ConfigError {
     },
 }
 
-fn list(v: &[Violation]) -> String {
+/// The violations, one per indented line (as the errors print them).
+pub fn list(v: &[Violation]) -> String {
     v.iter()
         .map(|v| format!("  {v}"))
         .collect::<Vec<_>>()
         .join("\n")
 }
 
+/// Read a mission or scenario file's text: a regular file (never a FIFO,
+/// which would block, nor a device such as `/dev/zero`, which never ends)
+/// of at most [`MAX_CONFIG_BYTES`], in UTF-8. This is the one file read of
+/// the pure crates (the clippy purity rules allow it here alone).
+#[allow(clippy::disallowed_methods)]
+pub fn read_config_text(path: &Path, kind: FileKind) -> Result<String, ConfigError> {
+    use std::io::Read;
+    let p = || path.to_path_buf();
+    let io = |source| ConfigError::Io { path: p(), source };
+    let meta = std::fs::metadata(path).map_err(io)?;
+    if meta.is_dir() {
+        return Err(ConfigError::IsDirectory { path: p(), kind });
+    }
+    if !meta.is_file() {
+        return Err(ConfigError::NotRegular { path: p(), kind });
+    }
+    let too_large = || ConfigError::TooLarge {
+        path: p(),
+        kind,
+        limit: MAX_CONFIG_BYTES,
+    };
+    if meta.len() > MAX_CONFIG_BYTES {
+        return Err(too_large());
+    }
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .map_err(io)?
+        .take(MAX_CONFIG_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    if bytes.len() as u64 > MAX_CONFIG_BYTES {
+        return Err(too_large());
+    }
+    String::from_utf8(bytes).map_err(|e| ConfigError::NotText {
+        path: p(),
+        offset: e.utf8_error().valid_up_to(),
+        kind,
+    })
+}
+
 impl MissionConfig {
     /// Read, parse and validate a mission file.
     pub fn load(path: &Path) -> Result<MissionConfig, ConfigError> {
-        if path.is_dir() {
-            return Err(ConfigError::IsDirectory {
-                path: path.to_path_buf(),
-            });
-        }
-        let bytes = std::fs::read(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let text = String::from_utf8(bytes).map_err(|e| ConfigError::NotText {
-            path: path.to_path_buf(),
-            offset: e.utf8_error().valid_up_to(),
-        })?;
+        let text = read_config_text(path, FileKind::Mission)?;
         Self::from_toml_str(&text, path)
     }
 

@@ -7,23 +7,24 @@
 //! * [`angle`]: compass/mathematical angle conversions used at the edges.
 //! * [`config`]: the mission file schema, strict parsing and validation.
 //! * [`sample`]: the fixed-rate `SensorSample` and the raw readings.
-//! * [`wire`]: every message, service name and QoS of the process stack.
+//! * [`codes`]: the closed code tables (process, behavior, abort cause,
+//!   verdict), `TryFrom<u8>` with an error for an unknown code.
+//! * `wire` (feature `wire`): every iceoryx2 message, service name and QoS
+//!   of the process stack. The pure crates (planner, monitor, ingestion,
+//!   simulator) leave the feature off and build without iceoryx2.
 //!
-//! * [`ipc`] and [`daemon`]: the iceoryx2 plumbing and the runtime shared by
-//!   the daemons (domain, typed ports, clock, cyclic loop, signals, RT).
-//!
-//! The pure parts (config, geo, time, sample, wire) do no I/O except
-//! [`config::MissionConfig::load`], which reads the one file it is given.
+//! Nothing here does I/O except [`config::MissionConfig::load`], which
+//! reads the one file it is given. The runtime (iceoryx2 ports, daemons,
+//! loop statistics) is the `cpt-runtime` crate.
 
 pub mod angle;
+pub mod codes;
 pub mod command;
 pub mod config;
-pub mod daemon;
 pub mod geo;
-pub mod ipc;
-pub mod loopstats;
 pub mod sample;
 pub mod time;
+#[cfg(feature = "wire")]
 pub mod wire;
 
 pub use command::Command;

@@ -7,15 +7,16 @@
 //! only when a reading passed every check and is no older than its staleness
 //! budget. Nothing is ever encoded as NaN-for-missing.
 
+#[cfg(feature = "wire")]
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 use crate::Nanos;
 
 /// A scalar field of a sample.
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "wire", derive(ZeroCopySend), type_name("cpt::Scalar.v1"))]
 #[repr(C)]
-#[type_name("cpt::Scalar.v1")]
 pub struct Scalar {
     pub value: f64,
     /// Sample time minus reading time, ns (0 when never valid).
@@ -24,9 +25,9 @@ pub struct Scalar {
 }
 
 /// A 2-vector field of a sample (x east, y north).
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "wire", derive(ZeroCopySend), type_name("cpt::Vector2.v1"))]
 #[repr(C)]
-#[type_name("cpt::Vector2.v1")]
 pub struct Vector2 {
     pub x: f64,
     pub y: f64,
@@ -35,9 +36,13 @@ pub struct Vector2 {
 }
 
 /// One fixed-rate sample of everything the planner sees.
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(
+    feature = "wire",
+    derive(ZeroCopySend),
+    type_name("cpt::SensorSample.v1")
+)]
 #[repr(C)]
-#[type_name("cpt::SensorSample.v1")]
 pub struct SensorSample {
     /// Sequence number, +1 per sample.
     pub seq: u64,
@@ -60,9 +65,9 @@ impl SensorSample {
 }
 
 /// A navigation fix.
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "wire", derive(ZeroCopySend), type_name("cpt::RawNav.v1"))]
 #[repr(C)]
-#[type_name("cpt::RawNav.v1")]
 pub struct RawNav {
     pub t_ns: u64,
     pub x_m: f64,
@@ -70,27 +75,35 @@ pub struct RawNav {
 }
 
 /// A heading reading, compass degrees.
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(
+    feature = "wire",
+    derive(ZeroCopySend),
+    type_name("cpt::RawHeading.v1")
+)]
 #[repr(C)]
-#[type_name("cpt::RawHeading.v1")]
 pub struct RawHeading {
     pub t_ns: u64,
     pub heading_deg: f64,
 }
 
 /// A fluorometer reading.
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(
+    feature = "wire",
+    derive(ZeroCopySend),
+    type_name("cpt::RawFluorometer.v1")
+)]
 #[repr(C)]
-#[type_name("cpt::RawFluorometer.v1")]
 pub struct RawFluorometer {
     pub t_ns: u64,
     pub concentration: f64,
 }
 
 /// A current-sensor reading: water velocity (toward east, toward north).
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "wire", derive(ZeroCopySend), type_name("cpt::RawFlow.v1"))]
 #[repr(C)]
-#[type_name("cpt::RawFlow.v1")]
 pub struct RawFlow {
     pub t_ns: u64,
     pub east_mps: f64,

@@ -17,6 +17,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+pub use crate::codes::Process;
 use crate::sample::{RawFlow, RawFluorometer, RawHeading, RawNav, SensorSample};
 
 /// Common head of every message.
@@ -169,38 +170,6 @@ pub struct AbortMsg {
     pub outside_m: f64,
 }
 
-/// The processes of the stack.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Process {
-    Sim = 0,
-    Sensors = 1,
-    Executive = 2,
-    Watchdog = 3,
-}
-
-impl Process {
-    pub const ALL: [Process; 4] = [
-        Process::Sim,
-        Process::Sensors,
-        Process::Executive,
-        Process::Watchdog,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Process::Sim => "cpt-sim",
-            Process::Sensors => "cpt-sensors",
-            Process::Executive => "cpt-executive",
-            Process::Watchdog => "cpt-watchdog",
-        }
-    }
-
-    pub fn from_code(c: u8) -> Option<Process> {
-        Self::ALL.get(usize::from(c)).copied()
-    }
-}
-
 /// Statistics of one loop over a window (or since start), ns.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
@@ -333,7 +302,5 @@ mod tests {
         assert!(services::ALL
             .iter()
             .all(|s| s.buffer >= 1 && s.max_subscribers >= 1));
-        assert_eq!(Process::from_code(2), Some(Process::Executive));
-        assert_eq!(Process::from_code(9), None);
     }
 }

@@ -1,0 +1,611 @@
+//! The CPT planner of Farrell, Pang, Li, Arrieta (OCEANS 2003), section III.
+//!
+//! Contract:
+//! * [`Planner::step`] takes one [`Observation`] (sample time, position,
+//!   heading, measured flow, concentration, each with its own validity) and
+//!   returns one [`Output`]: a [`Command`] that is always finite and inside
+//!   the vehicle envelope, the active [`Behavior`], whether the Cage is
+//!   overriding, and the tick's [`Event`]s.
+//! * Pure: no clock (time is the observation's sample time), no I/O, no
+//!   allocation after [`Planner::new`]; the same inputs give the same
+//!   outputs, bit for bit.
+//! * Coordination (III.G, Figure 2): exactly one of Go-To, Find-Plume,
+//!   Track-In/Out, Reacquire, Fly-By is active; the Cage (III.F) overrides the
+//!   heading whenever the vehicle is outside the OpArea during the search
+//!   (not during the Go-To transits, whose end points may lie outside it) and,
+//!   once the vehicle has been inside the OpArea, ends the mission beyond
+//!   `cage.abort_outside_m`. Every switch is an event
+//!   with its reason.
+//! * Invalid input never reaches the command: a bad position, a missing or
+//!   stale flow estimate where the behavior needs one, or time not moving
+//!   forward yields the safe command (last heading, `safety.safe_speed_mps`)
+//!   and a fault event on the rising edge; an invalid concentration counts
+//!   as "no detection" and is a fault too.
+
+pub mod behaviors;
+pub mod declaration;
+pub mod geometry;
+pub mod scripted;
+
+use cpt_protocol::config::{MissionConfig, Violation};
+use cpt_protocol::{Command, Nanos};
+
+use behaviors::{Ctx, FindPlume, FlyBy, GoTo, Proposal, Reacquire, TrackPlume};
+pub use cpt_protocol::codes::Behavior;
+use declaration::DeclarationList;
+pub use geometry::V2;
+use geometry::{compass_of, rotate, FlowFrame, Rect};
+
+/// Why the planner switched behavior.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum SwitchReason {
+    /// Go-To reached the search start.
+    ReachedStart,
+    /// Chemical detected (d in Figure 2).
+    Detection,
+    /// Track-In ended: no detection this tick.
+    ContactLost,
+    /// Track-Out lasted lambda without contact (d-bar in Figure 2); the
+    /// declaration list did not agree.
+    LambdaExpired,
+    /// `n_re` cloverleaves without contact.
+    ReacquireExhausted,
+    /// The declaration list agreed (III.H).
+    SourceDeclared,
+    /// Fly-By passes done.
+    FlyByComplete,
+    /// Go-To reached home: the mission is complete.
+    ReachedHome,
+    /// More than `cage.abort_outside_m` outside the OpArea.
+    CageAbort,
+}
+
+impl SwitchReason {
+    pub fn name(self) -> &'static str {
+        match self {
+            SwitchReason::ReachedStart => "reached_start",
+            SwitchReason::Detection => "detection",
+            SwitchReason::ContactLost => "contact_lost",
+            SwitchReason::LambdaExpired => "lambda_expired",
+            SwitchReason::ReacquireExhausted => "reacquire_exhausted",
+            SwitchReason::SourceDeclared => "source_declared",
+            SwitchReason::FlyByComplete => "flyby_complete",
+            SwitchReason::ReachedHome => "reached_home",
+            SwitchReason::CageAbort => "cage_abort",
+        }
+    }
+}
+
+/// Input faults, each raised and cleared as an edge.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Fault {
+    /// Sample time did not move forward.
+    TimeNotIncreasing = 0,
+    /// Position missing or not finite.
+    PositionInvalid = 1,
+    /// No flow estimate, or one older than `flow.max_age_s`, while the
+    /// active behavior steers in the flow frame.
+    FlowUnavailable = 2,
+    /// Concentration missing or not finite (treated as no detection).
+    ConcentrationInvalid = 3,
+    /// A behavior proposed a command outside the envelope (a bug guard).
+    CommandRejected = 4,
+}
+
+impl Fault {
+    pub fn name(self) -> &'static str {
+        match self {
+            Fault::TimeNotIncreasing => "time_not_increasing",
+            Fault::PositionInvalid => "position_invalid",
+            Fault::FlowUnavailable => "flow_unavailable",
+            Fault::ConcentrationInvalid => "concentration_invalid",
+            Fault::CommandRejected => "command_rejected",
+        }
+    }
+}
+
+/// Something that happened in a tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Event {
+    Switched {
+        from: Behavior,
+        to: Behavior,
+        reason: SwitchReason,
+    },
+    /// Concentration at or above threshold while searching.
+    Detection {
+        at: V2,
+        concentration: f64,
+    },
+    /// A tracking episode ended; its last detection point joined the list.
+    DeclarationPoint {
+        at: V2,
+        along_flow_m: f64,
+        list_len: u32,
+    },
+    /// A tracking episode ended away from upflow
+    /// (`declaration.max_heading_off_upflow_deg`): its point is not listed.
+    DeclarationPointSkipped {
+        at: V2,
+        off_upflow_deg: f64,
+    },
+    SourceDeclared {
+        at: V2,
+    },
+    /// A Reacquire cloverleaf was completed without contact.
+    CloverleafDone {
+        n: u32,
+    },
+    /// The vehicle left the OpArea: the Cage overrides the heading.
+    CageOverride {
+        outside_m: f64,
+    },
+    /// Back inside the OpArea.
+    CageCleared,
+    /// Beyond the abort distance: the mission is over.
+    CageAbort {
+        outside_m: f64,
+    },
+    FaultRaised(Fault),
+    FaultCleared(Fault),
+}
+
+/// Most events one tick can produce (a detection, a chain of switches, a
+/// declaration point, a declaration, cage and fault edges) with room to
+/// spare; more are counted in [`Events::dropped`].
+pub const MAX_EVENTS_PER_TICK: usize = 16;
+
+/// The events of one tick, in a fixed-capacity buffer.
+#[derive(Clone, Copy, Debug)]
+pub struct Events {
+    items: [Event; MAX_EVENTS_PER_TICK],
+    len: usize,
+    dropped: u32,
+}
+
+impl Events {
+    fn new() -> Self {
+        Events {
+            items: [Event::CageCleared; MAX_EVENTS_PER_TICK],
+            len: 0,
+            dropped: 0,
+        }
+    }
+
+    pub fn push(&mut self, e: Event) {
+        if self.len < MAX_EVENTS_PER_TICK {
+            self.items[self.len] = e;
+            self.len += 1;
+        } else {
+            self.dropped += 1;
+        }
+    }
+
+    pub fn as_slice(&self) -> &[Event] {
+        &self.items[..self.len]
+    }
+
+    pub fn dropped(&self) -> u32 {
+        self.dropped
+    }
+}
+
+/// One tick's input. `None` marks an invalid or missing field.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Observation {
+    /// Sample time; must increase from tick to tick.
+    pub t: Nanos,
+    /// Navigation position, local frame, metres.
+    pub position_m: Option<V2>,
+    /// Vehicle heading, compass degrees (reported; the commands are
+    /// absolute headings and do not depend on it).
+    pub heading_deg: Option<f64>,
+    /// Measured flow vector (toward east, toward north), m/s.
+    pub flow_mps: Option<V2>,
+    /// Fluorometer concentration.
+    pub concentration: Option<f64>,
+}
+
+impl From<&cpt_protocol::sample::SensorSample> for Observation {
+    /// The planner's view of a sample: invalid fields become `None`.
+    fn from(s: &cpt_protocol::sample::SensorSample) -> Observation {
+        let v2 = |f: &cpt_protocol::sample::Vector2| f.valid.then(|| V2::new(f.x, f.y));
+        Observation {
+            t: s.t(),
+            position_m: v2(&s.position_m),
+            heading_deg: s.heading_deg.valid.then_some(s.heading_deg.value),
+            flow_mps: v2(&s.flow_mps),
+            concentration: s.concentration.valid.then_some(s.concentration.value),
+        }
+    }
+}
+
+/// One tick's output.
+#[derive(Clone, Copy, Debug)]
+pub struct Output {
+    pub command: Command,
+    pub behavior: Behavior,
+    /// The Cage overrode the behavior's heading this tick.
+    pub cage_active: bool,
+    /// Distance outside the OpArea (0 inside), metres.
+    pub outside_m: f64,
+    pub events: Events,
+}
+
+/// Low-pass estimate of the flow vector from the measured flow.
+#[derive(Clone, Debug)]
+struct FlowEstimator {
+    est: Option<V2>,
+    updated: Nanos,
+    tau_s: f64,
+    max_age: Nanos,
+    min_speed_mps: f64,
+}
+
+impl FlowEstimator {
+    fn update(&mut self, t: Nanos, dt_s: f64, meas: Option<V2>) {
+        let Some(m) = meas else { return };
+        let speed = m.norm();
+        if !speed.is_finite() || speed < self.min_speed_mps {
+            return;
+        }
+        self.est = Some(match self.est {
+            None => m,
+            Some(e) if self.tau_s > 0.0 => e + (m - e) * (1.0 - (-dt_s / self.tau_s).exp()),
+            Some(_) => m,
+        });
+        self.updated = t;
+    }
+
+    fn frame(&self, t: Nanos) -> Option<FlowFrame> {
+        let e = self.est?;
+        if t.saturating_sub(self.updated) > self.max_age {
+            return None;
+        }
+        FlowFrame::from_flow(e)
+    }
+}
+
+/// Switches one tick may chain (e.g. Track-Out -> Reacquire ... ) before
+/// the planner gives up on the tick with the safe command.
+const MAX_SWITCHES_PER_TICK: usize = 4;
+
+/// The CPT planner: the coordinator that owns every behavior.
+#[derive(Clone, Debug)]
+pub struct Planner {
+    cfg: MissionConfig,
+    area: Rect,
+    behavior: Behavior,
+    goto: GoTo,
+    find: FindPlume,
+    track: TrackPlume,
+    reacquire: Reacquire,
+    flyby: FlyBy,
+    declaration: DeclarationList,
+    flow: FlowEstimator,
+    declared: Option<V2>,
+    last_t: Option<Nanos>,
+    last_heading_deg: f64,
+    faults: u8,
+    cage_active: bool,
+    /// The cage abort is armed once the vehicle has been inside the OpArea
+    /// (a launch point far outside must not abort the transit in).
+    cage_armed: bool,
+    started: bool,
+}
+
+impl Planner {
+    /// A planner for a mission; the configuration must pass validation.
+    pub fn new(cfg: &MissionConfig) -> Result<Planner, Vec<Violation>> {
+        let violations = cfg.validate();
+        if !violations.is_empty() {
+            return Err(violations);
+        }
+        Ok(Planner {
+            area: Rect::of(&cfg.oparea),
+            behavior: Behavior::GoToStart,
+            goto: GoTo::new(cfg.reacquire.capture_radius_m),
+            find: FindPlume::new(cfg),
+            track: TrackPlume::new(cfg),
+            reacquire: Reacquire::new(cfg),
+            flyby: FlyBy::new(cfg),
+            declaration: DeclarationList::new(
+                cfg.declaration.points_compared as usize,
+                cfg.declaration.along_flow_spread_m,
+            ),
+            flow: FlowEstimator {
+                est: None,
+                updated: Nanos::ZERO,
+                tau_s: cfg.flow.filter_tau_s,
+                max_age: Nanos::from_secs_f64(cfg.flow.max_age_s),
+                min_speed_mps: cfg.flow.min_speed_mps,
+            },
+            declared: None,
+            last_t: None,
+            last_heading_deg: 0.0,
+            faults: 0,
+            cage_active: false,
+            cage_armed: false,
+            started: false,
+            cfg: cfg.clone(),
+        })
+    }
+
+    pub fn behavior(&self) -> Behavior {
+        self.behavior
+    }
+
+    pub fn declared(&self) -> Option<V2> {
+        self.declared
+    }
+
+    /// The declaration list, most upflow first.
+    pub fn declaration_list(&self) -> &[declaration::DeclarationPoint] {
+        self.declaration.points()
+    }
+
+    /// The current flow estimate (m/s, toward east and north), if any.
+    pub fn flow_estimate(&self) -> Option<V2> {
+        self.flow.est
+    }
+
+    pub fn find_state(&self) -> &FindPlume {
+        &self.find
+    }
+
+    pub fn track_state(&self) -> &TrackPlume {
+        &self.track
+    }
+
+    pub fn reacquire_state(&self) -> &Reacquire {
+        &self.reacquire
+    }
+
+    pub fn config(&self) -> &MissionConfig {
+        &self.cfg
+    }
+
+    /// The command of last resort: hold the last heading at the safe speed.
+    pub fn safe_command(&self) -> Command {
+        Command {
+            heading_deg: self.last_heading_deg,
+            speed_mps: self.cfg.safety.safe_speed_mps,
+        }
+    }
+
+    fn set_fault(&mut self, f: Fault, on: bool, events: &mut Events) {
+        let bit = 1u8 << (f as u8);
+        let was = self.faults & bit != 0;
+        if on && !was {
+            self.faults |= bit;
+            events.push(Event::FaultRaised(f));
+        } else if !on && was {
+            self.faults &= !bit;
+            events.push(Event::FaultCleared(f));
+        }
+    }
+
+    /// Faults active now.
+    pub fn active_faults(&self) -> impl Iterator<Item = Fault> + '_ {
+        [
+            Fault::TimeNotIncreasing,
+            Fault::PositionInvalid,
+            Fault::FlowUnavailable,
+            Fault::ConcentrationInvalid,
+            Fault::CommandRejected,
+        ]
+        .into_iter()
+        .filter(|f| self.faults & (1 << (*f as u8)) != 0)
+    }
+
+    /// One planner tick.
+    pub fn step(&mut self, obs: &Observation) -> Output {
+        let mut events = Events::new();
+        let (command, cage_active, outside_m) = self.tick(obs, &mut events);
+        Output {
+            command,
+            behavior: self.behavior,
+            cage_active,
+            outside_m,
+            events,
+        }
+    }
+
+    fn tick(&mut self, obs: &Observation, events: &mut Events) -> (Command, bool, f64) {
+        let forward = self.last_t.is_none_or(|prev| obs.t > prev);
+        self.set_fault(Fault::TimeNotIncreasing, !forward, events);
+        if !forward {
+            return (self.safe_command(), false, 0.0);
+        }
+        let dt_s = self
+            .last_t
+            .map_or(0.0, |prev| obs.t.saturating_sub(prev).as_secs_f64());
+        self.last_t = Some(obs.t);
+        self.flow.update(obs.t, dt_s, obs.flow_mps);
+
+        let concentration = obs.concentration.filter(|c| c.is_finite());
+        self.set_fault(Fault::ConcentrationInvalid, concentration.is_none(), events);
+        let detecting = concentration.is_some_and(|c| c >= self.cfg.detection.threshold);
+
+        let p = obs
+            .position_m
+            .filter(|p| p.x.is_finite() && p.y.is_finite());
+        self.set_fault(Fault::PositionInvalid, p.is_none(), events);
+        let Some(p) = p else {
+            return (self.safe_command(), false, 0.0);
+        };
+
+        if !self.started {
+            self.started = true;
+            let start = V2::new(self.cfg.start.x_m, self.cfg.start.y_m);
+            self.goto.activate(p, start);
+        }
+
+        let outside_m = self.area.distance_outside(p);
+        self.cage_armed |= outside_m == 0.0;
+        if self.cage_armed
+            && !self.behavior.is_terminal()
+            && outside_m > self.cfg.cage.abort_outside_m
+        {
+            events.push(Event::CageAbort { outside_m });
+            self.switch_to(Behavior::Aborted, SwitchReason::CageAbort, p, None, events);
+        }
+        if self.behavior.is_terminal() {
+            return (self.safe_command(), false, outside_m);
+        }
+
+        let flow = self.flow.frame(obs.t);
+        if detecting && self.behavior.listens() {
+            events.push(Event::Detection {
+                at: p,
+                concentration: concentration.unwrap_or(0.0),
+            });
+        }
+
+        let mut dir = None;
+        for _ in 0..MAX_SWITCHES_PER_TICK {
+            let needs_flow = self.behavior.needs_flow();
+            self.set_fault(Fault::FlowUnavailable, needs_flow && flow.is_none(), events);
+            if needs_flow && flow.is_none() {
+                return (self.safe_command(), false, outside_m);
+            }
+            let mut ctx = Ctx {
+                t: obs.t,
+                p,
+                heading_deg: obs.heading_deg.filter(|h| h.is_finite()),
+                flow,
+                detecting,
+                events: &mut *events,
+                declaration: &mut self.declaration,
+            };
+            let proposal = match self.behavior {
+                Behavior::GoToStart => match self.goto.step(p) {
+                    Some(d) => Proposal::Steer(d),
+                    None => Proposal::Switch(Behavior::FindPlume, SwitchReason::ReachedStart),
+                },
+                Behavior::FindPlume => self.find.step(&ctx),
+                Behavior::TrackIn | Behavior::TrackOut => self.track.step(&mut ctx),
+                Behavior::Reacquire => self.reacquire.step(&mut ctx),
+                Behavior::FlyBy => self.flyby.step(p),
+                Behavior::GoToHome => match self.goto.step(p) {
+                    Some(d) => Proposal::Steer(d),
+                    None => Proposal::Switch(Behavior::Complete, SwitchReason::ReachedHome),
+                },
+                Behavior::Complete | Behavior::Aborted => break,
+            };
+            match proposal {
+                Proposal::Steer(d) => {
+                    dir = Some(d);
+                    break;
+                }
+                Proposal::Switch(to, reason) => self.switch_to(to, reason, p, flow, events),
+            }
+        }
+
+        let Some(mut dir) = dir else {
+            // Terminal state reached this tick, or a switch loop (a bug).
+            let looped = !self.behavior.is_terminal();
+            self.set_fault(Fault::CommandRejected, looped, events);
+            return (self.safe_command(), false, outside_m);
+        };
+
+        let override_heading = self.behavior.is_caged() && outside_m > 0.0;
+        if override_heading {
+            let heading = obs
+                .heading_deg
+                .filter(|h| h.is_finite())
+                .map(|h| rotate(V2::new(0.0, 1.0), -h.to_radians()));
+            let steer = match heading {
+                Some(h) => self
+                    .area
+                    .cage_direction(p, h, self.cfg.vehicle.turn_radius_m()),
+                None => self.area.inward_normal(p),
+            };
+            if let Some(n) = steer {
+                dir = n;
+            }
+            if !self.cage_active {
+                events.push(Event::CageOverride { outside_m });
+            }
+        } else if self.cage_active {
+            events.push(Event::CageCleared);
+        }
+        self.cage_active = override_heading;
+
+        let cmd = Command {
+            heading_deg: compass_of(dir),
+            speed_mps: self.cfg.vehicle.speed_mps,
+        };
+        let ok = cmd.heading_deg.is_finite()
+            && (0.0..360.0).contains(&cmd.heading_deg)
+            && cmd.speed_mps.is_finite()
+            && (self.cfg.vehicle.min_speed_mps..=self.cfg.vehicle.max_speed_mps)
+                .contains(&cmd.speed_mps);
+        self.set_fault(Fault::CommandRejected, !ok, events);
+        if !ok {
+            return (self.safe_command(), override_heading, outside_m);
+        }
+        self.last_heading_deg = cmd.heading_deg;
+        (cmd, override_heading, outside_m)
+    }
+
+    fn switch_to(
+        &mut self,
+        to: Behavior,
+        reason: SwitchReason,
+        p: V2,
+        flow: Option<FlowFrame>,
+        events: &mut Events,
+    ) {
+        // Fly-By disabled: a declaration goes straight home.
+        let to = if to == Behavior::FlyBy && self.cfg.flyby.is_none() {
+            Behavior::GoToHome
+        } else {
+            to
+        };
+        let from = self.behavior;
+        events.push(Event::Switched { from, to, reason });
+        self.behavior = to;
+        let frame = flow.unwrap_or(FlowFrame {
+            down: V2::new(1.0, 0.0),
+            cross: V2::new(0.0, 1.0),
+        });
+        match to {
+            Behavior::FindPlume => self.find.activate(p, &frame),
+            Behavior::TrackIn if from != Behavior::TrackOut => self.track.activate(),
+            Behavior::TrackIn => {}
+            Behavior::TrackOut => {}
+            Behavior::Reacquire => {
+                let resumed = !self.track.last_episode_listed() && self.reacquire.resume(p);
+                if !resumed {
+                    let (center, _) = self.track.last_detection();
+                    self.reacquire.activate(p, center, &frame);
+                }
+            }
+            Behavior::FlyBy => {
+                let source = self.declaration.points().first().map_or(p, |d| d.at);
+                self.declared = Some(source);
+                if let Some(fb) = &self.cfg.flyby {
+                    self.flyby.activate(fb, p, source, &frame);
+                }
+            }
+            Behavior::GoToHome => {
+                if reason == SwitchReason::SourceDeclared {
+                    self.declared = self.declaration.points().first().map(|d| d.at);
+                }
+                let home = V2::new(self.cfg.home.x_m, self.cfg.home.y_m);
+                self.goto.activate(p, home);
+            }
+            Behavior::GoToStart | Behavior::Complete | Behavior::Aborted => {}
+        }
+        if self.cage_active && !to.is_caged() {
+            self.cage_active = false;
+            events.push(Event::CageCleared);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,382 @@
+//! `cpt-executive`: wakes on each `SensorSample`, runs the planner, and
+//! publishes the `Command` computed from it (stamped with the sample's time
+//! and sequence) and the `Status`. With no sample within its budget it
+//! publishes the planner's safe command; a latched `Abort` from the
+//! watchdog turns every command into the safe one.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Parser;
+use cpt_protocol::wire::{self, services, Process};
+use cpt_protocol::{MissionConfig, Nanos};
+use cpt_runtime::daemon::{self, DaemonArgs, Signals};
+use cpt_runtime::ipc::{self, Pub, Sub, Wake};
+use cpt_runtime::loopstats::Heartbeat;
+
+use cpt_missionlog::{
+    self as missionlog, update_status, CommandKind, CommandRecord, Entry, LogMeta, LogWriter,
+    Overflow, SampleRecord,
+};
+use cpt_planner::{Observation, Planner};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "cpt-executive",
+    version,
+    about = "cpt mission executive: the CPT planner on fixed-rate samples"
+)]
+pub struct Args {
+    #[command(flatten)]
+    pub common: DaemonArgs,
+    /// Busy-poll for the next sample from this many microseconds before it
+    /// is due (0: always sleep on the sample event). Cuts the reaction
+    /// latency by the event wake-up (~60 us here) for about
+    /// (spin + 2 ms overrun) / period of a core: 3 % at 10 Hz. Used only
+    /// while that is at most 5 % of the (time-warped) sample period.
+    #[arg(long, default_value_t = 1000)]
+    pub spin_us: u64,
+    /// Write the mission log (MCAP) here: every sample, command, status,
+    /// planner event, abort and every process's loop statistics.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// A fact for the log's metadata, KEY=VALUE (repeatable; the launcher
+    /// records the seed and the scenario this way).
+    #[arg(long = "log-meta", value_name = "KEY=VALUE")]
+    pub log_meta: Vec<String>,
+    /// A file to embed in the log, NAME=PATH (repeatable). The mission file
+    /// is always embedded.
+    #[arg(long = "log-attach", value_name = "NAME=PATH")]
+    pub log_attach: Vec<String>,
+}
+
+/// The log's metadata and attachments from the command line.
+fn log_meta(args: &Args, mission_text: Vec<u8>) -> Result<LogMeta, String> {
+    let mut meta = LogMeta::default()
+        .fact("mode", "hil")
+        .fact("domain", &args.common.domain)
+        .fact("epoch", args.common.epoch)
+        .fact("mission_file", args.common.config.display())
+        .attach(
+            missionlog::MISSION_ATTACHMENT,
+            "application/toml",
+            mission_text,
+        );
+    for kv in &args.log_meta {
+        let (k, v) = kv
+            .split_once('=')
+            .ok_or_else(|| format!("--log-meta {kv:?}: expected KEY=VALUE"))?;
+        meta = meta.fact(k, v);
+    }
+    for kv in &args.log_attach {
+        let (name, path) = kv
+            .split_once('=')
+            .ok_or_else(|| format!("--log-attach {kv:?}: expected NAME=PATH"))?;
+        let bytes =
+            std::fs::read(path).map_err(|e| format!("--log-attach {path}: cannot read: {e}"))?;
+        meta = meta.attach(name, "application/toml", bytes);
+    }
+    Ok(meta)
+}
+
+/// How long past the expected sample time the spin goes on before the
+/// loop falls back to sleeping on the event.
+const SPIN_OVERRUN_NS: u64 = 2_000_000;
+
+/// The spin is used only while spin + overrun is at most this share of the
+/// wall-clock sample period (a time-warped run has short periods, and a
+/// shared bench has no core to spare).
+const SPIN_MAX_SHARE_OF_PERIOD: f64 = 0.05;
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    daemon::main_with(args.common.log_format, || run(&args))
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let c = &args.common;
+    let mission = MissionConfig::load(&c.config).map_err(|e| e.to_string())?;
+    let mut planner = Planner::new(&mission).map_err(|v| format!("{v:?}"))?;
+    let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
+    let domain = c.domain().map_err(|e| e.to_string())?;
+    let cfg = domain.config().map_err(|e| e.to_string())?;
+    let node = ipc::node(&cfg, Process::Executive).map_err(|e| e.to_string())?;
+    let (me, e) = (Process::Executive, c.epoch);
+    let err = |e: ipc::IpcError| e.to_string();
+    let mut commands: Pub<wire::CommandMsg> =
+        Pub::new(&node, &services::COMMAND, me, e).map_err(err)?;
+    let command_ev = Wake::notifier(&node, &services::COMMAND).map_err(err)?;
+    let mut status: Pub<wire::StatusMsg> =
+        Pub::new(&node, &services::STATUS, me, e).map_err(err)?;
+    let mut samples: Sub<wire::SampleMsg> =
+        Sub::new(&node, &services::SAMPLE, me, e).map_err(err)?;
+    let sample_ev = Wake::listener(&node, &services::SAMPLE).map_err(err)?;
+    let mut aborts: Sub<wire::AbortMsg> = Sub::new(&node, &services::ABORT, me, e).map_err(err)?;
+    let mut stats: Pub<wire::LoopStatsMsg> =
+        Pub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?;
+    let log = match &args.log {
+        Some(path) => {
+            let text = std::fs::read(&c.config)
+                .map_err(|e| format!("{}: cannot read: {e}", c.config.display()))?;
+            let meta = log_meta(args, text)?;
+            Some(LogWriter::create(path, &meta, Overflow::Drop).map_err(|e| e.to_string())?)
+        }
+        None => None,
+    };
+    // Every process's loop statistics, for the log.
+    let mut peer_stats: Option<Sub<wire::LoopStatsMsg>> = match log {
+        Some(_) => Some(Sub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?),
+        None => None,
+    };
+    let mut accounting = cpt_runtime::loopstats::LoopAccounting::new();
+    let mut reaction = cpt_runtime::loopstats::Latency::default();
+    // A command is late when it leaves more than a sample period (wall)
+    // after its sample.
+    let deadline_ns = (1e9 / mission.rates.sample_hz / c.warp()) as u64;
+
+    // No sample for this long (wall): stale input, command the safe action.
+    let budget = Duration::from_secs_f64(
+        mission.sensors.stale_after_periods / mission.rates.sample_hz / c.warp(),
+    );
+    let rt = daemon::realtime(c.rt_priority);
+    tracing::info!(domain = %domain.name, realtime = rt, budget_ms = budget.as_millis() as u64, "cpt-executive ready");
+    daemon::notify_ready();
+
+    let mut st = wire::StatusMsg::default();
+    let mut abort_latched = false;
+    let mut last_t = 0u64;
+    let mut last_sample_wall = daemon::monotonic_ns();
+    let mut stale = false;
+    let mut heartbeat = Heartbeat::new(last_sample_wall);
+    let mut ticks = 0u64;
+    let mut last_behavior = planner.behavior();
+    let period_wall_ns = (1e9 / mission.rates.sample_hz / c.warp()) as u64;
+    let requested_spin_ns = args.spin_us.saturating_mul(1000);
+    let spin_ns = if (requested_spin_ns + SPIN_OVERRUN_NS) as f64
+        <= SPIN_MAX_SHARE_OF_PERIOD * period_wall_ns as f64
+    {
+        requested_spin_ns
+    } else {
+        0
+    };
+    if requested_spin_ns > 0 {
+        tracing::info!(
+            spin_us = spin_ns / 1000,
+            requested_spin_us = args.spin_us,
+            period_us = period_wall_ns / 1000,
+            "sample wait: {}",
+            if spin_ns > 0 {
+                "busy-poll before each sample"
+            } else {
+                "event only (the period is too short to spin)"
+            }
+        );
+    }
+    let mut expected_ns: Option<u64> = None;
+    while !signals.stop_requested() {
+        let mut first = wait_for_sample(&sample_ev, &mut samples, expected_ns, spin_ns, budget);
+        // A sample taken by the spin left its event pending: consume it
+        // once the command is out, not before (three syscalls).
+        let spun = first.is_some();
+        while let Some(a) = aborts.take() {
+            if a.latched != abort_latched {
+                if let Some(l) = &log {
+                    l.push(Entry::Abort(a));
+                }
+            }
+            if a.latched && !abort_latched {
+                abort_latched = true;
+                tracing::warn!(
+                    cause = a.cause,
+                    "abort latched by the watchdog: safe commands only"
+                );
+            }
+        }
+        let mut got = false;
+        let woke = daemon::monotonic_ns();
+        while let Some(m) = first.take().or_else(|| samples.take()) {
+            got = true;
+            let out = planner.step(&Observation::from(&m.sample));
+            let safe = abort_latched || out.behavior.is_terminal();
+            let cmd = if abort_latched {
+                planner.safe_command()
+            } else {
+                out.command
+            };
+            last_t = m.header.t_ns;
+            let sent = commands.send(
+                wire::CommandMsg {
+                    heading_deg: cmd.heading_deg,
+                    speed_mps: cmd.speed_mps,
+                    sample_seq: m.header.seq,
+                    sample_stamp_ns: m.header.stamp_ns,
+                    safe,
+                    ..Default::default()
+                },
+                last_t,
+                daemon::monotonic_ns(),
+            );
+            let _ = command_ev.notify();
+            let react = sent.stamp_ns.saturating_sub(m.header.stamp_ns);
+            reaction.record(react);
+            accounting.record(
+                woke.saturating_sub(m.header.stamp_ns),
+                sent.stamp_ns.saturating_sub(woke),
+                react > deadline_ns,
+                0,
+            );
+            update_status(&mut st, &planner, &out);
+            let h = status.send(st, last_t, daemon::monotonic_ns());
+            if let Some(l) = &log {
+                let sample = SampleRecord {
+                    stamp_ns: m.header.stamp_ns,
+                    sample: m.sample,
+                };
+                let command = CommandRecord {
+                    t_ns: last_t,
+                    stamp_ns: sent.stamp_ns,
+                    sample_seq: m.header.seq,
+                    heading_deg: cmd.heading_deg,
+                    speed_mps: cmd.speed_mps,
+                    kind: if abort_latched {
+                        CommandKind::Abort
+                    } else {
+                        CommandKind::Planner
+                    },
+                };
+                let status = wire::StatusMsg { header: h, ..st };
+                missionlog::push_tick(l, sample, command, &out, &planner, status);
+            }
+            if out.behavior != last_behavior {
+                tracing::info!(
+                    t_s = Nanos(last_t).as_secs_f64(),
+                    from = last_behavior.name(),
+                    to = out.behavior.name(),
+                    "behavior"
+                );
+                last_behavior = out.behavior;
+            }
+            ticks += 1;
+        }
+        if spun {
+            Wake::drain(&sample_ev);
+        }
+        let now = daemon::monotonic_ns();
+        if got {
+            last_sample_wall = now;
+            expected_ns = Some(woke + period_wall_ns);
+            if stale {
+                stale = false;
+                tracing::info!("samples back");
+            }
+        } else if now.saturating_sub(last_sample_wall) > budget.as_nanos() as u64 {
+            if !stale {
+                stale = true;
+                tracing::warn!("no sample within {budget:?}: safe command");
+            }
+            let cmd = planner.safe_command();
+            let h = commands.send(
+                wire::CommandMsg {
+                    heading_deg: cmd.heading_deg,
+                    speed_mps: cmd.speed_mps,
+                    safe: true,
+                    ..Default::default()
+                },
+                last_t,
+                now,
+            );
+            if let Some(l) = &log {
+                l.push(Entry::Command(CommandRecord {
+                    t_ns: last_t,
+                    stamp_ns: h.stamp_ns,
+                    sample_seq: 0,
+                    heading_deg: cmd.heading_deg,
+                    speed_mps: cmd.speed_mps,
+                    kind: CommandKind::Stale,
+                }));
+            }
+            last_sample_wall = now;
+        }
+        if let (Some(l), Some(sub)) = (&log, peer_stats.as_mut()) {
+            while let Some(m) = sub.take() {
+                l.push(Entry::LoopStats(m));
+            }
+        }
+        if heartbeat.due(now) {
+            stats.send(
+                {
+                    let mut m = wire::LoopStatsMsg {
+                        process: Process::Executive as u8,
+                        foreign_epoch: samples.foreign_epoch,
+                        seq_gaps: samples.seq_gaps,
+                        reaction_ns: reaction.summary(),
+                        ..Default::default()
+                    };
+                    accounting.publish_into(&mut m);
+                    m
+                },
+                last_t,
+                now,
+            );
+            if !stale {
+                daemon::notify_watchdog();
+            }
+        }
+    }
+    daemon::notify_stopping();
+    if let Some(l) = log {
+        let dropped_so_far = l.dropped();
+        match l.finish() {
+            Ok(w) if w.dropped > 0 => tracing::warn!(
+                messages = w.messages,
+                dropped = w.dropped,
+                "mission log closed; entries were dropped (queue full)"
+            ),
+            Ok(w) => tracing::info!(messages = w.messages, "mission log closed"),
+            Err(e) => tracing::error!(dropped = dropped_so_far, "{e}"),
+        }
+    }
+    tracing::info!(
+        ticks,
+        behavior = planner.behavior().name(),
+        "cpt-executive stopping"
+    );
+    Ok(())
+}
+
+/// Sleep on the sample event; with `spin_ns`, wake `spin_ns` before the
+/// expected sample and busy-poll the subscriber for it (up to
+/// [`SPIN_OVERRUN_NS`] late). A sample taken while polling is returned.
+fn wait_for_sample(
+    ev: &ipc::EventListener,
+    samples: &mut Sub<wire::SampleMsg>,
+    expected_ns: Option<u64>,
+    spin_ns: u64,
+    budget: Duration,
+) -> Option<wire::SampleMsg> {
+    let sleep = budget.min(Duration::from_millis(50));
+    let Some(expected) = expected_ns.filter(|_| spin_ns > 0) else {
+        Wake::wait(ev, sleep);
+        return None;
+    };
+    let now = daemon::monotonic_ns();
+    let spin_from = expected.saturating_sub(spin_ns);
+    if now < spin_from {
+        let d = Duration::from_nanos(spin_from - now).min(sleep);
+        if Wake::wait(ev, d) {
+            return None;
+        }
+    }
+    let until = expected + SPIN_OVERRUN_NS;
+    while daemon::monotonic_ns() < until {
+        // receive() is a shared-memory read, no syscall.
+        if let Some(m) = samples.take() {
+            // The caller consumes the event after answering the sample.
+            return Some(m);
+        }
+        std::hint::spin_loop();
+    }
+    Wake::wait(ev, sleep);
+    None
+}

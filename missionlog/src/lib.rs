@@ -1,0 +1,254 @@
+//! The mission log: one MCAP file per mission (`cpt run`, `cpt sim`), with
+//! a JSON-schema channel per record kind, the mission file and scenario as
+//! attachments and the seed and run facts as metadata. Foxglove and the
+//! `mcap` readers open it as it is.
+//!
+//! Contract:
+//! - Producers hand fixed-size [`Entry`] values to a [`LogWriter`]; in a
+//!   control loop [`LogWriter::push`] never blocks and never allocates
+//!   (a bounded lock-free queue; a full queue drops the entry and counts
+//!   it, and the count is written to the log and returned by
+//!   [`LogWriter::finish`]). Encoding and file I/O happen on the writer's
+//!   own thread.
+//! - Key entries ([`Entry::is_key`]: the declaration, aborts) are on disk
+//!   (chunk closed, `fdatasync`) before the writer takes the next entry, so
+//!   a crash a moment later loses none of them; the rest is flushed at
+//!   least once per [`FLUSH_INTERVAL`].
+//! - Message log times are mission (sample) time in ns; publish times are
+//!   the producer's `CLOCK_MONOTONIC` stamp where it has one.
+//! - Floats are written as the shortest decimal that reads back to the
+//!   same bits, so a replay from the log is bit-exact.
+//!
+//! [`reader::read`] reads a finished log or one cut short by a crash (up
+//! to the last complete chunk), and says which.
+
+pub mod reader;
+pub mod writer;
+
+use cpt_protocol::sample::SensorSample;
+use cpt_protocol::wire::{AbortMsg, LoopStatsMsg, StatusMsg};
+use serde::{Deserialize, Serialize};
+
+use cpt_planner::{Behavior, Event, Output, Planner, V2};
+use cpt_protocol::wire::STATUS_LIST_HEAD;
+
+pub use reader::{read, MissionLog};
+pub use writer::{LogMeta, LogWriter, Overflow, Written};
+
+/// MCAP profile string of cpt mission logs; bumped with the record layout.
+pub const PROFILE: &str = "cpt-mission-log.v1";
+
+/// Name of the mission-file attachment (the planner of a replay is built
+/// from it).
+pub const MISSION_ATTACHMENT: &str = "mission.toml";
+/// Name of the scenario attachment (simulated missions only).
+pub const SCENARIO_ATTACHMENT: &str = "scenario.toml";
+/// Name of the metadata record holding seed, mode and run facts.
+pub const METADATA_NAME: &str = "cpt";
+
+/// Longest time an entry that is not a key event stays in memory before
+/// it is written out (daemons only; lockstep logs are flushed at the end).
+pub const FLUSH_INTERVAL: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// The channels, in the order they are registered.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Topic {
+    Sample = 0,
+    Command,
+    Status,
+    Behavior,
+    Detection,
+    DeclarationPoint,
+    DeclarationList,
+    Declaration,
+    Abort,
+    Event,
+    LoopStats,
+    Log,
+}
+
+impl Topic {
+    pub const ALL: [Topic; 12] = [
+        Topic::Sample,
+        Topic::Command,
+        Topic::Status,
+        Topic::Behavior,
+        Topic::Detection,
+        Topic::DeclarationPoint,
+        Topic::DeclarationList,
+        Topic::Declaration,
+        Topic::Abort,
+        Topic::Event,
+        Topic::LoopStats,
+        Topic::Log,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Topic::Sample => "/cpt/sample",
+            Topic::Command => "/cpt/command",
+            Topic::Status => "/cpt/status",
+            Topic::Behavior => "/cpt/behavior",
+            Topic::Detection => "/cpt/detection",
+            Topic::DeclarationPoint => "/cpt/declaration_point",
+            Topic::DeclarationList => "/cpt/declaration_list",
+            Topic::Declaration => "/cpt/declaration",
+            Topic::Abort => "/cpt/abort",
+            Topic::Event => "/cpt/event",
+            Topic::LoopStats => "/cpt/loop_stats",
+            Topic::Log => "/cpt/log",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Topic> {
+        Self::ALL.into_iter().find(|t| t.name() == name)
+    }
+}
+
+/// Where a command came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandKind {
+    /// The planner's answer to the sample `sample_seq`.
+    Planner,
+    /// The safe command, because the watchdog's abort is latched; the
+    /// planner still ran on the sample.
+    Abort,
+    /// The safe command, sent because no sample arrived within its budget
+    /// (answers no sample: `sample_seq` 0).
+    Stale,
+}
+
+/// A command as it left the executive.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CommandRecord {
+    pub t_ns: u64,
+    pub stamp_ns: u64,
+    pub sample_seq: u64,
+    pub heading_deg: f64,
+    pub speed_mps: f64,
+    pub kind: CommandKind,
+}
+
+/// A sample as the planner received it, with its publication stamp.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SampleRecord {
+    pub stamp_ns: u64,
+    pub sample: SensorSample,
+}
+
+/// One record for the log, fixed-size so the queue never allocates.
+#[derive(Clone, Copy, Debug)]
+pub enum Entry {
+    Sample(SampleRecord),
+    Command(CommandRecord),
+    Status(StatusMsg),
+    /// A planner event of the tick at `t_ns`.
+    Event {
+        t_ns: u64,
+        event: Event,
+    },
+    /// Point `index` of the declaration list (`len` points) at `t_ns`;
+    /// the writer joins the points of one list into one message.
+    ListPoint {
+        t_ns: u64,
+        index: u32,
+        len: u32,
+        at: V2,
+    },
+    /// The watchdog's abort, as received.
+    Abort(AbortMsg),
+    LoopStats(LoopStatsMsg),
+}
+
+impl Entry {
+    /// Entries that are synced to disk as soon as the writer sees them.
+    pub fn is_key(&self) -> bool {
+        matches!(
+            self,
+            Entry::Abort(_)
+                | Entry::Event {
+                    event: Event::SourceDeclared { .. } | Event::CageAbort { .. },
+                    ..
+                }
+        )
+    }
+}
+
+/// Queue one tick: the sample the planner received, the command that
+/// answered it, the planner's events and the status after the tick. The
+/// executive daemon and the lockstep engine both log through this.
+pub fn push_tick(
+    log: &LogWriter,
+    sample: SampleRecord,
+    command: CommandRecord,
+    out: &Output,
+    planner: &Planner,
+    status: StatusMsg,
+) {
+    log.push(Entry::Sample(sample));
+    log.push(Entry::Command(command));
+    push_events(log, command.t_ns, out, planner);
+    log.push(Entry::Status(status));
+}
+
+/// Queue the planner events of one tick (and the declaration list when it
+/// changed); shared by the executive daemon and the lockstep engine.
+pub fn push_events(log: &LogWriter, t_ns: u64, out: &Output, planner: &Planner) {
+    let mut list_changed = false;
+    for e in out.events.as_slice() {
+        list_changed |= matches!(e, Event::DeclarationPoint { .. });
+        log.push(Entry::Event { t_ns, event: *e });
+    }
+    if list_changed {
+        let list = planner.declaration_list();
+        let len = list.len() as u32;
+        for (i, p) in list.iter().enumerate() {
+            log.push(Entry::ListPoint {
+                t_ns,
+                index: i as u32,
+                len,
+                at: p.at,
+            });
+        }
+    }
+}
+
+/// Fold one tick's output into the running status (counters, list head,
+/// declaration, faults).
+pub fn update_status(st: &mut StatusMsg, planner: &Planner, out: &Output) {
+    st.behavior = out.behavior as u8;
+    st.cage_active = out.cage_active;
+    st.outside_m = out.outside_m;
+    for e in out.events.as_slice() {
+        match *e {
+            Event::Detection { .. } => st.detections += 1,
+            Event::DeclarationPoint { .. } => st.declaration_points += 1,
+            Event::CageOverride { .. } => st.cage_overrides += 1,
+            Event::Switched { to, .. } => match to {
+                Behavior::TrackOut => st.track_outs += 1,
+                Behavior::Reacquire => st.reacquires += 1,
+                Behavior::FindPlume => st.find_entries += 1,
+                _ => {}
+            },
+            _ => {}
+        }
+    }
+    let list = planner.declaration_list();
+    st.list_len = list.len() as u32;
+    for (i, p) in list.iter().take(STATUS_LIST_HEAD).enumerate() {
+        st.list_head[i] = [p.at.x, p.at.y];
+    }
+    if let Some(d) = planner.declared() {
+        st.declared = true;
+        st.declared_x_m = d.x;
+        st.declared_y_m = d.y;
+    }
+    st.faults = planner
+        .active_faults()
+        .fold(0u8, |acc, f| acc | (1 << f as u8));
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,220 @@
+use std::time::{Duration, Instant};
+
+use cpt_protocol::sample::{Scalar, SensorSample, Vector2};
+use cpt_protocol::wire::{AbortMsg, Header};
+
+use super::*;
+use cpt_planner::{Behavior, SwitchReason};
+
+fn temp_path(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("cpt-log-test-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join("mission.mcap")
+}
+
+fn sample(seq: u64) -> SensorSample {
+    // Values whose decimal forms are long: they must come back bit-exact.
+    let f = |k: f64| (seq as f64 + k) / 3.0 + 1e-13 * k;
+    SensorSample {
+        seq,
+        t_ns: seq * 100_000_000,
+        position_m: Vector2 {
+            x: f(0.1),
+            y: -f(0.7),
+            age_ns: 12_345,
+            valid: true,
+        },
+        heading_deg: Scalar {
+            value: f(0.3) % 360.0,
+            age_ns: 0,
+            valid: true,
+        },
+        flow_mps: Vector2 {
+            x: 0.05 / f(1.0),
+            y: -0.0,
+            age_ns: 99,
+            valid: seq.is_multiple_of(2),
+        },
+        concentration: Scalar {
+            value: f64::MIN_POSITIVE * seq as f64,
+            age_ns: 1,
+            valid: true,
+        },
+    }
+}
+
+fn meta() -> LogMeta {
+    LogMeta::default()
+        .fact("mode", "test")
+        .fact("seed", 42)
+        .attach(MISSION_ATTACHMENT, "application/toml", b"x = 1\n".to_vec())
+}
+
+#[test]
+fn a_log_reads_back_every_record_bit_for_bit_with_its_attachments() {
+    let path = temp_path("roundtrip");
+    let w = LogWriter::create(&path, &meta(), Overflow::Wait).unwrap();
+    let n = 3000;
+    for seq in 1..=n {
+        let s = sample(seq);
+        w.push(Entry::Sample(SampleRecord {
+            stamp_ns: seq * 7,
+            sample: s,
+        }));
+        w.push(Entry::Command(CommandRecord {
+            t_ns: s.t_ns,
+            stamp_ns: seq * 7 + 3,
+            sample_seq: seq,
+            heading_deg: s.heading_deg.value * 1.000_000_1,
+            speed_mps: 1.5 - 1e-15 * seq as f64,
+            kind: if seq % 3 == 0 {
+                CommandKind::Abort
+            } else {
+                CommandKind::Planner
+            },
+        }));
+    }
+    w.push(Entry::Event {
+        t_ns: 5,
+        event: Event::Switched {
+            from: Behavior::GoToStart,
+            to: Behavior::FindPlume,
+            reason: SwitchReason::ReachedStart,
+        },
+    });
+    for i in 0..3 {
+        w.push(Entry::ListPoint {
+            t_ns: 9,
+            index: i,
+            len: 3,
+            at: V2::new(f64::from(i), -f64::from(i)),
+        });
+    }
+    w.push(Entry::Event {
+        t_ns: 10,
+        event: Event::SourceDeclared {
+            at: V2::new(1.25, -3.5),
+        },
+    });
+    let written = w.finish().unwrap();
+    assert_eq!(written.dropped, 0);
+
+    let log = read(&path).unwrap();
+    assert_eq!(log.profile, PROFILE);
+    assert!(log.closed && log.truncated.is_none());
+    assert_eq!(log.facts["seed"], "42");
+    assert_eq!(log.attachments[MISSION_ATTACHMENT], b"x = 1\n");
+    assert_eq!(log.samples.len(), n as usize);
+    assert_eq!(log.commands.len(), n as usize);
+    for (i, (s, c)) in log.samples.iter().zip(&log.commands).enumerate() {
+        let seq = i as u64 + 1;
+        let want = sample(seq);
+        assert_eq!(s.sample, want, "sample {seq}");
+        assert_eq!(s.sample.position_m.x.to_bits(), want.position_m.x.to_bits());
+        assert_eq!(s.sample.flow_mps.y.to_bits(), (-0.0f64).to_bits());
+        assert_eq!(c.sample_seq, seq);
+        assert_eq!(
+            c.heading_deg.to_bits(),
+            (want.heading_deg.value * 1.000_000_1).to_bits()
+        );
+    }
+    assert_eq!(log.switches.len(), 1);
+    assert_eq!(log.switches[0].to, "find_plume");
+    assert_eq!(
+        log.declaration_list,
+        vec![(0.0, 0.0), (1.0, -1.0), (2.0, -2.0)]
+    );
+    let d = log.declaration.unwrap();
+    assert_eq!((d.x_m, d.y_m, d.t_ns), (1.25, -3.5, 10));
+    let _ = std::fs::remove_dir_all(path.parent().unwrap());
+}
+
+#[test]
+fn a_key_event_is_on_disk_before_the_log_is_closed() {
+    let path = temp_path("key");
+    let w = LogWriter::create(&path, &meta(), Overflow::Drop).unwrap();
+    for seq in 1..=50 {
+        w.push(Entry::Sample(SampleRecord {
+            stamp_ns: seq,
+            sample: sample(seq),
+        }));
+    }
+    w.push(Entry::Abort(AbortMsg {
+        header: Header {
+            t_ns: 77,
+            ..Header::default()
+        },
+        latched: true,
+        cause: 1,
+        verdict: 2,
+        outside_m: 30.5,
+    }));
+    // The writer is still open (as if the process died now): the file on
+    // disk must already hold the abort.
+    let start = Instant::now();
+    let log = loop {
+        let log = read(&path).unwrap();
+        if !log.aborts.is_empty() || start.elapsed() > Duration::from_secs(10) {
+            break log;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    assert_eq!(log.aborts.len(), 1, "abort not on disk within 10 s");
+    assert_eq!(log.aborts[0].cause, "cage");
+    assert_eq!(log.samples.len(), 50, "records before the abort are kept");
+    assert!(!log.closed);
+    let written = w.finish().unwrap();
+    assert_eq!(written.dropped, 0);
+    assert!(read(&path).unwrap().closed);
+    let _ = std::fs::remove_dir_all(path.parent().unwrap());
+}
+
+#[test]
+fn a_log_cut_short_is_read_up_to_the_cut_and_marked_truncated() {
+    let path = temp_path("cut");
+    let w = LogWriter::create(&path, &meta(), Overflow::Wait).unwrap();
+    for seq in 1..=20 {
+        w.push(Entry::Sample(SampleRecord {
+            stamp_ns: seq,
+            sample: sample(seq),
+        }));
+    }
+    w.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    // Cut the file at every length: reading never fails once the header
+    // is there, never invents a record, and keeps more as more is kept.
+    let mut kept = 0;
+    let mut saw_truncated = false;
+    for len in (mcap::MAGIC.len() + 1..bytes.len()).step_by(5) {
+        std::fs::write(&path, &bytes[..len]).unwrap();
+        match read(&path) {
+            Ok(log) => {
+                assert!(
+                    log.samples.len() >= kept && log.samples.len() <= 20,
+                    "cut at {len}"
+                );
+                kept = log.samples.len();
+                saw_truncated |= log.truncated.is_some() && !log.closed;
+                if log.samples.len() < 20 {
+                    assert!(!log.closed, "cut at {len} read as a closed log");
+                }
+            }
+            Err(e) => assert!(e.to_string().contains("not a cpt mission log"), "{e}"),
+        }
+    }
+    assert!(saw_truncated);
+    assert_eq!(kept, 20, "a log cut after its data keeps every sample");
+    let _ = std::fs::remove_dir_all(path.parent().unwrap());
+}
+
+#[test]
+fn a_file_that_is_not_a_log_is_refused_with_its_name() {
+    let path = temp_path("garbage");
+    std::fs::write(&path, b"not an mcap file at all").unwrap();
+    let e = read(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("mission.mcap") && e.contains("not a cpt mission log"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(path.parent().unwrap());
+}

@@ -1,0 +1,649 @@
+//! The log writer: a bounded lock-free queue in front of a thread that
+//! encodes entries as JSON and writes them into the MCAP file.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crossbeam::queue::ArrayQueue;
+use serde_json::{json, Value};
+
+use super::{Entry, Topic, FLUSH_INTERVAL, METADATA_NAME, PROFILE};
+use cpt_planner::Behavior;
+use cpt_planner::Event;
+use cpt_protocol::codes::AbortCode;
+use cpt_protocol::wire::{LoopWindow, Process, StatusMsg};
+
+/// Entries the queue holds: 10 s of a 10 Hz mission's samples, commands,
+/// statuses and events, so a writer held up by a slow disk for seconds
+/// still drops nothing.
+pub const QUEUE_CAPACITY: usize = 8192;
+
+/// What a full queue does with the next entry.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Overflow {
+    /// Drop it and count it: for real-time loops, which must never wait.
+    Drop,
+    /// Wait for room: for lockstep runs, which must lose nothing and have
+    /// no deadline.
+    Wait,
+}
+
+/// What a log file starts with.
+#[derive(Clone, Debug, Default)]
+pub struct LogMeta {
+    /// Key/value facts: mode, seed, scenario name, domain, ...
+    pub facts: BTreeMap<String, String>,
+    /// `(name, media type, bytes)`: the mission file, the scenario.
+    pub attachments: Vec<(String, String, Vec<u8>)>,
+}
+
+impl LogMeta {
+    pub fn fact(mut self, key: &str, value: impl ToString) -> Self {
+        self.facts.insert(key.to_string(), value.to_string());
+        self
+    }
+
+    pub fn attach(mut self, name: &str, media_type: &str, bytes: Vec<u8>) -> Self {
+        self.attachments
+            .push((name.to_string(), media_type.to_string(), bytes));
+        self
+    }
+}
+
+/// Why a log could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum LogWriteError {
+    #[error("{path}: cannot create the mission log: {source}")]
+    Create {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: writing the mission log failed: {why}")]
+    Write { path: PathBuf, why: String },
+}
+
+/// What a finished log holds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Written {
+    /// Messages written.
+    pub messages: u64,
+    /// Entries lost to a full queue (or after a write error).
+    pub dropped: u64,
+}
+
+struct Shared {
+    queue: ArrayQueue<Entry>,
+    dropped: AtomicU64,
+    stop: AtomicBool,
+}
+
+/// Handle of a mission log being written. Dropping it without
+/// [`LogWriter::finish`] still finishes the file.
+pub struct LogWriter {
+    shared: Arc<Shared>,
+    overflow: Overflow,
+    thread: Option<JoinHandle<Result<Written, LogWriteError>>>,
+}
+
+type Mcap = mcap::Writer<BufWriter<File>>;
+
+impl LogWriter {
+    /// Create the file, write its metadata and attachments, and start the
+    /// writer thread. Call at start-up: this allocates.
+    pub fn create(path: &Path, meta: &LogMeta, overflow: Overflow) -> Result<Self, LogWriteError> {
+        let create = |source| LogWriteError::Create {
+            path: path.to_path_buf(),
+            source,
+        };
+        let file = File::create(path).map_err(create)?;
+        let sync_handle = file.try_clone().map_err(create)?;
+        let mut w =
+            Sink::start(path, file, sync_handle, meta).map_err(|why| LogWriteError::Write {
+                path: path.to_path_buf(),
+                why,
+            })?;
+        let shared = Arc::new(Shared {
+            queue: ArrayQueue::new(QUEUE_CAPACITY),
+            dropped: AtomicU64::new(0),
+            stop: AtomicBool::new(false),
+        });
+        let s = Arc::clone(&shared);
+        let periodic = overflow == Overflow::Drop;
+        let thread = std::thread::Builder::new()
+            .name("cpt-log".into())
+            .spawn(move || w.run(&s, periodic))
+            .map_err(create)?;
+        Ok(LogWriter {
+            shared,
+            overflow,
+            thread: Some(thread),
+        })
+    }
+
+    /// Queue an entry. With [`Overflow::Drop`] this never blocks and never
+    /// allocates; key entries also wake the writer.
+    pub fn push(&self, e: Entry) {
+        let key = e.is_key();
+        match self.overflow {
+            Overflow::Drop => {
+                if self.shared.queue.push(e).is_err() {
+                    self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            Overflow::Wait => {
+                let mut e = e;
+                while let Err(back) = self.shared.queue.push(e) {
+                    e = back;
+                    self.wake();
+                    std::thread::yield_now();
+                }
+            }
+        }
+        if key {
+            self.wake();
+        }
+    }
+
+    /// Entries dropped so far.
+    pub fn dropped(&self) -> u64 {
+        self.shared.dropped.load(Ordering::Relaxed)
+    }
+
+    fn wake(&self) {
+        if let Some(t) = &self.thread {
+            t.thread().unpark();
+        }
+    }
+
+    /// Write everything queued, the summary and the footer; wait for it.
+    pub fn finish(mut self) -> Result<Written, LogWriteError> {
+        self.stop()
+    }
+
+    fn stop(&mut self) -> Result<Written, LogWriteError> {
+        self.shared.stop.store(true, Ordering::Release);
+        self.wake();
+        match self.thread.take() {
+            Some(t) => t.join().unwrap_or_else(|_| {
+                Err(LogWriteError::Write {
+                    path: PathBuf::new(),
+                    why: "the writer thread panicked".into(),
+                })
+            }),
+            None => Ok(Written::default()),
+        }
+    }
+}
+
+impl Drop for LogWriter {
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            if let Err(e) = self.stop() {
+                tracing::error!("{e}");
+            }
+        }
+    }
+}
+
+/// The writer thread's side: the MCAP writer, channel ids, buffers.
+struct Sink {
+    path: PathBuf,
+    mcap: Option<Mcap>,
+    sync_handle: File,
+    channels: [u16; Topic::ALL.len()],
+    sequence: [u32; Topic::ALL.len()],
+    buf: Vec<u8>,
+    /// Declaration-list points being gathered: (t_ns, len, points).
+    list: (u64, u32, Vec<[f64; 2]>),
+    /// Latest mission time written (the log time of `/cpt/log` records).
+    last_t: u64,
+    written: Written,
+    failed: Option<String>,
+}
+
+impl Sink {
+    fn start(path: &Path, file: File, sync_handle: File, meta: &LogMeta) -> Result<Sink, String> {
+        let opts = mcap::WriteOptions::new()
+            .profile(PROFILE)
+            .library(concat!("cpt ", env!("CARGO_PKG_VERSION")));
+        let mut mcap = opts
+            .create(BufWriter::new(file))
+            .map_err(|e| e.to_string())?;
+        let mut channels = [0u16; Topic::ALL.len()];
+        for t in Topic::ALL {
+            let schema = serde_json::to_vec(&schema(t)).map_err(|e| e.to_string())?;
+            let sid = mcap
+                .add_schema(t.name(), "jsonschema", &schema)
+                .map_err(|e| e.to_string())?;
+            channels[t as usize] = mcap
+                .add_channel(sid, t.name(), "json", &BTreeMap::new())
+                .map_err(|e| e.to_string())?;
+        }
+        let mut facts = meta.facts.clone();
+        facts.insert("format".into(), PROFILE.into());
+        facts.insert("cpt_version".into(), env!("CARGO_PKG_VERSION").into());
+        mcap.write_metadata(&mcap::records::Metadata {
+            name: METADATA_NAME.into(),
+            metadata: facts,
+        })
+        .map_err(|e| e.to_string())?;
+        for (name, media_type, data) in &meta.attachments {
+            mcap.attach(&mcap::Attachment {
+                log_time: 0,
+                create_time: 0,
+                name: name.clone(),
+                media_type: media_type.clone(),
+                data: std::borrow::Cow::Borrowed(data),
+            })
+            .map_err(|e| e.to_string())?;
+        }
+        mcap.flush().map_err(|e| e.to_string())?;
+        Ok(Sink {
+            path: path.to_path_buf(),
+            mcap: Some(mcap),
+            sync_handle,
+            channels,
+            sequence: [0; Topic::ALL.len()],
+            buf: Vec::with_capacity(4096),
+            list: (0, 0, Vec::new()),
+            last_t: 0,
+            written: Written::default(),
+            failed: None,
+        })
+    }
+
+    fn run(&mut self, shared: &Shared, periodic: bool) -> Result<Written, LogWriteError> {
+        let mut last_flush = Instant::now();
+        let mut last_dropped = 0;
+        loop {
+            let stopping = shared.stop.load(Ordering::Acquire);
+            let mut key = false;
+            let mut n = 0;
+            while let Some(e) = shared.queue.pop() {
+                n += 1;
+                key |= e.is_key();
+                self.write_entry(&e);
+                if key {
+                    // On disk before anything else is taken.
+                    break;
+                }
+            }
+            let dropped = shared.dropped.load(Ordering::Relaxed);
+            let due = periodic && last_flush.elapsed() >= FLUSH_INTERVAL;
+            if key || due {
+                if dropped != last_dropped {
+                    self.write_log_record(dropped, false);
+                    last_dropped = dropped;
+                }
+                self.flush(key);
+                last_flush = Instant::now();
+            }
+            if stopping && shared.queue.is_empty() {
+                break;
+            }
+            if n == 0 && !stopping {
+                std::thread::park_timeout(Duration::from_millis(20));
+            }
+        }
+        let dropped = shared.dropped.load(Ordering::Relaxed);
+        self.written.dropped = dropped;
+        self.write_log_record(dropped, true);
+        let finished = self.mcap.take().map(|mut m| m.finish());
+        if let Some(Err(e)) = finished {
+            self.failed.get_or_insert(e.to_string());
+        }
+        let _ = self.sync_handle.sync_data();
+        match self.failed.take() {
+            Some(why) => Err(LogWriteError::Write {
+                path: self.path.clone(),
+                why,
+            }),
+            None => Ok(self.written),
+        }
+    }
+
+    fn flush(&mut self, sync: bool) {
+        if let Some(m) = self.mcap.as_mut() {
+            if let Err(e) = m.flush() {
+                self.fail(e.to_string());
+                return;
+            }
+            if sync {
+                if let Err(e) = self.sync_handle.sync_data() {
+                    self.fail(e.to_string());
+                }
+            }
+        }
+    }
+
+    fn fail(&mut self, why: String) {
+        tracing::error!(path = %self.path.display(), "mission log: {why}; later records are dropped");
+        self.failed.get_or_insert(why);
+        self.mcap = None;
+    }
+
+    fn write_log_record(&mut self, dropped: u64, last: bool) {
+        let v = json!({
+            "dropped": dropped,
+            "messages": self.written.messages,
+            "final": last,
+        });
+        self.write_ser(Topic::Log, self.last_t, 0, &v);
+    }
+
+    fn write_entry(&mut self, e: &Entry) {
+        match e {
+            Entry::Sample(s) => {
+                self.write_ser(Topic::Sample, s.sample.t_ns, s.stamp_ns, s);
+            }
+            Entry::Command(c) => self.write_ser(Topic::Command, c.t_ns, c.stamp_ns, c),
+            Entry::Status(s) => {
+                let v = status_json(s);
+                self.write_ser(Topic::Status, s.header.t_ns, s.header.stamp_ns, &v);
+            }
+            Entry::Event { t_ns, event } => {
+                let (topic, v) = event_json(event);
+                self.write_ser(topic, *t_ns, 0, &v);
+            }
+            Entry::ListPoint {
+                t_ns,
+                index,
+                len,
+                at,
+            } => {
+                if *index == 0 {
+                    self.list = (*t_ns, *len, Vec::with_capacity(*len as usize));
+                }
+                self.list.2.push([at.x, at.y]);
+                if index + 1 == *len && self.list.2.len() == *len as usize {
+                    let v = json!({
+                        "t_ns": t_ns,
+                        "len": len,
+                        "points": self.list.2.iter().map(|p| json!({"x_m": p[0], "y_m": p[1]})).collect::<Vec<_>>(),
+                    });
+                    self.write_ser(Topic::DeclarationList, *t_ns, 0, &v);
+                }
+            }
+            Entry::Abort(a) => {
+                let v = json!({
+                    "t_ns": a.header.t_ns,
+                    "source": "watchdog",
+                    "latched": a.latched,
+                    "cause": match AbortCode::decode_cause(a.cause) {
+                        Ok(None) => "none",
+                        Ok(Some(c)) => c.name(),
+                        Err(_) => INVALID_CODE,
+                    },
+                    "cause_code": a.cause,
+                    "verdict": a.verdict,
+                    "outside_m": a.outside_m,
+                });
+                self.write_ser(Topic::Abort, a.header.t_ns, a.header.stamp_ns, &v);
+            }
+            Entry::LoopStats(m) => {
+                let v = json!({
+                    "process": Process::try_from(m.process).map_or(INVALID_CODE, Process::name),
+                    "period_ns": m.period_ns,
+                    "window": window_json(&m.window),
+                    "total": window_json(&m.total),
+                    "reaction_ns": {
+                        "p50": m.reaction_ns[0], "p90": m.reaction_ns[5], "p99": m.reaction_ns[1],
+                        "p999": m.reaction_ns[2], "max": m.reaction_ns[3], "count": m.reaction_ns[4],
+                    },
+                    "foreign_epoch": m.foreign_epoch,
+                    "seq_gaps": m.seq_gaps,
+                });
+                self.write_ser(Topic::LoopStats, m.header.t_ns, m.header.stamp_ns, &v);
+            }
+        }
+    }
+
+    fn write_ser<T: serde::Serialize>(&mut self, topic: Topic, t_ns: u64, stamp_ns: u64, v: &T) {
+        self.buf.clear();
+        if let Err(e) = serde_json::to_writer(&mut self.buf, v) {
+            self.fail(e.to_string());
+            return;
+        }
+        self.write_buf(topic, t_ns, stamp_ns);
+    }
+
+    fn write_buf(&mut self, topic: Topic, t_ns: u64, stamp_ns: u64) {
+        if topic != Topic::Log {
+            self.last_t = self.last_t.max(t_ns);
+        }
+        let Some(m) = self.mcap.as_mut() else {
+            return;
+        };
+        let i = topic as usize;
+        self.sequence[i] = self.sequence[i].wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channels[i],
+            sequence: self.sequence[i],
+            log_time: t_ns,
+            publish_time: stamp_ns,
+        };
+        match m.write_to_known_channel(&header, &self.buf) {
+            Ok(()) => self.written.messages += 1,
+            Err(e) => self.fail(e.to_string()),
+        }
+    }
+}
+
+fn window_json(w: &LoopWindow) -> Value {
+    json!({
+        "cycles": w.cycles,
+        "late_p50_ns": w.late_p50_ns, "late_p99_ns": w.late_p99_ns,
+        "late_p999_ns": w.late_p999_ns, "late_max_ns": w.late_max_ns,
+        "compute_p50_ns": w.compute_p50_ns, "compute_p99_ns": w.compute_p99_ns,
+        "compute_max_ns": w.compute_max_ns,
+        "misses": w.misses, "skips": w.skips,
+    })
+}
+
+/// What the log says for a code that is in no table (the raw code is
+/// recorded beside it).
+const INVALID_CODE: &str = "invalid_code";
+
+fn behavior_name(code: u8) -> &'static str {
+    Behavior::try_from(code).map_or(INVALID_CODE, Behavior::name)
+}
+
+fn status_json(s: &StatusMsg) -> Value {
+    json!({
+        "t_ns": s.header.t_ns,
+        "behavior": behavior_name(s.behavior),
+        "cage_active": s.cage_active,
+        "outside_m": s.outside_m,
+        "detections": s.detections,
+        "declaration_points": s.declaration_points,
+        "list_len": s.list_len,
+        "declared": s.declared,
+        "declared_x_m": s.declared_x_m,
+        "declared_y_m": s.declared_y_m,
+        "faults": s.faults,
+        "track_outs": s.track_outs,
+        "reacquires": s.reacquires,
+        "find_entries": s.find_entries,
+        "cage_overrides": s.cage_overrides,
+    })
+}
+
+fn event_json(e: &Event) -> (Topic, Value) {
+    match *e {
+        Event::Switched { from, to, reason } => (
+            Topic::Behavior,
+            json!({"from": from.name(), "to": to.name(), "reason": reason.name()}),
+        ),
+        Event::Detection { at, concentration } => (
+            Topic::Detection,
+            json!({"x_m": at.x, "y_m": at.y, "concentration": concentration}),
+        ),
+        Event::DeclarationPoint {
+            at,
+            along_flow_m,
+            list_len,
+        } => (
+            Topic::DeclarationPoint,
+            json!({"x_m": at.x, "y_m": at.y, "along_flow_m": along_flow_m, "listed": true, "list_len": list_len}),
+        ),
+        Event::DeclarationPointSkipped { at, off_upflow_deg } => (
+            Topic::DeclarationPoint,
+            json!({"x_m": at.x, "y_m": at.y, "off_upflow_deg": off_upflow_deg, "listed": false}),
+        ),
+        Event::SourceDeclared { at } => (Topic::Declaration, json!({"x_m": at.x, "y_m": at.y})),
+        Event::CageAbort { outside_m } => (
+            Topic::Abort,
+            json!({"source": "planner", "latched": true, "cause": "cage", "outside_m": outside_m}),
+        ),
+        Event::CloverleafDone { n } => (Topic::Event, json!({"event": "cloverleaf_done", "n": n})),
+        Event::CageOverride { outside_m } => (
+            Topic::Event,
+            json!({"event": "cage_override", "outside_m": outside_m}),
+        ),
+        Event::CageCleared => (Topic::Event, json!({"event": "cage_cleared"})),
+        Event::FaultRaised(f) => (
+            Topic::Event,
+            json!({"event": "fault_raised", "fault": f.name()}),
+        ),
+        Event::FaultCleared(f) => (
+            Topic::Event,
+            json!({"event": "fault_cleared", "fault": f.name()}),
+        ),
+    }
+}
+
+/// The JSON schema of a channel (what Foxglove shows as the message type).
+fn schema(t: Topic) -> Value {
+    let num = json!({"type": "number"});
+    let int = json!({"type": "integer"});
+    let boolean = json!({"type": "boolean"});
+    let string = json!({"type": "string"});
+    let obj = |props: &[(&str, &Value)]| {
+        let m: serde_json::Map<String, Value> = props
+            .iter()
+            .map(|(k, v)| ((*k).to_string(), (*v).clone()))
+            .collect();
+        json!({"type": "object", "properties": m})
+    };
+    let scalar = obj(&[("value", &num), ("age_ns", &int), ("valid", &boolean)]);
+    let vector = obj(&[
+        ("x", &num),
+        ("y", &num),
+        ("age_ns", &int),
+        ("valid", &boolean),
+    ]);
+    let window = obj(&[
+        ("cycles", &int),
+        ("late_p50_ns", &int),
+        ("late_p99_ns", &int),
+        ("late_p999_ns", &int),
+        ("late_max_ns", &int),
+        ("compute_p50_ns", &int),
+        ("compute_p99_ns", &int),
+        ("compute_max_ns", &int),
+        ("misses", &int),
+        ("skips", &int),
+    ]);
+    let point = obj(&[("x_m", &num), ("y_m", &num)]);
+    let mut s = match t {
+        Topic::Sample => {
+            let sample = obj(&[
+                ("seq", &int),
+                ("t_ns", &int),
+                ("position_m", &vector),
+                ("heading_deg", &scalar),
+                ("flow_mps", &vector),
+                ("concentration", &scalar),
+            ]);
+            obj(&[("stamp_ns", &int), ("sample", &sample)])
+        }
+        Topic::Command => obj(&[
+            ("t_ns", &int),
+            ("stamp_ns", &int),
+            ("sample_seq", &int),
+            ("heading_deg", &num),
+            ("speed_mps", &num),
+            (
+                "kind",
+                &json!({"type": "string", "enum": ["planner", "abort", "stale"]}),
+            ),
+        ]),
+        Topic::Status => obj(&[
+            ("t_ns", &int),
+            ("behavior", &string),
+            ("cage_active", &boolean),
+            ("outside_m", &num),
+            ("detections", &int),
+            ("declaration_points", &int),
+            ("list_len", &int),
+            ("declared", &boolean),
+            ("declared_x_m", &num),
+            ("declared_y_m", &num),
+            ("faults", &int),
+            ("track_outs", &int),
+            ("reacquires", &int),
+            ("find_entries", &int),
+            ("cage_overrides", &int),
+        ]),
+        Topic::Behavior => obj(&[("from", &string), ("to", &string), ("reason", &string)]),
+        Topic::Detection => obj(&[("x_m", &num), ("y_m", &num), ("concentration", &num)]),
+        Topic::DeclarationPoint => obj(&[
+            ("x_m", &num),
+            ("y_m", &num),
+            ("along_flow_m", &num),
+            ("off_upflow_deg", &num),
+            ("listed", &boolean),
+            ("list_len", &int),
+        ]),
+        Topic::DeclarationList => obj(&[
+            ("t_ns", &int),
+            ("len", &int),
+            ("points", &json!({"type": "array", "items": point})),
+        ]),
+        Topic::Declaration => point.clone(),
+        Topic::Abort => obj(&[
+            ("t_ns", &int),
+            ("source", &string),
+            ("latched", &boolean),
+            ("cause", &string),
+            ("cause_code", &int),
+            ("verdict", &int),
+            ("outside_m", &num),
+        ]),
+        Topic::Event => obj(&[
+            ("event", &string),
+            ("n", &int),
+            ("outside_m", &num),
+            ("fault", &string),
+        ]),
+        Topic::LoopStats => {
+            let reaction = obj(&[
+                ("p50", &int),
+                ("p90", &int),
+                ("p99", &int),
+                ("p999", &int),
+                ("max", &int),
+                ("count", &int),
+            ]);
+            obj(&[
+                ("process", &string),
+                ("period_ns", &int),
+                ("window", &window),
+                ("total", &window),
+                ("reaction_ns", &reaction),
+                ("foreign_epoch", &int),
+                ("seq_gaps", &int),
+            ])
+        }
+        Topic::Log => obj(&[("dropped", &int), ("messages", &int), ("final", &boolean)]),
+    };
+    s["title"] = json!(t.name());
+    s
+}

@@ -1,0 +1,510 @@
+//! iceoryx2 plumbing shared by the daemons: the deployment domain, nodes,
+//! typed publishers and subscribers that stamp and check [`Header`]s, and
+//! wake-up events.
+//!
+//! * A [`Domain`] is its own iceoryx2 root path and prefix, so two benches
+//!   on one machine never cross. Its [`DomainKind`] is part of the prefix:
+//!   a simulated stack (`cpt_sim_<name>_`) and a vehicle
+//!   (`cpt_veh_<name>_`) can never open each other's services.
+//! * The owner of a service ([`ServiceSpec::owner`]) opens-or-creates it
+//!   with the QoS of the table; every other process opens it with the same
+//!   values as minimum requirements, retrying until a start-up deadline, and
+//!   fails with a named error if they are not met.
+//! * Nodes are created with iceoryx2's signal handling disabled: the
+//!   daemons own SIGTERM/SIGINT and tear down cleanly.
+
+use std::fmt::Debug;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+
+use cpt_protocol::wire::{self, Header, Process, ServiceSpec};
+
+pub type Svc = ipc::Service;
+
+/// The listening side of a wake-up event.
+pub type EventListener = Listener<Svc>;
+
+/// What kind of stack a domain holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DomainKind {
+    /// A simulated vehicle (`cpt-sim`).
+    Sim,
+    /// A real vehicle interface.
+    Vehicle,
+}
+
+impl DomainKind {
+    pub fn tag(self) -> &'static str {
+        match self {
+            DomainKind::Sim => "sim",
+            DomainKind::Vehicle => "veh",
+        }
+    }
+}
+
+/// Default parent of domain root paths (systemd units use /run/cpt).
+pub const DEFAULT_IPC_ROOT: &str = "/tmp/cpt-ipc";
+
+/// An iceoryx2 domain: root path and prefix.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Domain {
+    pub name: String,
+    pub kind: DomainKind,
+    /// Parent directory; the domain's root path is `<parent>/<kind>_<name>`.
+    pub parent: PathBuf,
+}
+
+/// Why an IPC operation failed. Start-up errors carry the service name.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    #[error("domain name {0:?}: use 1-32 characters of [A-Za-z0-9-]")]
+    DomainName(String),
+    #[error("iceoryx2 config for domain {domain}: {why}")]
+    Config { domain: String, why: String },
+    #[error("creating iceoryx2 node {name}: {why}")]
+    Node { name: String, why: String },
+    #[error("service {service}: {why}")]
+    Service { service: &'static str, why: String },
+    #[error("service {service}: not created by {owner} within {waited_ms} ms (is it running in this domain?)")]
+    NotCreated {
+        service: &'static str,
+        owner: &'static str,
+        waited_ms: u128,
+    },
+}
+
+fn svc_err(service: &'static str, e: impl Debug) -> IpcError {
+    IpcError::Service {
+        service,
+        why: format!("{e:?}"),
+    }
+}
+
+impl Domain {
+    pub fn new(name: &str, kind: DomainKind, parent: &Path) -> Result<Domain, IpcError> {
+        let ok = !name.is_empty()
+            && name.len() <= 32
+            && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-');
+        if !ok {
+            return Err(IpcError::DomainName(name.to_string()));
+        }
+        Ok(Domain {
+            name: name.to_string(),
+            kind,
+            parent: parent.to_path_buf(),
+        })
+    }
+
+    pub fn prefix(&self) -> String {
+        format!("cpt_{}_{}_", self.kind.tag(), self.name.replace('-', ""))
+    }
+
+    pub fn root(&self) -> PathBuf {
+        self.parent
+            .join(format!("{}_{}", self.kind.tag(), self.name))
+    }
+
+    /// The iceoryx2 configuration of this domain (no config file is read).
+    pub fn config(&self) -> Result<Config, IpcError> {
+        let err = |why: String| IpcError::Config {
+            domain: self.name.clone(),
+            why,
+        };
+        let root = self.root();
+        std::fs::create_dir_all(&root).map_err(|e| err(format!("{}: {e}", root.display())))?;
+        let mut cfg = Config::default();
+        let root_text = root.to_string_lossy().into_owned();
+        let path = iceoryx2::prelude::Path::new(root_text.as_bytes())
+            .map_err(|e| err(format!("root path: {e:?}")))?;
+        cfg.global.set_root_path(&path);
+        cfg.global.prefix =
+            FileName::new(self.prefix().as_bytes()).map_err(|e| err(format!("prefix: {e:?}")))?;
+        Ok(cfg)
+    }
+
+    /// Shared-memory objects and files of this domain that exist now
+    /// (`/dev/shm/<prefix>*` and every file under the root path), except
+    /// iceoryx2's persistent 16-byte node counter (`*.global_mgmt`).
+    pub fn leftovers(&self) -> Vec<PathBuf> {
+        let prefix = self.prefix();
+        let mut v: Vec<PathBuf> = std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter(|e| {
+                let n = e.file_name().to_string_lossy().into_owned();
+                n.starts_with(&prefix) && !n.ends_with(".global_mgmt")
+            })
+            .map(|e| e.path())
+            .collect();
+        let mut stack = vec![self.root()];
+        while let Some(d) = stack.pop() {
+            for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+                if e.file_type().is_ok_and(|t| t.is_dir()) {
+                    stack.push(e.path());
+                } else {
+                    v.push(e.path());
+                }
+            }
+        }
+        v.sort();
+        v
+    }
+
+    /// Remove the domain's persistent node counter and its root path. Only
+    /// when nothing of the domain runs (tests, after a stack is stopped).
+    pub fn purge(&self) {
+        let prefix = self.prefix();
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+        let _ = std::fs::remove_dir_all(self.root());
+    }
+
+    /// Remove what dead processes left in the domain. Returns the number of
+    /// dead nodes cleaned.
+    pub fn clean_dead_nodes(&self) -> Result<usize, IpcError> {
+        let cfg = self.config()?;
+        let mut cleaned = 0;
+        let _ = Node::<Svc>::list(&cfg, |state| {
+            if let NodeState::Dead(view) = state {
+                if view.try_remove_stale_resources().is_ok() {
+                    cleaned += 1;
+                }
+            }
+            CallbackProgression::Continue
+        });
+        Ok(cleaned)
+    }
+}
+
+/// Which of `names` have a dead node in the domain now. Allocation-free,
+/// for a watchdog's periodic scan.
+pub fn dead_nodes<const N: usize>(cfg: &Config, names: &[&str; N]) -> [bool; N] {
+    use iceoryx2::node::NodeView;
+    let mut dead = [false; N];
+    let _ = Node::<Svc>::list(cfg, |state| {
+        if let NodeState::Dead(v) = state {
+            if let Some(d) = v.details() {
+                let n = d.name().as_str();
+                for (i, name) in names.iter().enumerate() {
+                    dead[i] |= n == *name;
+                }
+            }
+        }
+        CallbackProgression::Continue
+    });
+    dead
+}
+
+/// A node of `process` in the domain.
+pub fn node(cfg: &Config, process: Process) -> Result<Node<Svc>, IpcError> {
+    node_named(cfg, process.name())
+}
+
+/// A node with any name (monitors and the launcher).
+pub fn node_named(cfg: &Config, name: &str) -> Result<Node<Svc>, IpcError> {
+    let err = |e: &dyn Debug| IpcError::Node {
+        name: name.to_string(),
+        why: format!("{e:?}"),
+    };
+    let node_name = NodeName::new(name).map_err(|e| err(&e))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .config(cfg)
+        .create::<Svc>()
+        .map_err(|e| err(&e))
+}
+
+/// A message type of the stack: it starts with a [`Header`].
+pub trait Message: Copy + Debug + ZeroCopySend + 'static {
+    fn header(&self) -> &Header;
+    fn header_mut(&mut self) -> &mut Header;
+}
+
+macro_rules! message {
+    ($($t:ty),* $(,)?) => {$(
+        impl Message for $t {
+            fn header(&self) -> &Header { &self.header }
+            fn header_mut(&mut self) -> &mut Header { &mut self.header }
+        }
+    )*};
+}
+
+message!(
+    wire::NavMsg,
+    wire::HeadingMsg,
+    wire::FluorometerMsg,
+    wire::FlowMsg,
+    wire::SimClock,
+    wire::Truth,
+    wire::SampleMsg,
+    wire::CommandMsg,
+    wire::StatusMsg,
+    wire::AbortMsg,
+    wire::LoopStatsMsg,
+);
+
+/// How long an opener waits for the owner to create a service.
+pub const OPEN_DEADLINE: Duration = Duration::from_secs(10);
+
+fn open_pubsub<T: Message>(
+    node: &Node<Svc>,
+    spec: &ServiceSpec,
+    me: Option<Process>,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>, IpcError> {
+    let name = ServiceName::new(spec.name).map_err(|e| svc_err(spec.name, e))?;
+    let builder = || {
+        node.service_builder(&name)
+            .publish_subscribe::<T>()
+            .max_publishers(spec.max_publishers)
+            .max_subscribers(spec.max_subscribers)
+            .subscriber_max_buffer_size(spec.buffer)
+            .history_size(spec.history)
+            .enable_safe_overflow(true)
+    };
+    if me == Some(spec.owner) {
+        return builder()
+            .open_or_create()
+            .map_err(|e| svc_err(spec.name, e));
+    }
+    let start = Instant::now();
+    loop {
+        match builder().open() {
+            Ok(f) => return Ok(f),
+            Err(PublishSubscribeOpenError::DoesNotExist) if start.elapsed() < OPEN_DEADLINE => {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Err(PublishSubscribeOpenError::DoesNotExist) => {
+                return Err(IpcError::NotCreated {
+                    service: spec.name,
+                    owner: spec.owner.name(),
+                    waited_ms: start.elapsed().as_millis(),
+                })
+            }
+            Err(e) => return Err(svc_err(spec.name, e)),
+        }
+    }
+}
+
+/// A publisher that fills in the header (seq, stamp, epoch).
+pub struct Pub<T: Message> {
+    port: Publisher<Svc, T, ()>,
+    seq: u64,
+    epoch: u64,
+    pub send_errors: u64,
+}
+
+impl<T: Message> Pub<T> {
+    pub fn new(
+        node: &Node<Svc>,
+        spec: &ServiceSpec,
+        me: Process,
+        epoch: u64,
+    ) -> Result<Pub<T>, IpcError> {
+        let factory = open_pubsub::<T>(node, spec, Some(me))?;
+        let port = factory
+            .publisher_builder()
+            .create()
+            .map_err(|e| svc_err(spec.name, e))?;
+        let _ = port.update_connections();
+        Ok(Pub {
+            port,
+            seq: 0,
+            epoch,
+            send_errors: 0,
+        })
+    }
+
+    /// Stamp and send; returns the header sent. A failed send is counted,
+    /// never a panic (a control loop must not stop for a telemetry reader).
+    pub fn send(&mut self, mut msg: T, t_ns: u64, stamp_ns: u64) -> Header {
+        self.seq += 1;
+        *msg.header_mut() = Header {
+            seq: self.seq,
+            stamp_ns,
+            t_ns,
+            epoch: self.epoch,
+        };
+        if self.port.send_copy(msg).is_err() {
+            self.send_errors += 1;
+        }
+        *msg.header()
+    }
+}
+
+impl<T: Message> Pub<T> {
+    /// Send a message whose header the caller filled (benchmarks' end
+    /// markers); not for the stack's streams.
+    pub fn send_raw(&mut self, msg: T) {
+        if self.port.send_copy(msg).is_err() {
+            self.send_errors += 1;
+        }
+    }
+}
+
+/// A subscriber that drops messages of other epochs and counts gaps.
+pub struct Sub<T: Message> {
+    port: Subscriber<Svc, T, ()>,
+    epoch: u64,
+    any_epoch: bool,
+    last_seq: u64,
+    pub foreign_epoch: u64,
+    pub seq_gaps: u64,
+    pub received: u64,
+}
+
+impl<T: Message> Sub<T> {
+    pub fn new(
+        node: &Node<Svc>,
+        spec: &ServiceSpec,
+        me: Process,
+        epoch: u64,
+    ) -> Result<Sub<T>, IpcError> {
+        Self::open(node, spec, Some(me), epoch)
+    }
+
+    /// A subscriber that creates the service (with the table's QoS) when
+    /// its owner is not up: for the watchdog, which must come up and judge
+    /// the streams whatever else runs.
+    pub fn creating(node: &Node<Svc>, spec: &ServiceSpec, epoch: u64) -> Result<Sub<T>, IpcError> {
+        Self::open(node, spec, Some(spec.owner), epoch)
+    }
+
+    /// A subscriber of a process outside the stack (the launcher, a
+    /// monitor): it only ever opens, waiting for the owner.
+    pub fn observer(node: &Node<Svc>, spec: &ServiceSpec, epoch: u64) -> Result<Sub<T>, IpcError> {
+        Self::open(node, spec, None, epoch)
+    }
+
+    fn open(
+        node: &Node<Svc>,
+        spec: &ServiceSpec,
+        me: Option<Process>,
+        epoch: u64,
+    ) -> Result<Sub<T>, IpcError> {
+        let factory = open_pubsub::<T>(node, spec, me)?;
+        let port = factory
+            .subscriber_builder()
+            .create()
+            .map_err(|e| svc_err(spec.name, e))?;
+        let _ = port.update_connections();
+        Ok(Sub {
+            port,
+            epoch,
+            any_epoch: false,
+            last_seq: 0,
+            foreign_epoch: 0,
+            seq_gaps: 0,
+            received: 0,
+        })
+    }
+
+    /// The next message of this run, if any.
+    pub fn take(&mut self) -> Option<T> {
+        loop {
+            let msg = match self.port.receive() {
+                Ok(Some(s)) => *s.payload(),
+                _ => return None,
+            };
+            let h = msg.header();
+            if h.epoch != self.epoch && !self.any_epoch {
+                self.foreign_epoch += 1;
+                continue;
+            }
+            if h.seq < self.last_seq {
+                // The publisher restarted: a new sequence.
+                self.last_seq = 0;
+            }
+            if self.last_seq != 0 && h.seq > self.last_seq + 1 {
+                self.seq_gaps += h.seq - self.last_seq - 1;
+            }
+            self.last_seq = h.seq;
+            self.received += 1;
+            return Some(msg);
+        }
+    }
+
+    /// Take messages of any epoch (monitors that attach to a running stack
+    /// without knowing its epoch).
+    pub fn accept_any_epoch(&mut self, any: bool) {
+        self.any_epoch = any;
+    }
+
+    /// Drain the queue and keep the newest message.
+    pub fn latest(&mut self) -> Option<T> {
+        let mut last = None;
+        while let Some(m) = self.take() {
+            last = Some(m);
+        }
+        last
+    }
+}
+
+/// A wake-up event: the producer notifies after publishing, the consumer
+/// sleeps on it with a timeout.
+pub struct Wake;
+
+/// The event service that goes with a data service.
+fn event_name(spec: &ServiceSpec) -> String {
+    format!("{}/ev", spec.name)
+}
+
+impl Wake {
+    pub fn notifier(node: &Node<Svc>, spec: &ServiceSpec) -> Result<Notifier<Svc>, IpcError> {
+        let name = ServiceName::new(&event_name(spec)).map_err(|e| svc_err(spec.name, e))?;
+        let factory = node
+            .service_builder(&name)
+            .event()
+            .open_or_create()
+            .map_err(|e| svc_err(spec.name, e))?;
+        factory
+            .notifier_builder()
+            .create()
+            .map_err(|e| svc_err(spec.name, e))
+    }
+
+    pub fn listener(node: &Node<Svc>, spec: &ServiceSpec) -> Result<Listener<Svc>, IpcError> {
+        let name = ServiceName::new(&event_name(spec)).map_err(|e| svc_err(spec.name, e))?;
+        let start = Instant::now();
+        let factory = loop {
+            match node.service_builder(&name).event().open() {
+                Ok(f) => break f,
+                Err(EventOpenError::DoesNotExist) if start.elapsed() < OPEN_DEADLINE => {
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                Err(e) => return Err(svc_err(spec.name, e)),
+            }
+        };
+        factory
+            .listener_builder()
+            .create()
+            .map_err(|e| svc_err(spec.name, e))
+    }
+
+    /// Consume pending notifications without sleeping.
+    pub fn drain(listener: &Listener<Svc>) {
+        let _ = listener.try_wait(|_| {});
+    }
+
+    /// Sleep until notified or `timeout`; true when notified.
+    pub fn wait(listener: &Listener<Svc>, timeout: Duration) -> bool {
+        listener.timed_wait(|_| {}, timeout).is_ok_and(|n| n > 0)
+    }
+}

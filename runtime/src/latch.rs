@@ -1,0 +1,131 @@
+//! The watchdog's persisted abort latch: one small file per domain, written
+//! and synced by `cpt-watchdog` when it latches, read by it at start-up (a
+//! restarted watchdog keeps the vehicle aborted) and by `cpt abort`.
+//!
+//! Format: the cause code and its name on the first line (`2 nav_stale`).
+//!
+//! Fails closed: a file that exists but cannot be read, or whose first
+//! word is not a known cause code, is a [`LatchError`], which every reader
+//! must treat as latched. Only a missing file means "no abort latched".
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use cpt_protocol::codes::AbortCode;
+
+use crate::ipc::Domain;
+
+/// What a latch file says.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LatchState {
+    /// No latch file: nothing latched.
+    Clear,
+    Latched(AbortCode),
+}
+
+/// A latch file that exists but says nothing usable: treat as latched.
+#[derive(Debug, thiserror::Error)]
+pub enum LatchError {
+    #[error("{path}: cannot read the abort latch: {source}")]
+    Unreadable {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: abort latch holds {text:?}, expected a cause code 1-{max} and its name")]
+    Unparsable {
+        path: PathBuf,
+        text: String,
+        max: usize,
+    },
+}
+
+/// The latch file of a domain: beside its iceoryx2 root,
+/// `<ipc-root>/<kind>_<domain>.abort`.
+pub fn default_path(domain: &Domain) -> PathBuf {
+    let mut p = domain.root().into_os_string();
+    p.push(".abort");
+    PathBuf::from(p)
+}
+
+/// The longest latch file read: anything longer is not a latch.
+const MAX_LATCH_BYTES: u64 = 256;
+
+/// Read a latch file (fails closed: see the module docs).
+pub fn read(path: &Path) -> Result<LatchState, LatchError> {
+    use std::io::Read;
+    let unreadable = |source| LatchError::Unreadable {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = match std::fs::File::open(path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(LatchState::Clear),
+        Err(e) => return Err(unreadable(e)),
+    };
+    let mut text = String::new();
+    file.take(MAX_LATCH_BYTES)
+        .read_to_string(&mut text)
+        .map_err(unreadable)?;
+    text.split_whitespace()
+        .next()
+        .and_then(|w| w.parse::<u8>().ok())
+        .and_then(|c| AbortCode::try_from(c).ok())
+        .map(LatchState::Latched)
+        .ok_or_else(|| LatchError::Unparsable {
+            path: path.to_path_buf(),
+            text: text.trim().chars().take(64).collect(),
+            max: AbortCode::ALL.len(),
+        })
+}
+
+/// Persist a latch (created, written and synced).
+pub fn write(path: &Path, cause: AbortCode) -> std::io::Result<()> {
+    let mut f = std::fs::File::create(path)?;
+    writeln!(f, "{} {}", cause as u8, cause.name())?;
+    f.sync_all()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir(test: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("cpt-latch-{test}-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn a_missing_latch_is_clear_and_a_written_one_reads_back() {
+        let d = dir("rw");
+        let p = d.join("rw.abort");
+        assert_eq!(read(&p).unwrap(), LatchState::Clear);
+        write(&p, AbortCode::NavStale).unwrap();
+        assert_eq!(read(&p).unwrap(), LatchState::Latched(AbortCode::NavStale));
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn a_latch_that_cannot_be_parsed_or_read_is_an_error_not_clear() {
+        let d = dir("bad");
+        for (name, text) in [
+            ("empty", ""),
+            ("junk", "hello"),
+            ("zero", "0 none"),
+            ("unknown", "99 x"),
+        ] {
+            let p = d.join(format!("{name}.abort"));
+            std::fs::write(&p, text).unwrap();
+            assert!(
+                matches!(read(&p), Err(LatchError::Unparsable { .. })),
+                "{name}: {:?}",
+                read(&p)
+            );
+        }
+        // A directory where the file should be cannot be read as a latch.
+        let p = d.join("isdir.abort");
+        std::fs::create_dir_all(&p).unwrap();
+        assert!(matches!(read(&p), Err(LatchError::Unreadable { .. })));
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}

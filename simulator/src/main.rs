@@ -1,0 +1,357 @@
+//! `cpt-sim`: the HIL stand-in for the vehicle. A fixed-rate physics loop
+//! (absolute deadlines, the physics step divided by the time-warp factor)
+//! steps the [`World`] under the newest `Command`, publishes each raw
+//! instrument reading when it falls due, then the simulator clock and the
+//! truth for the evaluator.
+//!
+//! Safety: a latched `Abort` wins over any command and triggers the safe
+//! action (hold heading, `safety.safe_speed_mps`); with neither a command
+//! nor a watchdog heartbeat within its budget the simulator takes the safe
+//! action on its own.
+//!
+//! `--sync`: at each sample instant the simulator waits (bounded) for the
+//! command computed from that sample before it steps on, which makes a run
+//! through the four processes deterministic and identical to `cpt sim`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Parser;
+use cpt_protocol::sample::{RawFlow, RawFluorometer, RawHeading, RawNav};
+use cpt_protocol::wire::{self, services, Process};
+use cpt_protocol::{Command, MissionConfig, Nanos};
+use cpt_runtime::daemon::{self, DaemonArgs, Signals, Ticker};
+use cpt_runtime::ipc::{self, Pub, Sub, Wake};
+use cpt_runtime::loopstats::Heartbeat;
+
+use cpt_simulator::{Scenario, World};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "cpt-sim",
+    version,
+    about = "cpt HIL vehicle simulator: world, vehicle and instruments over iceoryx2"
+)]
+pub struct Args {
+    #[command(flatten)]
+    pub common: DaemonArgs,
+    /// Scenario file layered over the mission.
+    #[arg(long, default_value = "config/scenarios/default.toml")]
+    pub scenario: PathBuf,
+    /// World seed (default: the scenario's, else 1).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Wait for each sample's command before stepping on (deterministic HIL).
+    #[arg(long)]
+    pub sync: bool,
+}
+
+/// Wall time `--sync` waits for a sample's command before it steps on with
+/// the last one (a miss is logged and counted).
+const SYNC_WAIT: Duration = Duration::from_secs(2);
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    daemon::main_with(args.common.log_format, || run(&args))
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let c = &args.common;
+    let mission = MissionConfig::load(&c.config).map_err(|e| e.to_string())?;
+    let scenario = Scenario::load_for(&args.scenario, &mission).map_err(|e| e.to_string())?;
+    let seed = args.seed.or(scenario.seed).unwrap_or(1);
+    let mut world = World::new(&mission, &scenario, seed).map_err(|e| e.to_string())?;
+    let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
+    let domain = c.domain().map_err(|e| e.to_string())?;
+    let cfg = domain.config().map_err(|e| e.to_string())?;
+    let node = ipc::node(&cfg, Process::Sim).map_err(|e| e.to_string())?;
+    let me = Process::Sim;
+    let e = c.epoch;
+    let err = |e: ipc::IpcError| e.to_string();
+    let mut nav: Pub<wire::NavMsg> = Pub::new(&node, &services::NAV, me, e).map_err(err)?;
+    let mut heading: Pub<wire::HeadingMsg> =
+        Pub::new(&node, &services::HEADING, me, e).map_err(err)?;
+    let mut fluoro: Pub<wire::FluorometerMsg> =
+        Pub::new(&node, &services::FLUOROMETER, me, e).map_err(err)?;
+    let mut flow: Pub<wire::FlowMsg> = Pub::new(&node, &services::FLOW, me, e).map_err(err)?;
+    let mut clock: Pub<wire::SimClock> =
+        Pub::new(&node, &services::SIM_CLOCK, me, e).map_err(err)?;
+    let mut truth: Pub<wire::Truth> = Pub::new(&node, &services::TRUTH, me, e).map_err(err)?;
+    let clock_ev = Wake::notifier(&node, &services::SIM_CLOCK).map_err(err)?;
+    let mut commands: Sub<wire::CommandMsg> =
+        Sub::new(&node, &services::COMMAND, me, e).map_err(err)?;
+    let command_ev = Wake::listener(&node, &services::COMMAND).map_err(err)?;
+    let mut aborts: Sub<wire::AbortMsg> = Sub::new(&node, &services::ABORT, me, e).map_err(err)?;
+    let mut stats: Pub<wire::LoopStatsMsg> =
+        Pub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?;
+
+    let warp = c.warp();
+    let rt = daemon::realtime(c.rt_priority);
+    let period = Nanos((world.dt().0 as f64 / warp).max(1.0) as u64);
+    // Safe action on its own when both the executive and the watchdog fall
+    // silent for this long (wall time).
+    let silence_budget = Nanos::from_secs_f64(
+        (mission.watchdog.command_timeout_periods / mission.rates.sample_hz / warp)
+            .max(mission.watchdog.nav_timeout_periods / mission.rates.nav_hz / warp),
+    );
+    let grace = Nanos::from_secs_f64(mission.watchdog.startup_grace_s);
+    let limit = Nanos::from_secs_f64(mission.mission.time_limit_s);
+    let sample_period = Nanos::from_secs_f64(1.0 / mission.rates.sample_hz);
+    let mut next_sample = sample_period;
+    tracing::info!(
+        domain = %domain.name, seed, warp, sync = args.sync, realtime = rt,
+        period_us = period.0 / 1000, kernels = cpt_simulator::isa::Isa::detect().name(),
+        "cpt-sim ready: spin-up {:.0} s done", world.spinup_s()
+    );
+    daemon::notify_ready();
+
+    // Start barrier: the world does not move until the executive answers
+    // (it then has its sample subscription, and cpt-sensors, whose sample
+    // service it opened, has its clock subscription), so no sample of the
+    // mission is lost to start-up order.
+    let barrier_end = daemon::monotonic_ns() + ipc::OPEN_DEADLINE.as_nanos() as u64;
+    loop {
+        clock.send(wire::SimClock::default(), 0, daemon::monotonic_ns());
+        let _ = clock_ev.notify();
+        if commands.take().is_some() {
+            break;
+        }
+        if daemon::monotonic_ns() > barrier_end || signals.stop_requested() {
+            tracing::warn!(
+                "no executive within {:?}: starting anyway",
+                ipc::OPEN_DEADLINE
+            );
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    tracing::info!("stack up: mission time starts");
+
+    let start = daemon::monotonic_ns();
+    let (mut last_cmd_wall, mut last_beat_wall) = (start, start);
+    let mut cmd = Command {
+        heading_deg: world.vehicle().heading_deg,
+        speed_mps: mission.safety.safe_speed_mps,
+    };
+    let mut abort_latched = false;
+    let mut safe_action = false;
+    let mut sync_misses = 0u64;
+    let mut ticker = Ticker::new(period);
+    let mut heartbeat = Heartbeat::new(start);
+    while !signals.stop_requested() {
+        let now = if args.sync {
+            daemon::monotonic_ns()
+        } else {
+            ticker.wait()
+        };
+        if let Some(m) = commands.latest() {
+            cmd = Command {
+                heading_deg: m.heading_deg,
+                speed_mps: m.speed_mps,
+            };
+            last_cmd_wall = now;
+        }
+        while let Some(a) = aborts.take() {
+            last_beat_wall = now;
+            if a.latched && !abort_latched {
+                abort_latched = true;
+                tracing::warn!(
+                    cause = a.cause,
+                    outside_m = a.outside_m,
+                    "abort from the watchdog: safe action"
+                );
+            }
+        }
+        let silent = now.saturating_sub(start) > grace.0
+            && now.saturating_sub(last_cmd_wall) > silence_budget.0
+            && now.saturating_sub(last_beat_wall) > silence_budget.0;
+        if silent && !safe_action {
+            tracing::warn!("no command and no watchdog heartbeat within budget: safe action");
+        }
+        safe_action = abort_latched || silent;
+        let applied = if safe_action {
+            Command {
+                heading_deg: world.vehicle().heading_deg,
+                speed_mps: mission.safety.safe_speed_mps,
+            }
+        } else {
+            cmd
+        };
+
+        let finished = world.time() >= limit;
+        if !finished {
+            let r = world.step(&applied);
+            let stamp = daemon::monotonic_ns();
+            if let Some(n) = r.nav {
+                let reading = RawNav {
+                    t_ns: n.t.0,
+                    x_m: n.x_m,
+                    y_m: n.y_m,
+                };
+                nav.send(
+                    wire::NavMsg {
+                        reading,
+                        ..Default::default()
+                    },
+                    n.t.0,
+                    stamp,
+                );
+            }
+            if let Some(h) = r.heading {
+                let reading = RawHeading {
+                    t_ns: h.t.0,
+                    heading_deg: h.heading_deg,
+                };
+                heading.send(
+                    wire::HeadingMsg {
+                        reading,
+                        ..Default::default()
+                    },
+                    h.t.0,
+                    stamp,
+                );
+            }
+            if let Some(f) = r.fluorometer {
+                let reading = RawFluorometer {
+                    t_ns: f.t.0,
+                    concentration: f.concentration,
+                };
+                fluoro.send(
+                    wire::FluorometerMsg {
+                        reading,
+                        ..Default::default()
+                    },
+                    f.t.0,
+                    stamp,
+                );
+            }
+            if let Some(f) = r.flow {
+                let reading = RawFlow {
+                    t_ns: f.t.0,
+                    east_mps: f.east_mps,
+                    north_mps: f.north_mps,
+                };
+                flow.send(
+                    wire::FlowMsg {
+                        reading,
+                        ..Default::default()
+                    },
+                    f.t.0,
+                    stamp,
+                );
+            }
+            let v = world.vehicle();
+            let src = world.source();
+            let (fe, fn_) = world.mean_flow_unit();
+            let t = world.time();
+            truth.send(
+                wire::Truth {
+                    x_m: v.x_m,
+                    y_m: v.y_m,
+                    heading_deg: v.heading_deg,
+                    speed_mps: v.speed_mps,
+                    source_x_m: src.x_m,
+                    source_y_m: src.y_m,
+                    flow_e: fe,
+                    flow_n: fn_,
+                    safe_action,
+                    ..Default::default()
+                },
+                t.0,
+                stamp,
+            );
+        }
+        let t = world.time();
+        clock.send(
+            wire::SimClock {
+                finished: t >= limit,
+                ..Default::default()
+            },
+            t.0,
+            daemon::monotonic_ns(),
+        );
+        let _ = clock_ev.notify();
+
+        if args.sync && !finished && t >= next_sample {
+            next_sample = next_sample.saturating_add(sample_period);
+            if !wait_for_command(&mut commands, &command_ev, t, &mut cmd, &signals) && !safe_action
+            {
+                sync_misses += 1;
+                tracing::warn!(
+                    t_s = t.as_secs_f64(),
+                    sync_misses,
+                    "no command for this sample within {SYNC_WAIT:?}"
+                );
+            }
+            last_cmd_wall = daemon::monotonic_ns();
+        }
+        if finished && args.sync {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        if !args.sync {
+            ticker.finish();
+        }
+        let now = daemon::monotonic_ns();
+        if heartbeat.due(now) {
+            stats.send(
+                {
+                    let mut m = wire::LoopStatsMsg {
+                        process: Process::Sim as u8,
+                        period_ns: ticker.period().0,
+                        foreign_epoch: commands.foreign_epoch + aborts.foreign_epoch,
+                        seq_gaps: commands.seq_gaps + aborts.seq_gaps,
+                        ..Default::default()
+                    };
+                    ticker.accounting.publish_into(&mut m);
+                    m
+                },
+                t.0,
+                now,
+            );
+            if !safe_action {
+                daemon::notify_watchdog();
+            }
+        }
+    }
+    daemon::notify_stopping();
+    tracing::info!(
+        t_s = world.time().as_secs_f64(),
+        cycles = ticker.cycles,
+        deadline_misses = ticker.deadline_misses,
+        skipped = ticker.skipped_releases,
+        sync_misses,
+        "cpt-sim stopping"
+    );
+    Ok(())
+}
+
+/// Wait for the command whose sample time is `t`; true when it came.
+fn wait_for_command(
+    commands: &mut Sub<wire::CommandMsg>,
+    ev: &iceoryx2::port::listener::Listener<ipc::Svc>,
+    t: Nanos,
+    cmd: &mut Command,
+    signals: &Signals,
+) -> bool {
+    let deadline = daemon::monotonic_ns() + SYNC_WAIT.as_nanos() as u64;
+    loop {
+        while let Some(m) = commands.take() {
+            *cmd = Command {
+                heading_deg: m.heading_deg,
+                speed_mps: m.speed_mps,
+            };
+            if m.header.t_ns >= t.0 {
+                return true;
+            }
+        }
+        let now = daemon::monotonic_ns();
+        if now >= deadline || signals.stop_requested() {
+            return false;
+        }
+        Wake::wait(
+            ev,
+            Duration::from_millis(5).min(Duration::from_nanos(deadline - now)),
+        );
+    }
+}

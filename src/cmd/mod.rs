@@ -1,0 +1,185 @@
+//! The `cpt` subcommands, one module each, and what they share: the
+//! argument groups (domain, kernels, HIL speed), the error type and the
+//! loading of mission and scenario files.
+
+pub mod abort;
+pub mod bench;
+pub mod check;
+pub mod demo;
+pub mod latency;
+pub mod log;
+pub mod run;
+pub mod sim;
+pub mod top;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use cpt_protocol::MissionConfig;
+use cpt_runtime::ipc::{Domain, DomainKind, DEFAULT_IPC_ROOT};
+use cpt_simulator::isa::Isa;
+use cpt_simulator::Scenario;
+
+/// Exit status for input that was read but is not acceptable (a mission
+/// or scenario file, an option's value, a log that cannot be replayed).
+pub const EXIT_INVALID: u8 = 2;
+
+/// Why a subcommand failed: the message `cpt` prints after `error: `, and
+/// the exit status it implies.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// Invalid input (exit 2).
+    #[error("{0}")]
+    Invalid(String),
+    /// The command could not do its work (exit 1).
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl CliError {
+    pub fn exit_code(&self) -> ExitCode {
+        match self {
+            CliError::Invalid(_) => ExitCode::from(EXIT_INVALID),
+            CliError::Failed(_) => ExitCode::FAILURE,
+        }
+    }
+}
+
+/// A subcommand's result: its exit status, or the error to print.
+pub type CmdResult = Result<ExitCode, CliError>;
+
+/// Exit 0 when `ok`, else 1 (a mission that declared nothing, a replay
+/// that diverged, an abort latched).
+pub fn status(ok: bool) -> ExitCode {
+    if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
+pub fn failed(e: impl std::fmt::Display) -> CliError {
+    CliError::Failed(e.to_string())
+}
+
+pub fn invalid(e: impl std::fmt::Display) -> CliError {
+    CliError::Invalid(e.to_string())
+}
+
+/// Read and validate a mission file.
+pub fn load_mission(path: &Path) -> Result<MissionConfig, CliError> {
+    MissionConfig::load(path).map_err(invalid)
+}
+
+/// Read a scenario file and check it against its mission.
+pub fn load_scenario(path: &Path, mission: &MissionConfig) -> Result<Scenario, CliError> {
+    Scenario::load_for(path, mission).map_err(invalid)
+}
+
+pub fn create_dir(out: &Path) -> Result<(), CliError> {
+    std::fs::create_dir_all(out).map_err(|e| {
+        failed(format!(
+            "{}: cannot create the output directory: {e}",
+            out.display()
+        ))
+    })
+}
+
+/// The mission and the scenario layered over it.
+#[derive(clap::Args, Debug, Clone)]
+pub struct WorldArgs {
+    /// Mission file (TOML).
+    #[arg(long, default_value = "config/mission.toml")]
+    pub config: PathBuf,
+    /// Scenario file layered over the mission (flow, plume, instruments).
+    #[arg(long, default_value = "config/scenarios/default.toml")]
+    pub scenario: PathBuf,
+    /// World seed (default: the scenario's, else 1).
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+/// Where a stack's iceoryx2 domains live.
+#[derive(clap::Args, Debug, Clone)]
+pub struct IpcRootArgs {
+    /// Root directory of the iceoryx2 domains (each domain is a directory
+    /// in it, and its latch file beside that).
+    #[arg(long, value_name = "DIR", default_value = DEFAULT_IPC_ROOT, env = "CPT_IPC_ROOT")]
+    pub ipc_root: PathBuf,
+}
+
+/// A running (or recent) stack's domain.
+#[derive(clap::Args, Debug, Clone)]
+pub struct DomainArgs {
+    /// iceoryx2 domain name (`cpt run` prints its own: run-<pid>).
+    #[arg(long, default_value = "cpt")]
+    pub domain: String,
+    #[command(flatten)]
+    pub root: IpcRootArgs,
+    /// The domain drives a real vehicle (not a simulated stack).
+    #[arg(long)]
+    pub vehicle: bool,
+}
+
+impl DomainArgs {
+    pub fn kind(&self) -> DomainKind {
+        if self.vehicle {
+            DomainKind::Vehicle
+        } else {
+            DomainKind::Sim
+        }
+    }
+
+    pub fn open(&self) -> Result<Domain, CliError> {
+        Domain::new(&self.domain, self.kind(), &self.root.ipc_root).map_err(invalid)
+    }
+}
+
+/// How the HIL stack's world runs against the wall clock.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub struct HilArgs {
+    /// Time-warp factor: simulated seconds per wall second.
+    #[arg(long, default_value_t = 30.0)]
+    pub speed: f64,
+    /// The simulator waits for each sample's command (deterministic,
+    /// identical to `cpt sim`), running as fast as the stack answers.
+    #[arg(long)]
+    pub sync: bool,
+}
+
+impl HilArgs {
+    pub fn checked(self) -> Result<HilArgs, CliError> {
+        if self.speed.is_finite() && self.speed > 0.0 {
+            Ok(self)
+        } else {
+            Err(invalid(format!(
+                "--speed ({}) must be a positive time-warp factor",
+                self.speed
+            )))
+        }
+    }
+}
+
+/// `--kernels`: which compiled variant of the simulator's vector kernels
+/// runs. Results are identical whatever the choice.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernels {
+    /// The best variant this CPU runs.
+    Auto,
+    Portable,
+    Avx2,
+    Avx512,
+}
+
+impl Kernels {
+    /// The variant, if this CPU runs it (an error names what it does run).
+    pub fn isa(self) -> Result<Isa, CliError> {
+        let name = match self {
+            Kernels::Auto => return Ok(Isa::detect()),
+            Kernels::Portable => "portable",
+            Kernels::Avx2 => "avx2",
+            Kernels::Avx512 => "avx512",
+        };
+        Isa::by_name(name).map_err(|e| invalid(format!("--kernels: {e}")))
+    }
+}

@@ -1,0 +1,102 @@
+//! `cpt run`: the HIL mission through the four daemons (the work is in
+//! [`cpt::run`]); prints the report and writes the mission's outputs.
+
+use std::path::PathBuf;
+
+use cpt::lockstep::Outcome;
+use cpt::output;
+use cpt::report::Summary;
+use cpt::run::{self as hil, RunOptions};
+use cpt_runtime::daemon::Signals;
+
+use super::{
+    failed, load_mission, load_scenario, status, CmdResult, HilArgs, IpcRootArgs, WorldArgs,
+};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    pub world: WorldArgs,
+    #[command(flatten)]
+    pub hil: HilArgs,
+    /// Output directory: summary.json, trajectory.png, commands.csv,
+    /// mission.mcap and each daemon's log.
+    #[arg(long, default_value = "out/run")]
+    pub out: PathBuf,
+    /// iceoryx2 domain name (default: run-<pid>, unique per run).
+    #[arg(long)]
+    pub domain: Option<String>,
+    #[command(flatten)]
+    pub root: IpcRootArgs,
+}
+
+pub fn run(a: &Args) -> CmdResult {
+    let cfg = load_mission(&a.world.config)?;
+    let scenario = load_scenario(&a.world.scenario, &cfg)?;
+    let h = a.hil.checked()?;
+    let seed = a.world.seed.or(scenario.seed).unwrap_or(1);
+    let signals = Signals::install().map_err(|e| failed(format!("signal handlers: {e}")))?;
+    let own_domain = a.domain.is_none();
+    let opts = RunOptions {
+        config: a.world.config.clone(),
+        scenario: a.world.scenario.clone(),
+        seed,
+        warp: h.speed,
+        sync: h.sync,
+        out: a.out.clone(),
+        ipc_root: a.root.ipc_root.clone(),
+        domain: a.domain.clone(),
+        quiet: false,
+    };
+    println!(
+        "cpt run: mission {:?}, scenario {}, seed {seed}, {}",
+        cfg.mission.name,
+        a.world.scenario.display(),
+        if h.sync {
+            "synchronous".to_string()
+        } else {
+            format!("{}x real time", h.speed)
+        }
+    );
+    let res = hil::run(&opts, &cfg, &signals).map_err(failed)?;
+    let mut summary = Summary::new(
+        &res.run,
+        &cfg.frame(),
+        &cfg.mission.name,
+        &a.world.scenario.display().to_string(),
+        res.wall_s,
+    );
+    summary.abort_cause = res.abort_cause;
+    summary.stop_reason = Some(res.stop_reason);
+    summary.vehicle_safe_action = Some(res.safe_action);
+    summary.print();
+    if let Some(c) = res.abort_cause {
+        println!("  ABORTED by the watchdog: {c}");
+    }
+    let leftovers = res.domain.leftovers();
+    if !leftovers.is_empty() {
+        eprintln!(
+            "warning: {} iceoryx2 objects left in domain {}",
+            leftovers.len(),
+            res.domain.name
+        );
+    } else if own_domain {
+        // The run's own domain, every process gone: remove iceoryx2's node
+        // counter too (16 bytes per run would pile up over campaigns).
+        res.domain.purge();
+    }
+    output::write_mission(
+        &a.out,
+        &summary,
+        &res.run,
+        &cfg,
+        (&a.world.scenario, seed),
+        &res.commands,
+    )
+    .map_err(failed)?;
+    println!(
+        "  wrote {}/summary.json, trajectory.png, commands.csv, mission.mcap and the daemons' logs",
+        a.out.display()
+    );
+    Ok(status(res.run.outcome == Outcome::Declared))
+}

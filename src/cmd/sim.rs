@@ -1,0 +1,115 @@
+//! `cpt sim`: one simulated mission, planner and world lockstep in one
+//! process, as fast as the machine allows.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use cpt::lockstep::{self, Outcome, Record};
+use cpt::output::{self, CommandRow};
+use cpt::plot;
+use cpt::report::Summary;
+use cpt::run::MISSION_LOG;
+use cpt_missionlog::{LogMeta, LogWriter, Overflow};
+use cpt_simulator::isa::Isa;
+
+use super::{
+    create_dir, failed, invalid, load_mission, load_scenario, status, CmdResult, Kernels, WorldArgs,
+};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    pub world: WorldArgs,
+    /// Output directory.
+    #[arg(long, default_value = "out/sim")]
+    pub out: PathBuf,
+    /// Simulator kernels (the mission is the same, command for command,
+    /// whatever the choice).
+    #[arg(long, value_enum, default_value_t = Kernels::Auto)]
+    pub kernels: Kernels,
+}
+
+pub fn run(a: &Args) -> CmdResult {
+    let isa = a.kernels.isa()?;
+    let cfg = load_mission(&a.world.config)?;
+    let scenario = load_scenario(&a.world.scenario, &cfg)?;
+    let seed = a.world.seed.or(scenario.seed).unwrap_or(1);
+    create_dir(&a.out)?;
+    let wall = Instant::now();
+    let record = Record {
+        trajectory: true,
+        stream: true,
+        kernels: Some(isa),
+        ..Record::default()
+    };
+    let log = sim_log(&a.out.join(MISSION_LOG), &a.world, seed, isa)?;
+    let run = lockstep::run_logged(&cfg, &scenario, seed, record, Some(&log)).map_err(invalid)?;
+    log.finish().map_err(failed)?;
+    let summary = Summary::new(
+        &run,
+        &cfg.frame(),
+        &cfg.mission.name,
+        &a.world.scenario.display().to_string(),
+        wall.elapsed().as_secs_f64(),
+    );
+    summary.print();
+    let commands: Vec<CommandRow> = run
+        .stream
+        .iter()
+        .map(|(s, c)| CommandRow {
+            t_ns: s.t_ns,
+            heading_deg: c.heading_deg,
+            speed_mps: c.speed_mps,
+            sample_seq: s.seq,
+        })
+        .collect();
+    output::write_mission(
+        &a.out,
+        &summary,
+        &run,
+        &cfg,
+        (&a.world.scenario, seed),
+        &commands,
+    )
+    .map_err(failed)?;
+    if !plot::fonts_available() {
+        eprintln!("warning: no DejaVu/Liberation font found: trajectory.png has no labels (install fonts-dejavu-core)");
+    }
+    println!(
+        "  wrote {}/summary.json, trajectory.png, commands.csv and mission.mcap (simulator kernels: {})",
+        a.out.display(),
+        isa.name()
+    );
+    Ok(status(run.outcome == Outcome::Declared))
+}
+
+/// The mission log of a lockstep run, with the mission file, the scenario
+/// and the seed embedded.
+fn sim_log(
+    path: &Path,
+    world: &WorldArgs,
+    seed: u64,
+    kernels: Isa,
+) -> Result<LogWriter, super::CliError> {
+    let read = |p: &Path| {
+        std::fs::read(p).map_err(|e| failed(format!("{}: cannot read: {e}", p.display())))
+    };
+    let meta = LogMeta::default()
+        .fact("mode", "sim")
+        .fact("launcher", "cpt sim")
+        .fact("seed", seed)
+        .fact("simulator_kernels", kernels.name())
+        .fact("scenario", world.scenario.display())
+        .fact("mission_file", world.config.display())
+        .attach(
+            cpt_missionlog::MISSION_ATTACHMENT,
+            "application/toml",
+            read(&world.config)?,
+        )
+        .attach(
+            cpt_missionlog::SCENARIO_ATTACHMENT,
+            "application/toml",
+            read(&world.scenario)?,
+        );
+    LogWriter::create(path, &meta, Overflow::Wait).map_err(failed)
+}

@@ -1,0 +1,477 @@
+//! The watchdog's decisions, independent of the planner's code and state.
+//!
+//! Contract:
+//! * Pure: the daemon passes wall-clock monotonic time (`now`) and what it
+//!   received; no clock, no I/O, no allocation.
+//! * It checks navigation against the OpArea on every fix: more than
+//!   `cage.abort_outside_m` outside (once the vehicle has been inside, as
+//!   the planner's Cage) is an abort *on that fix*.
+//! * Streams have budgets in wall time (the stream period divided by the
+//!   time-warp factor, times a number of periods): navigation silent past its
+//!   budget, the executive's commands silent past theirs, or a peer process
+//!   found dead, are aborts; a stream late by more than half its budget is
+//!   `Degraded` first. Budgets start counting after a start-up grace.
+//! * An abort is latched: the first cause is kept, later ones are ignored,
+//!   and only [`Watchdog::reset`] (an explicit operator action) clears it.
+//!   The daemon persists the latch and restores it with
+//!   [`Watchdog::restore`] after a restart.
+
+use cpt_protocol::codes::AbortCode;
+use cpt_protocol::config::{MissionConfig, OpArea};
+use cpt_protocol::Nanos;
+
+/// Why the mission was aborted. Closed set; the order is the precedence
+/// when two are found in the same check (cage first).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum AbortCause {
+    /// Navigation put the vehicle this far outside the OpArea.
+    Cage { outside_m: f64 },
+    /// No navigation fix within its budget.
+    NavStale,
+    /// No command from the executive within its budget.
+    ExecutiveSilent,
+    /// A peer process's node is dead.
+    PeerDead(Peer),
+    /// No sample from cpt-sensors within its budget (policy "abort").
+    SamplesStale,
+    /// A daemon missed `abort_misses_per_window` deadlines in one window.
+    DeadlineMisses(Peer),
+    /// Restored from the persisted latch after a watchdog restart; the
+    /// original cause is kept.
+    Restored(AbortCode),
+    /// The persisted latch exists but cannot be read or parsed: fail
+    /// closed, as latched (reported as the unreadable latch's own code).
+    LatchUnreadable,
+}
+
+impl AbortCause {
+    /// Stable code for the wire and the latch file.
+    pub fn code(self) -> AbortCode {
+        match self {
+            AbortCause::Cage { .. } => AbortCode::Cage,
+            AbortCause::NavStale => AbortCode::NavStale,
+            AbortCause::ExecutiveSilent => AbortCode::ExecutiveSilent,
+            AbortCause::PeerDead(_) => AbortCode::PeerDead,
+            AbortCause::SamplesStale => AbortCode::SamplesStale,
+            AbortCause::DeadlineMisses(_) => AbortCode::DeadlineMisses,
+            AbortCause::Restored(c) => c,
+            AbortCause::LatchUnreadable => AbortCode::LatchUnreadable,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        self.code().name()
+    }
+}
+
+/// The processes the watchdog watches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Peer {
+    Sim = 0,
+    Sensors = 1,
+    Executive = 2,
+}
+
+impl Peer {
+    pub const ALL: [Peer; 3] = [Peer::Sim, Peer::Sensors, Peer::Executive];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Peer::Sim => "cpt-sim",
+            Peer::Sensors => "cpt-sensors",
+            Peer::Executive => "cpt-executive",
+        }
+    }
+}
+
+/// Something not yet an abort.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fault {
+    /// Navigation late by more than half its budget.
+    NavLate,
+    /// Commands late by more than half their budget.
+    CommandsLate,
+    /// Outside the OpArea but within the abort distance (the planner's
+    /// Cage should be bringing the vehicle back).
+    OutsideOpArea,
+    /// Samples stale under the "degrade" policy.
+    SamplesStale,
+    /// A daemon missed more deadlines in its last window than the budget.
+    DeadlineMisses(Peer),
+}
+
+/// The watchdog's verdict after a check.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Verdict {
+    Healthy,
+    Degraded(Fault),
+    Abort(AbortCause),
+}
+
+/// Budgets, in wall time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Budgets {
+    pub nav: Nanos,
+    pub commands: Nanos,
+    pub samples: Nanos,
+    pub startup_grace: Nanos,
+    pub stale_samples_abort: bool,
+    pub miss_budget: u64,
+    pub abort_misses: Option<u64>,
+}
+
+impl Budgets {
+    /// From the mission: `watchdog.*_periods` of each stream's period,
+    /// divided by the time-warp factor (the world runs `warp` times faster
+    /// than real time, so its streams arrive that much more often).
+    pub fn from_mission(cfg: &MissionConfig, warp: f64) -> Budgets {
+        let w = if warp.is_finite() && warp > 0.0 {
+            warp
+        } else {
+            1.0
+        };
+        let wd = &cfg.watchdog;
+        Budgets {
+            nav: Nanos::from_secs_f64(wd.nav_timeout_periods / cfg.rates.nav_hz / w),
+            commands: Nanos::from_secs_f64(wd.command_timeout_periods / cfg.rates.sample_hz / w),
+            samples: Nanos::from_secs_f64(wd.sample_timeout_periods / cfg.rates.sample_hz / w),
+            startup_grace: Nanos::from_secs_f64(wd.startup_grace_s),
+            stale_samples_abort: wd.on_stale_samples == cpt_protocol::config::StalePolicy::Abort,
+            miss_budget: wd.miss_budget_per_window,
+            abort_misses: wd.abort_misses_per_window,
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Watchdog {
+    area: OpArea,
+    abort_outside_m: f64,
+    budgets: Budgets,
+    started: Option<Nanos>,
+    last_nav: Option<Nanos>,
+    last_command: Option<Nanos>,
+    last_sample: Option<Nanos>,
+    window_misses: [u64; 3],
+    armed: bool,
+    outside_m: f64,
+    latched: Option<AbortCause>,
+}
+
+impl Watchdog {
+    pub fn new(cfg: &MissionConfig, budgets: Budgets) -> Watchdog {
+        Watchdog {
+            area: cfg.oparea,
+            abort_outside_m: cfg.cage.abort_outside_m,
+            budgets,
+            started: None,
+            last_nav: None,
+            last_command: None,
+            last_sample: None,
+            window_misses: [0; 3],
+            armed: false,
+            outside_m: 0.0,
+            latched: None,
+        }
+    }
+
+    pub fn budgets(&self) -> Budgets {
+        self.budgets
+    }
+
+    /// The latched abort, if any.
+    pub fn latched(&self) -> Option<AbortCause> {
+        self.latched
+    }
+
+    /// Distance outside the OpArea at the last fix.
+    pub fn outside_m(&self) -> f64 {
+        self.outside_m
+    }
+
+    fn latch(&mut self, cause: AbortCause) -> AbortCause {
+        *self.latched.get_or_insert(cause)
+    }
+
+    /// Restore a persisted latch (after a restart).
+    pub fn restore(&mut self, cause: AbortCause) {
+        self.latched.get_or_insert(cause);
+    }
+
+    /// Operator reset: clears the latch and restarts every budget from now.
+    pub fn reset(&mut self, now: Nanos) {
+        self.latched = None;
+        self.started = Some(now);
+        self.last_nav = None;
+        self.last_command = None;
+        self.last_sample = None;
+        self.window_misses = [0; 3];
+    }
+
+    /// A navigation fix arrived at `now`. Returns the verdict for this fix.
+    pub fn on_nav(&mut self, now: Nanos, x_m: f64, y_m: f64) -> Verdict {
+        self.started.get_or_insert(now);
+        if !(x_m.is_finite() && y_m.is_finite()) {
+            // A fix the watchdog cannot use does not refresh the stream.
+            return self.check(now);
+        }
+        self.last_nav = Some(now);
+        self.outside_m = self.area.distance_outside_m(x_m, y_m);
+        self.armed |= self.outside_m == 0.0;
+        if self.armed && self.outside_m > self.abort_outside_m {
+            let outside_m = self.outside_m;
+            return Verdict::Abort(self.latch(AbortCause::Cage { outside_m }));
+        }
+        self.check(now)
+    }
+
+    /// A command from the executive arrived at `now`.
+    pub fn on_command(&mut self, now: Nanos) {
+        self.started.get_or_insert(now);
+        self.last_command = Some(now);
+    }
+
+    /// A sample from cpt-sensors arrived at `now`.
+    pub fn on_sample(&mut self, now: Nanos) {
+        self.started.get_or_insert(now);
+        self.last_sample = Some(now);
+    }
+
+    /// A peer's loop statistics: deadline misses in its last window.
+    pub fn on_loop_stats(&mut self, peer: Peer, window_misses: u64) -> Verdict {
+        self.window_misses[peer as usize] = window_misses;
+        if self
+            .budgets
+            .abort_misses
+            .is_some_and(|a| window_misses >= a)
+        {
+            return Verdict::Abort(self.latch(AbortCause::DeadlineMisses(peer)));
+        }
+        Verdict::Healthy
+    }
+
+    /// A peer's node was found dead.
+    pub fn on_peer_dead(&mut self, peer: Peer) -> Verdict {
+        Verdict::Abort(self.latch(AbortCause::PeerDead(peer)))
+    }
+
+    /// Periodic check of the stream budgets.
+    pub fn check(&mut self, now: Nanos) -> Verdict {
+        let started = *self.started.get_or_insert(now);
+        if let Some(c) = self.latched {
+            return Verdict::Abort(c);
+        }
+        let in_grace = now.saturating_sub(started) < self.budgets.startup_grace;
+        if !in_grace {
+            // Silence is measured from the last arrival, or from the start.
+            let nav = now.saturating_sub(self.last_nav.unwrap_or(started));
+            let cmd = now.saturating_sub(self.last_command.unwrap_or(started));
+            let samples = now.saturating_sub(self.last_sample.unwrap_or(started));
+            if nav > self.budgets.nav {
+                return Verdict::Abort(self.latch(AbortCause::NavStale));
+            }
+            if samples > self.budgets.samples {
+                if self.budgets.stale_samples_abort {
+                    return Verdict::Abort(self.latch(AbortCause::SamplesStale));
+                }
+                return Verdict::Degraded(Fault::SamplesStale);
+            }
+            if cmd > self.budgets.commands {
+                return Verdict::Abort(self.latch(AbortCause::ExecutiveSilent));
+            }
+            if nav.0 > self.budgets.nav.0 / 2 {
+                return Verdict::Degraded(Fault::NavLate);
+            }
+            if cmd.0 > self.budgets.commands.0 / 2 {
+                return Verdict::Degraded(Fault::CommandsLate);
+            }
+        }
+        for peer in Peer::ALL {
+            if self.window_misses[peer as usize] > self.budgets.miss_budget {
+                return Verdict::Degraded(Fault::DeadlineMisses(peer));
+            }
+        }
+        if self.outside_m > 0.0 {
+            return Verdict::Degraded(Fault::OutsideOpArea);
+        }
+        Verdict::Healthy
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn cfg() -> MissionConfig {
+        MissionConfig::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/mission.toml"),
+        )
+        .unwrap()
+    }
+
+    fn ms(v: u64) -> Nanos {
+        Nanos::from_millis(v)
+    }
+
+    fn watchdog() -> Watchdog {
+        let c = cfg();
+        let b = Budgets {
+            nav: ms(500),
+            commands: ms(300),
+            samples: ms(400),
+            startup_grace: ms(1000),
+            stale_samples_abort: true,
+            miss_budget: 5,
+            abort_misses: Some(50),
+        };
+        Watchdog::new(&c, b)
+    }
+
+    #[test]
+    fn cage_abort_on_the_first_fix_beyond_the_limit_and_latched() {
+        let mut w = watchdog();
+        let limit = cfg().cage.abort_outside_m;
+        assert_eq!(w.on_nav(ms(0), 0.0, 0.0), Verdict::Healthy);
+        w.on_command(ms(0));
+        // (east of x_max = 150 by d, expected verdict)
+        let cases = [
+            (10.0, Verdict::Degraded(Fault::OutsideOpArea)),
+            (limit, Verdict::Degraded(Fault::OutsideOpArea)),
+        ];
+        for (i, (d, want)) in cases.iter().enumerate() {
+            let t = ms(10 * (i as u64 + 1));
+            w.on_command(t);
+            assert_eq!(w.on_nav(t, 150.0 + d, 0.0), *want, "{d} m outside");
+        }
+        let v = w.on_nav(ms(50), 150.0 + limit + 0.1, 0.0);
+        assert!(
+            matches!(v, Verdict::Abort(AbortCause::Cage { outside_m }) if (outside_m - limit - 0.1).abs() < 1e-9)
+        );
+        // Back inside: still aborted, same cause.
+        assert!(matches!(
+            w.on_nav(ms(60), 0.0, 0.0),
+            Verdict::Abort(AbortCause::Cage { .. })
+        ));
+        assert!(matches!(
+            w.on_peer_dead(Peer::Executive),
+            Verdict::Abort(AbortCause::Cage { .. })
+        ));
+        w.reset(ms(70));
+        assert_eq!(w.latched(), None);
+    }
+
+    #[test]
+    fn a_launch_far_outside_does_not_abort_before_the_vehicle_was_inside() {
+        let mut w = watchdog();
+        w.on_command(ms(0));
+        assert!(!matches!(w.on_nav(ms(0), 0.0, -200.0), Verdict::Abort(_)));
+        w.on_nav(ms(10), 0.0, 0.0);
+        assert!(matches!(w.on_nav(ms(20), 0.0, -200.0), Verdict::Abort(_)));
+    }
+
+    #[test]
+    fn silent_streams_abort_after_their_budget_not_during_the_grace() {
+        let mut w = watchdog();
+        assert_eq!(w.check(ms(0)), Verdict::Healthy);
+        assert_eq!(w.check(ms(900)), Verdict::Healthy, "grace");
+        w.on_nav(ms(950), 0.0, 0.0);
+        w.on_command(ms(950));
+        w.on_sample(ms(1300));
+        assert_eq!(w.check(ms(1100)), Verdict::Healthy);
+        assert_eq!(w.check(ms(1150)), Verdict::Degraded(Fault::CommandsLate));
+        w.on_command(ms(1200));
+        assert_eq!(w.check(ms(1300)), Verdict::Degraded(Fault::NavLate));
+        w.on_command(ms(1400));
+        assert_eq!(w.check(ms(1451)), Verdict::Abort(AbortCause::NavStale));
+        assert_eq!(w.latched(), Some(AbortCause::NavStale));
+    }
+
+    #[test]
+    fn a_silent_executive_aborts() {
+        let mut w = watchdog();
+        w.on_command(ms(0));
+        for t in (0..2000).step_by(100) {
+            w.on_sample(ms(t));
+            w.on_nav(ms(t), 0.0, 0.0);
+        }
+        assert_eq!(
+            w.check(ms(2000)),
+            Verdict::Abort(AbortCause::ExecutiveSilent)
+        );
+    }
+
+    #[test]
+    fn stale_samples_abort_or_degrade_as_configured() {
+        for (abort, want) in [
+            (true, Verdict::Abort(AbortCause::SamplesStale)),
+            (false, Verdict::Degraded(Fault::SamplesStale)),
+        ] {
+            let mut w = watchdog();
+            w.budgets.stale_samples_abort = abort;
+            for t in (0..1500).step_by(50) {
+                w.on_nav(ms(t), 0.0, 0.0);
+                w.on_command(ms(t));
+                if t <= 1000 {
+                    w.on_sample(ms(t));
+                }
+            }
+            assert_eq!(w.check(ms(1450)), want);
+            w.on_sample(ms(1460));
+            w.on_nav(ms(1460), 0.0, 0.0);
+            w.on_command(ms(1460));
+            let after = w.check(ms(1470));
+            if abort {
+                assert_eq!(after, want, "latched");
+            } else {
+                assert_eq!(after, Verdict::Healthy, "recovers");
+            }
+        }
+    }
+
+    #[test]
+    fn deadline_misses_degrade_past_the_budget_and_abort_at_the_limit() {
+        let mut w = watchdog();
+        w.on_nav(ms(0), 0.0, 0.0);
+        w.on_command(ms(0));
+        w.on_sample(ms(0));
+        assert_eq!(w.on_loop_stats(Peer::Sensors, 5), Verdict::Healthy);
+        assert_eq!(w.check(ms(10)), Verdict::Healthy, "at the budget");
+        w.on_loop_stats(Peer::Sensors, 6);
+        assert_eq!(
+            w.check(ms(20)),
+            Verdict::Degraded(Fault::DeadlineMisses(Peer::Sensors))
+        );
+        w.on_loop_stats(Peer::Sensors, 0);
+        assert_eq!(w.check(ms(30)), Verdict::Healthy);
+        assert_eq!(
+            w.on_loop_stats(Peer::Executive, 50),
+            Verdict::Abort(AbortCause::DeadlineMisses(Peer::Executive))
+        );
+    }
+
+    #[test]
+    fn a_restored_latch_keeps_its_cause_until_reset() {
+        let mut w = watchdog();
+        w.restore(AbortCause::Restored(
+            AbortCause::Cage { outside_m: 31.0 }.code(),
+        ));
+        assert_eq!(
+            w.check(ms(0)),
+            Verdict::Abort(AbortCause::Restored(AbortCode::Cage))
+        );
+        assert_eq!(AbortCause::Restored(AbortCode::Cage).name(), "cage");
+        w.reset(ms(1));
+        assert_eq!(w.check(ms(2)), Verdict::Healthy);
+    }
+
+    #[test]
+    fn budgets_shrink_with_the_time_warp() {
+        let c = cfg();
+        let b1 = Budgets::from_mission(&c, 1.0);
+        let b30 = Budgets::from_mission(&c, 30.0);
+        assert_eq!(b1.nav.0 / 30, b30.nav.0);
+        assert_eq!(Budgets::from_mission(&c, f64::NAN), b1);
+    }
+}

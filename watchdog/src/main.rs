@@ -1,0 +1,251 @@
+//! `cpt-watchdog`: the independent safety monitor. Its own subscription to
+//! navigation and to the executive's commands, a fixed-rate loop on
+//! absolute deadlines, the pure [`Watchdog`] core, and a latched `Abort`
+//! published every cycle (its heartbeat) and immediately on the fix that
+//! breaches the cage.
+//!
+//! * Dead peers: every [`PEER_SCAN`] the node list of the domain is read;
+//!   a dead `cpt-sim`, `cpt-sensors` or `cpt-executive` node is an abort,
+//!   and its stale resources are removed.
+//! * The latch is persisted (`--latch-file`, written and synced when it
+//!   latches) and restored at start-up, so a restarted watchdog keeps the
+//!   vehicle aborted. Only an operator clears it: `cpt abort --reset`
+//!   removes the file, which this daemon notices and resets.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use cpt_monitor::{AbortCause, Budgets, Peer, Verdict, Watchdog};
+use cpt_protocol::codes::VerdictCode;
+use cpt_protocol::wire::{self, services, Process};
+use cpt_protocol::{MissionConfig, Nanos};
+use cpt_runtime::daemon::{self, DaemonArgs, Signals, Ticker};
+use cpt_runtime::ipc::{self, Pub, Sub};
+use cpt_runtime::latch::{self, LatchState};
+use cpt_runtime::loopstats::Heartbeat;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "cpt-watchdog",
+    version,
+    about = "cpt watchdog: cage abort, stale streams, dead peers; latched"
+)]
+pub struct Args {
+    #[command(flatten)]
+    pub common: DaemonArgs,
+    /// Where the latched abort is persisted (default: beside the domain's
+    /// iceoryx2 root, `<ipc-root>/<kind>_<domain>.abort`).
+    #[arg(long)]
+    pub latch_file: Option<PathBuf>,
+    /// Loop rate, Hz (wall).
+    #[arg(long, default_value_t = 50.0)]
+    pub rate_hz: f64,
+}
+
+/// Interval of the dead-peer scan, ns.
+pub const PEER_SCAN: Nanos = Nanos::from_millis(100);
+
+/// How often the latch file is checked for an operator's reset, ns.
+const LATCH_CHECK: Nanos = Nanos::from_millis(500);
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    daemon::main_with(args.common.log_format, || run(&args))
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let c = &args.common;
+    let mission = MissionConfig::load(&c.config).map_err(|e| e.to_string())?;
+    let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
+    let domain = c.domain().map_err(|e| e.to_string())?;
+    let cfg = domain.config().map_err(|e| e.to_string())?;
+    let latch_file = args
+        .latch_file
+        .clone()
+        .unwrap_or_else(|| latch::default_path(&domain));
+    // Clean what dead processes of an earlier run left before opening.
+    let cleaned = domain.clean_dead_nodes().map_err(|e| e.to_string())?;
+    let node = ipc::node(&cfg, Process::Watchdog).map_err(|e| e.to_string())?;
+    let (me, e) = (Process::Watchdog, c.epoch);
+    let err = |e: ipc::IpcError| e.to_string();
+    let mut abort: Pub<wire::AbortMsg> = Pub::new(&node, &services::ABORT, me, e).map_err(err)?;
+    let mut samples: Sub<wire::SampleMsg> =
+        Sub::creating(&node, &services::SAMPLE, e).map_err(err)?;
+    let mut stats_pub: Pub<wire::LoopStatsMsg> =
+        Pub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?;
+    let mut loopstats: Sub<wire::LoopStatsMsg> =
+        Sub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?;
+    // The watchdog never waits for another process: it creates the
+    // streams it judges if their owners are not up yet (same QoS table).
+    let mut nav: Sub<wire::NavMsg> = Sub::creating(&node, &services::NAV, e).map_err(err)?;
+    let mut commands: Sub<wire::CommandMsg> =
+        Sub::creating(&node, &services::COMMAND, e).map_err(err)?;
+
+    let mut wd = Watchdog::new(&mission, Budgets::from_mission(&mission, c.warp()));
+    match latch::read(&latch_file) {
+        Ok(LatchState::Clear) => {}
+        Ok(LatchState::Latched(code)) => {
+            wd.restore(AbortCause::Restored(code));
+            tracing::warn!(
+                latch = %latch_file.display(),
+                cause = code.name(),
+                "restored a latched abort: cleared only by `cpt abort --reset`"
+            );
+        }
+        Err(e) => {
+            // Fail closed: a latch that cannot be read is a latched abort.
+            wd.restore(AbortCause::LatchUnreadable);
+            tracing::error!("{e}: treated as a latched abort");
+        }
+    }
+    let rate = if args.rate_hz.is_finite() && args.rate_hz > 0.0 {
+        args.rate_hz
+    } else {
+        50.0
+    };
+    let rt = daemon::realtime(c.rt_priority);
+    let b = wd.budgets();
+    tracing::info!(
+        domain = %domain.name, realtime = rt, cleaned_dead_nodes = cleaned,
+        nav_budget_ms = b.nav.0 / 1_000_000, command_budget_ms = b.commands.0 / 1_000_000,
+        "cpt-watchdog ready"
+    );
+    daemon::notify_ready();
+
+    let mut ticker = Ticker::new(Nanos::from_secs_f64(1.0 / rate));
+    let mut next_scan = daemon::monotonic_ns();
+    let mut next_latch_check = next_scan;
+    let mut persisted = wd.latched().is_some();
+    let mut last_t = 0u64;
+    let mut last_verdict = Verdict::Healthy;
+    let mut heartbeat = Heartbeat::new(daemon::monotonic_ns());
+    while !signals.stop_requested() {
+        let now = ticker.wait();
+        let mut verdict = wd.check(Nanos(now));
+        while let Some(m) = nav.take() {
+            last_t = m.header.t_ns;
+            let v = wd.on_nav(Nanos(daemon::monotonic_ns()), m.reading.x_m, m.reading.y_m);
+            if matches!(v, Verdict::Abort(_)) && !matches!(verdict, Verdict::Abort(_)) {
+                // Publish on the fix that breached, not at the next cycle.
+                publish(&mut abort, &wd, v, last_t);
+            }
+            verdict = v;
+        }
+        while commands.take().is_some() {
+            wd.on_command(Nanos(daemon::monotonic_ns()));
+        }
+        while samples.take().is_some() {
+            wd.on_sample(Nanos(daemon::monotonic_ns()));
+        }
+        while let Some(m) = loopstats.take() {
+            let peer = match Process::try_from(m.process) {
+                Ok(Process::Sim) => Some(Peer::Sim),
+                Ok(Process::Sensors) => Some(Peer::Sensors),
+                Ok(Process::Executive) => Some(Peer::Executive),
+                Ok(Process::Watchdog) => None,
+                Err(e) => {
+                    tracing::warn!("loop statistics: {e}");
+                    None
+                }
+            };
+            if let Some(peer) = peer {
+                if m.window.misses > 0 {
+                    tracing::warn!(
+                        peer = peer.name(),
+                        misses = m.window.misses,
+                        "deadline misses reported"
+                    );
+                }
+                wd.on_loop_stats(peer, m.window.misses);
+            }
+        }
+        if now >= next_scan {
+            next_scan = now + PEER_SCAN.0;
+            let peers = [Peer::Sim, Peer::Sensors, Peer::Executive];
+            let dead = ipc::dead_nodes(&cfg, &peers.map(Peer::name));
+            for (peer, is_dead) in peers.into_iter().zip(dead) {
+                if is_dead {
+                    tracing::error!(peer = peer.name(), "peer process dead");
+                    wd.on_peer_dead(peer);
+                }
+            }
+            if dead.contains(&true) {
+                let _ = domain.clean_dead_nodes();
+            }
+        }
+        if wd.latched().is_none() {
+            verdict = wd.check(Nanos(daemon::monotonic_ns()));
+        } else {
+            verdict = Verdict::Abort(wd.latched().unwrap_or(AbortCause::LatchUnreadable));
+        }
+        if let Some(cause) = wd.latched() {
+            if !persisted {
+                persisted = true;
+                tracing::error!(
+                    cause = cause.name(),
+                    outside_m = wd.outside_m(),
+                    "ABORT latched"
+                );
+                if let Err(e) = latch::write(&latch_file, cause.code()) {
+                    tracing::error!(latch = %latch_file.display(), "cannot persist the abort latch: {e}");
+                }
+            } else if now >= next_latch_check {
+                next_latch_check = now + LATCH_CHECK.0;
+                if !latch_file.exists() {
+                    tracing::warn!("latch file removed by the operator: abort reset");
+                    wd.reset(Nanos(now));
+                    persisted = false;
+                    verdict = Verdict::Healthy;
+                }
+            }
+        }
+        if std::mem::discriminant(&verdict) != std::mem::discriminant(&last_verdict) {
+            tracing::info!(?verdict, "verdict");
+            last_verdict = verdict;
+        }
+        publish(&mut abort, &wd, verdict, last_t);
+        ticker.finish();
+        if heartbeat.due(now) {
+            let mut m = wire::LoopStatsMsg {
+                process: Process::Watchdog as u8,
+                period_ns: ticker.period().0,
+                foreign_epoch: nav.foreign_epoch + commands.foreign_epoch,
+                seq_gaps: nav.seq_gaps,
+                ..Default::default()
+            };
+            ticker.accounting.publish_into(&mut m);
+            stats_pub.send(m, last_t, daemon::monotonic_ns());
+        }
+        if !matches!(verdict, Verdict::Abort(_)) {
+            daemon::notify_watchdog();
+        }
+    }
+    daemon::notify_stopping();
+    tracing::info!(
+        cycles = ticker.cycles,
+        deadline_misses = ticker.deadline_misses,
+        latched = wd.latched().map(|c| c.name()),
+        "cpt-watchdog stopping"
+    );
+    Ok(())
+}
+
+fn publish(abort: &mut Pub<wire::AbortMsg>, wd: &Watchdog, v: Verdict, t_ns: u64) {
+    let latched = wd.latched();
+    abort.send(
+        wire::AbortMsg {
+            latched: latched.is_some(),
+            cause: latched.map_or(0, |c| c.code() as u8),
+            verdict: match v {
+                Verdict::Healthy => VerdictCode::Healthy,
+                Verdict::Degraded(_) => VerdictCode::Degraded,
+                Verdict::Abort(_) => VerdictCode::Abort,
+            } as u8,
+            outside_m: wd.outside_m(),
+            ..Default::default()
+        },
+        t_ns,
+        daemon::monotonic_ns(),
+    );
+}
