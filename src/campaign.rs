@@ -395,28 +395,45 @@ pub fn table(per: &BTreeMap<String, Stats>, overall: &Stats) -> String {
 
 /// `runs.csv`: one row per mission.
 pub fn runs_csv(rows: &[Row]) -> String {
-    let mut s = String::from("scenario,seed,outcome,success,error_m,error_along_flow_m,error_cross_flow_m,time_to_first_detection_s,time_to_declare_s,path_length_m,path_ratio,track_outs,reacquires,find_reentries,cage_overrides,cage_aborts\n");
     let o = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.3}"));
-    for r in rows {
-        s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{:.1},{:.3},{},{},{},{},{}\n",
-            r.scenario,
-            r.seed,
-            r.outcome,
-            r.success,
-            o(r.error_m),
-            o(r.error_along_flow_m),
-            o(r.error_cross_flow_m),
-            o(r.time_to_first_detection_s),
-            o(r.time_to_declare_s),
-            r.path_length_m,
-            r.path_ratio,
-            r.track_outs,
-            r.reacquires,
-            r.find_reentries,
-            r.cage_overrides,
-            r.cage_aborts
-        ));
-    }
-    s
+    crate::output::csv_text(
+        &[
+            "scenario",
+            "seed",
+            "outcome",
+            "success",
+            "error_m",
+            "error_along_flow_m",
+            "error_cross_flow_m",
+            "time_to_first_detection_s",
+            "time_to_declare_s",
+            "path_length_m",
+            "path_ratio",
+            "track_outs",
+            "reacquires",
+            "find_reentries",
+            "cage_overrides",
+            "cage_aborts",
+        ],
+        rows.iter().map(|r| {
+            [
+                r.scenario.clone(),
+                r.seed.to_string(),
+                r.outcome.to_string(),
+                r.success.to_string(),
+                o(r.error_m),
+                o(r.error_along_flow_m),
+                o(r.error_cross_flow_m),
+                o(r.time_to_first_detection_s),
+                o(r.time_to_declare_s),
+                format!("{:.1}", r.path_length_m),
+                format!("{:.3}", r.path_ratio),
+                r.track_outs.to_string(),
+                r.reacquires.to_string(),
+                r.find_reentries.to_string(),
+                r.cage_overrides.to_string(),
+                r.cage_aborts.to_string(),
+            ]
+        }),
+    )
 }

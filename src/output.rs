@@ -53,17 +53,60 @@ pub fn write_mission(
 /// One row per command: the sample it answers, its time and the exact
 /// bits of heading and speed.
 pub fn commands_csv(commands: &[CommandRow]) -> String {
-    let mut s = String::from("sample_seq,t_ns,heading_deg,speed_mps,heading_bits,speed_bits\n");
-    for c in commands {
-        s.push_str(&format!(
-            "{},{},{},{},{:016x},{:016x}\n",
-            c.sample_seq,
-            c.t_ns,
-            c.heading_deg,
-            c.speed_mps,
-            c.heading_deg.to_bits(),
-            c.speed_mps.to_bits()
-        ));
+    csv_text(
+        &[
+            "sample_seq",
+            "t_ns",
+            "heading_deg",
+            "speed_mps",
+            "heading_bits",
+            "speed_bits",
+        ],
+        commands.iter().map(|c| {
+            [
+                c.sample_seq.to_string(),
+                c.t_ns.to_string(),
+                c.heading_deg.to_string(),
+                c.speed_mps.to_string(),
+                format!("{:016x}", c.heading_deg.to_bits()),
+                format!("{:016x}", c.speed_mps.to_bits()),
+            ]
+        }),
+    )
+}
+
+/// A CSV table: the header, then one record per row, each field already
+/// formatted (so numbers read exactly as the rest of cpt prints them) and
+/// quoted where it must be.
+pub fn csv_text<R, F>(header: &[&str], rows: impl IntoIterator<Item = R>) -> String
+where
+    R: IntoIterator<Item = F>,
+    F: AsRef<[u8]>,
+{
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    // Writing into a Vec cannot fail; a record of another length than the
+    // header is a bug of the caller, caught by the tests.
+    w.write_record(header).expect("CSV header into memory");
+    for r in rows {
+        w.write_record(r).expect("CSV record into memory");
     }
-    s
+    let bytes = w.into_inner().expect("CSV flush into memory");
+    String::from_utf8(bytes).expect("CSV of UTF-8 fields is UTF-8")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_field_with_a_comma_or_a_quote_stays_one_field() {
+        let text = csv_text(&["scenario", "seed"], [["a,\"b.toml", "3"]]);
+        assert_eq!(text, "scenario,seed\n\"a,\"\"b.toml\",3\n");
+        let mut r = csv::Reader::from_reader(text.as_bytes());
+        let rec = r.records().next().unwrap().unwrap();
+        assert_eq!(rec.len(), 2);
+        assert_eq!(&rec[0], "a,\"b.toml");
+    }
 }

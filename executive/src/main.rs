@@ -10,8 +10,8 @@ use std::time::Duration;
 
 use clap::Parser;
 use cpt_protocol::wire::{self, services, Process};
-use cpt_protocol::{MissionConfig, Nanos};
-use cpt_runtime::daemon::{self, DaemonArgs, Signals};
+use cpt_protocol::Nanos;
+use cpt_runtime::daemon::{self, DaemonArgs, Startup};
 use cpt_runtime::ipc::{self, Pub, Sub, Wake};
 use cpt_runtime::loopstats::Heartbeat;
 
@@ -96,11 +96,13 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> Result<(), String> {
     let c = &args.common;
-    let mission = MissionConfig::load(&c.config).map_err(|e| e.to_string())?;
+    let Startup {
+        mission,
+        signals,
+        domain,
+        ipc: cfg,
+    } = c.start()?;
     let mut planner = Planner::new(&mission).map_err(|v| format!("{v:?}"))?;
-    let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
-    let domain = c.domain().map_err(|e| e.to_string())?;
-    let cfg = domain.config().map_err(|e| e.to_string())?;
     let node = ipc::node(&cfg, Process::Executive).map_err(|e| e.to_string())?;
     let (me, e) = (Process::Executive, c.epoch);
     let err = |e: ipc::IpcError| e.to_string();

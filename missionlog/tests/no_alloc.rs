@@ -2,48 +2,12 @@
 //! global allocator watches 10 000 ticks of a scripted mission pushed into
 //! the mission log (samples, commands, events, status).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use cpt_planner::scripted::{CorridorPlume, ScriptedMission};
 use cpt_planner::V2;
 use cpt_protocol::MissionConfig;
 
-struct Counting;
-
-// Only the test's own thread counts: the test harness's other threads may
-// allocate (output capture, timers) while the ticks run.
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-fn counting() -> bool {
-    COUNTING.try_with(Cell::get).unwrap_or(false)
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if counting() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if counting() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: cpt_testkit::CountingAlloc = cpt_testkit::CountingAlloc;
 
 #[test]
 fn logging_a_tick_from_a_control_loop_allocates_nothing() {
@@ -52,7 +16,7 @@ fn logging_a_tick_from_a_control_loop_allocates_nothing() {
     };
     use cpt_protocol::wire::StatusMsg;
 
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/mission.toml");
+    let path = cpt_testkit::config_dir().join("mission.toml");
     let cfg = MissionConfig::load(&path).unwrap();
     let mut plume = CorridorPlume::new(V2::new(-100.0, 25.0), 135.0, 11);
     plume.gaps[0] = (60.0, 72.0);
@@ -61,38 +25,35 @@ fn logging_a_tick_from_a_control_loop_allocates_nothing() {
     std::fs::create_dir_all(&dir).unwrap();
     let log = LogWriter::create(&dir.join("m.mcap"), &LogMeta::default(), Overflow::Drop).unwrap();
     let mut status = StatusMsg::default();
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-
-    COUNTING.with(|c| c.set(true));
-    for _ in 0..10_000 {
-        let tick = mission.step();
-        let t_ns = tick.t.0;
-        let sample = cpt_protocol::sample::SensorSample {
-            seq: t_ns / 1000,
-            t_ns,
-            ..Default::default()
-        };
-        log.push(Entry::Sample(SampleRecord {
-            stamp_ns: t_ns,
-            sample,
-        }));
-        log.push(Entry::Command(CommandRecord {
-            t_ns,
-            stamp_ns: t_ns,
-            sample_seq: sample.seq,
-            heading_deg: tick.output.command.heading_deg,
-            speed_mps: tick.output.command.speed_mps,
-            kind: CommandKind::Planner,
-        }));
-        cpt_missionlog::push_events(&log, t_ns, &tick.output, &mission.planner);
-        cpt_missionlog::update_status(&mut status, &mission.planner, &tick.output);
-        log.push(Entry::Status(status));
-    }
-    COUNTING.with(|c| c.set(false));
+    let ((), allocations) = cpt_testkit::allocations_during(|| {
+        for _ in 0..10_000 {
+            let tick = mission.step();
+            let t_ns = tick.t.0;
+            let sample = cpt_protocol::sample::SensorSample {
+                seq: t_ns / 1000,
+                t_ns,
+                ..Default::default()
+            };
+            log.push(Entry::Sample(SampleRecord {
+                stamp_ns: t_ns,
+                sample,
+            }));
+            log.push(Entry::Command(CommandRecord {
+                t_ns,
+                stamp_ns: t_ns,
+                sample_seq: sample.seq,
+                heading_deg: tick.output.command.heading_deg,
+                speed_mps: tick.output.command.speed_mps,
+                kind: CommandKind::Planner,
+            }));
+            cpt_missionlog::push_events(&log, t_ns, &tick.output, &mission.planner);
+            cpt_missionlog::update_status(&mut status, &mission.planner, &tick.output);
+            log.push(Entry::Status(status));
+        }
+    });
 
     assert_eq!(
-        ALLOCATIONS.load(Ordering::SeqCst) - before,
-        0,
+        allocations, 0,
         "allocations on the loop's thread while logging 10 000 ticks"
     );
     let written = log.finish().unwrap();

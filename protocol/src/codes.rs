@@ -24,103 +24,98 @@ impl fmt::Display for UnknownCode {
 
 impl std::error::Error for UnknownCode {}
 
-/// `TryFrom<u8>` by lookup in the table's `ALL` (whose order is the code).
-macro_rules! code_table {
-    ($ty:ident, $table:literal) => {
-        impl TryFrom<u8> for $ty {
-            type Error = UnknownCode;
-            fn try_from(code: u8) -> Result<$ty, UnknownCode> {
-                $ty::ALL
-                    .iter()
-                    .copied()
-                    .find(|v| *v as u8 == code)
-                    .ok_or(UnknownCode {
-                        table: $table,
-                        code,
-                    })
+/// A closed enum with stable `u8` codes and stable names: the enum, its
+/// `ALL` table (in code order), `name`, `from_name`, `TryFrom<u8>` (an
+/// unknown code is an [`UnknownCode`], never a fallback) and `Display`.
+///
+/// ```
+/// cpt_protocol::closed_enum! {
+///     /// A colour.
+///     pub enum Colour: "colour" {
+///         Red = 0 => "red",
+///         Blue = 1 => "blue",
+///     }
+/// }
+/// assert_eq!(Colour::try_from(1), Ok(Colour::Blue));
+/// assert!(Colour::try_from(2).is_err());
+/// assert_eq!(Colour::from_name("red"), Some(Colour::Red));
+/// ```
+#[macro_export]
+macro_rules! closed_enum {
+    (
+        $(#[$meta:meta])*
+        $vis:vis enum $ty:ident : $table:literal {
+            $( $(#[$vmeta:meta])* $variant:ident = $code:literal => $text:literal ),+ $(,)?
+        }
+    ) => {
+        $(#[$meta])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        #[repr(u8)]
+        $vis enum $ty {
+            $( $(#[$vmeta])* $variant = $code ),+
+        }
+
+        impl $ty {
+    /// Every value, in code order.
+            pub const ALL: [$ty; [$($code),+].len()] = [$($ty::$variant),+];
+
+    /// The stable name (logs, files, the command line).
+            pub fn name(self) -> &'static str {
+                match self {
+                    $( $ty::$variant => $text ),+
+                }
+            }
+
+    /// The value of a stable name.
+            pub fn from_name(name: &str) -> Option<$ty> {
+                $ty::ALL.into_iter().find(|v| v.name() == name)
             }
         }
 
-        impl fmt::Display for $ty {
-            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        impl TryFrom<u8> for $ty {
+            type Error = $crate::codes::UnknownCode;
+            fn try_from(code: u8) -> Result<$ty, $crate::codes::UnknownCode> {
+                $ty::ALL
+                    .into_iter()
+                    .find(|v| *v as u8 == code)
+                    .ok_or($crate::codes::UnknownCode { table: $table, code })
+            }
+        }
+
+        impl ::core::fmt::Display for $ty {
+            fn fmt(&self, f: &mut ::core::fmt::Formatter<'_>) -> ::core::fmt::Result {
                 f.write_str(self.name())
             }
         }
     };
 }
 
-/// The processes of the stack.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Process {
-    Sim = 0,
-    Sensors = 1,
-    Executive = 2,
-    Watchdog = 3,
-}
-
-impl Process {
-    pub const ALL: [Process; 4] = [
-        Process::Sim,
-        Process::Sensors,
-        Process::Executive,
-        Process::Watchdog,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Process::Sim => "cpt-sim",
-            Process::Sensors => "cpt-sensors",
-            Process::Executive => "cpt-executive",
-            Process::Watchdog => "cpt-watchdog",
-        }
+crate::closed_enum! {
+    /// The processes of the stack.
+    pub enum Process: "process" {
+        Sim = 0 => "cpt-sim",
+        Sensors = 1 => "cpt-sensors",
+        Executive = 2 => "cpt-executive",
+        Watchdog = 3 => "cpt-watchdog",
     }
 }
 
-code_table!(Process, "process");
-
-/// The active behavior. `Complete` and `Aborted` are terminal.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-#[repr(u8)]
-pub enum Behavior {
-    GoToStart = 0,
-    FindPlume = 1,
-    TrackIn = 2,
-    TrackOut = 3,
-    Reacquire = 4,
-    FlyBy = 5,
-    GoToHome = 6,
-    Complete = 7,
-    Aborted = 8,
+crate::closed_enum! {
+    /// The active behavior. `Complete` and `Aborted` are terminal.
+    pub enum Behavior: "behavior" {
+        GoToStart = 0 => "goto_start",
+        FindPlume = 1 => "find_plume",
+        TrackIn = 2 => "track_in",
+        TrackOut = 3 => "track_out",
+        Reacquire = 4 => "reacquire",
+        FlyBy = 5 => "flyby",
+        GoToHome = 6 => "goto_home",
+        Complete = 7 => "complete",
+        Aborted = 8 => "aborted",
+    }
 }
 
 impl Behavior {
-    pub const ALL: [Behavior; 9] = [
-        Behavior::GoToStart,
-        Behavior::FindPlume,
-        Behavior::TrackIn,
-        Behavior::TrackOut,
-        Behavior::Reacquire,
-        Behavior::FlyBy,
-        Behavior::GoToHome,
-        Behavior::Complete,
-        Behavior::Aborted,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Behavior::GoToStart => "goto_start",
-            Behavior::FindPlume => "find_plume",
-            Behavior::TrackIn => "track_in",
-            Behavior::TrackOut => "track_out",
-            Behavior::Reacquire => "reacquire",
-            Behavior::FlyBy => "flyby",
-            Behavior::GoToHome => "goto_home",
-            Behavior::Complete => "complete",
-            Behavior::Aborted => "aborted",
-        }
-    }
-
     pub fn is_terminal(self) -> bool {
         matches!(self, Behavior::Complete | Behavior::Aborted)
     }
@@ -152,59 +147,30 @@ impl Behavior {
     }
 }
 
-code_table!(Behavior, "behavior");
-
-/// Why the watchdog aborted the mission: the code on the wire
-/// (`AbortMsg::cause`) and in the latch file. 0 is "not latched" on the
-/// wire and is in no table.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum AbortCode {
-    /// More than `cage.abort_outside_m` outside the OpArea.
-    Cage = 1,
-    /// No navigation within its budget.
-    NavStale = 2,
-    /// No command from the executive within its budget.
-    ExecutiveSilent = 3,
-    /// A peer process's node is dead.
-    PeerDead = 4,
-    /// No sample from cpt-sensors within its budget (policy "abort").
-    SamplesStale = 5,
-    /// A daemon missed too many deadlines in one window.
-    DeadlineMisses = 6,
-    /// The persisted latch exists but cannot be read or parsed (fail
-    /// closed: treated as latched).
-    LatchUnreadable = 7,
+crate::closed_enum! {
+    /// Why the watchdog aborted the mission: the code on the wire
+    /// (`AbortMsg::cause`) and in the latch file. 0 is "not latched" on the
+    /// wire and is in no table.
+    pub enum AbortCode: "abort cause" {
+        /// More than `cage.abort_outside_m` outside the OpArea.
+        Cage = 1 => "cage",
+        /// No navigation within its budget.
+        NavStale = 2 => "nav_stale",
+        /// No command from the executive within its budget.
+        ExecutiveSilent = 3 => "executive_silent",
+        /// A peer process's node is dead.
+        PeerDead = 4 => "peer_dead",
+        /// No sample from cpt-sensors within its budget (policy "abort").
+        SamplesStale = 5 => "samples_stale",
+        /// A daemon missed too many deadlines in one window.
+        DeadlineMisses = 6 => "deadline_misses",
+        /// The persisted latch exists but cannot be read or parsed (fail
+        /// closed: treated as latched).
+        LatchUnreadable = 7 => "latch_unreadable",
+    }
 }
 
 impl AbortCode {
-    pub const ALL: [AbortCode; 7] = [
-        AbortCode::Cage,
-        AbortCode::NavStale,
-        AbortCode::ExecutiveSilent,
-        AbortCode::PeerDead,
-        AbortCode::SamplesStale,
-        AbortCode::DeadlineMisses,
-        AbortCode::LatchUnreadable,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            AbortCode::Cage => "cage",
-            AbortCode::NavStale => "nav_stale",
-            AbortCode::ExecutiveSilent => "executive_silent",
-            AbortCode::PeerDead => "peer_dead",
-            AbortCode::SamplesStale => "samples_stale",
-            AbortCode::DeadlineMisses => "deadline_misses",
-            AbortCode::LatchUnreadable => "latch_unreadable",
-        }
-    }
-
-    /// By name, as written in the latch file and the logs.
-    pub fn from_name(name: &str) -> Option<AbortCode> {
-        AbortCode::ALL.into_iter().find(|c| c.name() == name)
-    }
-
     /// The wire's cause field: 0 when nothing is latched.
     pub fn decode_cause(code: u8) -> Result<Option<AbortCode>, UnknownCode> {
         if code == 0 {
@@ -215,34 +181,14 @@ impl AbortCode {
     }
 }
 
-code_table!(AbortCode, "abort cause");
-
-/// The watchdog's verdict class on the wire (`AbortMsg::verdict`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum VerdictCode {
-    Healthy = 0,
-    Degraded = 1,
-    Abort = 2,
-}
-
-impl VerdictCode {
-    pub const ALL: [VerdictCode; 3] = [
-        VerdictCode::Healthy,
-        VerdictCode::Degraded,
-        VerdictCode::Abort,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            VerdictCode::Healthy => "healthy",
-            VerdictCode::Degraded => "degraded",
-            VerdictCode::Abort => "abort",
-        }
+crate::closed_enum! {
+    /// The watchdog's verdict class on the wire (`AbortMsg::verdict`).
+    pub enum VerdictCode: "verdict" {
+        Healthy = 0 => "healthy",
+        Degraded = 1 => "degraded",
+        Abort = 2 => "abort",
     }
 }
-
-code_table!(VerdictCode, "verdict");
 
 #[cfg(test)]
 mod tests {

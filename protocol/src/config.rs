@@ -934,11 +934,6 @@ threshold = 1.0
         }
     }
 
-    fn with(replace: &str, by: &str) -> String {
-        assert!(MINIMAL.contains(replace), "fixture lacks {replace:?}");
-        MINIMAL.replacen(replace, by, 1)
-    }
-
     #[test]
     fn minimal_file_takes_the_paper_defaults() {
         let cfg = parse(MINIMAL).unwrap();
@@ -984,13 +979,7 @@ threshold = 1.0
                 "home (0, -90) is 40.0 m outside the OpArea: must be within cage.abort_outside_m (30) or the return home aborts",
             ),
         ];
-        for (from, to, want) in cases {
-            let got = violations(&with(from, to));
-            assert!(
-                got.iter().any(|g| g == want),
-                "replacing {from:?} by {to:?}: want {want:?}, got {got:?}"
-            );
-        }
+        cpt_testkit::assert_each_edit_is_refused(MINIMAL, cases, violations);
     }
 
     #[test]

@@ -19,7 +19,7 @@ use std::sync::Arc;
 
 use crate::ipc::{Domain, DomainKind, IpcError, DEFAULT_IPC_ROOT};
 use crate::loopstats::LoopAccounting;
-use cpt_protocol::Nanos;
+use cpt_protocol::{MissionConfig, Nanos};
 
 /// Options every daemon takes.
 #[derive(Clone, Debug, clap::Args)]
@@ -53,6 +53,15 @@ pub struct DaemonArgs {
     pub rt_priority: Option<u8>,
 }
 
+/// A daemon's start: see [`DaemonArgs::start`].
+pub struct Startup {
+    pub mission: MissionConfig,
+    pub signals: Signals,
+    pub domain: Domain,
+    /// The domain's iceoryx2 configuration (root path, prefix).
+    pub ipc: iceoryx2::config::Config,
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum LogFormat {
     Human,
@@ -67,6 +76,21 @@ impl DaemonArgs {
             DomainKind::Sim
         };
         Domain::new(&self.domain, kind, &self.ipc_root)
+    }
+
+    /// What every daemon does first: read and validate its mission file,
+    /// own SIGTERM/SIGINT, and open its domain's iceoryx2 configuration.
+    pub fn start(&self) -> Result<Startup, String> {
+        let mission = MissionConfig::load(&self.config).map_err(|e| e.to_string())?;
+        let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
+        let domain = self.domain().map_err(|e| e.to_string())?;
+        let ipc = domain.config().map_err(|e| e.to_string())?;
+        Ok(Startup {
+            mission,
+            signals,
+            domain,
+            ipc,
+        })
     }
 
     /// The time-warp factor, 1 when not a positive finite number.

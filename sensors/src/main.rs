@@ -13,8 +13,8 @@ use std::time::Duration;
 
 use clap::Parser;
 use cpt_protocol::wire::{self, services, Process};
-use cpt_protocol::{MissionConfig, Nanos};
-use cpt_runtime::daemon::{self, DaemonArgs, Signals, Ticker};
+use cpt_protocol::Nanos;
+use cpt_runtime::daemon::{self, DaemonArgs, Startup, Ticker};
 use cpt_runtime::ipc::{self, Message, Pub, Sub, Wake};
 use cpt_runtime::loopstats::Heartbeat;
 
@@ -61,10 +61,12 @@ impl<T: Message> Stream<T> {
 
 fn run(args: &Args) -> Result<(), String> {
     let c = &args.common;
-    let mission = MissionConfig::load(&c.config).map_err(|e| e.to_string())?;
-    let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
-    let domain = c.domain().map_err(|e| e.to_string())?;
-    let cfg = domain.config().map_err(|e| e.to_string())?;
+    let Startup {
+        mission,
+        signals,
+        domain,
+        ipc: cfg,
+    } = c.start()?;
     let node = ipc::node(&cfg, Process::Sensors).map_err(|e| e.to_string())?;
     let (me, e) = (Process::Sensors, c.epoch);
     let err = |e: ipc::IpcError| e.to_string();

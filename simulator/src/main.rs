@@ -20,8 +20,8 @@ use std::time::Duration;
 use clap::Parser;
 use cpt_protocol::sample::{RawFlow, RawFluorometer, RawHeading, RawNav};
 use cpt_protocol::wire::{self, services, Process};
-use cpt_protocol::{Command, MissionConfig, Nanos};
-use cpt_runtime::daemon::{self, DaemonArgs, Signals, Ticker};
+use cpt_protocol::{Command, Nanos};
+use cpt_runtime::daemon::{self, DaemonArgs, Signals, Startup, Ticker};
 use cpt_runtime::ipc::{self, Pub, Sub, Wake};
 use cpt_runtime::loopstats::Heartbeat;
 
@@ -58,13 +58,15 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> Result<(), String> {
     let c = &args.common;
-    let mission = MissionConfig::load(&c.config).map_err(|e| e.to_string())?;
+    let Startup {
+        mission,
+        signals,
+        domain,
+        ipc: cfg,
+    } = c.start()?;
     let scenario = Scenario::load_for(&args.scenario, &mission).map_err(|e| e.to_string())?;
     let seed = args.seed.or(scenario.seed).unwrap_or(1);
     let mut world = World::new(&mission, &scenario, seed).map_err(|e| e.to_string())?;
-    let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
-    let domain = c.domain().map_err(|e| e.to_string())?;
-    let cfg = domain.config().map_err(|e| e.to_string())?;
     let node = ipc::node(&cfg, Process::Sim).map_err(|e| e.to_string())?;
     let me = Process::Sim;
     let e = c.epoch;
@@ -329,7 +331,7 @@ fn run(args: &Args) -> Result<(), String> {
 /// Wait for the command whose sample time is `t`; true when it came.
 fn wait_for_command(
     commands: &mut Sub<wire::CommandMsg>,
-    ev: &iceoryx2::port::listener::Listener<ipc::Svc>,
+    ev: &ipc::EventListener,
     t: Nanos,
     cmd: &mut Command,
     signals: &Signals,

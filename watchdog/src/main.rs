@@ -19,8 +19,8 @@ use clap::Parser;
 use cpt_monitor::{AbortCause, Budgets, Peer, Verdict, Watchdog};
 use cpt_protocol::codes::VerdictCode;
 use cpt_protocol::wire::{self, services, Process};
-use cpt_protocol::{MissionConfig, Nanos};
-use cpt_runtime::daemon::{self, DaemonArgs, Signals, Ticker};
+use cpt_protocol::Nanos;
+use cpt_runtime::daemon::{self, DaemonArgs, Startup, Ticker};
 use cpt_runtime::ipc::{self, Pub, Sub};
 use cpt_runtime::latch::{self, LatchState};
 use cpt_runtime::loopstats::Heartbeat;
@@ -56,10 +56,12 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> Result<(), String> {
     let c = &args.common;
-    let mission = MissionConfig::load(&c.config).map_err(|e| e.to_string())?;
-    let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
-    let domain = c.domain().map_err(|e| e.to_string())?;
-    let cfg = domain.config().map_err(|e| e.to_string())?;
+    let Startup {
+        mission,
+        signals,
+        domain,
+        ipc: cfg,
+    } = c.start()?;
     let latch_file = args
         .latch_file
         .clone()

@@ -36,73 +36,45 @@ use declaration::DeclarationList;
 pub use geometry::V2;
 use geometry::{compass_of, rotate, FlowFrame, Rect};
 
-/// Why the planner switched behavior.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum SwitchReason {
-    /// Go-To reached the search start.
-    ReachedStart,
-    /// Chemical detected (d in Figure 2).
-    Detection,
-    /// Track-In ended: no detection this tick.
-    ContactLost,
-    /// Track-Out lasted lambda without contact (d-bar in Figure 2); the
-    /// declaration list did not agree.
-    LambdaExpired,
-    /// `n_re` cloverleaves without contact.
-    ReacquireExhausted,
-    /// The declaration list agreed (III.H).
-    SourceDeclared,
-    /// Fly-By passes done.
-    FlyByComplete,
-    /// Go-To reached home: the mission is complete.
-    ReachedHome,
-    /// More than `cage.abort_outside_m` outside the OpArea.
-    CageAbort,
-}
-
-impl SwitchReason {
-    pub fn name(self) -> &'static str {
-        match self {
-            SwitchReason::ReachedStart => "reached_start",
-            SwitchReason::Detection => "detection",
-            SwitchReason::ContactLost => "contact_lost",
-            SwitchReason::LambdaExpired => "lambda_expired",
-            SwitchReason::ReacquireExhausted => "reacquire_exhausted",
-            SwitchReason::SourceDeclared => "source_declared",
-            SwitchReason::FlyByComplete => "flyby_complete",
-            SwitchReason::ReachedHome => "reached_home",
-            SwitchReason::CageAbort => "cage_abort",
-        }
+cpt_protocol::closed_enum! {
+    /// Why the planner switched behavior.
+    pub enum SwitchReason: "switch reason" {
+        /// Go-To reached the search start.
+        ReachedStart = 0 => "reached_start",
+        /// Chemical detected (d in Figure 2).
+        Detection = 1 => "detection",
+        /// Track-In ended: no detection this tick.
+        ContactLost = 2 => "contact_lost",
+        /// Track-Out lasted lambda without contact (d-bar in Figure 2); the
+        /// declaration list did not agree.
+        LambdaExpired = 3 => "lambda_expired",
+        /// `n_re` cloverleaves without contact.
+        ReacquireExhausted = 4 => "reacquire_exhausted",
+        /// The declaration list agreed (III.H).
+        SourceDeclared = 5 => "source_declared",
+        /// Fly-By passes done.
+        FlyByComplete = 6 => "flyby_complete",
+        /// Go-To reached home: the mission is complete.
+        ReachedHome = 7 => "reached_home",
+        /// More than `cage.abort_outside_m` outside the OpArea.
+        CageAbort = 8 => "cage_abort",
     }
 }
 
-/// Input faults, each raised and cleared as an edge.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Fault {
-    /// Sample time did not move forward.
-    TimeNotIncreasing = 0,
-    /// Position missing or not finite.
-    PositionInvalid = 1,
-    /// No flow estimate, or one older than `flow.max_age_s`, while the
-    /// active behavior steers in the flow frame.
-    FlowUnavailable = 2,
-    /// Concentration missing or not finite (treated as no detection).
-    ConcentrationInvalid = 3,
-    /// A behavior proposed a command outside the envelope (a bug guard).
-    CommandRejected = 4,
-}
-
-impl Fault {
-    pub fn name(self) -> &'static str {
-        match self {
-            Fault::TimeNotIncreasing => "time_not_increasing",
-            Fault::PositionInvalid => "position_invalid",
-            Fault::FlowUnavailable => "flow_unavailable",
-            Fault::ConcentrationInvalid => "concentration_invalid",
-            Fault::CommandRejected => "command_rejected",
-        }
+cpt_protocol::closed_enum! {
+    /// Input faults, each raised and cleared as an edge.
+    pub enum Fault: "planner fault" {
+        /// Sample time did not move forward.
+        TimeNotIncreasing = 0 => "time_not_increasing",
+        /// Position missing or not finite.
+        PositionInvalid = 1 => "position_invalid",
+        /// No flow estimate, or one older than `flow.max_age_s`, while the
+        /// active behavior steers in the flow frame.
+        FlowUnavailable = 2 => "flow_unavailable",
+        /// Concentration missing or not finite (treated as no detection).
+        ConcentrationInvalid = 3 => "concentration_invalid",
+        /// A behavior proposed a command outside the envelope (a bug guard).
+        CommandRejected = 4 => "command_rejected",
     }
 }
 

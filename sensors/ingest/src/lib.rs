@@ -28,31 +28,13 @@ pub const MAX_FLOW_MPS: f64 = 5.0;
 /// readings (a noise floor around zero) are accepted as they are.
 pub const MAX_CONCENTRATION: f64 = 1e12;
 
-/// The instruments, for counters.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Instrument {
-    Nav = 0,
-    Heading = 1,
-    Fluorometer = 2,
-    Flow = 3,
-}
-
-impl Instrument {
-    pub const ALL: [Instrument; 4] = [
-        Instrument::Nav,
-        Instrument::Heading,
-        Instrument::Fluorometer,
-        Instrument::Flow,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Instrument::Nav => "nav",
-            Instrument::Heading => "heading",
-            Instrument::Fluorometer => "fluorometer",
-            Instrument::Flow => "flow",
-        }
+cpt_protocol::closed_enum! {
+    /// The instruments, for counters.
+    pub enum Instrument: "instrument" {
+        Nav = 0 => "nav",
+        Heading = 1 => "heading",
+        Fluorometer = 2 => "fluorometer",
+        Flow = 3 => "flow",
     }
 }
 

@@ -124,13 +124,7 @@ fn validator_names_field_value_and_requirement() {
             "plume.step_s (0) must be in [0.01, 10]",
         ),
     ];
-    for (from, to, want) in cases {
-        let got = violations(&with(from, to));
-        assert!(
-            got.iter().any(|g| g == want),
-            "replacing {from:?} by {to:?}: want {want:?}, got {got:?}"
-        );
-    }
+    cpt_testkit::assert_each_edit_is_refused(common::SCENARIO, cases, violations);
 }
 
 #[test]

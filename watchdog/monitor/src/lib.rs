@@ -64,24 +64,12 @@ impl AbortCause {
     }
 }
 
-/// The processes the watchdog watches.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Peer {
-    Sim = 0,
-    Sensors = 1,
-    Executive = 2,
-}
-
-impl Peer {
-    pub const ALL: [Peer; 3] = [Peer::Sim, Peer::Sensors, Peer::Executive];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Peer::Sim => "cpt-sim",
-            Peer::Sensors => "cpt-sensors",
-            Peer::Executive => "cpt-executive",
-        }
+cpt_protocol::closed_enum! {
+    /// The processes the watchdog watches.
+    pub enum Peer: "peer" {
+        Sim = 0 => "cpt-sim",
+        Sensors = 1 => "cpt-sensors",
+        Executive = 2 => "cpt-executive",
     }
 }
 

@@ -1,0 +1,111 @@
+//! Test fixtures shared by the cpt crates. A dev-dependency only: nothing
+//! here is linked into a product binary.
+//!
+//! * [`CountingAlloc`] and [`allocations_during`]: the zero-allocation
+//!   proofs of the hot loops (only the calling thread is counted, so the
+//!   harness's own threads cannot spoil the count).
+//! * [`config_dir`]: the repository's `config/` (the shipped mission and
+//!   scenario files).
+//! * [`daemon_refuses_unreadable_mission`]: the start-up check every daemon
+//!   binary's test runs.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::path::PathBuf;
+use std::process::Command;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+fn counting() -> bool {
+    COUNTING.try_with(Cell::get).unwrap_or(false)
+}
+
+/// The system allocator, counting allocations and reallocations made on a
+/// thread inside [`allocations_during`]. Install it in a test binary:
+///
+/// ```ignore
+/// #[global_allocator]
+/// static GLOBAL: cpt_testkit::CountingAlloc = cpt_testkit::CountingAlloc;
+/// ```
+pub struct CountingAlloc;
+
+// SAFETY: every call is forwarded unchanged to the system allocator; the
+// counter is a side effect that neither allocates nor touches the memory.
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if counting() {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: the caller's contract for `alloc`, passed on.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: the caller's contract for `dealloc`, passed on.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if counting() {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: the caller's contract for `realloc`, passed on.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+/// Run `f` and return its result and the allocations this thread made
+/// meanwhile (requires [`CountingAlloc`] as the global allocator; without
+/// it the count is always 0, so install it).
+pub fn allocations_during<T>(f: impl FnOnce() -> T) -> (T, usize) {
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    COUNTING.with(|c| c.set(true));
+    let out = f();
+    COUNTING.with(|c| c.set(false));
+    (out, ALLOCATIONS.load(Ordering::SeqCst) - before)
+}
+
+/// The repository's `config/` directory.
+pub fn config_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config")
+}
+
+/// A daemon binary given a mission file that cannot be read exits non-zero
+/// and names the file on stderr, before it opens any shared memory.
+pub fn daemon_refuses_unreadable_mission(binary: &str) {
+    let missing = "/nonexistent/cpt-start-test/mission.toml";
+    let out = Command::new(binary)
+        .args(["--config", missing, "--domain", "start-test"])
+        .output()
+        .unwrap_or_else(|e| panic!("{binary}: cannot start: {e}"));
+    assert!(
+        !out.status.success(),
+        "{binary}: exit status {}",
+        out.status
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(missing),
+        "{binary}: stderr does not name the file: {err}"
+    );
+}
+
+/// Each case `(from, to, want)` edits `base` (the first `from` replaced by
+/// `to`) and asserts that `violations` of the edited text include `want`:
+/// the table-driven check of a validator's messages.
+pub fn assert_each_edit_is_refused(
+    base: &str,
+    cases: &[(&str, &str, &str)],
+    violations: impl Fn(&str) -> Vec<String>,
+) {
+    for &(from, to, want) in cases {
+        assert!(base.contains(from), "fixture lacks {from:?}");
+        let got = violations(&base.replacen(from, to, 1));
+        assert!(
+            got.iter().any(|g| g == want),
+            "replacing {from:?} by {to:?}: want {want:?}, got {got:?}"
+        );
+    }
+}
