@@ -1,4 +1,4 @@
-//! Planner cost per tick: `cargo bench -p cpt-executive --bench planner`.
+//! Planner cost per tick: `cargo bench -p cpt-planner --bench planner`.
 //!
 //! Records the observations of scripted missions (corridor plume, kinematic
 //! vehicle; every behavior is visited), then replays them through fresh
