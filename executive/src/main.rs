@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
+use cpt_protocol::time::{liveness_budget, WATCHDOG_SILENCE};
 use cpt_protocol::wire::{self, services, Process};
 use cpt_protocol::Nanos;
 use cpt_runtime::daemon::{self, DaemonArgs, Startup};
@@ -138,8 +139,12 @@ fn run(args: &Args) -> Result<(), String> {
     let deadline_ns = (1e9 / mission.rates.sample_hz / c.warp()) as u64;
 
     // No sample for this long (wall): stale input, command the safe action.
-    let budget = Duration::from_secs_f64(
-        mission.sensors.stale_after_periods / mission.rates.sample_hz / c.warp(),
+    let budget = Duration::from_nanos(
+        liveness_budget(
+            Nanos::from_secs_f64(mission.sensors.stale_after_periods / mission.rates.sample_hz),
+            c.warp(),
+        )
+        .0,
     );
     let rt = daemon::realtime(c.rt_priority);
     tracing::info!(domain = %domain.name, realtime = rt, budget_ms = budget.as_millis() as u64, "cpt-executive ready");
@@ -147,6 +152,10 @@ fn run(args: &Args) -> Result<(), String> {
 
     let mut st = wire::StatusMsg::default();
     let mut abort_latched = false;
+    let mut watchdog_silent = false;
+    let started_wall = daemon::monotonic_ns();
+    let mut last_beat_wall = started_wall;
+    let grace_ns = Nanos::from_secs_f64(mission.watchdog.startup_grace_s).0;
     let mut last_t = 0u64;
     let mut last_sample_wall = daemon::monotonic_ns();
     let mut stale = false;
@@ -182,26 +191,47 @@ fn run(args: &Args) -> Result<(), String> {
         // once the command is out, not before (three syscalls).
         let spun = first.is_some();
         while let Some(a) = aborts.take() {
+            last_beat_wall = daemon::monotonic_ns();
+            // The watchdog holds the latch; the executive follows it (an
+            // operator's reset there releases the commands here).
             if a.latched != abort_latched {
                 if let Some(l) = &log {
                     l.push(Entry::Abort(a));
                 }
-            }
-            if a.latched && !abort_latched {
-                abort_latched = true;
-                tracing::warn!(
-                    cause = a.cause,
-                    "abort latched by the watchdog: safe commands only"
-                );
+                abort_latched = a.latched;
+                if a.latched {
+                    tracing::warn!(
+                        cause = a.cause,
+                        "abort latched by the watchdog: safe commands only"
+                    );
+                } else {
+                    tracing::warn!("abort reset by the operator: planner commands again");
+                }
             }
         }
+        // A dead watchdog is a fault, never a silence: safe commands until
+        // its heartbeat is back.
+        let silent = daemon::monotonic_ns().saturating_sub(last_beat_wall) > WATCHDOG_SILENCE.0
+            && daemon::monotonic_ns().saturating_sub(started_wall) > grace_ns;
+        if silent != watchdog_silent {
+            watchdog_silent = silent;
+            if silent {
+                tracing::error!(
+                    budget_ms = WATCHDOG_SILENCE.0 / 1_000_000,
+                    "no watchdog heartbeat: safe commands until it is back"
+                );
+            } else {
+                tracing::warn!("watchdog heartbeat back");
+            }
+        }
+        let unmonitored = abort_latched || watchdog_silent;
         let mut got = false;
         let woke = daemon::monotonic_ns();
         while let Some(m) = first.take().or_else(|| samples.take()) {
             got = true;
             let out = planner.step(&Observation::from(&m.sample));
-            let safe = abort_latched || out.behavior.is_terminal();
-            let cmd = if abort_latched {
+            let safe = unmonitored || out.behavior.is_terminal();
+            let cmd = if unmonitored {
                 planner.safe_command()
             } else {
                 out.command
@@ -241,7 +271,7 @@ fn run(args: &Args) -> Result<(), String> {
                     sample_seq: m.header.seq,
                     heading_deg: cmd.heading_deg,
                     speed_mps: cmd.speed_mps,
-                    kind: if abort_latched {
+                    kind: if unmonitored {
                         CommandKind::Abort
                     } else {
                         CommandKind::Planner
@@ -321,9 +351,8 @@ fn run(args: &Args) -> Result<(), String> {
                 last_t,
                 now,
             );
-            if !stale {
-                daemon::notify_watchdog();
-            }
+            // systemd hears that the loop runs, whatever the input.
+            daemon::notify_watchdog();
         }
     }
     daemon::notify_stopping();

@@ -52,6 +52,33 @@ impl Nanos {
     }
 }
 
+/// The least wall-clock liveness budget of a process under time warp: a
+/// scheduling hiccup of a few tens of milliseconds is never taken for a
+/// dead process, however fast the simulated world runs.
+pub const LIVENESS_FLOOR: Nanos = Nanos::from_millis(500);
+
+/// The watchdog's heartbeat (its `AbortMsg`, at 50 Hz of wall time) may
+/// be missing this long before the vehicle side and the executive treat the
+/// watchdog as dead and command the safe action: a dead watchdog is a
+/// fault, never a silence.
+pub const WATCHDOG_SILENCE: Nanos = LIVENESS_FLOOR;
+
+/// How long (wall time) a stream's producer may be silent before it counts
+/// as dead, for a stream whose freshness budget is `stream_budget` on its
+/// own clock and a world running `warp` times real time: the budget divided
+/// by the warp, but never below [`LIVENESS_FLOOR`] (nor above the budget
+/// itself, so at 1x it is exactly the budget). A non-positive or
+/// non-finite warp counts as 1.
+pub fn liveness_budget(stream_budget: Nanos, warp: f64) -> Nanos {
+    let w = if warp.is_finite() && warp > 0.0 {
+        warp
+    } else {
+        1.0
+    };
+    let warped = Nanos((stream_budget.0 as f64 / w) as u64);
+    warped.max(stream_budget.min(LIVENESS_FLOOR))
+}
+
 impl fmt::Display for Nanos {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{:.3} s", self.as_secs_f64())
@@ -61,6 +88,20 @@ impl fmt::Display for Nanos {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn liveness_budgets_shrink_with_the_warp_but_not_below_the_floor() {
+        let b = Nanos::from_secs(1);
+        assert_eq!(liveness_budget(b, 1.0), b);
+        assert_eq!(liveness_budget(b, 0.0), b);
+        assert_eq!(liveness_budget(b, f64::NAN), b);
+        assert_eq!(liveness_budget(b, 2.0), Nanos::from_millis(500));
+        assert_eq!(liveness_budget(b, 30.0), LIVENESS_FLOOR);
+        assert_eq!(liveness_budget(b, 1e300), LIVENESS_FLOOR);
+        // A budget shorter than the floor is kept as it is at any warp.
+        let short = Nanos::from_millis(200);
+        assert_eq!(liveness_budget(short, 60.0), short);
+    }
 
     #[test]
     fn seconds_round_trip_and_saturate() {

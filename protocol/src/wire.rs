@@ -257,7 +257,8 @@ pub mod services {
     pub const HEADING: ServiceSpec = spec("cpt/raw/heading", Process::Sim, 4, 64, 0);
     pub const FLUOROMETER: ServiceSpec = spec("cpt/raw/fluorometer", Process::Sim, 4, 64, 0);
     pub const FLOW: ServiceSpec = spec("cpt/raw/flow", Process::Sim, 4, 64, 0);
-    pub const SIM_CLOCK: ServiceSpec = spec("cpt/sim/clock", Process::Sim, 4, 1024, 0);
+    // The clock: cpt-sensors, the watchdog, the launcher and a user's tool.
+    pub const SIM_CLOCK: ServiceSpec = spec("cpt/sim/clock", Process::Sim, 6, 1024, 0);
     pub const TRUTH: ServiceSpec = spec("cpt/sim/truth", Process::Sim, 4, 1024, 0);
     pub const SAMPLE: ServiceSpec = spec("cpt/sample", Process::Sensors, 4, 64, 0);
     pub const COMMAND: ServiceSpec = spec("cpt/command", Process::Executive, 4, 1024, 1);

@@ -19,6 +19,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use cpt_protocol::sample::{RawFlow, RawFluorometer, RawHeading, RawNav};
+use cpt_protocol::time::{liveness_budget, WATCHDOG_SILENCE};
 use cpt_protocol::wire::{self, services, Process};
 use cpt_protocol::{Command, Nanos};
 use cpt_runtime::daemon::{self, DaemonArgs, Signals, Startup, Ticker};
@@ -91,11 +92,12 @@ fn run(args: &Args) -> Result<(), String> {
     let warp = c.warp();
     let rt = daemon::realtime(c.rt_priority);
     let period = Nanos((world.dt().0 as f64 / warp).max(1.0) as u64);
-    // Safe action on its own when both the executive and the watchdog fall
-    // silent for this long (wall time).
-    let silence_budget = Nanos::from_secs_f64(
-        (mission.watchdog.command_timeout_periods / mission.rates.sample_hz / warp)
-            .max(mission.watchdog.nav_timeout_periods / mission.rates.nav_hz / warp),
+    // Safe action on its own when the executive's commands stop for this
+    // long (wall), or the watchdog's heartbeat for WATCHDOG_SILENCE: the
+    // vehicle never flies on unmonitored.
+    let command_budget = liveness_budget(
+        Nanos::from_secs_f64(mission.watchdog.command_timeout_periods / mission.rates.sample_hz),
+        warp,
     );
     let grace = Nanos::from_secs_f64(mission.watchdog.startup_grace_s);
     let limit = Nanos::from_secs_f64(mission.mission.time_limit_s);
@@ -156,22 +158,32 @@ fn run(args: &Args) -> Result<(), String> {
         }
         while let Some(a) = aborts.take() {
             last_beat_wall = now;
-            if a.latched && !abort_latched {
-                abort_latched = true;
-                tracing::warn!(
-                    cause = a.cause,
-                    outside_m = a.outside_m,
-                    "abort from the watchdog: safe action"
-                );
+            // The watchdog holds the latch; the vehicle follows it, so an
+            // operator's reset there releases the vehicle here.
+            if a.latched != abort_latched {
+                abort_latched = a.latched;
+                if a.latched {
+                    tracing::warn!(
+                        cause = a.cause,
+                        outside_m = a.outside_m,
+                        "abort from the watchdog: safe action"
+                    );
+                } else {
+                    tracing::warn!("abort reset by the operator: commands obeyed again");
+                }
             }
         }
-        let silent = now.saturating_sub(start) > grace.0
-            && now.saturating_sub(last_cmd_wall) > silence_budget.0
-            && now.saturating_sub(last_beat_wall) > silence_budget.0;
-        if silent && !safe_action {
-            tracing::warn!("no command and no watchdog heartbeat within budget: safe action");
+        let past_grace = now.saturating_sub(start) > grace.0;
+        let watchdog_silent = past_grace && now.saturating_sub(last_beat_wall) > WATCHDOG_SILENCE.0;
+        let executive_silent = past_grace && now.saturating_sub(last_cmd_wall) > command_budget.0;
+        if (watchdog_silent || executive_silent) && !safe_action && !abort_latched {
+            tracing::warn!(
+                watchdog_silent,
+                executive_silent,
+                "no watchdog heartbeat or no command within budget: safe action"
+            );
         }
-        safe_action = abort_latched || silent;
+        safe_action = abort_latched || watchdog_silent || executive_silent;
         let applied = if safe_action {
             Command {
                 heading_deg: world.vehicle().heading_deg,
@@ -311,9 +323,8 @@ fn run(args: &Args) -> Result<(), String> {
                 t.0,
                 now,
             );
-            if !safe_action {
-                daemon::notify_watchdog();
-            }
+            // systemd hears that the loop runs, whatever the vehicle does.
+            daemon::notify_watchdog();
         }
     }
     daemon::notify_stopping();

@@ -83,6 +83,13 @@ fn run(args: &Args) -> Result<(), String> {
     let mut nav: Sub<wire::NavMsg> = Sub::creating(&node, &services::NAV, e).map_err(err)?;
     let mut commands: Sub<wire::CommandMsg> =
         Sub::creating(&node, &services::COMMAND, e).map_err(err)?;
+    // Navigation freshness is judged on the stream's own clock: the
+    // simulator's in a simulated domain, the monotonic clock on a vehicle.
+    let mut sim_clock: Option<Sub<wire::SimClock>> = if c.vehicle {
+        None
+    } else {
+        Some(Sub::creating(&node, &services::SIM_CLOCK, e).map_err(err)?)
+    };
 
     let mut wd = Watchdog::new(&mission, Budgets::from_mission(&mission, c.warp()));
     match latch::read(&latch_file) {
@@ -121,18 +128,31 @@ fn run(args: &Args) -> Result<(), String> {
     let mut persisted = wd.latched().is_some();
     let mut last_t = 0u64;
     let mut last_verdict = Verdict::Healthy;
+    let mut published_abort = false;
     let mut heartbeat = Heartbeat::new(daemon::monotonic_ns());
     while !signals.stop_requested() {
         let now = ticker.wait();
-        let mut verdict = wd.check(Nanos(now));
+        // Drain everything queued before judging: what waited in a queue
+        // arrived, however late this loop woke.
+        match sim_clock.as_mut() {
+            Some(clock) => {
+                while let Some(m) = clock.take() {
+                    wd.on_stream_clock(Nanos(m.header.t_ns));
+                }
+            }
+            None => wd.on_stream_clock(Nanos(now)),
+        }
         while let Some(m) = nav.take() {
             last_t = m.header.t_ns;
-            let v = wd.on_nav(Nanos(daemon::monotonic_ns()), m.reading.x_m, m.reading.y_m);
-            if matches!(v, Verdict::Abort(_)) && !matches!(verdict, Verdict::Abort(_)) {
+            let arrived = daemon::monotonic_ns();
+            // On a vehicle a fix is as fresh as its arrival.
+            let t = if c.vehicle { arrived } else { m.header.t_ns };
+            let v = wd.on_nav(Nanos(arrived), Nanos(t), m.reading.x_m, m.reading.y_m);
+            if matches!(v, Verdict::Abort(_)) && !published_abort {
                 // Publish on the fix that breached, not at the next cycle.
                 publish(&mut abort, &wd, v, last_t);
+                published_abort = true;
             }
-            verdict = v;
         }
         while commands.take().is_some() {
             wd.on_command(Nanos(daemon::monotonic_ns()));
@@ -162,6 +182,7 @@ fn run(args: &Args) -> Result<(), String> {
                 wd.on_loop_stats(peer, m.window.misses);
             }
         }
+        let mut dead_found = false;
         if now >= next_scan {
             next_scan = now + PEER_SCAN.0;
             let peers = [Peer::Sim, Peer::Sensors, Peer::Executive];
@@ -170,18 +191,19 @@ fn run(args: &Args) -> Result<(), String> {
                 if is_dead {
                     tracing::error!(peer = peer.name(), "peer process dead");
                     wd.on_peer_dead(peer);
+                    dead_found = true;
                 }
             }
-            if dead.contains(&true) {
-                let _ = domain.clean_dead_nodes();
-            }
         }
-        if wd.latched().is_none() {
-            verdict = wd.check(Nanos(daemon::monotonic_ns()));
-        } else {
-            verdict = Verdict::Abort(wd.latched().unwrap_or(AbortCause::LatchUnreadable));
-        }
+        let mut verdict = wd.check(Nanos(daemon::monotonic_ns()));
         if let Some(cause) = wd.latched() {
+            verdict = Verdict::Abort(cause);
+            if !published_abort {
+                // The abort goes out first; the slow housekeeping (fsync of
+                // the latch, stale-node cleanup) comes after it.
+                publish(&mut abort, &wd, verdict, last_t);
+                published_abort = true;
+            }
             if !persisted {
                 persisted = true;
                 tracing::error!(
@@ -194,13 +216,21 @@ fn run(args: &Args) -> Result<(), String> {
                 }
             } else if now >= next_latch_check {
                 next_latch_check = now + LATCH_CHECK.0;
-                if !latch_file.exists() {
-                    tracing::warn!("latch file removed by the operator: abort reset");
-                    wd.reset(Nanos(now));
-                    persisted = false;
-                    verdict = Verdict::Healthy;
+                match latch::read(&latch_file) {
+                    Ok(LatchState::Clear) => {
+                        tracing::warn!("latch file removed by the operator: abort reset");
+                        wd.reset(Nanos(now));
+                        persisted = false;
+                        published_abort = false;
+                        verdict = Verdict::Healthy;
+                    }
+                    Ok(LatchState::Latched(_)) => {}
+                    Err(e) => tracing::error!("{e}: the abort stays latched"),
                 }
             }
+        }
+        if dead_found {
+            let _ = domain.clean_dead_nodes();
         }
         if std::mem::discriminant(&verdict) != std::mem::discriminant(&last_verdict) {
             tracing::info!(?verdict, "verdict");
@@ -219,9 +249,9 @@ fn run(args: &Args) -> Result<(), String> {
             ticker.accounting.publish_into(&mut m);
             stats_pub.send(m, last_t, daemon::monotonic_ns());
         }
-        if !matches!(verdict, Verdict::Abort(_)) {
-            daemon::notify_watchdog();
-        }
+        // systemd's watchdog hears that this loop runs, whatever its
+        // verdict: an aborted mission is not a hung process.
+        daemon::notify_watchdog();
     }
     daemon::notify_stopping();
     tracing::info!(

@@ -6,11 +6,17 @@
 //! * It checks navigation against the OpArea on every fix: more than
 //!   `cage.abort_outside_m` outside (once the vehicle has been inside, as
 //!   the planner's Cage) is an abort *on that fix*.
-//! * Streams have budgets in wall time (the stream period divided by the
-//!   time-warp factor, times a number of periods): navigation silent past its
-//!   budget, the executive's commands silent past theirs, or a peer process
-//!   found dead, are aborts; a stream late by more than half its budget is
-//!   `Degraded` first. Budgets start counting after a start-up grace.
+//! * Navigation has two budgets. Freshness is judged on the stream's own
+//!   clock ([`Watchdog::on_stream_clock`]: the simulator's clock in a
+//!   simulated domain, the monotonic clock on a vehicle), so an operating
+//!   system stall that delays the simulator delays its clock too and is
+//!   never taken for stale navigation. Liveness is judged on the wall clock
+//!   with [`cpt_protocol::time::liveness_budget`]: a producer silent that
+//!   long is dead or hung, however fast the world runs.
+//! * The executive's commands and cpt-sensors' samples are liveness
+//!   streams: wall budgets with the same floor. A stream late by more than
+//!   half its budget is `Degraded` first. Budgets start counting after a
+//!   start-up grace.
 //! * An abort is latched: the first cause is kept, later ones are ignored,
 //!   and only [`Watchdog::reset`] (an explicit operator action) clears it.
 //!   The daemon persists the latch and restores it with
@@ -18,6 +24,7 @@
 
 use cpt_protocol::codes::AbortCode;
 use cpt_protocol::config::{MissionConfig, OpArea};
+use cpt_protocol::time::liveness_budget;
 use cpt_protocol::Nanos;
 
 /// Why the mission was aborted. Closed set; the order is the precedence
@@ -97,11 +104,16 @@ pub enum Verdict {
     Abort(AbortCause),
 }
 
-/// Budgets, in wall time.
+/// Budgets: `nav` on the stream clock, the others on the wall clock.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Budgets {
+    /// Navigation older than this on the stream clock is stale.
     pub nav: Nanos,
+    /// No fix at all for this long (wall): the navigation source is dead.
+    pub nav_wall: Nanos,
+    /// No command for this long (wall): the executive is silent.
     pub commands: Nanos,
+    /// No sample for this long (wall): cpt-sensors is silent.
     pub samples: Nanos,
     pub startup_grace: Nanos,
     pub stale_samples_abort: bool,
@@ -110,20 +122,18 @@ pub struct Budgets {
 }
 
 impl Budgets {
-    /// From the mission: `watchdog.*_periods` of each stream's period,
-    /// divided by the time-warp factor (the world runs `warp` times faster
-    /// than real time, so its streams arrive that much more often).
+    /// From the mission: `watchdog.*_periods` of each stream's period; the
+    /// wall budgets are [`liveness_budget`]s at the time-warp factor.
     pub fn from_mission(cfg: &MissionConfig, warp: f64) -> Budgets {
-        let w = if warp.is_finite() && warp > 0.0 {
-            warp
-        } else {
-            1.0
-        };
         let wd = &cfg.watchdog;
+        let nav = Nanos::from_secs_f64(wd.nav_timeout_periods / cfg.rates.nav_hz);
+        let commands = Nanos::from_secs_f64(wd.command_timeout_periods / cfg.rates.sample_hz);
+        let samples = Nanos::from_secs_f64(wd.sample_timeout_periods / cfg.rates.sample_hz);
         Budgets {
-            nav: Nanos::from_secs_f64(wd.nav_timeout_periods / cfg.rates.nav_hz / w),
-            commands: Nanos::from_secs_f64(wd.command_timeout_periods / cfg.rates.sample_hz / w),
-            samples: Nanos::from_secs_f64(wd.sample_timeout_periods / cfg.rates.sample_hz / w),
+            nav,
+            nav_wall: liveness_budget(nav, warp),
+            commands: liveness_budget(commands, warp),
+            samples: liveness_budget(samples, warp),
             startup_grace: Nanos::from_secs_f64(wd.startup_grace_s),
             stale_samples_abort: wd.on_stale_samples == cpt_protocol::config::StalePolicy::Abort,
             miss_budget: wd.miss_budget_per_window,
@@ -139,6 +149,11 @@ pub struct Watchdog {
     budgets: Budgets,
     started: Option<Nanos>,
     last_nav: Option<Nanos>,
+    /// The stream clock: the newest time it has shown, and its first.
+    stream_now: Option<Nanos>,
+    stream_start: Option<Nanos>,
+    /// Stream time of the newest usable fix.
+    last_nav_t: Option<Nanos>,
     last_command: Option<Nanos>,
     last_sample: Option<Nanos>,
     window_misses: [u64; 3],
@@ -155,6 +170,9 @@ impl Watchdog {
             budgets,
             started: None,
             last_nav: None,
+            stream_now: None,
+            stream_start: None,
+            last_nav_t: None,
             last_command: None,
             last_sample: None,
             window_misses: [0; 3],
@@ -192,26 +210,48 @@ impl Watchdog {
         self.latched = None;
         self.started = Some(now);
         self.last_nav = None;
+        self.stream_start = self.stream_now;
+        self.last_nav_t = None;
         self.last_command = None;
         self.last_sample = None;
         self.window_misses = [0; 3];
     }
 
-    /// A navigation fix arrived at `now`. Returns the verdict for this fix.
-    pub fn on_nav(&mut self, now: Nanos, x_m: f64, y_m: f64) -> Verdict {
+    /// The stream clock shows `t` (the simulator's clock message, or on a
+    /// vehicle the monotonic clock, once per cycle). It never goes back.
+    pub fn on_stream_clock(&mut self, t: Nanos) {
+        self.stream_start.get_or_insert(t);
+        self.stream_now = Some(self.stream_now.map_or(t, |s| s.max(t)));
+    }
+
+    /// A navigation fix of stream time `t` arrived at wall time `now`.
+    /// Returns the cage verdict for this fix (an abort, or whether it lies
+    /// outside the OpArea); staleness is judged by [`Watchdog::check`] once
+    /// every queued fix is in, never here (the first of a queue of fixes is
+    /// old by design).
+    pub fn on_nav(&mut self, now: Nanos, t: Nanos, x_m: f64, y_m: f64) -> Verdict {
         self.started.get_or_insert(now);
+        self.on_stream_clock(t);
+        if let Some(c) = self.latched {
+            return Verdict::Abort(c);
+        }
         if !(x_m.is_finite() && y_m.is_finite()) {
             // A fix the watchdog cannot use does not refresh the stream.
-            return self.check(now);
+            return Verdict::Healthy;
         }
         self.last_nav = Some(now);
+        self.last_nav_t = Some(self.last_nav_t.map_or(t, |l| l.max(t)));
         self.outside_m = self.area.distance_outside_m(x_m, y_m);
         self.armed |= self.outside_m == 0.0;
         if self.armed && self.outside_m > self.abort_outside_m {
             let outside_m = self.outside_m;
             return Verdict::Abort(self.latch(AbortCause::Cage { outside_m }));
         }
-        self.check(now)
+        if self.outside_m > 0.0 {
+            Verdict::Degraded(Fault::OutsideOpArea)
+        } else {
+            Verdict::Healthy
+        }
     }
 
     /// A command from the executive arrived at `now`.
@@ -252,11 +292,17 @@ impl Watchdog {
         }
         let in_grace = now.saturating_sub(started) < self.budgets.startup_grace;
         if !in_grace {
-            // Silence is measured from the last arrival, or from the start.
-            let nav = now.saturating_sub(self.last_nav.unwrap_or(started));
+            // Silence is measured from the last arrival, or from the start:
+            // navigation's age on the stream clock, every producer's
+            // silence on the wall clock.
+            let nav_age = match (self.stream_now, self.last_nav_t.or(self.stream_start)) {
+                (Some(now_t), Some(last_t)) => now_t.saturating_sub(last_t),
+                _ => Nanos::ZERO,
+            };
+            let nav_wall = now.saturating_sub(self.last_nav.unwrap_or(started));
             let cmd = now.saturating_sub(self.last_command.unwrap_or(started));
             let samples = now.saturating_sub(self.last_sample.unwrap_or(started));
-            if nav > self.budgets.nav {
+            if nav_age > self.budgets.nav || nav_wall > self.budgets.nav_wall {
                 return Verdict::Abort(self.latch(AbortCause::NavStale));
             }
             if samples > self.budgets.samples {
@@ -268,7 +314,7 @@ impl Watchdog {
             if cmd > self.budgets.commands {
                 return Verdict::Abort(self.latch(AbortCause::ExecutiveSilent));
             }
-            if nav.0 > self.budgets.nav.0 / 2 {
+            if nav_age.0 > self.budgets.nav.0 / 2 || nav_wall.0 > self.budgets.nav_wall.0 / 2 {
                 return Verdict::Degraded(Fault::NavLate);
             }
             if cmd.0 > self.budgets.commands.0 / 2 {
@@ -307,6 +353,7 @@ mod tests {
         let c = cfg();
         let b = Budgets {
             nav: ms(500),
+            nav_wall: ms(500),
             commands: ms(300),
             samples: ms(400),
             startup_grace: ms(1000),
@@ -321,7 +368,7 @@ mod tests {
     fn cage_abort_on_the_first_fix_beyond_the_limit_and_latched() {
         let mut w = watchdog();
         let limit = cfg().cage.abort_outside_m;
-        assert_eq!(w.on_nav(ms(0), 0.0, 0.0), Verdict::Healthy);
+        assert_eq!(w.on_nav(ms(0), ms(0), 0.0, 0.0), Verdict::Healthy);
         w.on_command(ms(0));
         // (east of x_max = 150 by d, expected verdict)
         let cases = [
@@ -331,15 +378,15 @@ mod tests {
         for (i, (d, want)) in cases.iter().enumerate() {
             let t = ms(10 * (i as u64 + 1));
             w.on_command(t);
-            assert_eq!(w.on_nav(t, 150.0 + d, 0.0), *want, "{d} m outside");
+            assert_eq!(w.on_nav(t, t, 150.0 + d, 0.0), *want, "{d} m outside");
         }
-        let v = w.on_nav(ms(50), 150.0 + limit + 0.1, 0.0);
+        let v = w.on_nav(ms(50), ms(50), 150.0 + limit + 0.1, 0.0);
         assert!(
             matches!(v, Verdict::Abort(AbortCause::Cage { outside_m }) if (outside_m - limit - 0.1).abs() < 1e-9)
         );
         // Back inside: still aborted, same cause.
         assert!(matches!(
-            w.on_nav(ms(60), 0.0, 0.0),
+            w.on_nav(ms(60), ms(60), 0.0, 0.0),
             Verdict::Abort(AbortCause::Cage { .. })
         ));
         assert!(matches!(
@@ -354,9 +401,15 @@ mod tests {
     fn a_launch_far_outside_does_not_abort_before_the_vehicle_was_inside() {
         let mut w = watchdog();
         w.on_command(ms(0));
-        assert!(!matches!(w.on_nav(ms(0), 0.0, -200.0), Verdict::Abort(_)));
-        w.on_nav(ms(10), 0.0, 0.0);
-        assert!(matches!(w.on_nav(ms(20), 0.0, -200.0), Verdict::Abort(_)));
+        assert!(!matches!(
+            w.on_nav(ms(0), ms(0), 0.0, -200.0),
+            Verdict::Abort(_)
+        ));
+        w.on_nav(ms(10), ms(10), 0.0, 0.0);
+        assert!(matches!(
+            w.on_nav(ms(20), ms(20), 0.0, -200.0),
+            Verdict::Abort(_)
+        ));
     }
 
     #[test]
@@ -364,7 +417,7 @@ mod tests {
         let mut w = watchdog();
         assert_eq!(w.check(ms(0)), Verdict::Healthy);
         assert_eq!(w.check(ms(900)), Verdict::Healthy, "grace");
-        w.on_nav(ms(950), 0.0, 0.0);
+        w.on_nav(ms(950), ms(950), 0.0, 0.0);
         w.on_command(ms(950));
         w.on_sample(ms(1300));
         assert_eq!(w.check(ms(1100)), Verdict::Healthy);
@@ -382,7 +435,7 @@ mod tests {
         w.on_command(ms(0));
         for t in (0..2000).step_by(100) {
             w.on_sample(ms(t));
-            w.on_nav(ms(t), 0.0, 0.0);
+            w.on_nav(ms(t), ms(t), 0.0, 0.0);
         }
         assert_eq!(
             w.check(ms(2000)),
@@ -399,7 +452,7 @@ mod tests {
             let mut w = watchdog();
             w.budgets.stale_samples_abort = abort;
             for t in (0..1500).step_by(50) {
-                w.on_nav(ms(t), 0.0, 0.0);
+                w.on_nav(ms(t), ms(t), 0.0, 0.0);
                 w.on_command(ms(t));
                 if t <= 1000 {
                     w.on_sample(ms(t));
@@ -407,7 +460,7 @@ mod tests {
             }
             assert_eq!(w.check(ms(1450)), want);
             w.on_sample(ms(1460));
-            w.on_nav(ms(1460), 0.0, 0.0);
+            w.on_nav(ms(1460), ms(1460), 0.0, 0.0);
             w.on_command(ms(1460));
             let after = w.check(ms(1470));
             if abort {
@@ -421,7 +474,7 @@ mod tests {
     #[test]
     fn deadline_misses_degrade_past_the_budget_and_abort_at_the_limit() {
         let mut w = watchdog();
-        w.on_nav(ms(0), 0.0, 0.0);
+        w.on_nav(ms(0), ms(0), 0.0, 0.0);
         w.on_command(ms(0));
         w.on_sample(ms(0));
         assert_eq!(w.on_loop_stats(Peer::Sensors, 5), Verdict::Healthy);
@@ -455,11 +508,106 @@ mod tests {
     }
 
     #[test]
-    fn budgets_shrink_with_the_time_warp() {
+    fn freshness_stays_on_the_stream_clock_and_liveness_budgets_keep_their_floor_under_warp() {
         let c = cfg();
         let b1 = Budgets::from_mission(&c, 1.0);
         let b30 = Budgets::from_mission(&c, 30.0);
-        assert_eq!(b1.nav.0 / 30, b30.nav.0);
+        assert_eq!(b1.nav, b30.nav, "navigation freshness is stream time");
+        assert_eq!(b1.nav_wall, b1.nav, "at 1x liveness is the budget itself");
+        for (one, warped) in [
+            (b1.nav_wall, b30.nav_wall),
+            (b1.commands, b30.commands),
+            (b1.samples, b30.samples),
+        ] {
+            assert_eq!(warped, liveness_budget(one, 30.0));
+            assert!(warped >= one.min(cpt_protocol::time::LIVENESS_FLOOR));
+        }
         assert_eq!(Budgets::from_mission(&c, f64::NAN), b1);
+    }
+
+    /// A world at 30x: 1 ms of wall time is 30 ms of stream time.
+    fn warped() -> Watchdog {
+        let c = cfg();
+        let mut b = Budgets::from_mission(&c, 30.0);
+        b.startup_grace = Nanos::ZERO;
+        Watchdog::new(&c, b)
+    }
+
+    #[test]
+    fn a_queue_of_fixes_drained_late_is_judged_by_its_newest_fix() {
+        let mut w = warped();
+        w.on_command(ms(0));
+        w.on_sample(ms(0));
+        // The watchdog slept while 64 fixes (12.8 s of stream time) queued
+        // up behind the clock; it reads the clock first, then the fixes,
+        // oldest first.
+        w.on_stream_clock(ms(12_800));
+        for k in 0..64 {
+            let v = w.on_nav(ms(1), ms(k * 200), 0.0, 0.0);
+            assert_eq!(v, Verdict::Healthy, "fix {k}");
+        }
+        assert_eq!(w.check(ms(1)), Verdict::Healthy);
+    }
+
+    #[test]
+    fn a_stalled_simulator_is_not_stale_navigation() {
+        let mut w = warped();
+        let nav_period_wall = 200 / 30;
+        // Fixes every 200 ms of stream time for a second of wall time.
+        let mut t_wall = 0;
+        while t_wall < 1000 {
+            w.on_command(ms(t_wall));
+            w.on_sample(ms(t_wall));
+            w.on_nav(ms(t_wall), ms(t_wall * 30), 0.0, 0.0);
+            assert_eq!(w.check(ms(t_wall)), Verdict::Healthy);
+            t_wall += nav_period_wall;
+        }
+        // The whole simulated world stalls for 300 ms of wall time (its
+        // clock stops too); the executive and cpt-sensors go on.
+        for dt in (0..300).step_by(20) {
+            w.on_command(ms(t_wall + dt));
+            w.on_sample(ms(t_wall + dt));
+            assert!(!matches!(w.check(ms(t_wall + dt)), Verdict::Abort(_)));
+        }
+        assert_eq!(w.latched(), None);
+    }
+
+    #[test]
+    fn navigation_missing_on_the_stream_clock_aborts_long_before_the_wall_floor() {
+        let mut w = warped();
+        w.on_nav(ms(0), ms(0), 0.0, 0.0);
+        // The simulator's clock runs on, navigation does not: its budget of
+        // stream time passes in b.nav / 30 of wall time.
+        let budget = w.budgets().nav;
+        let mut t_wall = 0;
+        let verdict = loop {
+            t_wall += 1;
+            w.on_command(ms(t_wall));
+            w.on_sample(ms(t_wall));
+            w.on_stream_clock(ms(t_wall * 30));
+            let v = w.check(ms(t_wall));
+            if matches!(v, Verdict::Abort(_)) {
+                break v;
+            }
+        };
+        assert_eq!(verdict, Verdict::Abort(AbortCause::NavStale));
+        assert!(ms(t_wall * 30) > budget && ms((t_wall - 1) * 30) <= budget);
+        assert!(ms(t_wall) < w.budgets().nav_wall);
+    }
+
+    #[test]
+    fn a_dead_navigation_source_aborts_on_the_wall_floor_even_with_a_stopped_clock() {
+        let mut w = warped();
+        w.on_nav(ms(0), ms(0), 0.0, 0.0);
+        let floor = w.budgets().nav_wall;
+        for t in (0..=floor.0 / 1_000_000).step_by(10) {
+            w.on_command(ms(t));
+            w.on_sample(ms(t));
+            assert!(!matches!(w.check(ms(t)), Verdict::Abort(_)), "{t} ms");
+        }
+        let after = floor.0 / 1_000_000 + 20;
+        w.on_command(ms(after));
+        w.on_sample(ms(after));
+        assert_eq!(w.check(ms(after)), Verdict::Abort(AbortCause::NavStale));
     }
 }
