@@ -243,7 +243,9 @@ fn spawn_peer(
     // margin, so that a long run never loses its tail.
     let timeout_s = count as f64 / rate_hz + PEER_TIMEOUT_MARGIN_S;
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-    let mut child = Proc::new(exe)
+    let mut peer = Proc::new(exe);
+    crate::stack::die_with_launcher(&mut peer);
+    let mut child = peer
         .args([
             "latency-peer",
             "--mode",
@@ -446,6 +448,7 @@ fn through_stack(
         Process::Executive,
     ] {
         let mut cmd = Proc::new(exe_dir.join(p.name()));
+        crate::stack::die_with_launcher(&mut cmd);
         if p == Process::Executive {
             cmd.args(["--spin-us", &spin_us.to_string()]);
         }

@@ -10,4 +10,5 @@ pub mod output;
 pub mod plot;
 pub mod report;
 pub mod run;
+pub mod stack;
 pub mod top;

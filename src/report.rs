@@ -77,6 +77,13 @@ pub struct Summary {
     /// command and no watchdog within its budget).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub vehicle_safe_action: Option<bool>,
+    /// HIL runs: daemons that exited before the launcher stopped them
+    /// (a watchdog that died and was restarted counts).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub daemon_exits: Option<u32>,
+    /// HIL runs: times the watchdog was restarted.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub watchdog_restarts: Option<u32>,
     pub wall_time_s: f64,
     /// Simulated seconds per wall-clock second.
     pub wall_speedup: f64,
@@ -132,6 +139,8 @@ impl Summary {
             abort_cause: None,
             stop_reason: None,
             vehicle_safe_action: None,
+            daemon_exits: None,
+            watchdog_restarts: None,
             wall_time_s,
             wall_speedup: if wall_time_s > 0.0 {
                 run.duration_s / wall_time_s

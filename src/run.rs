@@ -6,8 +6,7 @@
 //! `trajectory.png` as `cpt sim`, plus `commands.csv`.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command as Proc, Stdio};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use cpt_planner::{Behavior, V2};
@@ -19,6 +18,11 @@ use cpt_runtime::ipc::{self, Domain, DomainKind, Sub};
 
 use crate::lockstep::{Counts, MissionRun, Outcome, TrackPoint};
 use crate::output::CommandRow;
+use crate::stack::Stack;
+
+/// How often `cpt run` restarts a watchdog that died before it gives up
+/// and stops the stack.
+pub const MAX_WATCHDOG_RESTARTS: u32 = 3;
 
 /// File name of the mission log in the output directory.
 pub const MISSION_LOG: &str = "mission.mcap";
@@ -93,91 +97,14 @@ pub struct HilResult {
     pub stop_reason: StopReason,
     /// The simulated vehicle reported taking the safe action.
     pub safe_action: bool,
+    /// Daemons that exited before the launcher stopped them.
+    pub daemon_exits: u32,
+    /// Times the watchdog was restarted after it died.
+    pub watchdog_restarts: u32,
     /// Every command seen.
     pub commands: Vec<CommandRow>,
     pub wall_s: f64,
     pub domain: Domain,
-}
-
-/// Where the daemon binaries are: next to this executable.
-pub fn daemon_path(name: &str) -> PathBuf {
-    std::env::current_exe()
-        .ok()
-        .and_then(|p| p.parent().map(|d| d.join(name)))
-        .unwrap_or_else(|| PathBuf::from(name))
-}
-
-struct Children {
-    procs: Vec<(Process, Child)>,
-}
-
-impl Children {
-    fn spawn(&mut self, p: Process, args: &[String], log: &Path) -> Result<(), String> {
-        let path = daemon_path(p.name());
-        let log_file = std::fs::File::create(log.join(format!("{}.log", p.name())))
-            .map_err(|e| format!("{}: {e}", log.display()))?;
-        let child = Proc::new(&path)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(log_file.try_clone().map_err(|e| e.to_string())?)
-            .stderr(log_file)
-            .spawn()
-            .map_err(|e| {
-                format!(
-                    "{}: cannot start: {e} (build the workspace: cargo build --release)",
-                    path.display()
-                )
-            })?;
-        self.procs.push((p, child));
-        Ok(())
-    }
-
-    /// The first child that has exited, if any.
-    fn exited(&mut self) -> Option<(Process, String)> {
-        for (p, c) in &mut self.procs {
-            if let Ok(Some(status)) = c.try_wait() {
-                return Some((*p, status.to_string()));
-            }
-        }
-        None
-    }
-
-    /// SIGTERM all, wait up to `grace`, then SIGKILL what is left.
-    fn stop(&mut self, grace: Duration) {
-        for (_, c) in &self.procs {
-            // SAFETY: kill(2) on our own child's pid.
-            unsafe {
-                libc::kill(c.id() as libc::pid_t, libc::SIGTERM);
-            }
-        }
-        let start = Instant::now();
-        for (p, c) in &mut self.procs {
-            loop {
-                match c.try_wait() {
-                    Ok(Some(_)) => break,
-                    Ok(None) if start.elapsed() < grace => {
-                        std::thread::sleep(Duration::from_millis(10))
-                    }
-                    _ => {
-                        eprintln!(
-                            "warning: {} did not stop within {grace:?}: killed",
-                            p.name()
-                        );
-                        let _ = c.kill();
-                        let _ = c.wait();
-                        break;
-                    }
-                }
-            }
-        }
-        self.procs.clear();
-    }
-}
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        self.stop(Duration::from_secs(3));
-    }
 }
 
 /// Run one HIL mission.
@@ -225,16 +152,16 @@ pub fn run(
     if !opts.quiet {
         eprintln!("  iceoryx2 domain {name} (watch it with: cpt top --domain {name})");
     }
-    let mut children = Children { procs: Vec::new() };
+    let mut children = Stack::new(&opts.out);
     let seed = opts.seed.to_string();
     let scenario = opts.scenario.display().to_string();
     let mut sim_args = vec!["--scenario", scenario.as_str(), "--seed", seed.as_str()];
     if opts.sync {
         sim_args.push("--sync");
     }
-    children.spawn(Process::Watchdog, &common(&[]), &opts.out)?;
-    children.spawn(Process::Sim, &common(&sim_args), &opts.out)?;
-    children.spawn(Process::Sensors, &common(&[]), &opts.out)?;
+    children.spawn(Process::Watchdog, &common(&[]))?;
+    children.spawn(Process::Sim, &common(&sim_args))?;
+    children.spawn(Process::Sensors, &common(&[]))?;
     // The executive writes the mission log; the launcher gives it what
     // the executive itself must not know (scenario, seed) to embed.
     let log_path = opts.out.join(MISSION_LOG);
@@ -262,7 +189,7 @@ pub fn run(
         "--log-meta",
         mode.as_str(),
     ];
-    children.spawn(Process::Executive, &common(&exec_args), &opts.out)?;
+    children.spawn(Process::Executive, &common(&exec_args))?;
 
     // The launcher's own node: an observer, not a process of the stack.
     let observer = ipc::node_named(&cfg, "cpt-run").map_err(|e| e.to_string())?;
@@ -292,6 +219,8 @@ pub fn run(
     let mut planner_abort_at: Option<Instant> = None;
     let mut safe_action = false;
     let mut child_exit_at: Option<Instant> = None;
+    let mut daemon_exits = 0u32;
+    let mut watchdog_restarts = 0u32;
     let mut finished = false;
     // A backstop in wall time: the mission's time limit at the warp factor,
     // with room for start-up and a slow machine.
@@ -409,15 +338,33 @@ pub fn run(
         // A daemon that died is the watchdog's business: give it a moment
         // to abort (and the vehicle to take the safe action) before the
         // stack is stopped.
-        if child_exit_at.is_none() {
-            if let Some((p, status)) = children.exited() {
-                eprintln!(
-                    "\nerror: {} exited ({status}); see {}/{}.log",
-                    p.name(),
-                    opts.out.display(),
-                    p.name()
-                );
-                child_exit_at = Some(Instant::now());
+        if let Some((p, status)) = children.exited() {
+            daemon_exits += 1;
+            eprintln!(
+                "\nerror: {} exited ({status}); see {}/{}.log",
+                p.name(),
+                opts.out.display(),
+                p.name()
+            );
+            // A dead watchdog is restarted (it restores a persisted latch);
+            // the vehicle side and the executive are in their safe action
+            // from WATCHDOG_SILENCE after its last heartbeat until it is
+            // back. Any other daemon: the watchdog aborts, the stack stops.
+            let restarted = p == Process::Watchdog
+                && watchdog_restarts < MAX_WATCHDOG_RESTARTS
+                && match children.restart(p) {
+                    Ok(n) => {
+                        watchdog_restarts = n;
+                        eprintln!("  cpt-watchdog restarted ({n} of {MAX_WATCHDOG_RESTARTS})");
+                        true
+                    }
+                    Err(e) => {
+                        eprintln!("error: cannot restart cpt-watchdog: {e}");
+                        false
+                    }
+                };
+            if !restarted {
+                child_exit_at.get_or_insert_with(Instant::now);
             }
         }
         if child_exit_at.is_some_and(|t| t.elapsed() > Duration::from_secs(3)) {
@@ -460,6 +407,8 @@ pub fn run(
         abort_cause,
         stop_reason,
         safe_action,
+        daemon_exits,
+        watchdog_restarts,
         commands: cmd_log,
         wall_s: wall.elapsed().as_secs_f64(),
         domain,

@@ -534,3 +534,86 @@ fn an_injected_slow_cycle_is_a_recorded_deadline_miss() {
     assert!(processes.len() >= 3, "LoopStats of {processes:?} only");
     d.assert_clean();
 }
+
+fn count_in(path: &Path, needle: &str) -> usize {
+    std::fs::read_to_string(path).map_or(0, |t| t.matches(needle).count())
+}
+
+/// The pgrep pattern of a daemon of the test's domain.
+fn daemon_of(d: &TestDomain, name: &str) -> String {
+    format!("{name} --config config/mission.toml --domain {} ", d.name())
+}
+
+#[test]
+fn a_killed_watchdog_is_restarted_and_the_run_reports_it() {
+    let d = TestDomain::new("wdkill");
+    let run = spawn_run_10x(&d, &[]);
+    let wd_log = d.out.join("cpt-watchdog.log");
+    assert!(wait_for_log(
+        &d.out.join("cpt-executive.log"),
+        "behavior",
+        Duration::from_secs(60)
+    ));
+    assert!(
+        signal(&daemon_of(&d, "cpt-watchdog"), "-KILL"),
+        "no watchdog"
+    );
+    // The restarted watchdog appends to the same log.
+    let start = Instant::now();
+    while count_in(&wd_log, "cpt-watchdog ready") < 2 {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "the watchdog was not restarted"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // End the mission early (Ctrl-C): the report must count the death.
+    let _ = Command::new("kill")
+        .args(["-INT", &run.id().to_string()])
+        .status();
+    let out = wait_run(run, Duration::from_secs(60));
+    let (stdout, stderr) = check(&out);
+    assert!(
+        stderr.contains("cpt-watchdog restarted (1 of 3)"),
+        "{stderr}"
+    );
+    assert!(
+        !out.status.success(),
+        "a daemon died: exit status 1\n{stdout}"
+    );
+    let s = summary(&d.out);
+    assert_eq!(s["daemon_exits"], 1, "{stdout}");
+    assert_eq!(s["watchdog_restarts"], 1);
+    assert_eq!(s["stop_reason"], "interrupted");
+    d.assert_clean();
+}
+
+#[test]
+fn the_daemons_die_with_a_killed_cpt_run() {
+    let d = TestDomain::new("runkill");
+    let mut run = spawn_run_10x(&d, &[]);
+    assert!(wait_for_log(
+        &d.out.join("cpt-executive.log"),
+        "behavior",
+        Duration::from_secs(60)
+    ));
+    run.kill().unwrap();
+    let _ = run.wait();
+    let pattern = format!("--domain {} ", d.name());
+    let start = Instant::now();
+    loop {
+        let ps = Command::new("pgrep")
+            .args(["-f", "--", &pattern])
+            .output()
+            .unwrap();
+        if ps.stdout.is_empty() {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "daemons outlived their launcher: {}",
+            String::from_utf8_lossy(&ps.stdout)
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}

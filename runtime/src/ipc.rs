@@ -174,6 +174,8 @@ impl Domain {
             }
         }
         let _ = std::fs::remove_dir_all(self.root());
+        // The latch too: the mission's summary and log have recorded it.
+        let _ = std::fs::remove_file(crate::latch::default_path(self));
     }
 
     /// Remove what dead processes left in the domain. Returns the number of

@@ -69,6 +69,8 @@ pub fn run(a: &Args) -> CmdResult {
     summary.abort_cause = res.abort_cause;
     summary.stop_reason = Some(res.stop_reason);
     summary.vehicle_safe_action = Some(res.safe_action);
+    summary.daemon_exits = Some(res.daemon_exits);
+    summary.watchdog_restarts = Some(res.watchdog_restarts);
     summary.print();
     if let Some(c) = res.abort_cause {
         println!("  ABORTED by the watchdog: {c}");
@@ -98,5 +100,14 @@ pub fn run(a: &Args) -> CmdResult {
         "  wrote {}/summary.json, trajectory.png, commands.csv, mission.mcap and the daemons' logs",
         a.out.display()
     );
-    Ok(status(res.run.outcome == Outcome::Declared))
+    if res.daemon_exits > 0 {
+        println!(
+            "  {} daemon exit(s) during the mission ({} watchdog restart(s)): exit status 1",
+            res.daemon_exits, res.watchdog_restarts
+        );
+    }
+    // A declaration made while a daemon died is not a clean mission.
+    Ok(status(
+        res.run.outcome == Outcome::Declared && res.daemon_exits == 0,
+    ))
 }
