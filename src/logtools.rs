@@ -89,14 +89,17 @@ pub fn replay(log: &MissionLog) -> Result<Replay, ReplayError> {
             })
         };
         let Some(rec) = answers.next() else {
-            let cut = if log.truncated.is_some() {
-                " (the log is truncated)"
-            } else {
-                ""
-            };
+            // A log cut short ends its commands before its samples: the
+            // comparison ends with the log (the caller reports the log as
+            // incomplete). In a complete log a missing answer diverges.
+            let complete = log.closed && log.truncated.is_none();
             return Ok(Replay {
                 compared,
-                divergence: diverged(format!("no command recorded for this sample{cut}")),
+                divergence: if complete {
+                    diverged("no command recorded for this sample".to_string())
+                } else {
+                    None
+                },
             });
         };
         if rec.sample_seq != s.sample.seq {

@@ -81,6 +81,12 @@ pub struct Summary {
     /// (a watchdog that died and was restarted counts).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub daemon_exits: Option<u32>,
+    /// HIL runs: mission-log entries dropped (a full queue in real time).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub log_entries_dropped: Option<u64>,
+    /// HIL runs: the mission log was closed cleanly.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub log_closed: Option<bool>,
     /// HIL runs: times the watchdog was restarted.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub watchdog_restarts: Option<u32>,
@@ -140,6 +146,8 @@ impl Summary {
             stop_reason: None,
             vehicle_safe_action: None,
             daemon_exits: None,
+            log_entries_dropped: None,
+            log_closed: None,
             watchdog_restarts: None,
             wall_time_s,
             wall_speedup: if wall_time_s > 0.0 {

@@ -101,6 +101,10 @@ pub struct HilResult {
     pub daemon_exits: u32,
     /// Times the watchdog was restarted after it died.
     pub watchdog_restarts: u32,
+    /// Mission-log entries the executive dropped (queue full).
+    pub log_dropped: u64,
+    /// The mission log was closed by its writer and reads to its end.
+    pub log_closed: bool,
     /// Every command seen.
     pub commands: Vec<CommandRow>,
     pub wall_s: f64,
@@ -177,7 +181,13 @@ pub fn run(
             "cpt run"
         }
     );
+    // A synchronous run has no deadline: the log applies back-pressure
+    // and loses nothing. In real time the executive never waits; its queue
+    // (missionlog::QUEUE_CAPACITY entries) holds about 7 s of a 30x run.
+    let overflow = if opts.sync { "wait" } else { "drop" };
     let exec_args = [
+        "--log-overflow",
+        overflow,
         "--log",
         log.as_str(),
         "--log-attach",
@@ -384,6 +394,14 @@ pub fn run(
     children.stop(Duration::from_secs(5));
     let _ = domain.clean_dead_nodes();
 
+    // What the executive's log says of itself once it is closed.
+    let (log_dropped, log_closed) = match cpt_missionlog::read(&log_path) {
+        Ok(l) => (l.dropped, l.closed && l.truncated.is_none()),
+        Err(e) => {
+            eprintln!("error: mission log: {e}");
+            (0, false)
+        }
+    };
     run.duration_s = Nanos(t_now).as_secs_f64();
     run.counts = Counts {
         detections: st.detections,
@@ -409,6 +427,8 @@ pub fn run(
         safe_action,
         daemon_exits,
         watchdog_restarts,
+        log_dropped,
+        log_closed,
         commands: cmd_log,
         wall_s: wall.elapsed().as_secs_f64(),
         domain,

@@ -155,6 +155,16 @@ fn a_replay_names_the_first_command_that_differs_by_one_ulp() {
             && t.contains(&format!("after {i} identical")),
         "{t}"
     );
+    // The same log cut in the middle (a torn copy): the part it holds
+    // replays identically, but the replay says the log is incomplete and
+    // exits 2.
+    let torn = out.join("torn.mcap");
+    let bytes = std::fs::read(out.join("mission.mcap")).unwrap();
+    std::fs::write(&torn, &bytes[..bytes.len() / 2]).unwrap();
+    let o = cpt(&["replay", torn.to_str().unwrap()]);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{t}");
+    assert!(t.contains("INCOMPLETE") && t.contains("truncated"), "{t}");
     // A file that is no log at all: exit 2, named.
     let o = cpt(&["replay", "config/mission.toml"]);
     let t = text(&o);

@@ -50,6 +50,18 @@ pub struct Args {
     /// is always embedded.
     #[arg(long = "log-attach", value_name = "NAME=PATH")]
     pub log_attach: Vec<String>,
+    /// When the log's queue is full: drop the entry and count it (real
+    /// time: the loop never waits), or wait for room (a synchronous run,
+    /// which has no deadline and must lose nothing).
+    #[arg(long, value_enum, default_value_t = LogOverflow::Drop)]
+    pub log_overflow: LogOverflow,
+}
+
+/// `--log-overflow`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LogOverflow {
+    Drop,
+    Wait,
 }
 
 /// The log's metadata and attachments from the command line.
@@ -123,7 +135,17 @@ fn run(args: &Args) -> Result<(), String> {
             let text = std::fs::read(&c.config)
                 .map_err(|e| format!("{}: cannot read: {e}", c.config.display()))?;
             let meta = log_meta(args, text)?;
-            Some(LogWriter::create(path, &meta, Overflow::Drop).map_err(|e| e.to_string())?)
+            Some(
+                LogWriter::create(
+                    path,
+                    &meta,
+                    match args.log_overflow {
+                        LogOverflow::Drop => Overflow::Drop,
+                        LogOverflow::Wait => Overflow::Wait,
+                    },
+                )
+                .map_err(|e| e.to_string())?,
+            )
         }
         None => None,
     };

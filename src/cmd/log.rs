@@ -43,7 +43,22 @@ fn read(path: &Path) -> Result<MissionLog, super::CliError> {
 pub fn replay(a: &ReplayArgs) -> CmdResult {
     let log = read(&a.log)?;
     let r = logtools::replay(&log).map_err(invalid)?;
+    // A log cut short (a killed writer, a torn file) replays only in part:
+    // say so and exit 2, whatever the part shows.
+    let incomplete = match (&log.truncated, log.closed) {
+        (Some(why), _) => Some(format!("truncated: {why}")),
+        (None, false) => Some("not closed by its writer (killed or still writing)".to_string()),
+        (None, true) => None,
+    };
     Ok(match r.divergence {
+        None if incomplete.is_some() => {
+            println!(
+                "INCOMPLETE: identical for the {} commands the log holds, but the log is {}",
+                r.compared,
+                incomplete.unwrap_or_default()
+            );
+            ExitCode::from(super::EXIT_INVALID)
+        }
         None => {
             println!("identical ({} commands)", r.compared);
             ExitCode::SUCCESS

@@ -71,6 +71,8 @@ pub fn run(a: &Args) -> CmdResult {
     summary.vehicle_safe_action = Some(res.safe_action);
     summary.daemon_exits = Some(res.daemon_exits);
     summary.watchdog_restarts = Some(res.watchdog_restarts);
+    summary.log_entries_dropped = Some(res.log_dropped);
+    summary.log_closed = Some(res.log_closed);
     summary.print();
     if let Some(c) = res.abort_cause {
         println!("  ABORTED by the watchdog: {c}");
@@ -106,8 +108,16 @@ pub fn run(a: &Args) -> CmdResult {
             res.daemon_exits, res.watchdog_restarts
         );
     }
-    // A declaration made while a daemon died is not a clean mission.
+    let log_whole = res.log_dropped == 0 && res.log_closed;
+    if !log_whole {
+        println!(
+            "  the mission log is incomplete ({} entries dropped, closed: {}): exit status 1",
+            res.log_dropped, res.log_closed
+        );
+    }
+    // A declaration made while a daemon died, or with a log that lost
+    // records, is not a clean mission.
     Ok(status(
-        res.run.outcome == Outcome::Declared && res.daemon_exits == 0,
+        res.run.outcome == Outcome::Declared && res.daemon_exits == 0 && log_whole,
     ))
 }
