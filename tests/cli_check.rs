@@ -60,7 +60,7 @@ fn every_violation_is_named_with_field_value_and_requirement() {
             "invalid.toml",
             "oparea.x_min_m (200) must be < oparea.x_max_m (150)",
             "vehicle.speed_mps (-1.5) must be > 0",
-            "reacquire.n_re (0) must be >= 1",
+            "reacquire.n_re (0) must be in [1, 1000]",
         ],
     );
 }
@@ -102,4 +102,23 @@ fn hostile_inputs_are_errors_never_panics() {
         let out = cpt(&["check", path.to_str().unwrap()]);
         assert_rejected(&out, &[needle]);
     }
+}
+
+#[test]
+fn a_fifo_a_device_or_an_oversized_file_is_refused_without_reading_it() {
+    // A FIFO would block a reader for ever; /dev/zero never ends.
+    let dir = std::env::temp_dir().join(format!("cpt-check-fifo-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fifo = dir.join("mission.fifo");
+    let _ = std::fs::remove_file(&fifo);
+    let made = Command::new("mkfifo").arg(&fifo).status().unwrap();
+    assert!(made.success());
+    let out = cpt(&["check", fifo.to_str().unwrap()]);
+    assert_rejected(&out, &["mission.fifo", "not a regular file"]);
+    let out = cpt(&["check", "/dev/zero"]);
+    assert_rejected(&out, &["/dev/zero", "not a regular file"]);
+    let big = scratch("big.toml", &vec![b'#'; 2 << 20]);
+    let out = cpt(&["check", big.to_str().unwrap()]);
+    assert_rejected(&out, &["big.toml", "larger than 1048576 bytes"]);
+    let _ = std::fs::remove_dir_all(&dir);
 }

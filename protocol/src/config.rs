@@ -29,6 +29,22 @@ pub const DECLARATION_LIST_CAPACITY: usize = 64;
 
 /// Largest rate any loop may be configured to, Hz.
 pub const MAX_RATE_HZ: f64 = 1000.0;
+/// Slowest instrument or sample rate accepted, Hz (one per 100 s).
+pub const MIN_RATE_HZ: f64 = 0.01;
+/// Largest coordinate of the local frame, m: 100 km from the origin (the
+/// flat-earth frame is not meant for more, and the simulator sizes its
+/// flow grid from the OpArea).
+pub const MAX_FRAME_M: f64 = 100_000.0;
+/// Longest mission, s (ten days).
+pub const MAX_MISSION_S: f64 = 864_000.0;
+/// Longest time constant, timeout or duration a setting may give, s.
+pub const MAX_DURATION_S: f64 = 3600.0;
+/// Largest distance setting (leaves, passes, spreads, margins), m.
+pub const MAX_DISTANCE_M: f64 = 10_000.0;
+/// Fastest vehicle speed setting, m/s.
+pub const MAX_SPEED_MPS: f64 = 10.0;
+/// Largest watchdog or staleness budget, in stream periods.
+pub const MAX_PERIODS: f64 = 1000.0;
 
 /// The whole mission file.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -629,7 +645,12 @@ impl MissionConfig {
     }
 
     fn check_mission(&self, v: &mut Checks) {
-        v.positive("mission.time_limit_s", self.mission.time_limit_s);
+        v.in_open_closed(
+            "mission.time_limit_s",
+            self.mission.time_limit_s,
+            0.0,
+            MAX_MISSION_S,
+        );
         v.require(
             !self.mission.name.trim().is_empty(),
             "mission.name",
@@ -643,13 +664,21 @@ impl MissionConfig {
 
     fn check_geometry(&self, v: &mut Checks) {
         let a = &self.oparea;
+        for (field, x) in [
+            ("oparea.x_min_m", a.x_min_m),
+            ("oparea.x_max_m", a.x_max_m),
+            ("oparea.y_min_m", a.y_min_m),
+            ("oparea.y_max_m", a.y_max_m),
+            ("start.x_m", self.start.x_m),
+            ("start.y_m", self.start.y_m),
+            ("home.x_m", self.home.x_m),
+            ("home.y_m", self.home.y_m),
+        ] {
+            v.within(field, x, -MAX_FRAME_M, MAX_FRAME_M);
+        }
         v.less("oparea.x_min_m", a.x_min_m, "oparea.x_max_m", a.x_max_m);
         v.less("oparea.y_min_m", a.y_min_m, "oparea.y_max_m", a.y_max_m);
         let ok_area = a.x_min_m < a.x_max_m && a.y_min_m < a.y_max_m;
-        v.finite("start.x_m", self.start.x_m);
-        v.finite("start.y_m", self.start.y_m);
-        v.finite("home.x_m", self.home.x_m);
-        v.finite("home.y_m", self.home.y_m);
         if ok_area && self.start.x_m.is_finite() && self.start.y_m.is_finite() {
             v.require(
                 a.contains(self.start.x_m, self.start.y_m),
@@ -658,7 +687,12 @@ impl MissionConfig {
                 "must lie inside the OpArea (the search starts there)",
             );
         }
-        v.positive("cage.abort_outside_m", self.cage.abort_outside_m);
+        v.in_open_closed(
+            "cage.abort_outside_m",
+            self.cage.abort_outside_m,
+            0.0,
+            MAX_DISTANCE_M,
+        );
         if ok_area && self.home.x_m.is_finite() && self.home.y_m.is_finite() {
             let out = a.distance_outside_m(self.home.x_m, self.home.y_m);
             v.require(
@@ -675,7 +709,8 @@ impl MissionConfig {
 
     fn check_vehicle(&self, v: &mut Checks) {
         let s = &self.vehicle;
-        v.at_least("vehicle.min_speed_mps", s.min_speed_mps, 0.0);
+        v.within("vehicle.min_speed_mps", s.min_speed_mps, 0.0, MAX_SPEED_MPS);
+        v.within("vehicle.max_speed_mps", s.max_speed_mps, 0.0, MAX_SPEED_MPS);
         v.less(
             "vehicle.min_speed_mps",
             s.min_speed_mps,
@@ -689,12 +724,12 @@ impl MissionConfig {
             s.min_speed_mps,
             s.max_speed_mps,
         );
-        v.positive("vehicle.max_turn_rate_dps", s.max_turn_rate_dps);
-        v.positive("detection.threshold", self.detection.threshold);
+        v.in_open_closed("vehicle.max_turn_rate_dps", s.max_turn_rate_dps, 0.0, 180.0);
+        v.in_open_closed("detection.threshold", self.detection.threshold, 0.0, 1e12);
         let f = &self.flow;
-        v.at_least("flow.filter_tau_s", f.filter_tau_s, 0.0);
-        v.positive("flow.max_age_s", f.max_age_s);
-        v.at_least("flow.min_speed_mps", f.min_speed_mps, 0.0);
+        v.within("flow.filter_tau_s", f.filter_tau_s, 0.0, MAX_DURATION_S);
+        v.in_open_closed("flow.max_age_s", f.max_age_s, 0.0, MAX_DURATION_S);
+        v.within("flow.min_speed_mps", f.min_speed_mps, 0.0, 5.0);
         v.within(
             "safety.safe_speed_mps",
             self.safety.safe_speed_mps,
@@ -707,7 +742,12 @@ impl MissionConfig {
         let f = &self.find;
         v.open_interval("find.upflow_offset_deg", f.upflow_offset_deg, 90.0, 180.0);
         v.open_interval("find.downflow_offset_deg", f.downflow_offset_deg, 0.0, 90.0);
-        v.at_least("find.boundary_margin_m", f.boundary_margin_m, 0.0);
+        v.within(
+            "find.boundary_margin_m",
+            f.boundary_margin_m,
+            0.0,
+            MAX_FRAME_M,
+        );
         let a = &self.oparea;
         let narrow = (a.x_max_m - a.x_min_m).min(a.y_max_m - a.y_min_m);
         if narrow.is_finite() && f.boundary_margin_m.is_finite() {
@@ -720,12 +760,12 @@ impl MissionConfig {
         }
 
         let t = &self.track;
-        v.positive("track.lambda_s", t.lambda_s);
+        v.in_open_closed("track.lambda_s", t.lambda_s, 0.0, MAX_DURATION_S);
         v.within("track.beta_start_deg", t.beta_start_deg, 0.0, 90.0);
         v.within("track.beta_end_deg", t.beta_end_deg, 0.0, 90.0);
 
         let r = &self.reacquire;
-        v.positive("reacquire.d_leaf_m", r.d_leaf_m);
+        v.in_open_closed("reacquire.d_leaf_m", r.d_leaf_m, 0.0, MAX_DISTANCE_M);
         let radius = self.vehicle.turn_radius_m();
         if radius.is_finite() && r.d_leaf_m.is_finite() {
             v.require(
@@ -740,11 +780,26 @@ impl MissionConfig {
                 ),
             );
         }
-        v.require(r.n_re >= 1, "reacquire.n_re", r.n_re, "must be >= 1");
-        v.positive("reacquire.capture_radius_m", r.capture_radius_m);
+        v.require(
+            (1..=1000).contains(&r.n_re),
+            "reacquire.n_re",
+            r.n_re,
+            "must be in [1, 1000]",
+        );
+        v.in_open_closed(
+            "reacquire.capture_radius_m",
+            r.capture_radius_m,
+            0.0,
+            MAX_DISTANCE_M,
+        );
 
         let d = &self.declaration;
-        v.positive("declaration.along_flow_spread_m", d.along_flow_spread_m);
+        v.in_open_closed(
+            "declaration.along_flow_spread_m",
+            d.along_flow_spread_m,
+            0.0,
+            MAX_DISTANCE_M,
+        );
         v.require(
             (2..=DECLARATION_LIST_CAPACITY as u32).contains(&d.points_compared),
             "declaration.points_compared",
@@ -756,41 +811,42 @@ impl MissionConfig {
             v.open_interval("declaration.max_heading_off_upflow_deg", tol, 0.0, 180.0);
         }
         if let Some(g) = d.point_after_loss_s {
-            v.at_least("declaration.point_after_loss_s", g, 0.0);
+            v.within("declaration.point_after_loss_s", g, 0.0, MAX_DURATION_S);
         }
 
         if let Some(fb) = &self.flyby {
-            v.at_least("flyby.offset_m", fb.offset_m, 0.0);
-            v.positive("flyby.leg_length_m", fb.leg_length_m);
+            v.within("flyby.offset_m", fb.offset_m, 0.0, MAX_DISTANCE_M);
+            v.in_open_closed("flyby.leg_length_m", fb.leg_length_m, 0.0, MAX_DISTANCE_M);
         }
     }
 
     fn check_rates(&self, v: &mut Checks) {
         v.require(
-            self.sensors.stale_after_periods.is_finite() && self.sensors.stale_after_periods >= 1.0,
+            self.sensors.stale_after_periods.is_finite()
+                && (1.0..=MAX_PERIODS).contains(&self.sensors.stale_after_periods),
             "sensors.stale_after_periods",
             self.sensors.stale_after_periods,
-            "must be >= 1 (a reading is at least one period old before the next arrives)",
+            format!("must be in [1, {MAX_PERIODS}] (a reading is at least one period old before the next arrives)"),
         );
         let w = &self.watchdog;
         v.require(
-            w.nav_timeout_periods.is_finite() && w.nav_timeout_periods >= 2.0,
+            w.nav_timeout_periods.is_finite() && (2.0..=MAX_PERIODS).contains(&w.nav_timeout_periods),
             "watchdog.nav_timeout_periods",
             w.nav_timeout_periods,
-            "must be >= 2 (one late fix must not abort)",
+            format!("must be in [2, {MAX_PERIODS}] (one late fix must not abort; a larger budget is no watchdog)"),
         );
         v.require(
-            w.command_timeout_periods.is_finite() && w.command_timeout_periods >= 2.0,
+            w.command_timeout_periods.is_finite() && (2.0..=MAX_PERIODS).contains(&w.command_timeout_periods),
             "watchdog.command_timeout_periods",
             w.command_timeout_periods,
-            "must be >= 2 (one late command must not abort)",
+            format!("must be in [2, {MAX_PERIODS}] (one late command must not abort; a larger budget is no watchdog)"),
         );
-        v.at_least("watchdog.startup_grace_s", w.startup_grace_s, 0.0);
+        v.within("watchdog.startup_grace_s", w.startup_grace_s, 0.0, 600.0);
         v.require(
-            w.sample_timeout_periods.is_finite() && w.sample_timeout_periods >= 2.0,
+            w.sample_timeout_periods.is_finite() && (2.0..=MAX_PERIODS).contains(&w.sample_timeout_periods),
             "watchdog.sample_timeout_periods",
             w.sample_timeout_periods,
-            "must be >= 2 (one late sample must not count)",
+            format!("must be in [2, {MAX_PERIODS}] (one late sample must not count; a larger budget is no watchdog)"),
         );
         if let Some(a) = w.abort_misses_per_window {
             v.require(
@@ -811,12 +867,7 @@ impl MissionConfig {
             ("rates.fluorometer_hz", r.fluorometer_hz),
             ("rates.flow_hz", r.flow_hz),
         ] {
-            v.require(
-                hz.is_finite() && hz > 0.0 && hz <= MAX_RATE_HZ,
-                field,
-                hz,
-                format!("must be in (0, {MAX_RATE_HZ}]"),
-            );
+            v.within(field, hz, MIN_RATE_HZ, MAX_RATE_HZ);
         }
     }
 }
@@ -847,19 +898,19 @@ impl Checks {
     }
 
     pub fn finite(&mut self, field: &str, x: f64) -> bool {
-        self.require(x.is_finite(), field, x, "must be a finite number");
+        self.require(x.is_finite(), field, Num(x), "must be a finite number");
         x.is_finite()
     }
 
     pub fn positive(&mut self, field: &str, x: f64) {
         if self.finite(field, x) {
-            self.require(x > 0.0, field, x, "must be > 0");
+            self.require(x > 0.0, field, Num(x), "must be > 0");
         }
     }
 
     pub fn at_least(&mut self, field: &str, x: f64, lo: f64) {
         if self.finite(field, x) {
-            self.require(x >= lo, field, x, format!("must be >= {lo}"));
+            self.require(x >= lo, field, Num(x), format!("must be >= {lo}"));
         }
     }
 
@@ -868,8 +919,20 @@ impl Checks {
             self.require(
                 (lo..=hi).contains(&x),
                 field,
-                x,
+                Num(x),
                 format!("must be in [{lo}, {hi}]"),
+            );
+        }
+    }
+
+    /// `x` in `(lo, hi]`.
+    pub fn in_open_closed(&mut self, field: &str, x: f64, lo: f64, hi: f64) {
+        if self.finite(field, x) {
+            self.require(
+                x > lo && x <= hi,
+                field,
+                Num(x),
+                format!("must be in ({lo}, {hi}]"),
             );
         }
     }
@@ -879,7 +942,7 @@ impl Checks {
             self.require(
                 x > lo && x < hi,
                 field,
-                x,
+                Num(x),
                 format!("must be in ({lo}, {hi})"),
             );
         }
@@ -889,7 +952,27 @@ impl Checks {
         let fx = self.finite(field, x);
         let fy = self.finite(other, y);
         if fx && fy {
-            self.require(x < y, field, x, format!("must be < {other} ({y})"));
+            self.require(
+                x < y,
+                field,
+                Num(x),
+                format!("must be < {other} ({})", Num(y)),
+            );
+        }
+    }
+}
+
+/// A number as a violation shows it: plainly, or in exponent form when it
+/// is huge or tiny (`1e308`, not three hundred digits).
+pub struct Num(pub f64);
+
+impl fmt::Display for Num {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let x = self.0;
+        if x.is_finite() && x != 0.0 && !(1e-6..1e15).contains(&x.abs()) {
+            write!(f, "{x:e}")
+        } else {
+            write!(f, "{x}")
         }
     }
 }
@@ -956,7 +1039,7 @@ threshold = 1.0
             (
                 "threshold = 1.0",
                 "threshold = -2.0",
-                "detection.threshold (-2) must be > 0",
+                "detection.threshold (-2) must be in (0, 1000000000000]",
             ),
             (
                 "threshold = 1.0",
@@ -972,6 +1055,11 @@ threshold = 1.0
                 "lat_deg = 32.98083",
                 "lat_deg = 91.0",
                 "origin.lat_deg (91) must be in [-90, 90]",
+            ),
+            (
+                "x_max_m = 150.0",
+                "x_max_m = 1e308",
+                "oparea.x_max_m (1e308) must be in [-100000, 100000]",
             ),
             (
                 "y_m = -60.0",
@@ -1016,7 +1104,7 @@ threshold = 1.0
         ));
         assert!(
             got.iter()
-                .any(|g| g == "declaration.point_after_loss_s (-1) must be >= 0"),
+                .any(|g| g == "declaration.point_after_loss_s (-1) must be in [0, 3600]"),
             "{got:?}"
         );
     }

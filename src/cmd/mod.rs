@@ -147,13 +147,16 @@ pub struct HilArgs {
     pub sync: bool,
 }
 
+/// The fastest time warp accepted (the stack is measured up to 60x).
+pub const MAX_SPEED: f64 = 1000.0;
+
 impl HilArgs {
     pub fn checked(self) -> Result<HilArgs, CliError> {
-        if self.speed.is_finite() && self.speed > 0.0 {
+        if self.speed.is_finite() && self.speed > 0.0 && self.speed <= MAX_SPEED {
             Ok(self)
         } else {
             Err(invalid(format!(
-                "--speed ({}) must be a positive time-warp factor",
+                "--speed ({}) must be a time-warp factor in (0, {MAX_SPEED}]",
                 self.speed
             )))
         }

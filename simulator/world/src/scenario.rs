@@ -356,15 +356,21 @@ impl Scenario {
                 ),
             );
         }
-        if let Some(n) = d.nodes() {
-            c.require(
+        match d.nodes() {
+            Some(n) => c.require(
                 n <= MAX_GRID_NODES,
                 "flow.grid_spacing_m",
                 self.flow.grid_spacing_m,
                 format!(
                     "gives {n} grid nodes over the OpArea plus margin; at most {MAX_GRID_NODES} are allowed"
                 ),
-            );
+            ),
+            None => c.require(
+                false,
+                "flow.grid_spacing_m",
+                self.flow.grid_spacing_m,
+                "gives more grid nodes over the OpArea plus margin than can be counted",
+            ),
         }
         if let Some(s) = &self.start {
             if s.x_m.is_finite() && s.y_m.is_finite() {
@@ -439,7 +445,7 @@ impl Scenario {
         c.finite("plume.source_y_m", p.source_y_m);
         c.within("plume.source_altitude_m", p.source_altitude_m, 0.0, 1000.0);
         c.within("plume.release_rate_hz", p.release_rate_hz, 1e-6, 1.0e5);
-        c.positive("plume.q_per_filament", p.q_per_filament);
+        c.in_open_closed("plume.q_per_filament", p.q_per_filament, 0.0, 1e15);
         c.within(
             "plume.sigma_v_m_per_sqrt_s",
             p.sigma_v_m_per_sqrt_s,
@@ -531,10 +537,11 @@ impl Scenario {
             0.0,
             600.0,
         );
-        c.at_least(
+        c.within(
             "instruments.fluorometer.noise_std",
             i.fluorometer.noise_std,
             0.0,
+            1e12,
         );
         c.within(
             "instruments.flow.noise_std_mps",
