@@ -279,7 +279,7 @@ pub fn run_hil(
                 warp,
                 sync,
                 out: out.join("hil").join(format!("{}-{s}", entry.name)),
-                ipc_root: std::path::PathBuf::from(cpt_runtime::ipc::DEFAULT_IPC_ROOT),
+                ipc_root: cpt_runtime::ipc::default_ipc_root(),
                 domain: None,
                 quiet: true,
             };

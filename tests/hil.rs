@@ -7,7 +7,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use cpt_missionlog as missionlog;
-use cpt_runtime::ipc::{Domain, DomainKind, DEFAULT_IPC_ROOT};
+use cpt_runtime::ipc::{default_ipc_root, Domain, DomainKind};
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -34,7 +34,7 @@ impl TestDomain {
     fn new(tag: &str) -> TestDomain {
         let serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
         let name = format!("t{}-{tag}", std::process::id());
-        let domain = Domain::new(&name, DomainKind::Sim, Path::new(DEFAULT_IPC_ROOT)).unwrap();
+        let domain = Domain::new(&name, DomainKind::Sim, &default_ipc_root()).unwrap();
         domain.purge();
         let _ = std::fs::remove_file(latch(&domain));
         let out = std::env::temp_dir().join(format!("cpt-hil-{name}"));

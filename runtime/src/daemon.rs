@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use crate::ipc::{Domain, DomainKind, IpcError, DEFAULT_IPC_ROOT};
+use crate::ipc::{default_ipc_root, Domain, DomainKind, IpcError};
 use crate::loopstats::LoopAccounting;
 use cpt_protocol::{MissionConfig, Nanos};
 
@@ -32,7 +32,7 @@ pub struct DaemonArgs {
     #[arg(long, default_value = "cpt")]
     pub domain: String,
     /// Parent directory of the domain's iceoryx2 root path.
-    #[arg(long, default_value = DEFAULT_IPC_ROOT, env = "CPT_IPC_ROOT")]
+    #[arg(long, default_value_os_t = default_ipc_root(), env = "CPT_IPC_ROOT")]
     pub ipc_root: PathBuf,
     /// The stack drives a real vehicle (domain kind "veh") instead of the
     /// simulator (kind "sim"); the two never see each other's services.

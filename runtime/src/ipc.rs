@@ -51,8 +51,93 @@ impl DomainKind {
     }
 }
 
-/// Default parent of domain root paths (systemd units use /run/cpt).
-pub const DEFAULT_IPC_ROOT: &str = "/tmp/cpt-ipc";
+/// The default parent of domain root paths, private to the user:
+/// `$XDG_RUNTIME_DIR/cpt` when set, else `/run/cpt` for root and
+/// `/tmp/cpt-<uid>` for anyone else. Never a shared, world-writable path:
+/// whoever can write into the root can reset or plant an abort latch.
+pub fn default_ipc_root() -> PathBuf {
+    if let Some(x) = std::env::var_os("XDG_RUNTIME_DIR").filter(|p| Path::new(p).is_absolute()) {
+        return PathBuf::from(x).join("cpt");
+    }
+    // SAFETY: geteuid(2) has no preconditions and cannot fail.
+    let uid = unsafe { libc::geteuid() };
+    if uid == 0 {
+        PathBuf::from("/run/cpt")
+    } else {
+        PathBuf::from(format!("/tmp/cpt-{uid}"))
+    }
+}
+
+/// Create `dir` (mode 0700) if missing, and check that it is a directory
+/// (not a symlink) owned by this user and closed to everyone else; a
+/// directory of ours that is open is closed (0700). Anything else is an
+/// error that names the path, its owner and its mode.
+pub fn ensure_private_dir(dir: &Path) -> Result<(), String> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+    if let Err(e) = std::fs::DirBuilder::new()
+        .recursive(true)
+        .mode(0o700)
+        .create(dir)
+    {
+        return Err(format!("{}: cannot create: {e}", dir.display()));
+    }
+    let meta = std::fs::symlink_metadata(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    if !meta.file_type().is_dir() {
+        return Err(format!(
+            "{}: is not a directory (a symlink or a file): refusing it as an iceoryx2 root",
+            dir.display()
+        ));
+    }
+    // SAFETY: geteuid(2) has no preconditions and cannot fail.
+    let me = unsafe { libc::geteuid() };
+    if meta.uid() != me {
+        return Err(format!(
+            "{}: owned by uid {}, not by this user (uid {me}): refusing a root another user controls",
+            dir.display(),
+            meta.uid()
+        ));
+    }
+    if meta.mode() & 0o077 != 0 {
+        std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))
+            .map_err(|e| format!("{}: cannot close it to other users: {e}", dir.display()))?;
+    }
+    Ok(())
+}
+
+/// iceoryx2 creates its per-domain node counter in `/dev/shm` world
+/// writable (mode 0666). Refuse one another user made (planted to block or
+/// hijack the domain), and close ours to everyone else.
+fn secure_node_counter(cfg: &Config) -> Result<(), String> {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let prefix = String::from_utf8_lossy(cfg.global.prefix.as_bytes()).into_owned();
+    // SAFETY: geteuid(2) has no preconditions and cannot fail.
+    let me = unsafe { libc::geteuid() };
+    for e in std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if !(name.starts_with(&prefix) && name.ends_with(".global_mgmt")) {
+            continue;
+        }
+        let path = e.path();
+        let meta =
+            std::fs::symlink_metadata(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        if meta.uid() != me || !meta.file_type().is_file() {
+            return Err(format!(
+                "{}: the domain's node counter belongs to uid {} (not this user, uid {me}): another user made it; refusing the domain",
+                path.display(),
+                meta.uid()
+            ));
+        }
+        if meta.mode() & 0o077 != 0 {
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))
+                .map_err(|e| format!("{}: cannot close it to other users: {e}", path.display()))?;
+        }
+    }
+    Ok(())
+}
 
 /// An iceoryx2 domain: root path and prefix.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -120,7 +205,8 @@ impl Domain {
             why,
         };
         let root = self.root();
-        std::fs::create_dir_all(&root).map_err(|e| err(format!("{}: {e}", root.display())))?;
+        ensure_private_dir(&self.parent).map_err(err)?;
+        ensure_private_dir(&root).map_err(err)?;
         let mut cfg = Config::default();
         let root_text = root.to_string_lossy().into_owned();
         let path = iceoryx2::prelude::Path::new(root_text.as_bytes())
@@ -226,12 +312,15 @@ pub fn node_named(cfg: &Config, name: &str) -> Result<Node<Svc>, IpcError> {
         why: format!("{e:?}"),
     };
     let node_name = NodeName::new(name).map_err(|e| err(&e))?;
-    NodeBuilder::new()
+    secure_node_counter(cfg).map_err(|e| err(&e))?;
+    let node = NodeBuilder::new()
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .config(cfg)
         .create::<Svc>()
-        .map_err(|e| err(&e))
+        .map_err(|e| err(&e))?;
+    secure_node_counter(cfg).map_err(|e| err(&e))?;
+    Ok(node)
 }
 
 /// A message type of the stack: it starts with a [`Header`].

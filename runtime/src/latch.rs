@@ -57,7 +57,13 @@ pub fn read(path: &Path) -> Result<LatchState, LatchError> {
         path: path.to_path_buf(),
         source,
     };
-    let file = match std::fs::File::open(path) {
+    use std::os::unix::fs::OpenOptionsExt;
+    // Never through a symlink: the latch lives in the private root.
+    let file = match std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(path)
+    {
         Ok(f) => f,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(LatchState::Clear),
         Err(e) => return Err(unreadable(e)),
@@ -78,9 +84,17 @@ pub fn read(path: &Path) -> Result<LatchState, LatchError> {
         })
 }
 
-/// Persist a latch (created, written and synced).
+/// Persist a latch (created owner-only, 0600, never through a symlink;
+/// written and synced).
 pub fn write(path: &Path, cause: AbortCode) -> std::io::Result<()> {
-    let mut f = std::fs::File::create(path)?;
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(path)?;
     writeln!(f, "{} {}", cause as u8, cause.name())?;
     f.sync_all()
 }

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use cpt_protocol::MissionConfig;
-use cpt_runtime::ipc::{Domain, DomainKind, DEFAULT_IPC_ROOT};
+use cpt_runtime::ipc::{default_ipc_root, Domain, DomainKind};
 use cpt_simulator::isa::Isa;
 use cpt_simulator::Scenario;
 
@@ -104,7 +104,7 @@ pub struct WorldArgs {
 pub struct IpcRootArgs {
     /// Root directory of the iceoryx2 domains (each domain is a directory
     /// in it, and its latch file beside that).
-    #[arg(long, value_name = "DIR", default_value = DEFAULT_IPC_ROOT, env = "CPT_IPC_ROOT")]
+    #[arg(long, value_name = "DIR", default_value_os_t = default_ipc_root(), env = "CPT_IPC_ROOT")]
     pub ipc_root: PathBuf,
 }
 

@@ -1,0 +1,152 @@
+//! Another local user can do nothing to a running stack: with the stack of
+//! `cpt run` up, the unprivileged user `nobody` cannot read the private
+//! iceoryx2 root, read or reset the abort latch, plant one, open the
+//! domain's node counter for writing, or attach a tool to the domain.
+//! Needs root (to start the stack as root and act as `nobody` with
+//! setpriv); CI runs as root.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use cpt_runtime::ipc::{default_ipc_root, Domain, DomainKind};
+
+fn as_nobody(args: &[&str]) -> Output {
+    Command::new("setpriv")
+        .args(["--reuid=65534", "--regid=65534", "--clear-groups", "--"])
+        .args(args)
+        .env("CPT_IPC_ROOT", default_ipc_root())
+        .stdin(Stdio::null())
+        .output()
+        .expect("setpriv")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn another_user_cannot_read_inject_abort_reset_or_block_a_domain() {
+    // SAFETY: geteuid(2) has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("SKIPPED: needs root (to act as another user); CI runs it");
+        return;
+    }
+    let name = format!("t{}-iso", std::process::id());
+    let domain = Domain::new(&name, DomainKind::Sim, &default_ipc_root()).unwrap();
+    let out = std::env::temp_dir().join(format!("cpt-iso-{name}"));
+    let _ = std::fs::remove_dir_all(&out);
+    let root_dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut run = Command::new(env!("CARGO_BIN_EXE_cpt"))
+        .args(["run", "--speed", "10", "--domain", &name, "--out"])
+        .arg(&out)
+        .current_dir(root_dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let log = out.join("cpt-executive.log");
+    let start = Instant::now();
+    while !std::fs::read_to_string(&log).is_ok_and(|t| t.contains("behavior")) {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "mission never started"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let cpt = env!("CARGO_BIN_EXE_cpt");
+    let ipc_root = default_ipc_root();
+    let latch: PathBuf = cpt_runtime::latch::default_path(&domain);
+    let root = domain.root();
+    let counter = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| {
+            let n = p.file_name().unwrap().to_string_lossy().into_owned();
+            n.starts_with(&domain.prefix()) && n.ends_with(".global_mgmt")
+        })
+        .expect("the domain's node counter");
+    use std::os::unix::fs::PermissionsExt;
+    let mode = std::fs::metadata(&counter).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o600, "node counter mode {mode:o}");
+
+    let checks: Vec<(&str, Vec<String>)> = vec![
+        (
+            "list the root",
+            vec!["ls".into(), root.display().to_string()],
+        ),
+        (
+            "list the parent",
+            vec!["ls".into(), ipc_root.display().to_string()],
+        ),
+        (
+            "plant a latch",
+            vec!["touch".into(), latch.display().to_string()],
+        ),
+        (
+            "write the node counter",
+            vec![
+                "sh".into(),
+                "-c".into(),
+                format!("printf x >> {}", counter.display()),
+            ],
+        ),
+        (
+            "read the latch with cpt abort",
+            vec![cpt.into(), "abort".into(), "--domain".into(), name.clone()],
+        ),
+        (
+            "reset with cpt abort",
+            vec![
+                cpt.into(),
+                "abort".into(),
+                "--reset".into(),
+                "--domain".into(),
+                name.clone(),
+            ],
+        ),
+        (
+            "attach cpt top",
+            vec![
+                cpt.into(),
+                "top".into(),
+                "--domain".into(),
+                name.clone(),
+                "--seconds".into(),
+                "1".into(),
+            ],
+        ),
+    ];
+    // The control: nobody can run cpt at all, so each refusal below is the
+    // domain's doing, not a missing binary.
+    let o = as_nobody(&[cpt, "--version"]);
+    assert!(o.status.success(), "nobody cannot run cpt: {}", text(&o));
+    for (what, argv) in &checks {
+        let argv: Vec<&str> = argv.iter().map(String::as_str).collect();
+        let o = as_nobody(&argv);
+        assert!(!o.status.success(), "nobody could {what}: {}", text(&o));
+    }
+    // The mission went on undisturbed: no abort latched.
+    assert!(!latch.exists(), "an abort was latched");
+    let _ = Command::new("kill")
+        .args(["-INT", &run.id().to_string()])
+        .status();
+    let start = Instant::now();
+    while run.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "cpt run did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(s.get("abort_cause").is_none(), "{s}");
+    domain.purge();
+    let _ = std::fs::remove_dir_all(&out);
+}
