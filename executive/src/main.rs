@@ -97,6 +97,11 @@ fn log_meta(args: &Args, mission_text: Vec<u8>) -> Result<LogMeta, String> {
 /// loop falls back to sleeping on the event.
 const SPIN_OVERRUN_NS: u64 = 2_000_000;
 
+/// How much earlier than the spin the event wait ends: its timeout can
+/// overshoot by a scheduler tick (4 ms at HZ=250); the rest is slept on
+/// `clock_nanosleep` (a sample arriving in that window waits for the spin).
+const EVENT_WAIT_SLACK_NS: u64 = 5_000_000;
+
 /// The spin is used only while spin + overrun is at most this share of the
 /// wall-clock sample period (a time-warped run has short periods, and a
 /// shared bench has no core to spare).
@@ -416,10 +421,23 @@ fn wait_for_sample(
     let now = daemon::monotonic_ns();
     let spin_from = expected.saturating_sub(spin_ns);
     if now < spin_from {
-        let d = Duration::from_nanos(spin_from - now).min(sleep);
-        if Wake::wait(ev, d) {
+        let d = Duration::from_nanos(spin_from - now);
+        if d > sleep {
+            // Too early to spin: sleep one budget-check interval and let the
+            // caller check its budgets; it comes back for the rest. (Falling
+            // through to the spin here spun the rest of the period: 45 % of
+            // a core at 1x.)
+            Wake::wait(ev, sleep);
             return None;
         }
+        // The event wait's timeout is coarse (it can overshoot by a few
+        // ms): wait on the event until EVENT_WAIT_SLACK before the spin,
+        // then sleep to the spin's start on the precise absolute clock.
+        let coarse = d.saturating_sub(Duration::from_nanos(EVENT_WAIT_SLACK_NS));
+        if !coarse.is_zero() && Wake::wait(ev, coarse) {
+            return None;
+        }
+        daemon::sleep_until(spin_from);
     }
     let until = expected + SPIN_OVERRUN_NS;
     while daemon::monotonic_ns() < until {
