@@ -12,7 +12,7 @@ use clap::Parser;
 use cpt_protocol::time::{liveness_budget, WATCHDOG_SILENCE};
 use cpt_protocol::wire::{self, services, Process};
 use cpt_protocol::Nanos;
-use cpt_runtime::daemon::{self, DaemonArgs, Startup};
+use cpt_runtime::daemon::{self, DaemonArgs};
 use cpt_runtime::ipc::{self, Pub, Sub, Wake};
 use cpt_runtime::loopstats::Heartbeat;
 
@@ -114,12 +114,8 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> Result<(), String> {
     let c = &args.common;
-    let Startup {
-        mission,
-        signals,
-        domain,
-        ipc: cfg,
-    } = c.start()?;
+    let st = c.start()?;
+    let (mission, signals, domain, cfg) = (st.mission, st.signals, st.domain, st.ipc);
     let mut planner = Planner::new(&mission).map_err(|v| format!("{v:?}"))?;
     let node = ipc::node(&cfg, Process::Executive).map_err(|e| e.to_string())?;
     let (me, e) = (Process::Executive, c.epoch);

@@ -14,7 +14,7 @@ use std::time::Duration;
 use clap::Parser;
 use cpt_protocol::wire::{self, services, Process};
 use cpt_protocol::Nanos;
-use cpt_runtime::daemon::{self, DaemonArgs, Startup, Ticker};
+use cpt_runtime::daemon::{self, DaemonArgs, Ticker};
 use cpt_runtime::ipc::{self, Message, Pub, Sub, Wake};
 use cpt_runtime::loopstats::Heartbeat;
 
@@ -61,12 +61,8 @@ impl<T: Message> Stream<T> {
 
 fn run(args: &Args) -> Result<(), String> {
     let c = &args.common;
-    let Startup {
-        mission,
-        signals,
-        domain,
-        ipc: cfg,
-    } = c.start()?;
+    let st = c.start()?;
+    let (mission, signals, domain, cfg) = (st.mission, st.signals, st.domain, st.ipc);
     let node = ipc::node(&cfg, Process::Sensors).map_err(|e| e.to_string())?;
     let (me, e) = (Process::Sensors, c.epoch);
     let err = |e: ipc::IpcError| e.to_string();

@@ -22,7 +22,7 @@ use cpt_protocol::sample::{RawFlow, RawFluorometer, RawHeading, RawNav};
 use cpt_protocol::time::{liveness_budget, WATCHDOG_SILENCE};
 use cpt_protocol::wire::{self, services, Process};
 use cpt_protocol::{Command, Nanos};
-use cpt_runtime::daemon::{self, DaemonArgs, Signals, Startup, Ticker};
+use cpt_runtime::daemon::{self, DaemonArgs, Signals, Ticker};
 use cpt_runtime::ipc::{self, Pub, Sub, Wake};
 use cpt_runtime::loopstats::Heartbeat;
 
@@ -59,12 +59,8 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> Result<(), String> {
     let c = &args.common;
-    let Startup {
-        mission,
-        signals,
-        domain,
-        ipc: cfg,
-    } = c.start()?;
+    let st = c.start()?;
+    let (mission, signals, domain, cfg) = (st.mission, st.signals, st.domain, st.ipc);
     let scenario = Scenario::load_for(&args.scenario, &mission).map_err(|e| e.to_string())?;
     let seed = args.seed.or(scenario.seed).unwrap_or(1);
     let mut world = World::new(&mission, &scenario, seed).map_err(|e| e.to_string())?;

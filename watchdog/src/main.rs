@@ -20,7 +20,7 @@ use cpt_monitor::{AbortCause, Budgets, Peer, Verdict, Watchdog};
 use cpt_protocol::codes::VerdictCode;
 use cpt_protocol::wire::{self, services, Process};
 use cpt_protocol::Nanos;
-use cpt_runtime::daemon::{self, DaemonArgs, Startup, Ticker};
+use cpt_runtime::daemon::{self, DaemonArgs, Ticker};
 use cpt_runtime::ipc::{self, Pub, Sub};
 use cpt_runtime::latch::{self, LatchState};
 use cpt_runtime::loopstats::Heartbeat;
@@ -56,12 +56,8 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> Result<(), String> {
     let c = &args.common;
-    let Startup {
-        mission,
-        signals,
-        domain,
-        ipc: cfg,
-    } = c.start()?;
+    let st = c.start()?;
+    let (mission, signals, domain, cfg) = (st.mission, st.signals, st.domain, st.ipc);
     let latch_file = args
         .latch_file
         .clone()
