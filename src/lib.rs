@@ -4,6 +4,7 @@
 pub mod campaign;
 pub mod charts;
 pub mod latency;
+pub mod load;
 pub mod lockstep;
 pub mod logtools;
 pub mod output;

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use cmd::{abort, bench, check, demo, latency, log, run, sim, top};
+use cmd::{abort, bench, check, demo, latency, log, run, sim, soak, top};
 
 #[derive(Parser)]
 #[command(
@@ -48,6 +48,10 @@ enum Cmd {
     /// Monte Carlo campaign: N seeded lockstep missions per scenario on J
     /// threads; writes bench.json and runs.csv.
     Bench(bench::Args),
+    /// Nominal HIL missions one after the other, optionally beside CPU
+    /// hogs: counts aborts, daemon deaths and log losses (exit 0: none);
+    /// writes soak.json.
+    Soak(soak::Args),
     /// Re-run the planner on a mission log's samples and compare its
     /// commands with the recorded ones, bit for bit (exit 0: identical,
     /// 1: the first divergence, 2: the log cannot be replayed).
@@ -81,6 +85,7 @@ fn main() -> ExitCode {
         Cmd::Top(a) => top::run(&a),
         Cmd::LatencyPeer(a) => latency::peer(&a),
         Cmd::Bench(a) => bench::run(&a),
+        Cmd::Soak(a) => soak::run(&a),
         Cmd::Replay(a) => log::replay(&a),
         Cmd::Plot(a) => log::plot(&a),
         Cmd::Log { command } => log::summary(&command),

@@ -281,13 +281,38 @@ fn a_current_that_pushes_the_vehicle_out_is_a_latched_cage_abort() {
         "restored a latched abort",
         Duration::from_secs(20),
     );
-    stop(&mut wd);
-    assert!(restored, "the restarted watchdog did not restore the latch");
-    let reset = cpt()
+    if !restored {
+        stop(&mut wd);
+        panic!("the restarted watchdog did not restore the latch");
+    }
+    // A reset without a reason is refused; with one, the running watchdog
+    // records it and clears its latch.
+    let bare = cpt()
         .args(["abort", "--reset", "--domain", d.name()])
         .output()
         .unwrap();
-    assert!(reset.status.success());
+    assert!(!bare.status.success(), "a reset needs --reason");
+    let reset = cpt()
+        .args([
+            "abort",
+            "--reset",
+            "--reason",
+            "cage checked by the operator",
+        ])
+        .args(["--domain", d.name()])
+        .output()
+        .unwrap();
+    assert!(reset.status.success(), "{}", check(&reset).1);
+    let noticed = wait_for_log(
+        &d.out.join("restart.log"),
+        "cage checked by the operator",
+        Duration::from_secs(20),
+    );
+    stop(&mut wd);
+    assert!(
+        noticed,
+        "the running watchdog did not record the reset's reason"
+    );
     let status = cpt()
         .args(["abort", "--domain", d.name()])
         .output()

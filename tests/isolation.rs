@@ -106,6 +106,8 @@ fn another_user_cannot_read_inject_abort_reset_or_block_a_domain() {
                 cpt.into(),
                 "abort".into(),
                 "--reset".into(),
+                "--reason".into(),
+                "test".into(),
                 "--domain".into(),
                 name.clone(),
             ],

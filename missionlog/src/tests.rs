@@ -148,6 +148,7 @@ fn a_key_event_is_on_disk_before_the_log_is_closed() {
         cause: 1,
         verdict: 2,
         outside_m: 30.5,
+        ..AbortMsg::default()
     }));
     // The writer is still open (as if the process died now): the file on
     // disk must already hold the abort.

@@ -374,8 +374,10 @@ impl Sink {
             Entry::Abort(a) => {
                 let v = json!({
                     "t_ns": a.header.t_ns,
-                    "source": "watchdog",
+                    "source": if a.latched { "watchdog" } else { "operator reset" },
                     "latched": a.latched,
+                    "resets": a.resets,
+                    "reset_reason": a.reset_reason(),
                     "cause": match AbortCode::decode_cause(a.cause) {
                         Ok(None) => "none",
                         Ok(Some(c)) => c.name(),

@@ -157,9 +157,9 @@ pub struct StatusMsg {
 /// The watchdog's verdict, published at a fixed rate: its heartbeat, and
 /// the abort when latched. The vehicle side obeys `latched` over any
 /// command.
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cpt::AbortMsg.v1")]
+#[type_name("cpt::AbortMsg.v2")]
 pub struct AbortMsg {
     pub header: Header,
     pub latched: bool,
@@ -168,6 +168,51 @@ pub struct AbortMsg {
     /// 0 healthy, 1 degraded, 2 abort.
     pub verdict: u8,
     pub outside_m: f64,
+    /// Operator resets this watchdog has carried out.
+    pub resets: u32,
+    /// The last reset's reason, UTF-8, NUL-padded (`cpt abort --reset
+    /// --reason`).
+    pub reset_reason: [u8; RESET_REASON_BYTES],
+}
+
+/// Room for an operator's reset reason in [`AbortMsg`].
+pub const RESET_REASON_BYTES: usize = 64;
+
+impl Default for AbortMsg {
+    fn default() -> AbortMsg {
+        AbortMsg {
+            header: Header::default(),
+            latched: false,
+            cause: 0,
+            verdict: 0,
+            outside_m: 0.0,
+            resets: 0,
+            reset_reason: [0; RESET_REASON_BYTES],
+        }
+    }
+}
+
+impl AbortMsg {
+    /// The reset reason as text (up to the first NUL).
+    pub fn reset_reason(&self) -> String {
+        let end = self
+            .reset_reason
+            .iter()
+            .position(|&b| b == 0)
+            .unwrap_or(RESET_REASON_BYTES);
+        String::from_utf8_lossy(&self.reset_reason[..end]).into_owned()
+    }
+
+    /// `reason`, cut to fit on a character boundary.
+    pub fn reason_bytes(reason: &str) -> [u8; RESET_REASON_BYTES] {
+        let mut out = [0u8; RESET_REASON_BYTES];
+        let mut end = reason.len().min(RESET_REASON_BYTES);
+        while !reason.is_char_boundary(end) {
+            end -= 1;
+        }
+        out[..end].copy_from_slice(&reason.as_bytes()[..end]);
+        out
+    }
 }
 
 /// Statistics of one loop over a window (or since start), ns.

@@ -99,6 +99,47 @@ pub fn write(path: &Path, cause: AbortCode) -> std::io::Result<()> {
     f.sync_all()
 }
 
+/// Where an operator's reset leaves its reason for the watchdog.
+pub fn reset_request_path(latch: &Path) -> PathBuf {
+    let mut p = latch.as_os_str().to_os_string();
+    p.push(".reset");
+    PathBuf::from(p)
+}
+
+/// An operator's reset: the reason is written beside the latch (0600, not
+/// through a symlink), then the latch is removed; a running watchdog
+/// notices within its latch check, records the reason and resets.
+pub fn request_reset(latch: &Path, reason: &str) -> std::io::Result<()> {
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(reset_request_path(latch))?;
+    writeln!(f, "{reason}")?;
+    f.sync_all()?;
+    std::fs::remove_file(latch)
+}
+
+/// Take the reason an operator's reset left (empty when none).
+pub fn take_reset_reason(latch: &Path) -> String {
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+    let path = reset_request_path(latch);
+    let mut text = String::new();
+    if let Ok(f) = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(&path)
+    {
+        let _ = f.take(MAX_LATCH_BYTES).read_to_string(&mut text);
+        let _ = std::fs::remove_file(&path);
+    }
+    text.trim().to_string()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -107,6 +148,18 @@ mod tests {
         let d = std::env::temp_dir().join(format!("cpt-latch-{test}-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
         d
+    }
+
+    #[test]
+    fn a_reset_request_clears_the_latch_and_hands_over_its_reason_once() {
+        let d = dir("reset");
+        let p = d.join("r.abort");
+        write(&p, AbortCode::Cage).unwrap();
+        request_reset(&p, "vehicle recovered, cage checked").unwrap();
+        assert_eq!(read(&p).unwrap(), LatchState::Clear);
+        assert_eq!(take_reset_reason(&p), "vehicle recovered, cage checked");
+        assert_eq!(take_reset_reason(&p), "", "taken once");
+        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]

@@ -13,9 +13,13 @@ use super::{failed, CmdResult, DomainArgs};
 pub struct Args {
     #[command(flatten)]
     pub domain: DomainArgs,
-    /// Clear the latch (operator action).
-    #[arg(long)]
+    /// Clear the latch (operator action; needs --reason).
+    #[arg(long, requires = "reason")]
     pub reset: bool,
+    /// Why the abort may be cleared: recorded by the watchdog and in the
+    /// mission log (at most 64 bytes are carried).
+    #[arg(long, value_name = "TEXT")]
+    pub reason: Option<String>,
     /// The watchdog's latch file, when not the domain's default.
     #[arg(long, value_name = "FILE")]
     pub latch_file: Option<PathBuf>,
@@ -45,7 +49,9 @@ pub fn run(a: &Args) -> CmdResult {
             "{e}: the watchdog treats it as a latched abort; clear with --reset"
         ))),
         latched => {
-            std::fs::remove_file(&path).map_err(|e| failed(format!("{}: {e}", path.display())))?;
+            let reason = a.reason.as_deref().unwrap_or_default();
+            latch::request_reset(&path, reason)
+                .map_err(|e| failed(format!("{}: {e}", path.display())))?;
             let cause = match latched {
                 Ok(LatchState::Latched(code)) => code.name(),
                 _ => "unreadable latch",

@@ -10,6 +10,7 @@ pub mod latency;
 pub mod log;
 pub mod run;
 pub mod sim;
+pub mod soak;
 pub mod top;
 
 use std::path::{Path, PathBuf};

@@ -179,20 +179,7 @@ pub fn run(
     // Ctrl-C or SIGTERM ends the measurement early, still cleaning up (the
     // peers, the stack's daemons and every shared-memory object).
     let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let mut hogs = Vec::new();
-    if load {
-        let n = std::thread::available_parallelism().map_or(2, |n| n.get());
-        for _ in 0..n {
-            let s = std::sync::Arc::clone(&stop);
-            hogs.push(std::thread::spawn(move || {
-                let mut x = 1u64;
-                while !s.load(std::sync::atomic::Ordering::Relaxed) {
-                    x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
-                }
-            }));
-        }
-    }
+    let hogs = load.then(crate::load::Hogs::per_core);
     // After the hogs exist (they must not inherit SCHED_FIFO): the
     // measuring thread, and the peers it spawns, run at this priority.
     let realtime = daemon::realtime(rt_priority);
@@ -238,10 +225,7 @@ pub fn run(
         interrupted()?;
         Ok::<_, String>((poll, event, udp, reaction, end_to_end, fixed_rate_loop))
     })();
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    for h in hogs {
-        let _ = h.join();
-    }
+    drop(hogs);
     let (poll, event, udp, reaction, end_to_end, fixed_rate_loop) = measured?;
     Ok(Report {
         rate_hz,

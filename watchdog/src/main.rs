@@ -125,6 +125,8 @@ fn run(args: &Args) -> Result<(), String> {
     let mut last_t = 0u64;
     let mut last_verdict = Verdict::Healthy;
     let mut published_abort = false;
+    let mut resets = 0u32;
+    let mut reset_reason = [0u8; wire::RESET_REASON_BYTES];
     let mut heartbeat = Heartbeat::new(daemon::monotonic_ns());
     while !signals.stop_requested() {
         let now = ticker.wait();
@@ -146,7 +148,7 @@ fn run(args: &Args) -> Result<(), String> {
             let v = wd.on_nav(Nanos(arrived), Nanos(t), m.reading.x_m, m.reading.y_m);
             if matches!(v, Verdict::Abort(_)) && !published_abort {
                 // Publish on the fix that breached, not at the next cycle.
-                publish(&mut abort, &wd, v, last_t);
+                publish(&mut abort, &wd, v, (last_t, resets, reset_reason));
                 published_abort = true;
             }
         }
@@ -197,7 +199,7 @@ fn run(args: &Args) -> Result<(), String> {
             if !published_abort {
                 // The abort goes out first; the slow housekeeping (fsync of
                 // the latch, stale-node cleanup) comes after it.
-                publish(&mut abort, &wd, verdict, last_t);
+                publish(&mut abort, &wd, verdict, (last_t, resets, reset_reason));
                 published_abort = true;
             }
             if !persisted {
@@ -214,7 +216,10 @@ fn run(args: &Args) -> Result<(), String> {
                 next_latch_check = now + LATCH_CHECK.0;
                 match latch::read(&latch_file) {
                     Ok(LatchState::Clear) => {
-                        tracing::warn!("latch file removed by the operator: abort reset");
+                        let reason = latch::take_reset_reason(&latch_file);
+                        tracing::warn!(reason = %reason, "abort reset by the operator");
+                        resets += 1;
+                        reset_reason = wire::AbortMsg::reason_bytes(&reason);
                         wd.reset(Nanos(now));
                         persisted = false;
                         published_abort = false;
@@ -232,7 +237,7 @@ fn run(args: &Args) -> Result<(), String> {
             tracing::info!(?verdict, "verdict");
             last_verdict = verdict;
         }
-        publish(&mut abort, &wd, verdict, last_t);
+        publish(&mut abort, &wd, verdict, (last_t, resets, reset_reason));
         ticker.finish();
         if heartbeat.due(now) {
             let mut m = wire::LoopStatsMsg {
@@ -259,7 +264,12 @@ fn run(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
-fn publish(abort: &mut Pub<wire::AbortMsg>, wd: &Watchdog, v: Verdict, t_ns: u64) {
+fn publish(
+    abort: &mut Pub<wire::AbortMsg>,
+    wd: &Watchdog,
+    v: Verdict,
+    (t_ns, resets, reset_reason): (u64, u32, [u8; wire::RESET_REASON_BYTES]),
+) {
     let latched = wd.latched();
     abort.send(
         wire::AbortMsg {
@@ -271,6 +281,8 @@ fn publish(abort: &mut Pub<wire::AbortMsg>, wd: &Watchdog, v: Verdict, t_ns: u64
                 Verdict::Abort(_) => VerdictCode::Abort,
             } as u8,
             outside_m: wd.outside_m(),
+            resets,
+            reset_reason,
             ..Default::default()
         },
         t_ns,

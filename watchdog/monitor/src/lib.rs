@@ -137,7 +137,13 @@ impl Budgets {
             startup_grace: Nanos::from_secs_f64(wd.startup_grace_s),
             stale_samples_abort: wd.on_stale_samples == cpt_protocol::config::StalePolicy::Abort,
             miss_budget: wd.miss_budget_per_window,
-            abort_misses: wd.abort_misses_per_window,
+            // Under time warp a loop's deadline is the warped period: a
+            // miss there is the simulated world running slower than asked,
+            // not a control loop late in real time. Misses then degrade
+            // (and are logged) but never abort.
+            abort_misses: wd
+                .abort_misses_per_window
+                .filter(|_| !(warp.is_finite() && warp > 1.0)),
         }
     }
 }
@@ -531,6 +537,27 @@ mod tests {
         let mut b = Budgets::from_mission(&c, 30.0);
         b.startup_grace = Nanos::ZERO;
         Watchdog::new(&c, b)
+    }
+
+    #[test]
+    fn deadline_misses_abort_at_real_time_only() {
+        let c = cfg();
+        assert!(c.watchdog.abort_misses_per_window.is_some());
+        for (warp, aborts) in [(1.0, true), (f64::NAN, true), (30.0, false), (60.0, false)] {
+            let mut w = Watchdog::new(&c, Budgets::from_mission(&c, warp));
+            let many = c.watchdog.abort_misses_per_window.unwrap() + 10;
+            let v = w.on_loop_stats(Peer::Sim, many);
+            assert_eq!(matches!(v, Verdict::Abort(_)), aborts, "warp {warp}");
+            w.on_nav(ms(0), ms(0), 0.0, 0.0);
+            w.on_command(ms(0));
+            w.on_sample(ms(0));
+            if !aborts {
+                assert_eq!(
+                    w.check(ms(1)),
+                    Verdict::Degraded(Fault::DeadlineMisses(Peer::Sim))
+                );
+            }
+        }
     }
 
     #[test]
