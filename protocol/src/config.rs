@@ -981,28 +981,7 @@ impl fmt::Display for Num {
 mod tests {
     use super::*;
 
-    pub(crate) const MINIMAL: &str = r#"
-[origin]
-lat_deg = 32.98083
-lon_deg = -118.53767
-
-[oparea]
-x_min_m = -150.0
-x_max_m = 150.0
-y_min_m = -50.0
-y_max_m = 50.0
-
-[home]
-x_m = 0.0
-y_m = -60.0
-
-[start]
-x_m = 100.0
-y_m = 0.0
-
-[detection]
-threshold = 1.0
-"#;
+    pub(crate) const MINIMAL: &str = cpt_testkit::MINIMAL_MISSION;
 
     fn parse(text: &str) -> Result<MissionConfig, ConfigError> {
         MissionConfig::from_toml_str(text, Path::new("test.toml"))
@@ -1047,9 +1026,9 @@ threshold = 1.0
                 "detection.threshold (NaN) must be a finite number",
             ),
             (
-                "[start]\nx_m = 100.0",
+                "[start]\nx_m = 120.0",
                 "[start]\nx_m = 400.0",
-                "start (400, 0) must lie inside the OpArea (the search starts there)",
+                "start (400, -30) must lie inside the OpArea (the search starts there)",
             ),
             (
                 "lat_deg = 32.98083",
@@ -1114,7 +1093,9 @@ threshold = 1.0
         let err = parse(&format!("{MINIMAL}\n[find]\nupflow_offset = 125.0\n")).unwrap_err();
         let msg = err.to_string();
         assert!(msg.contains("unknown field `upflow_offset`"), "{msg}");
-        assert!(msg.contains("line 24"), "{msg}");
+        // The line after the fixture's last one and the [find] header.
+        let line = MINIMAL.lines().count() + 2;
+        assert!(msg.contains(&format!("line {line}")), "{msg}");
         assert!(msg.contains("column 1"), "{msg}");
     }
 

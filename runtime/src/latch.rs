@@ -39,6 +39,19 @@ pub enum LatchError {
     },
 }
 
+/// Open a latch-directory file never through a symlink; for writing it is
+/// created or truncated owner-only (0600).
+fn open_private(path: &Path, write: bool) -> std::io::Result<std::fs::File> {
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut o = std::fs::OpenOptions::new();
+    if write {
+        o.write(true).create(true).truncate(true).mode(0o600);
+    } else {
+        o.read(true);
+    }
+    o.custom_flags(libc::O_NOFOLLOW).open(path)
+}
+
 /// The latch file of a domain: beside its iceoryx2 root,
 /// `<ipc-root>/<kind>_<domain>.abort`.
 pub fn default_path(domain: &Domain) -> PathBuf {
@@ -57,13 +70,8 @@ pub fn read(path: &Path) -> Result<LatchState, LatchError> {
         path: path.to_path_buf(),
         source,
     };
-    use std::os::unix::fs::OpenOptionsExt;
     // Never through a symlink: the latch lives in the private root.
-    let file = match std::fs::OpenOptions::new()
-        .read(true)
-        .custom_flags(libc::O_NOFOLLOW)
-        .open(path)
-    {
+    let file = match open_private(path, false) {
         Ok(f) => f,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(LatchState::Clear),
         Err(e) => return Err(unreadable(e)),
@@ -87,14 +95,7 @@ pub fn read(path: &Path) -> Result<LatchState, LatchError> {
 /// Persist a latch (created owner-only, 0600, never through a symlink;
 /// written and synced).
 pub fn write(path: &Path, cause: AbortCode) -> std::io::Result<()> {
-    use std::os::unix::fs::OpenOptionsExt;
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(true)
-        .mode(0o600)
-        .custom_flags(libc::O_NOFOLLOW)
-        .open(path)?;
+    let mut f = open_private(path, true)?;
     writeln!(f, "{} {}", cause as u8, cause.name())?;
     f.sync_all()
 }
@@ -110,14 +111,7 @@ pub fn reset_request_path(latch: &Path) -> PathBuf {
 /// through a symlink), then the latch is removed; a running watchdog
 /// notices within its latch check, records the reason and resets.
 pub fn request_reset(latch: &Path, reason: &str) -> std::io::Result<()> {
-    use std::os::unix::fs::OpenOptionsExt;
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(true)
-        .mode(0o600)
-        .custom_flags(libc::O_NOFOLLOW)
-        .open(reset_request_path(latch))?;
+    let mut f = open_private(&reset_request_path(latch), true)?;
     writeln!(f, "{reason}")?;
     f.sync_all()?;
     std::fs::remove_file(latch)
@@ -126,14 +120,9 @@ pub fn request_reset(latch: &Path, reason: &str) -> std::io::Result<()> {
 /// Take the reason an operator's reset left (empty when none).
 pub fn take_reset_reason(latch: &Path) -> String {
     use std::io::Read;
-    use std::os::unix::fs::OpenOptionsExt;
     let path = reset_request_path(latch);
     let mut text = String::new();
-    if let Ok(f) = std::fs::OpenOptions::new()
-        .read(true)
-        .custom_flags(libc::O_NOFOLLOW)
-        .open(&path)
-    {
+    if let Ok(f) = open_private(&path, false) {
         let _ = f.take(MAX_LATCH_BYTES).read_to_string(&mut text);
         let _ = std::fs::remove_file(&path);
     }

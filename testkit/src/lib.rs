@@ -67,6 +67,39 @@ pub fn allocations_during<T>(f: impl FnOnce() -> T) -> (T, usize) {
     (out, ALLOCATIONS.load(Ordering::SeqCst) - before)
 }
 
+/// The smallest valid mission file: the paper's OpArea and origin, every
+/// optional key left to its default but the rates (spelled out for the
+/// tests that step a world). Shared by the validator and simulator tests.
+pub const MINIMAL_MISSION: &str = r#"
+[origin]
+lat_deg = 32.98083
+lon_deg = -118.53767
+
+[oparea]
+x_min_m = -150.0
+x_max_m = 150.0
+y_min_m = -50.0
+y_max_m = 50.0
+
+[home]
+x_m = 0.0
+y_m = -60.0
+
+[start]
+x_m = 120.0
+y_m = -30.0
+
+[detection]
+threshold = 1.0
+
+[rates]
+sample_hz = 10.0
+nav_hz = 5.0
+heading_hz = 10.0
+fluorometer_hz = 5.0
+flow_hz = 1.0
+"#;
+
 /// The repository's `config/` directory.
 pub fn config_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config")

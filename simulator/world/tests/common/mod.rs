@@ -6,35 +6,7 @@ use std::path::{Path, PathBuf};
 use cpt_protocol::config::MissionConfig;
 use cpt_simulator::Scenario;
 
-pub const MISSION: &str = r#"
-[origin]
-lat_deg = 32.98083
-lon_deg = -118.53767
-
-[oparea]
-x_min_m = -150.0
-x_max_m = 150.0
-y_min_m = -50.0
-y_max_m = 50.0
-
-[home]
-x_m = 0.0
-y_m = -60.0
-
-[start]
-x_m = 120.0
-y_m = -30.0
-
-[detection]
-threshold = 1.0
-
-[rates]
-sample_hz = 10.0
-nav_hz = 5.0
-heading_hz = 10.0
-fluorometer_hz = 5.0
-flow_hz = 1.0
-"#;
+pub const MISSION: &str = cpt_testkit::MINIMAL_MISSION;
 
 /// Steady 5 cm/s toward 135 deg, no meander, short spin-up.
 pub const SCENARIO: &str = r#"
