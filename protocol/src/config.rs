@@ -1093,8 +1093,8 @@ mod tests {
         let err = parse(&format!("{MINIMAL}\n[find]\nupflow_offset = 125.0\n")).unwrap_err();
         let msg = err.to_string();
         assert!(msg.contains("unknown field `upflow_offset`"), "{msg}");
-        // The line after the fixture's last one and the [find] header.
-        let line = MINIMAL.lines().count() + 2;
+        // The fixture, a blank line, the [find] header, then the key.
+        let line = MINIMAL.lines().count() + 3;
         assert!(msg.contains(&format!("line {line}")), "{msg}");
         assert!(msg.contains("column 1"), "{msg}");
     }
