@@ -3,6 +3,7 @@
 
 pub mod campaign;
 pub mod charts;
+pub mod faults;
 pub mod latency;
 pub mod load;
 pub mod lockstep;

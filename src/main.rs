@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use cmd::{abort, bench, check, demo, latency, log, run, sim, soak, top};
+use cmd::{abort, bench, check, demo, faults, latency, log, run, sim, soak, top};
 
 #[derive(Parser)]
 #[command(
@@ -52,6 +52,10 @@ enum Cmd {
     /// hogs: counts aborts, daemon deaths and log losses (exit 0: none);
     /// writes soak.json.
     Soak(soak::Args),
+    /// The fault matrix: kill -9, SIGSTOP or SIGTERM of each daemon at each
+    /// mission phase, through real HIL missions; time to abort and to the
+    /// vehicle's safe action, losses, leftovers; writes faults.json.
+    Faults(faults::Args),
     /// Re-run the planner on a mission log's samples and compare its
     /// commands with the recorded ones, bit for bit (exit 0: identical,
     /// 1: the first divergence, 2: the log cannot be replayed).
@@ -86,6 +90,7 @@ fn main() -> ExitCode {
         Cmd::LatencyPeer(a) => latency::peer(&a),
         Cmd::Bench(a) => bench::run(&a),
         Cmd::Soak(a) => soak::run(&a),
+        Cmd::Faults(a) => faults::run(&a),
         Cmd::Replay(a) => log::replay(&a),
         Cmd::Plot(a) => log::plot(&a),
         Cmd::Log { command } => log::summary(&command),

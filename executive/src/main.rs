@@ -178,6 +178,7 @@ fn run(args: &Args) -> Result<(), String> {
     let mut watchdog_silent = false;
     let started_wall = daemon::monotonic_ns();
     let mut last_beat_wall = started_wall;
+    let mut beat_seen = false;
     let grace_ns = Nanos::from_secs_f64(mission.watchdog.startup_grace_s).0;
     let mut last_t = 0u64;
     let mut last_sample_wall = daemon::monotonic_ns();
@@ -215,6 +216,7 @@ fn run(args: &Args) -> Result<(), String> {
         let spun = first.is_some();
         while let Some(a) = aborts.take() {
             last_beat_wall = daemon::monotonic_ns();
+            beat_seen = true;
             // The watchdog holds the latch; the executive follows it (an
             // operator's reset there releases the commands here).
             if a.latched != abort_latched {
@@ -234,8 +236,9 @@ fn run(args: &Args) -> Result<(), String> {
         }
         // A dead watchdog is a fault, never a silence: safe commands until
         // its heartbeat is back.
+        // The grace covers the heartbeat only until it first arrives.
         let silent = daemon::monotonic_ns().saturating_sub(last_beat_wall) > WATCHDOG_SILENCE.0
-            && daemon::monotonic_ns().saturating_sub(started_wall) > grace_ns;
+            && (beat_seen || daemon::monotonic_ns().saturating_sub(started_wall) > grace_ns);
         if silent != watchdog_silent {
             watchdog_silent = silent;
             if silent {

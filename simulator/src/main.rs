@@ -130,6 +130,7 @@ fn run(args: &Args) -> Result<(), String> {
 
     let start = daemon::monotonic_ns();
     let (mut last_cmd_wall, mut last_beat_wall) = (start, start);
+    let (mut cmd_seen, mut beat_seen) = (false, false);
     let mut cmd = Command {
         heading_deg: world.vehicle().heading_deg,
         speed_mps: mission.safety.safe_speed_mps,
@@ -151,9 +152,11 @@ fn run(args: &Args) -> Result<(), String> {
                 speed_mps: m.speed_mps,
             };
             last_cmd_wall = now;
+            cmd_seen = true;
         }
         while let Some(a) = aborts.take() {
             last_beat_wall = now;
+            beat_seen = true;
             // The watchdog holds the latch; the vehicle follows it, so an
             // operator's reset there releases the vehicle here.
             if a.latched != abort_latched {
@@ -169,9 +172,12 @@ fn run(args: &Args) -> Result<(), String> {
                 }
             }
         }
+        // The grace covers a stream only until it first arrives.
         let past_grace = now.saturating_sub(start) > grace.0;
-        let watchdog_silent = past_grace && now.saturating_sub(last_beat_wall) > WATCHDOG_SILENCE.0;
-        let executive_silent = past_grace && now.saturating_sub(last_cmd_wall) > command_budget.0;
+        let watchdog_silent =
+            (beat_seen || past_grace) && now.saturating_sub(last_beat_wall) > WATCHDOG_SILENCE.0;
+        let executive_silent =
+            (cmd_seen || past_grace) && now.saturating_sub(last_cmd_wall) > command_budget.0;
         if (watchdog_silent || executive_silent) && !safe_action && !abort_latched {
             tracing::warn!(
                 watchdog_silent,

@@ -6,6 +6,7 @@ pub mod abort;
 pub mod bench;
 pub mod check;
 pub mod demo;
+pub mod faults;
 pub mod latency;
 pub mod log;
 pub mod run;

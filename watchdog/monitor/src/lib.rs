@@ -296,36 +296,45 @@ impl Watchdog {
         if let Some(c) = self.latched {
             return Verdict::Abort(c);
         }
+        // The start-up grace covers a stream only until it first arrives:
+        // once the stack is up, its streams are judged at once (a fault in
+        // the first seconds of a mission is a fault).
         let in_grace = now.saturating_sub(started) < self.budgets.startup_grace;
-        if !in_grace {
-            // Silence is measured from the last arrival, or from the start:
-            // navigation's age on the stream clock, every producer's
-            // silence on the wall clock.
-            let nav_age = match (self.stream_now, self.last_nav_t.or(self.stream_start)) {
-                (Some(now_t), Some(last_t)) => now_t.saturating_sub(last_t),
-                _ => Nanos::ZERO,
-            };
-            let nav_wall = now.saturating_sub(self.last_nav.unwrap_or(started));
-            let cmd = now.saturating_sub(self.last_command.unwrap_or(started));
-            let samples = now.saturating_sub(self.last_sample.unwrap_or(started));
-            if nav_age > self.budgets.nav || nav_wall > self.budgets.nav_wall {
-                return Verdict::Abort(self.latch(AbortCause::NavStale));
+        let judged = |seen: bool| seen || !in_grace;
+        // Silence is measured from the last arrival, or from the start:
+        // navigation's age on the stream clock, every producer's silence
+        // on the wall clock.
+        let nav_age = match (self.stream_now, self.last_nav_t.or(self.stream_start)) {
+            (Some(now_t), Some(last_t)) => now_t.saturating_sub(last_t),
+            _ => Nanos::ZERO,
+        };
+        let nav_wall = now.saturating_sub(self.last_nav.unwrap_or(started));
+        let cmd = now.saturating_sub(self.last_command.unwrap_or(started));
+        let samples = now.saturating_sub(self.last_sample.unwrap_or(started));
+        let (nav_judged, cmd_judged, samples_judged) = (
+            judged(self.last_nav.is_some()),
+            judged(self.last_command.is_some()),
+            judged(self.last_sample.is_some()),
+        );
+        if nav_judged && (nav_age > self.budgets.nav || nav_wall > self.budgets.nav_wall) {
+            return Verdict::Abort(self.latch(AbortCause::NavStale));
+        }
+        if samples_judged && samples > self.budgets.samples {
+            if self.budgets.stale_samples_abort {
+                return Verdict::Abort(self.latch(AbortCause::SamplesStale));
             }
-            if samples > self.budgets.samples {
-                if self.budgets.stale_samples_abort {
-                    return Verdict::Abort(self.latch(AbortCause::SamplesStale));
-                }
-                return Verdict::Degraded(Fault::SamplesStale);
-            }
-            if cmd > self.budgets.commands {
-                return Verdict::Abort(self.latch(AbortCause::ExecutiveSilent));
-            }
-            if nav_age.0 > self.budgets.nav.0 / 2 || nav_wall.0 > self.budgets.nav_wall.0 / 2 {
-                return Verdict::Degraded(Fault::NavLate);
-            }
-            if cmd.0 > self.budgets.commands.0 / 2 {
-                return Verdict::Degraded(Fault::CommandsLate);
-            }
+            return Verdict::Degraded(Fault::SamplesStale);
+        }
+        if cmd_judged && cmd > self.budgets.commands {
+            return Verdict::Abort(self.latch(AbortCause::ExecutiveSilent));
+        }
+        if nav_judged
+            && (nav_age.0 > self.budgets.nav.0 / 2 || nav_wall.0 > self.budgets.nav_wall.0 / 2)
+        {
+            return Verdict::Degraded(Fault::NavLate);
+        }
+        if cmd_judged && cmd.0 > self.budgets.commands.0 / 2 {
+            return Verdict::Degraded(Fault::CommandsLate);
         }
         for peer in Peer::ALL {
             if self.window_misses[peer as usize] > self.budgets.miss_budget {
@@ -537,6 +546,24 @@ mod tests {
         let mut b = Budgets::from_mission(&c, 30.0);
         b.startup_grace = Nanos::ZERO;
         Watchdog::new(&c, b)
+    }
+
+    #[test]
+    fn a_stream_that_has_arrived_is_judged_at_once_even_within_the_start_up_grace() {
+        let mut w = watchdog();
+        // Inside the 1 s grace: everything arrived once, then the
+        // executive falls silent.
+        w.on_nav(ms(0), ms(0), 0.0, 0.0);
+        w.on_sample(ms(0));
+        w.on_command(ms(0));
+        for t in (0..=400).step_by(20) {
+            w.on_nav(ms(t), ms(t), 0.0, 0.0);
+            w.on_sample(ms(t));
+        }
+        assert_eq!(
+            w.check(ms(400)),
+            Verdict::Abort(AbortCause::ExecutiveSilent)
+        );
     }
 
     #[test]
