@@ -288,12 +288,23 @@ pub struct Signals {
     stop: Arc<AtomicBool>,
 }
 
+/// The flag of the first [`Signals::install`], for code that has no
+/// `Signals` at hand (the start-up waits in [`crate::ipc`]).
+static INSTALLED: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
+
+/// SIGTERM or SIGINT has arrived since [`Signals::install`] (false when
+/// none was installed).
+pub fn stop_requested_anywhere() -> bool {
+    INSTALLED.get().is_some_and(|f| f.load(Ordering::Relaxed))
+}
+
 impl Signals {
     pub fn install() -> std::io::Result<Signals> {
         let stop = Arc::new(AtomicBool::new(false));
         for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
             signal_hook::flag::register(sig, Arc::clone(&stop))?;
         }
+        let _ = INSTALLED.set(Arc::clone(&stop));
         Ok(Signals { stop })
     }
 

@@ -159,6 +159,10 @@ pub enum IpcError {
     Node { name: String, why: String },
     #[error("service {service}: {why}")]
     Service { service: &'static str, why: String },
+    #[error(
+        "service {service}: start-up interrupted (SIGTERM or SIGINT) while waiting for its owner"
+    )]
+    Interrupted { service: &'static str },
     #[error("service {service}: not created by {owner} within {waited_ms} ms (is it running in this domain?)")]
     NotCreated {
         service: &'static str,
@@ -379,6 +383,11 @@ fn open_pubsub<T: Message>(
     loop {
         match builder().open() {
             Ok(f) => return Ok(f),
+            Err(PublishSubscribeOpenError::DoesNotExist)
+                if crate::daemon::stop_requested_anywhere() =>
+            {
+                return Err(IpcError::Interrupted { service: spec.name });
+            }
             Err(PublishSubscribeOpenError::DoesNotExist) if start.elapsed() < OPEN_DEADLINE => {
                 std::thread::sleep(Duration::from_millis(20));
             }
@@ -577,6 +586,9 @@ impl Wake {
         let factory = loop {
             match node.service_builder(&name).event().open() {
                 Ok(f) => break f,
+                Err(EventOpenError::DoesNotExist) if crate::daemon::stop_requested_anywhere() => {
+                    return Err(IpcError::Interrupted { service: spec.name });
+                }
                 Err(EventOpenError::DoesNotExist) if start.elapsed() < OPEN_DEADLINE => {
                     std::thread::sleep(Duration::from_millis(20));
                 }
