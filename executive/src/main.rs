@@ -237,8 +237,9 @@ fn run(args: &Args) -> Result<(), String> {
         // A dead watchdog is a fault, never a silence: safe commands until
         // its heartbeat is back.
         // The grace covers the heartbeat only until it first arrives.
-        let silent = daemon::monotonic_ns().saturating_sub(last_beat_wall) > WATCHDOG_SILENCE.0
-            && (beat_seen || daemon::monotonic_ns().saturating_sub(started_wall) > grace_ns);
+        let now = daemon::monotonic_ns();
+        let silent = now.saturating_sub(last_beat_wall) > WATCHDOG_SILENCE.0
+            && (beat_seen || now.saturating_sub(started_wall) > grace_ns);
         if silent != watchdog_silent {
             watchdog_silent = silent;
             if silent {

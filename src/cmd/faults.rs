@@ -9,7 +9,9 @@ use cpt::faults::{self, Case, Plan, Signal};
 use cpt_protocol::codes::{Behavior, Process};
 use cpt_runtime::daemon::Signals;
 
-use super::{create_dir, failed, invalid, load_mission, load_scenario, CmdResult, IpcRootArgs};
+use super::{
+    create_dir, failed, invalid, load_mission, load_scenario, CmdResult, HilArgs, IpcRootArgs,
+};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -66,13 +68,12 @@ pub fn run(a: &Args) -> CmdResult {
     let daemons = parse_all(&a.daemons, "daemons", Process::from_name)?;
     let signals = parse_all(&a.signals, "signals", Signal::from_name)?;
     let phases = parse_all(&a.phases, "phases", Behavior::from_name)?;
-    if !(a.speed.is_finite() && a.speed > 0.0 && a.speed <= super::MAX_SPEED) {
-        return Err(invalid(format!(
-            "--speed ({}) must be in (0, {}]",
-            a.speed,
-            super::MAX_SPEED
-        )));
+    // The same bounds as every HIL command's --speed.
+    HilArgs {
+        speed: a.speed,
+        sync: false,
     }
+    .checked()?;
     let cfg = load_mission(&a.config)?;
     load_scenario(&a.scenario, &cfg)?;
     create_dir(&a.out)?;
