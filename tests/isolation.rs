@@ -1,7 +1,8 @@
 //! Another local user can do nothing to a running stack: with the stack of
 //! `cpt run` up, the unprivileged user `nobody` cannot read the private
 //! iceoryx2 root, read or reset the abort latch, plant one, open the
-//! domain's node counter for writing, or attach a tool to the domain.
+//! domain's node counter for writing, attach a tool to the domain, or
+//! block a future domain by planting its node counter in `/dev/shm`.
 //! Needs root (to start the stack as root and act as `nobody` with
 //! setpriv); CI runs as root.
 
@@ -19,6 +20,40 @@ fn as_nobody(args: &[&str]) -> Output {
         .stdin(Stdio::null())
         .output()
         .expect("setpriv")
+}
+
+/// Stops `cpt run` and removes what the test made, also when an assertion
+/// fails half-way (the stack must not outlive the test).
+struct Cleanup {
+    run: Option<std::process::Child>,
+    domains: Vec<Domain>,
+    files: Vec<PathBuf>,
+}
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        if let Some(mut run) = self.run.take() {
+            if run.try_wait().ok().flatten().is_none() {
+                let _ = Command::new("kill")
+                    .args(["-INT", &run.id().to_string()])
+                    .status();
+                let start = Instant::now();
+                while run.try_wait().ok().flatten().is_none()
+                    && start.elapsed() < Duration::from_secs(30)
+                {
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                let _ = run.kill();
+                let _ = run.wait();
+            }
+        }
+        for d in &self.domains {
+            d.purge();
+        }
+        for f in &self.files {
+            let _ = std::fs::remove_file(f);
+        }
+    }
 }
 
 fn text(o: &Output) -> String {
@@ -41,7 +76,7 @@ fn another_user_cannot_read_inject_abort_reset_or_block_a_domain() {
     let out = std::env::temp_dir().join(format!("cpt-iso-{name}"));
     let _ = std::fs::remove_dir_all(&out);
     let root_dir = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut run = Command::new(env!("CARGO_BIN_EXE_cpt"))
+    let run = Command::new(env!("CARGO_BIN_EXE_cpt"))
         .args(["run", "--speed", "10", "--domain", &name, "--out"])
         .arg(&out)
         .current_dir(root_dir)
@@ -49,6 +84,11 @@ fn another_user_cannot_read_inject_abort_reset_or_block_a_domain() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
+    let mut guard = Cleanup {
+        run: Some(run),
+        domains: vec![domain.clone()],
+        files: Vec::new(),
+    };
     let log = out.join("cpt-executive.log");
     let start = Instant::now();
     while !std::fs::read_to_string(&log).is_ok_and(|t| t.contains("behavior")) {
@@ -68,7 +108,7 @@ fn another_user_cannot_read_inject_abort_reset_or_block_a_domain() {
         .map(|e| e.path())
         .find(|p| {
             let n = p.file_name().unwrap().to_string_lossy().into_owned();
-            n.starts_with(&domain.prefix()) && n.ends_with(".global_mgmt")
+            n.starts_with(&domain.prefix().unwrap()) && n.ends_with(".global_mgmt")
         })
         .expect("the domain's node counter");
     use std::os::unix::fs::PermissionsExt;
@@ -133,8 +173,49 @@ fn another_user_cannot_read_inject_abort_reset_or_block_a_domain() {
         let o = as_nobody(&argv);
         assert!(!o.status.success(), "nobody could {what}: {}", text(&o));
     }
+    // Nor can nobody block a future domain by planting its node counter
+    // under the name iceoryx2 would give it: the names carry the domain's
+    // secret salt, so the planted file is not the one the domain uses.
+    let future = Domain::new(
+        &format!("{name}-next"),
+        DomainKind::Sim,
+        &default_ipc_root(),
+    )
+    .unwrap();
+    let counter_name = counter.file_name().unwrap().to_string_lossy().into_owned();
+    let salted = domain.prefix().unwrap();
+    let planted: Vec<PathBuf> = [
+        counter_name.replacen(&salted, &future.base_prefix(), 1),
+        counter_name.replacen(
+            &salted,
+            &format!("{}0000000000000000_", future.base_prefix()),
+            1,
+        ),
+    ]
+    .iter()
+    .map(|n| Path::new("/dev/shm").join(n))
+    .collect();
+    guard.files.extend(planted.iter().cloned());
+    guard.domains.push(future.clone());
+    for p in &planted {
+        let o = as_nobody(&["sh", "-c", &format!("umask 0; : > {}", p.display())]);
+        assert!(
+            o.status.success(),
+            "nobody could not write /dev/shm: {}",
+            text(&o)
+        );
+    }
+    let cfg = future.config().unwrap();
+    let probe = cpt_runtime::ipc::node_named(&cfg, "probe");
+    assert!(
+        probe.is_ok(),
+        "a planted node counter blocked a new domain: {:?}",
+        probe.err()
+    );
+    drop(probe);
     // The mission went on undisturbed: no abort latched.
     assert!(!latch.exists(), "an abort was latched");
+    let run = guard.run.as_mut().unwrap();
     let _ = Command::new("kill")
         .args(["-INT", &run.id().to_string()])
         .status();
@@ -149,6 +230,5 @@ fn another_user_cannot_read_inject_abort_reset_or_block_a_domain() {
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert!(s.get("abort_cause").is_none(), "{s}");
-    domain.purge();
     let _ = std::fs::remove_dir_all(&out);
 }

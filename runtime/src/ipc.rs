@@ -139,6 +139,9 @@ fn secure_node_counter(cfg: &Config) -> Result<(), String> {
     Ok(())
 }
 
+/// Hex digits of a domain's salt (64 random bits).
+const SALT_HEX_DIGITS: usize = 16;
+
 /// An iceoryx2 domain: root path and prefix.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Domain {
@@ -193,8 +196,102 @@ impl Domain {
         })
     }
 
-    pub fn prefix(&self) -> String {
+    /// The part of the prefix anyone can predict from the domain's name:
+    /// `cpt_<kind>_<name without '-'>_`. Every object of the domain starts
+    /// with it; [`Domain::prefix`] adds the domain's secret salt.
+    pub fn base_prefix(&self) -> String {
         format!("cpt_{}_{}_", self.kind.tag(), self.name.replace('-', ""))
+    }
+
+    /// The iceoryx2 prefix: `<base prefix><salt>_`. The salt is 16 random
+    /// hex digits kept in a 0600 file of the private parent directory
+    /// ([`Domain::salt_path`]), made on first use, so another user cannot
+    /// guess the names of the domain's objects in `/dev/shm` and plant its
+    /// node counter in advance (which would refuse or block the domain).
+    pub fn prefix(&self) -> Result<String, IpcError> {
+        let salt = self.salt().map_err(|why| IpcError::Config {
+            domain: self.name.clone(),
+            why,
+        })?;
+        Ok(format!("{}{salt}_", self.base_prefix()))
+    }
+
+    /// Where the domain's salt is kept: `<parent>/<kind>_<name>.salt`.
+    pub fn salt_path(&self) -> PathBuf {
+        self.parent
+            .join(format!("{}_{}.salt", self.kind.tag(), self.name))
+    }
+
+    fn salt(&self) -> Result<String, String> {
+        use std::io::{Read, Write};
+        use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
+        ensure_private_dir(&self.parent)?;
+        let path = self.salt_path();
+        let valid =
+            |s: &str| s.len() == SALT_HEX_DIGITS && s.bytes().all(|b| b.is_ascii_hexdigit());
+        if std::fs::symlink_metadata(&path).is_err() {
+            // Made under a private name and linked into place: link(2)
+            // fails if another process of the stack got there first, and
+            // then both read the one that won.
+            let mut bytes = [0u8; SALT_HEX_DIGITS / 2];
+            std::fs::File::open("/dev/urandom")
+                .and_then(|mut f| f.read_exact(&mut bytes))
+                .map_err(|e| format!("/dev/urandom: {e}"))?;
+            let text: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
+            let tmp = self.parent.join(format!(
+                ".{}_{}.salt.{}",
+                self.kind.tag(),
+                self.name,
+                std::process::id()
+            ));
+            let _ = std::fs::remove_file(&tmp);
+            std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .mode(0o600)
+                .custom_flags(libc::O_NOFOLLOW)
+                .open(&tmp)
+                .and_then(|mut f| f.write_all(text.as_bytes()).and_then(|()| f.sync_all()))
+                .map_err(|e| format!("{}: {e}", tmp.display()))?;
+            let linked = std::fs::hard_link(&tmp, &path);
+            let _ = std::fs::remove_file(&tmp);
+            if let Err(e) = linked {
+                if e.kind() != std::io::ErrorKind::AlreadyExists {
+                    return Err(format!("{}: {e}", path.display()));
+                }
+            }
+        }
+        let mut f = std::fs::OpenOptions::new()
+            .read(true)
+            .custom_flags(libc::O_NOFOLLOW)
+            .open(&path)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        let meta = f
+            .metadata()
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        // SAFETY: geteuid(2) has no preconditions and cannot fail.
+        let me = unsafe { libc::geteuid() };
+        if !meta.is_file() || meta.uid() != me || meta.mode() & 0o077 != 0 {
+            return Err(format!(
+                "{}: not a private file of this user (uid {}, mode {:o}): refusing the domain's salt",
+                path.display(),
+                meta.uid(),
+                meta.mode() & 0o7777
+            ));
+        }
+        let mut text = String::new();
+        Read::by_ref(&mut f)
+            .take(64)
+            .read_to_string(&mut text)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        let text = text.trim();
+        if !valid(text) {
+            return Err(format!(
+                "{}: holds {text:?}, expected {SALT_HEX_DIGITS} hex digits (delete it while nothing of the domain runs)",
+                path.display()
+            ));
+        }
+        Ok(text.to_string())
     }
 
     pub fn root(&self) -> PathBuf {
@@ -216,8 +313,9 @@ impl Domain {
         let path = iceoryx2::prelude::Path::new(root_text.as_bytes())
             .map_err(|e| err(format!("root path: {e:?}")))?;
         cfg.global.set_root_path(&path);
+        let prefix = self.prefix()?;
         cfg.global.prefix =
-            FileName::new(self.prefix().as_bytes()).map_err(|e| err(format!("prefix: {e:?}")))?;
+            FileName::new(prefix.as_bytes()).map_err(|e| err(format!("prefix: {e:?}")))?;
         Ok(cfg)
     }
 
@@ -225,7 +323,7 @@ impl Domain {
     /// (`/dev/shm/<prefix>*` and every file under the root path), except
     /// iceoryx2's persistent 16-byte node counter (`*.global_mgmt`).
     pub fn leftovers(&self) -> Vec<PathBuf> {
-        let prefix = self.prefix();
+        let prefix = self.base_prefix();
         let mut v: Vec<PathBuf> = std::fs::read_dir("/dev/shm")
             .into_iter()
             .flatten()
@@ -253,7 +351,7 @@ impl Domain {
     /// Remove the domain's persistent node counter and its root path. Only
     /// when nothing of the domain runs (tests, after a stack is stopped).
     pub fn purge(&self) {
-        let prefix = self.prefix();
+        let prefix = self.base_prefix();
         for e in std::fs::read_dir("/dev/shm")
             .into_iter()
             .flatten()
@@ -266,6 +364,7 @@ impl Domain {
         let _ = std::fs::remove_dir_all(self.root());
         // The latch too: the mission's summary and log have recorded it.
         let _ = std::fs::remove_file(crate::latch::default_path(self));
+        let _ = std::fs::remove_file(self.salt_path());
     }
 
     /// Remove what dead processes left in the domain. Returns the number of
