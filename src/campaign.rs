@@ -11,7 +11,7 @@ use std::sync::Mutex;
 
 use cpt_protocol::MissionConfig;
 use cpt_simulator::isa::Isa;
-use cpt_simulator::Scenario;
+use cpt_simulator::{Geometry, Scenario};
 use serde::Serialize;
 
 use crate::lockstep::{self, MissionRun, Outcome, Record, SetupError};
@@ -33,26 +33,35 @@ pub struct Row {
     pub seed: u64,
     pub outcome: Outcome,
     pub success: bool,
+    /// True-frame error (where a diver would look).
     pub error_m: Option<f64>,
     pub error_along_flow_m: Option<f64>,
     pub error_cross_flow_m: Option<f64>,
+    /// Error against the source as the vehicle's navigation placed it at
+    /// the declaration (lockstep only: the HIL stack does not publish the
+    /// simulated navigation error).
+    pub nav_frame_error_m: Option<f64>,
     pub time_to_first_detection_s: Option<f64>,
     pub time_to_declare_s: Option<f64>,
     pub path_length_m: f64,
+    /// Whole mission, over the start-to-source distance.
     pub path_ratio: f64,
+    pub path_to_declare_m: Option<f64>,
+    /// To the declaration, over the start-to-source distance.
+    pub path_ratio_to_declare: Option<f64>,
     pub track_outs: u64,
     pub reacquires: u64,
     pub find_reentries: u64,
     pub cage_overrides: u64,
     pub cage_aborts: u64,
+    /// What the mission flew (drawn from the campaign ranges or fixed).
+    pub geometry: Option<Geometry>,
 }
 
 impl Row {
-    pub fn new(scenario: &str, run: &MissionRun, start: (f64, f64), radius_m: f64) -> Row {
+    pub fn new(scenario: &str, run: &MissionRun, radius_m: f64) -> Row {
         let e = run.errors();
-        let start_dist = (run.source.x - start.0)
-            .hypot(run.source.y - start.1)
-            .max(1.0);
+        let start_dist = run.start_distance_m().unwrap_or(f64::NAN);
         Row {
             scenario: scenario.to_string(),
             seed: run.seed,
@@ -61,15 +70,19 @@ impl Row {
             error_m: e.map(|e| e.0),
             error_along_flow_m: e.map(|e| e.1),
             error_cross_flow_m: e.map(|e| e.2),
+            nav_frame_error_m: run.nav_frame_error_m(),
             time_to_first_detection_s: run.time_to_first_detection_s,
             time_to_declare_s: run.time_to_declare_s,
             path_length_m: run.path_length_m,
             path_ratio: run.path_length_m / start_dist,
+            path_to_declare_m: run.path_to_declare_m,
+            path_ratio_to_declare: run.path_to_declare_m.map(|p| p / start_dist),
             track_outs: run.counts.track_outs,
             reacquires: run.counts.reacquires,
             find_reentries: run.counts.find_reentries,
             cage_overrides: run.counts.cage_overrides,
             cage_aborts: run.counts.cage_aborts,
+            geometry: run.geometry,
         }
     }
 }
@@ -115,6 +128,8 @@ pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
 pub struct Stats {
     pub runs: usize,
     pub declared: usize,
+    /// Missions that declared before the time limit, over all.
+    pub declared_fraction: f64,
     pub successes: usize,
     pub success_rate: f64,
     pub success_ci95: [f64; 2],
@@ -125,9 +140,12 @@ pub struct Stats {
     /// Absolute along-flow error (the signed one is in runs.csv).
     pub error_along_flow_m: Spread,
     pub error_cross_flow_m: Spread,
+    /// Error against the source in the vehicle's own navigation frame.
+    pub nav_frame_error_m: Spread,
     pub time_to_first_detection_s: Spread,
     pub time_to_declare_s: Spread,
     pub path_ratio: Spread,
+    pub path_ratio_to_declare: Spread,
     pub track_outs: u64,
     pub reacquires: u64,
     pub find_reentries: u64,
@@ -143,15 +161,13 @@ impl Stats {
             .iter()
             .filter(|r| r.outcome == Outcome::Declared)
             .count();
+        let frac = |k: usize| if n > 0 { k as f64 / n as f64 } else { 0.0 };
         Stats {
             runs: n,
             declared,
+            declared_fraction: frac(declared),
             successes,
-            success_rate: if n > 0 {
-                successes as f64 / n as f64
-            } else {
-                0.0
-            },
+            success_rate: frac(successes),
             success_ci95: wilson95(successes, n),
             false_declarations: rows
                 .iter()
@@ -168,9 +184,11 @@ impl Stats {
             error_m: Spread::of(rows.iter().map(|r| r.error_m)),
             error_along_flow_m: Spread::of(rows.iter().map(|r| r.error_along_flow_m.map(f64::abs))),
             error_cross_flow_m: Spread::of(rows.iter().map(|r| r.error_cross_flow_m.map(f64::abs))),
+            nav_frame_error_m: Spread::of(rows.iter().map(|r| r.nav_frame_error_m)),
             time_to_first_detection_s: Spread::of(rows.iter().map(|r| r.time_to_first_detection_s)),
             time_to_declare_s: Spread::of(rows.iter().map(|r| r.time_to_declare_s)),
             path_ratio: Spread::of(rows.iter().map(|r| Some(r.path_ratio))),
+            path_ratio_to_declare: Spread::of(rows.iter().map(|r| r.path_ratio_to_declare)),
             track_outs: rows.iter().map(|r| r.track_outs).sum(),
             reacquires: rows.iter().map(|r| r.reacquires).sum(),
             find_reentries: rows.iter().map(|r| r.find_reentries).sum(),
@@ -195,17 +213,6 @@ impl Plan<'_> {
     /// Seed of mission `i` of a scenario.
     fn seed(&self, i: u64) -> u64 {
         self.first_seed.wrapping_add(i)
-    }
-
-    /// Where the missions of `entry` start: the scenario's start, else the
-    /// mission's (the path-length ratio is measured from it).
-    fn start(&self, entry: &Entry) -> (f64, f64) {
-        let m = &self.mission.start;
-        entry
-            .scenario
-            .start
-            .as_ref()
-            .map_or((m.x_m, m.y_m), |p| (p.x_m, p.y_m))
     }
 }
 
@@ -239,7 +246,7 @@ pub fn run(
                 };
                 let entry = &plan.entries[e];
                 let row = lockstep::run(plan.mission, &entry.scenario, seed, record)
-                    .map(|r| Row::new(&entry.name, &r, plan.start(entry), plan.success_radius_m));
+                    .map(|r| Row::new(&entry.name, &r, plan.success_radius_m));
                 results
                     .lock()
                     .unwrap_or_else(|p| p.into_inner())
@@ -289,13 +296,7 @@ pub fn run_hil(
                 // iceoryx2's node counter as well.
                 res.domain.purge();
             }
-            let start = plan.start(entry);
-            rows.push(Row::new(
-                &entry.name,
-                &res.run,
-                start,
-                plan.success_radius_m,
-            ));
+            rows.push(Row::new(&entry.name, &res.run, plan.success_radius_m));
             progress(rows.len());
         }
     }
@@ -370,17 +371,26 @@ pub fn table(per: &BTreeMap<String, Stats>, overall: &Stats) -> String {
     let mut t = String::new();
     let _ = writeln!(
         t,
-        "{:<16} {:>5} {:>8} {:>15} {:>6} {:>7} {:>7} {:>9}",
-        "scenario", "runs", "success", "95% CI", "false", "err p50", "err p90", "t_decl p50"
+        "{:<16} {:>5} {:>8} {:>8} {:>15} {:>6} {:>7} {:>7} {:>9}",
+        "scenario",
+        "runs",
+        "declared",
+        "success",
+        "95% CI",
+        "false",
+        "err p50",
+        "err p90",
+        "t_decl p50"
     );
     let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
     let overall_name = "overall".to_string();
     for (name, s) in per.iter().chain(std::iter::once((&overall_name, overall))) {
         let _ = writeln!(
             t,
-            "{:<16} {:>5} {:>7.1}% {:>6.1}-{:<6.1}% {:>6} {:>7} {:>7} {:>9}",
+            "{:<16} {:>5} {:>7.1}% {:>7.1}% {:>6.1}-{:<6.1}% {:>6} {:>7} {:>7} {:>9}",
             name,
             s.runs,
+            s.declared_fraction * 100.0,
             s.success_rate * 100.0,
             s.success_ci95[0] * 100.0,
             s.success_ci95[1] * 100.0,
@@ -405,17 +415,34 @@ pub fn runs_csv(rows: &[Row]) -> String {
             "error_m",
             "error_along_flow_m",
             "error_cross_flow_m",
+            "nav_frame_error_m",
             "time_to_first_detection_s",
             "time_to_declare_s",
             "path_length_m",
             "path_ratio",
+            "path_to_declare_m",
+            "path_ratio_to_declare",
             "track_outs",
             "reacquires",
             "find_reentries",
             "cage_overrides",
             "cage_aborts",
+            "flow_speed_mps",
+            "flow_direction_deg",
+            "source_x_m",
+            "source_y_m",
+            "start_x_m",
+            "start_y_m",
+            "start_heading_deg",
+            "altitude_m",
+            "altitude_bias",
         ],
         rows.iter().map(|r| {
+            let g = r.geometry;
+            let gf = |f: fn(&Geometry) -> f64, digits: usize| {
+                g.as_ref()
+                    .map_or(String::new(), |g| format!("{:.*}", digits, f(g)))
+            };
             [
                 r.scenario.clone(),
                 r.seed.to_string(),
@@ -424,15 +451,28 @@ pub fn runs_csv(rows: &[Row]) -> String {
                 o(r.error_m),
                 o(r.error_along_flow_m),
                 o(r.error_cross_flow_m),
+                o(r.nav_frame_error_m),
                 o(r.time_to_first_detection_s),
                 o(r.time_to_declare_s),
                 format!("{:.1}", r.path_length_m),
                 format!("{:.3}", r.path_ratio),
+                r.path_to_declare_m
+                    .map_or(String::new(), |v| format!("{v:.1}")),
+                o(r.path_ratio_to_declare),
                 r.track_outs.to_string(),
                 r.reacquires.to_string(),
                 r.find_reentries.to_string(),
                 r.cage_overrides.to_string(),
                 r.cage_aborts.to_string(),
+                gf(|g| g.flow_speed_mps, 4),
+                gf(|g| g.flow_direction_deg, 2),
+                gf(|g| g.source_x_m, 2),
+                gf(|g| g.source_y_m, 2),
+                gf(|g| g.start_x_m, 2),
+                gf(|g| g.start_y_m, 2),
+                gf(|g| g.start_heading_deg, 2),
+                gf(|g| g.altitude_m, 3),
+                g.map_or(String::new(), |g| g.altitude_bias.to_string()),
             ]
         }),
     )

@@ -16,7 +16,7 @@ use cpt_protocol::sample::{RawFlow, RawFluorometer, RawHeading, RawNav, SensorSa
 use cpt_protocol::wire::{Header, StatusMsg};
 use cpt_protocol::{Command, MissionConfig, Nanos};
 use cpt_simulator::isa::Isa;
-use cpt_simulator::{Readings, Scenario, World};
+use cpt_simulator::{Geometry, Readings, Scenario, World};
 
 /// How a mission ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -108,6 +108,15 @@ pub struct MissionRun {
     pub time_to_declare_s: Option<f64>,
     /// True distance flown over ground.
     pub path_length_m: f64,
+    /// True distance flown over ground until the declaration.
+    pub path_to_declare_m: Option<f64>,
+    /// Navigation error at the declaration: reported minus true position,
+    /// less the fix noise (the LBL bias or the dead-reckoning drift). The
+    /// vehicle's own navigation places the source at `source + this`.
+    pub nav_offset_at_declare: Option<V2>,
+    /// The geometry flown (drawn from the scenario's campaign ranges, or
+    /// the scenario's own).
+    pub geometry: Option<Geometry>,
     pub duration_s: f64,
     /// Seconds in each behavior (indexed by `Behavior as usize`).
     pub time_in_s: [f64; Behavior::ALL.len()],
@@ -140,6 +149,9 @@ impl MissionRun {
             time_to_first_detection_s: None,
             time_to_declare_s: None,
             path_length_m: 0.0,
+            path_to_declare_m: None,
+            nav_offset_at_declare: None,
+            geometry: None,
             duration_s: 0.0,
             time_in_s: [0.0; Behavior::ALL.len()],
             counts: Counts::default(),
@@ -157,11 +169,29 @@ impl MissionRun {
     }
 
     /// Declaration error split along (downflow positive) and across the
-    /// true mean flow, and its length.
+    /// true mean flow, and its length: the true-frame error, where a diver
+    /// would look.
     pub fn errors(&self) -> Option<(f64, f64, f64)> {
         let d = self.declared? - self.source;
         let cross = V2::new(-self.flow_axis.y, self.flow_axis.x);
         Some((d.norm(), d.dot(&self.flow_axis), d.dot(&cross)))
+    }
+
+    /// Declaration error against the source as the vehicle's own
+    /// navigation placed it at the time of the declaration: what the
+    /// strategy got wrong, navigation error aside.
+    pub fn nav_frame_error_m(&self) -> Option<f64> {
+        Some((self.declared? - (self.source + self.nav_offset_at_declare?)).norm())
+    }
+
+    /// Distance from the start to the true source (at least 1 m).
+    pub fn start_distance_m(&self) -> Option<f64> {
+        let g = self.geometry?;
+        Some(
+            (self.source.x - g.start_x_m)
+                .hypot(self.source.y - g.start_y_m)
+                .max(1.0),
+        )
     }
 }
 
@@ -245,6 +275,7 @@ pub fn run_logged(
     let src = world.source();
     let mut out = MissionRun::empty(seed);
     out.source = V2::new(src.x_m, src.y_m);
+    out.geometry = Some(world.geometry());
     out.flow_axis = unit(world.mean_flow_unit());
     let checkpoint = Nanos::from_secs(PLUME_CHECKPOINT_S);
     let mut next_checkpoint = checkpoint;
@@ -338,6 +369,9 @@ pub fn run_logged(
                 Event::SourceDeclared { at } => {
                     out.declared = Some(at);
                     out.time_to_declare_s = Some(t.as_secs_f64());
+                    out.path_to_declare_m = Some(out.path_length_m);
+                    let d = world.nav_drift_m();
+                    out.nav_offset_at_declare = Some(V2::new(d[0], d[1]));
                     out.flow_axis = unit(world.mean_flow_unit());
                 }
                 Event::CloverleafDone { .. } => out.counts.cloverleaves += 1,

@@ -150,6 +150,7 @@ pub fn replay(log: &MissionLog) -> Result<Replay, ReplayError> {
 
 /// The scenario embedded in a log (simulated missions), checked against
 /// the mission.
+/// The scenario embedded in the log, drawn for the logged seed.
 fn scenario(log: &MissionLog, mission: &MissionConfig) -> Option<Result<Scenario, String>> {
     log.attachments.get(SCENARIO_ATTACHMENT)?;
     Some(
@@ -159,7 +160,9 @@ fn scenario(log: &MissionLog, mission: &MissionConfig) -> Option<Result<Scenario
                 let label = format!("{}:{SCENARIO_ATTACHMENT}", log.path.display());
                 Scenario::from_toml_str_for(&text, Path::new(&label), mission)
                     .map_err(|e| e.to_string())
-            }),
+            })
+            // The geometry of the logged seed, when the scenario draws it.
+            .map(|s| seed(log).map_or_else(|| s.clone(), |k| s.for_seed(k))),
     )
 }
 

@@ -50,11 +50,19 @@ pub struct Summary {
     pub error_m: Option<f64>,
     pub error_along_flow_m: Option<f64>,
     pub error_cross_flow_m: Option<f64>,
+    /// Error against the source as the vehicle's own navigation placed it
+    /// at the declaration (simulated missions in one process only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub nav_frame_error_m: Option<f64>,
     pub time_to_first_detection_s: Option<f64>,
     pub time_to_declare_s: Option<f64>,
     pub path_length_m: f64,
+    pub path_to_declare_m: Option<f64>,
     pub duration_s: f64,
     pub seed: u64,
+    /// The geometry flown: the scenario's, or its campaign's draw for the
+    /// seed.
+    pub geometry: Option<cpt_simulator::Geometry>,
     pub behavior_time_s: BTreeMap<&'static str, f64>,
     pub counts: Counts,
     /// The declaration list at the end, most upflow first, with each
@@ -115,11 +123,14 @@ impl Summary {
             error_m: errors.map(|e| e.0),
             error_along_flow_m: errors.map(|e| e.1),
             error_cross_flow_m: errors.map(|e| e.2),
+            nav_frame_error_m: run.nav_frame_error_m(),
             time_to_first_detection_s: run.time_to_first_detection_s,
             time_to_declare_s: run.time_to_declare_s,
             path_length_m: run.path_length_m,
+            path_to_declare_m: run.path_to_declare_m,
             duration_s: run.duration_s,
             seed: run.seed,
+            geometry: run.geometry,
             behavior_time_s,
             counts: run.counts,
             declaration_list: run

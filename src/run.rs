@@ -217,6 +217,12 @@ pub fn run(
 
     let wall = Instant::now();
     let mut run = MissionRun::empty(opts.seed);
+    // The geometry cpt-sim flies for this seed (the evaluator's view; the
+    // daemon reads the same file). A file it cannot read stops cpt-sim
+    // with its own error.
+    run.geometry = cpt_simulator::Scenario::load_for(&opts.scenario, mission)
+        .ok()
+        .map(|s| cpt_simulator::Geometry::of(&s.for_seed(opts.seed), mission));
     let mut st = wire::StatusMsg::default();
     let mut abort_cause: Option<ReportedAbort> = None;
     let mut cmd_log: Vec<CommandRow> = Vec::new();
@@ -278,6 +284,7 @@ pub fn run(
             if m.declared && run.declared.is_none() {
                 run.declared = Some(V2::new(m.declared_x_m, m.declared_y_m));
                 run.time_to_declare_s = Some(Nanos(m.header.t_ns).as_secs_f64());
+                run.path_to_declare_m = Some(run.path_length_m);
             }
             match Behavior::try_from(m.behavior) {
                 Ok(b) => behavior = b,

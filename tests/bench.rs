@@ -84,3 +84,88 @@ fn the_same_seeds_give_the_same_bench_json_on_one_or_two_threads() {
     assert_eq!(runs("a"), runs("c"));
     let _ = std::fs::remove_dir_all(base);
 }
+
+#[test]
+fn a_campaign_draws_its_geometry_per_seed_and_cpt_sim_flies_mission_n_again() {
+    let base = std::env::temp_dir().join(format!("cpt-campaign-test-{}", std::process::id()));
+    let scenario = "config/campaigns/paper_water.toml";
+    let run = |args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_cpt"))
+            .args(args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            o.status.success() && !stderr.contains("panicked"),
+            "{stderr}"
+        );
+    };
+    let bench_out = base.join("bench");
+    run(&[
+        "bench",
+        "--scenario",
+        scenario,
+        "--runs",
+        "4",
+        "--seed",
+        "11",
+        "--out",
+        bench_out.to_str().unwrap(),
+    ]);
+    let mut rdr = csv::Reader::from_path(bench_out.join("runs.csv")).unwrap();
+    let head = rdr.headers().unwrap().clone();
+    let col = |name: &str| head.iter().position(|h| h == name).unwrap();
+    let rows: Vec<csv::StringRecord> = rdr.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), 4);
+    let num = |r: &csv::StringRecord, name: &str| r[col(name)].parse::<f64>().unwrap();
+    let mut sources = Vec::new();
+    for r in &rows {
+        let (u, dir) = (num(r, "flow_speed_mps"), num(r, "flow_direction_deg"));
+        assert!((0.03..=0.12).contains(&u), "flow {u}");
+        assert!(
+            (129.0..=150.0).contains(&dir) || (320.0..=340.0).contains(&dir),
+            "direction {dir}"
+        );
+        let (x, y) = (num(r, "source_x_m"), num(r, "source_y_m"));
+        assert!((-140.0..=140.0).contains(&x) && (-40.0..=40.0).contains(&y));
+        sources.push((x, y));
+    }
+    sources.dedup();
+    assert_eq!(
+        sources.len(),
+        4,
+        "every seed draws its own source: {sources:?}"
+    );
+    // Mission 13 of the campaign, flown alone.
+    let r = &rows[2];
+    assert_eq!(&r[col("seed")], "13");
+    let sim_out = base.join("sim");
+    run(&[
+        "sim",
+        "--scenario",
+        scenario,
+        "--seed",
+        "13",
+        "--out",
+        sim_out.to_str().unwrap(),
+    ]);
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sim_out.join("summary.json")).unwrap())
+            .unwrap();
+    let g = &s["geometry"];
+    for key in ["source_x_m", "source_y_m", "flow_speed_mps", "start_x_m"] {
+        let a = g[key].as_f64().unwrap();
+        assert!(
+            (a - num(r, key)).abs() < 0.01,
+            "{key}: sim {a}, bench {}",
+            &r[col(key)]
+        );
+    }
+    assert_eq!(s["outcome"].as_str().unwrap(), &r[col("outcome")]);
+    match s["error_m"].as_f64() {
+        Some(e) => assert!((e - num(r, "error_m")).abs() < 0.001),
+        None => assert!(r[col("error_m")].is_empty()),
+    }
+    let _ = std::fs::remove_dir_all(base);
+}

@@ -5,8 +5,9 @@
 //!   mission's `[rates]`) and draws from its own random stream, so one
 //!   instrument's rate or noise never changes another's readings.
 //! * Each reports only what the real one does, stamped with the sample time
-//!   (`t`) of the measurement: navigation a position (LBL-like error: a slow
-//!   random-walk drift plus independent noise on every fix), the heading a
+//!   (`t`) of the measurement: navigation a position (independent noise on
+//!   every fix plus either a dead-reckoning random-walk drift or an LBL
+//!   bias that stays bounded, a first-order Gauss–Markov process), the heading a
 //!   compass heading, the fluorometer a concentration (first-order lag plus
 //!   a noise floor; it can read slightly below zero, as real ones do after
 //!   offset calibration), the current sensor a flow vector.
@@ -17,7 +18,7 @@ use cpt_protocol::Nanos;
 
 use crate::flow::Velocity;
 use crate::rng::{Rng, Stream};
-use crate::scenario::{FlowSensorSpec, FluorometerSpec, HeadingSpec, NavSpec};
+use crate::scenario::{FlowSensorSpec, FluorometerSpec, HeadingSpec, NavModel, NavSpec};
 
 /// A navigation fix (local frame).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -112,11 +113,21 @@ pub struct NavSensor {
 
 impl NavSensor {
     pub fn new(spec: NavSpec, hz: f64, seed: u64) -> NavSensor {
+        let mut rng = Rng::new(seed, Stream::Nav);
+        let drift = match spec.model {
+            NavModel::DeadReckoning => [0.0; 2],
+            // The bias is already wandering when the mission starts: drawn
+            // from its stationary distribution.
+            NavModel::Lbl => [
+                spec.bias_std_m * rng.normal(),
+                spec.bias_std_m * rng.normal(),
+            ],
+        };
         NavSensor {
             spec,
             schedule: Schedule::from_hz(hz),
-            rng: Rng::new(seed, Stream::Nav),
-            drift: [0.0; 2],
+            rng,
+            drift,
             last: Nanos::ZERO,
         }
     }
@@ -125,9 +136,23 @@ impl NavSensor {
     pub fn sample(&mut self, t: Nanos, x: f64, y: f64) -> NavFix {
         let dt = t.saturating_sub(self.last).as_secs_f64();
         self.last = t;
-        let walk = self.spec.drift_m_per_sqrt_s * dt.sqrt();
-        for d in &mut self.drift {
-            *d += walk * self.rng.normal();
+        match self.spec.model {
+            NavModel::DeadReckoning => {
+                let walk = self.spec.drift_m_per_sqrt_s * dt.sqrt();
+                for d in &mut self.drift {
+                    *d += walk * self.rng.normal();
+                }
+            }
+            NavModel::Lbl => {
+                // Exact discretisation of the first-order Gauss–Markov
+                // process: b' = φ b + σ sqrt(1 - φ²) w, φ = exp(-dt/τ);
+                // stationary std σ whatever the fix rate.
+                let phi = (-dt / self.spec.bias_tau_s).exp();
+                let kick = self.spec.bias_std_m * (1.0 - phi * phi).max(0.0).sqrt();
+                for d in &mut self.drift {
+                    *d = phi * *d + kick * self.rng.normal();
+                }
+            }
         }
         let s = self.spec.fix_noise_std_m;
         NavFix {
@@ -137,7 +162,8 @@ impl NavSensor {
         }
     }
 
-    /// Current drift (evaluator only).
+    /// Current drift or bias, true minus reported less the fix noise
+    /// (evaluator only).
     pub fn drift_m(&self) -> [f64; 2] {
         self.drift
     }

@@ -4,6 +4,7 @@
 //! vehicle and the water regime).
 //!
 //! * [`scenario`]: the scenario file layered over the mission file.
+//! * [`campaign`]: per-seed geometry drawn from a scenario's ranges.
 //! * [`flow`]: grid flow field with coloured-noise meander.
 //! * [`plume`]: filament plume, bottom source, bucket-grid concentration.
 //! * [`vehicle`]: kinematics with first-order speed/heading and a turn-rate
@@ -18,6 +19,7 @@
 //! No I/O except [`Scenario::load`]/[`Scenario::load_for`]; no clock reads;
 //! no allocation in [`World::step`].
 
+pub mod campaign;
 pub mod flow;
 pub mod instruments;
 pub mod isa;
@@ -28,6 +30,7 @@ pub mod scenario;
 pub mod vehicle;
 pub mod world;
 
+pub use campaign::Geometry;
 pub use flow::Velocity;
 pub use instruments::{FlowReading, FluorometerReading, HeadingReading, NavFix, Readings};
 pub use plume::{Filament, Filaments, PlumeCounts};

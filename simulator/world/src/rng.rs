@@ -22,6 +22,8 @@ pub enum Stream {
     Heading = 5,
     Fluorometer = 6,
     FlowSensor = 7,
+    /// Per-seed campaign geometry ([`crate::campaign`]).
+    Campaign = 8,
 }
 
 /// xoshiro256++ (Blackman & Vigna), seeded through splitmix64.

@@ -22,6 +22,8 @@ use cpt_protocol::config::{
 };
 use serde::Deserialize;
 
+use crate::campaign::CampaignSpec;
+
 /// Largest flow grid accepted (nodes), so a typo in the spacing cannot ask
 /// for gigabytes.
 pub const MAX_GRID_NODES: usize = 4_000_000;
@@ -46,6 +48,9 @@ pub struct Scenario {
     pub instruments: Instruments,
     /// Absent = the vehicle starts at the mission's `[start]`, heading north.
     pub start: Option<StartSpec>,
+    /// Per-seed ranges (see [`crate::campaign`]). Absent = every mission
+    /// of the scenario has the same geometry.
+    pub campaign: Option<CampaignSpec>,
 }
 
 /// Flow field (Farrell et al. 2002): mean flow plus boundary-driven meander.
@@ -187,23 +192,49 @@ pub struct Instruments {
     pub flow: FlowSensorSpec,
 }
 
-/// LBL-like navigation: a slow random-walk drift plus noisy fixes.
+/// How the navigation error evolves between fixes.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum NavModel {
+    /// Dead reckoning without fixes: a random-walk drift whose per-axis std
+    /// grows as `drift_m_per_sqrt_s · sqrt(t)`, without bound.
+    #[default]
+    DeadReckoning,
+    /// Long-baseline acoustic navigation: a bounded error, fix noise plus
+    /// a slowly varying bias from transponder position errors (buoys that
+    /// move on their moorings), a first-order Gauss–Markov process per
+    /// axis with std `bias_std_m` and time constant `bias_tau_s`.
+    Lbl,
+}
+
+/// Navigation error: noisy fixes plus a drift (dead reckoning) or a
+/// bounded bias (LBL).
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct NavSpec {
-    /// Drift random walk: per-axis std grows as `drift · sqrt(t)`.
+    pub model: NavModel,
+    /// Dead reckoning: per-axis std grows as `drift · sqrt(t)`.
     pub drift_m_per_sqrt_s: f64,
     /// Independent per-axis noise on every fix.
     pub fix_noise_std_m: f64,
+    /// LBL: stationary per-axis std of the bias.
+    pub bias_std_m: f64,
+    /// LBL: correlation time of the bias.
+    pub bias_tau_s: f64,
 }
 
 impl Default for NavSpec {
     fn default() -> Self {
-        // 0.1 m/sqrt(s): about 6 m radial after 1800 s, the paper's "a few
-        // metres, accumulated errors of about 10 m" with the fix noise.
+        // Dead reckoning at 0.1 m/sqrt(s): about 6 m radial after 1800 s.
+        // The LBL figures, used when `model = "lbl"` gives no others: a
+        // 3 m per-axis bias (about 7 m radial at 95 %, the paper's "about
+        // 10 m at worst") that wanders over 15 minutes.
         NavSpec {
+            model: NavModel::DeadReckoning,
             drift_m_per_sqrt_s: 0.1,
             fix_noise_std_m: 1.0,
+            bias_std_m: 3.0,
+            bias_tau_s: 900.0,
         }
     }
 }
@@ -336,6 +367,9 @@ impl Scenario {
                 c.finite("start.heading_deg", h);
             }
         }
+        if let Some(k) = &self.campaign {
+            k.check(self, &mut c);
+        }
         c.out
     }
 
@@ -344,6 +378,39 @@ impl Scenario {
     pub fn check_against(&self, mission: &MissionConfig) -> Vec<Violation> {
         let mut c = Checks::default();
         let d = Domain::new(&mission.oparea, &self.flow);
+        if let Some(k) = &self.campaign {
+            let (src, start) = k.extremes(self, mission);
+            let all_finite = |b: &crate::campaign::Box2| {
+                b.corners()
+                    .iter()
+                    .all(|(x, y)| x.is_finite() && y.is_finite())
+            };
+            if all_finite(&src) {
+                c.require(
+                    src.corners().iter().all(|&(x, y)| d.strictly_inside(x, y)),
+                    "campaign.source_x_m, campaign.source_y_m",
+                    format!("x [{}, {}], y [{}, {}]", src.x[0], src.x[1], src.y[0], src.y[1]),
+                    format!(
+                        "every drawn source must lie inside the simulated domain x [{}, {}], y [{}, {}] m (the OpArea plus flow.grid_margin_m)",
+                        d.x0, d.x1, d.y0, d.y1
+                    ),
+                );
+            }
+            if all_finite(&start) {
+                c.require(
+                    start
+                        .corners()
+                        .iter()
+                        .all(|&(x, y)| mission.oparea.contains(x, y)),
+                    "campaign.start_x_m, campaign.start_y_m",
+                    format!(
+                        "x [{}, {}], y [{}, {}]",
+                        start.x[0], start.x[1], start.y[0], start.y[1]
+                    ),
+                    "every drawn start must lie inside the OpArea (the search starts there)",
+                );
+            }
+        }
         let p = &self.plume;
         if p.source_x_m.is_finite() && p.source_y_m.is_finite() {
             c.require(
@@ -525,6 +592,8 @@ impl Scenario {
             0.0,
             1000.0,
         );
+        c.within("instruments.nav.bias_std_m", i.nav.bias_std_m, 0.0, 1000.0);
+        c.within("instruments.nav.bias_tau_s", i.nav.bias_tau_s, 1.0, 1.0e6);
         c.within(
             "instruments.heading.noise_std_deg",
             i.heading.noise_std_deg,

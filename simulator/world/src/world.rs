@@ -3,7 +3,8 @@
 //!
 //! Contract:
 //! * [`World::new`] builds everything from `(&MissionConfig, &Scenario,
-//!   seed)`, runs the plume spin-up (plume history before mission time 0)
+//!   seed)` (the scenario's campaign ranges drawn for the seed first, see
+//!   [`Scenario::for_seed`]), runs the plume spin-up (plume history before mission time 0)
 //!   and allocates everything it will ever need; [`World::step`] allocates
 //!   nothing and reads no clock.
 //! * One step advances the vehicle by [`World::dt`] (0.1 s or less) under
@@ -20,6 +21,7 @@ use cpt_protocol::angle::unit_of_compass_deg;
 use cpt_protocol::config::{MissionConfig, Point, Violation};
 use cpt_protocol::{Command, Nanos};
 
+use crate::campaign::Geometry;
 use crate::flow::{FlowField, Velocity};
 use crate::instruments::{FlowSensor, Fluorometer, HeadingSensor, NavSensor, Readings};
 use crate::isa::Isa;
@@ -61,6 +63,7 @@ pub struct World {
     next_env: Nanos,
     spinup_steps: u64,
     mean_speed_mps: f64,
+    geometry: Geometry,
 }
 
 impl World {
@@ -83,6 +86,9 @@ impl World {
         seed: u64,
         isa: Isa,
     ) -> Result<World, SetupError> {
+        // The geometry of this seed (a copy when the scenario has no
+        // campaign ranges).
+        let scenario = &scenario.for_seed(seed);
         let mut v = scenario.validate();
         if v.is_empty() {
             v.extend(scenario.check_against(mission));
@@ -155,6 +161,7 @@ impl World {
             next_env: env_step,
             spinup_steps,
             mean_speed_mps: scenario.flow.mean_speed_mps,
+            geometry: Geometry::of(scenario, mission),
         })
     }
 
@@ -218,6 +225,12 @@ impl World {
         self.vehicle.truth()
     }
 
+    /// The geometry this mission flies: the scenario's, or its campaign's
+    /// draw for the seed (evaluator only).
+    pub fn geometry(&self) -> Geometry {
+        self.geometry
+    }
+
     /// True source position (evaluator only).
     pub fn source(&self) -> Point {
         let s = self.plume.source();
@@ -263,8 +276,8 @@ impl World {
         &self.flow
     }
 
-    /// Navigation drift now (evaluator only: true minus reported, less the
-    /// per-fix noise).
+    /// Navigation error now (evaluator only: reported minus true, less the
+    /// per-fix noise): the LBL bias or the dead-reckoning drift.
     pub fn nav_drift_m(&self) -> [f64; 2] {
         self.nav.drift_m()
     }

@@ -4,7 +4,7 @@ mod common;
 
 use cpt_protocol::{Command, Nanos};
 use cpt_simulator::instruments::{Fluorometer, NavSensor};
-use cpt_simulator::scenario::{FluorometerSpec, NavSpec};
+use cpt_simulator::scenario::{FluorometerSpec, NavModel, NavSpec};
 use cpt_simulator::{Readings, World};
 
 fn collect(w: &mut World, secs: f64, cmd: &Command) -> Vec<Readings> {
@@ -102,6 +102,7 @@ fn nav_fix_noise_and_drift_grow_as_configured() {
     let spec = NavSpec {
         drift_m_per_sqrt_s: 0.0,
         fix_noise_std_m: 1.5,
+        ..NavSpec::default()
     };
     let mut nav = NavSensor::new(spec, 1.0, 2);
     let e: Vec<f64> = (1..=4000)
@@ -113,6 +114,7 @@ fn nav_fix_noise_and_drift_grow_as_configured() {
     let spec = NavSpec {
         drift_m_per_sqrt_s: 0.1,
         fix_noise_std_m: 0.0,
+        ..NavSpec::default()
     };
     let ends: Vec<f64> = (0..400)
         .map(|seed| {
@@ -129,6 +131,51 @@ fn nav_fix_noise_and_drift_grow_as_configured() {
     assert!(
         (s / want - 1.0).abs() < 0.12,
         "drift std {s:.2} m after 900 s, want {want:.2}"
+    );
+}
+
+#[test]
+fn lbl_bias_stays_bounded_with_its_std_and_decorrelates_over_its_time_constant() {
+    let spec = NavSpec {
+        model: NavModel::Lbl,
+        fix_noise_std_m: 0.0,
+        bias_std_m: 3.0,
+        bias_tau_s: 600.0,
+        ..NavSpec::default()
+    };
+    // Across sensors, at the start and after 10 time constants: the same
+    // stationary std (a random walk would have grown by sqrt(6000 / 1)).
+    let mut at0 = Vec::new();
+    let mut at_end = Vec::new();
+    let mut lag_products = Vec::new();
+    for seed in 0..600 {
+        let mut nav = NavSensor::new(spec, 1.0, seed);
+        let first = nav.sample(Nanos::from_secs(1), 0.0, 0.0).x_m;
+        at0.push(first);
+        let mut at_tau = 0.0;
+        let mut last = 0.0;
+        for k in 2..=6000 {
+            last = nav.sample(Nanos::from_secs(k), 0.0, 0.0).x_m;
+            if k == 601 {
+                at_tau = last;
+            }
+        }
+        at_end.push(last);
+        lag_products.push(first * at_tau);
+    }
+    let (_, s0) = common::mean_std(&at0);
+    let (_, s1) = common::mean_std(&at_end);
+    assert!((s0 / 3.0 - 1.0).abs() < 0.1, "bias std at start {s0:.2}");
+    assert!(
+        (s1 / 3.0 - 1.0).abs() < 0.1,
+        "bias std after 6000 s {s1:.2}"
+    );
+    // Autocorrelation after one time constant: exp(-1) = 0.37.
+    let (rho, _) = common::mean_std(&lag_products);
+    let rho = rho / 9.0;
+    assert!(
+        (rho - (-1f64).exp()).abs() < 0.1,
+        "autocorrelation at tau {rho:.2}"
     );
 }
 

@@ -29,6 +29,30 @@ fn with(replace: &str, by: &str) -> String {
 }
 
 #[test]
+fn every_shipped_campaign_loads_and_each_draw_is_a_valid_world() {
+    let dir = common::config_dir();
+    let mission = MissionConfig::load(&dir.join("mission.toml")).unwrap();
+    let mut n = 0;
+    for entry in std::fs::read_dir(dir.join("campaigns")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let s = Scenario::load_for(&path, &mission).unwrap_or_else(|e| panic!("{e}"));
+            assert!(s.campaign.is_some(), "{}: no [campaign]", path.display());
+            for seed in 1..=200 {
+                let d = s.for_seed(seed);
+                let mut v = d.validate();
+                v.extend(d.check_against(&mission));
+                assert!(v.is_empty(), "{} seed {seed}: {v:?}", path.display());
+                let a = &mission.oparea;
+                assert!(a.contains(d.plume.source_x_m, d.plume.source_y_m));
+            }
+            n += 1;
+        }
+    }
+    assert!(n >= 1, "no campaign shipped");
+}
+
+#[test]
 fn every_shipped_scenario_loads_against_the_default_mission() {
     let dir = common::config_dir();
     let mission = MissionConfig::load(&dir.join("mission.toml")).unwrap();

@@ -1,0 +1,371 @@
+//! Per-seed geometry: a scenario's `[campaign]` ranges, drawn once per
+//! mission seed into a concrete scenario.
+//!
+//! Contract:
+//! * [`Scenario::for_seed`] is a pure function of the scenario and the
+//!   seed: the draws come from their own random stream
+//!   ([`Stream::Campaign`]), so they never shift the plume, the flow noise
+//!   or an instrument, and `cpt sim --seed N` flies mission N of a
+//!   `cpt bench` campaign exactly.
+//! * The result has no `[campaign]` left: drawing again returns it
+//!   unchanged, so every consumer (the world, the evaluator, the logs) may
+//!   call it without caring whether someone already did.
+//! * A range is `[min, max]` with `min <= max` (equal bounds fix the
+//!   value); the draw is uniform on it. Validation (in [`crate::scenario`])
+//!   keeps every draw valid: sources inside the simulated domain, starts
+//!   inside the OpArea.
+//! * [`Geometry`] is what was drawn (or fixed), for `runs.csv`.
+
+use serde::{Deserialize, Serialize};
+
+use cpt_protocol::angle::wrap_deg_360;
+use cpt_protocol::config::{Checks, MissionConfig};
+
+use crate::rng::{Rng, Stream};
+use crate::scenario::{Scenario, StartSpec};
+
+/// `[min, max]`.
+pub type Range = [f64; 2];
+
+/// The `[campaign]` section: which quantities vary from seed to seed.
+/// Absent keys keep the scenario's value.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CampaignSpec {
+    /// Mean flow speed, m/s.
+    pub flow_speed_mps: Option<Range>,
+    /// Compass intervals the mean flow goes toward; one is chosen with
+    /// probability proportional to its width, then a direction uniformly
+    /// in it (so `[[129, 150], [320, 340]]` is "south-east or north-west").
+    pub flow_direction_deg: Option<Vec<Range>>,
+    pub source_x_m: Option<Range>,
+    pub source_y_m: Option<Range>,
+    pub start_x_m: Option<Range>,
+    pub start_y_m: Option<Range>,
+    /// Compass degrees.
+    pub start_heading_deg: Option<Range>,
+    /// The vehicle's altitude above the bed (the fluorometer's height).
+    pub altitude_m: Option<Range>,
+    /// Probability that a mission flies over the sloping bottom of
+    /// `[vehicle.altitude_bias]` (which must then be given); the others fly
+    /// over a flat bottom.
+    pub altitude_bias_probability: Option<f64>,
+    /// Scale the turbulence with the drawn flow speed, as the shipped
+    /// scenario set does (K = U × length): σ_v² and σ_z² and the flow
+    /// diffusivity in proportion to U, the release rate too (a constant
+    /// number of filaments per metre of plume), so the plume's shape in
+    /// metres stays that of the scenario's own `flow.mean_speed_mps`.
+    #[serde(default = "yes")]
+    pub scale_with_flow: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// The geometry one mission flew (drawn or fixed).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Geometry {
+    pub flow_speed_mps: f64,
+    pub flow_direction_deg: f64,
+    pub source_x_m: f64,
+    pub source_y_m: f64,
+    pub start_x_m: f64,
+    pub start_y_m: f64,
+    pub start_heading_deg: f64,
+    pub altitude_m: f64,
+    pub altitude_bias: bool,
+}
+
+impl Geometry {
+    /// The geometry of a concrete scenario flown with `mission`.
+    pub fn of(s: &Scenario, mission: &MissionConfig) -> Geometry {
+        let (sx, sy, sh) = match &s.start {
+            Some(st) => (st.x_m, st.y_m, st.heading_deg.unwrap_or(0.0)),
+            None => (mission.start.x_m, mission.start.y_m, 0.0),
+        };
+        Geometry {
+            flow_speed_mps: s.flow.mean_speed_mps,
+            flow_direction_deg: s.flow.direction_deg,
+            source_x_m: s.plume.source_x_m,
+            source_y_m: s.plume.source_y_m,
+            start_x_m: sx,
+            start_y_m: sy,
+            start_heading_deg: sh,
+            altitude_m: s.vehicle.altitude_m,
+            altitude_bias: s.vehicle.altitude_bias.is_some(),
+        }
+    }
+}
+
+fn draw(rng: &mut Rng, r: Range) -> f64 {
+    r[0] + (r[1] - r[0]) * rng.uniform()
+}
+
+impl Scenario {
+    /// The concrete scenario of mission `seed`: every `[campaign]` range
+    /// drawn, the section removed. Without a campaign, a copy.
+    pub fn for_seed(&self, seed: u64) -> Scenario {
+        let mut s = self.clone();
+        let Some(c) = s.campaign.take() else {
+            return s;
+        };
+        // Fixed order of draws; a key that is absent draws nothing, so
+        // adding a range to a scenario changes only what it ranges over
+        // and what is drawn after it.
+        let mut rng = Rng::new(seed, Stream::Campaign);
+        let u0 = s.flow.mean_speed_mps;
+        if let Some(r) = c.flow_speed_mps {
+            let u = draw(&mut rng, r);
+            if c.scale_with_flow && u0 > 0.0 {
+                let k = u / u0;
+                s.plume.sigma_v_m_per_sqrt_s *= k.sqrt();
+                s.plume.sigma_z_m_per_sqrt_s *= k.sqrt();
+                s.plume.release_rate_hz *= k;
+                s.flow.diffusivity_m2ps *= k;
+                if let Some(m) = s.flow.meander.as_mut() {
+                    // A fraction of U scales by itself; an absolute std
+                    // scales here.
+                    if let Some(sd) = m.corner_std_mps.as_mut() {
+                        *sd *= k;
+                    }
+                }
+            }
+            s.flow.mean_speed_mps = u;
+        }
+        if let Some(set) = &c.flow_direction_deg {
+            let total: f64 = set.iter().map(|r| r[1] - r[0]).sum();
+            let mut pick = rng.uniform() * total;
+            let mut dir = set.last().map_or(s.flow.direction_deg, |r| r[1]);
+            for r in set {
+                let w = r[1] - r[0];
+                if pick <= w {
+                    dir = r[0] + pick;
+                    break;
+                }
+                pick -= w;
+            }
+            if total == 0.0 {
+                // Only points: choose one of them uniformly.
+                let i = ((rng.uniform() * set.len() as f64) as usize).min(set.len() - 1);
+                dir = set[i][0];
+            }
+            s.flow.direction_deg = wrap_deg_360(dir);
+        }
+        if let Some(r) = c.source_x_m {
+            s.plume.source_x_m = draw(&mut rng, r);
+        }
+        if let Some(r) = c.source_y_m {
+            s.plume.source_y_m = draw(&mut rng, r);
+        }
+        if c.start_x_m.is_some() || c.start_y_m.is_some() || c.start_heading_deg.is_some() {
+            let base = s.start.unwrap_or(StartSpec {
+                x_m: f64::NAN,
+                y_m: f64::NAN,
+                heading_deg: None,
+            });
+            let x = c.start_x_m.map_or(base.x_m, |r| draw(&mut rng, r));
+            let y = c.start_y_m.map_or(base.y_m, |r| draw(&mut rng, r));
+            let h = c
+                .start_heading_deg
+                .map(|r| wrap_deg_360(draw(&mut rng, r)))
+                .or(base.heading_deg);
+            s.start = Some(StartSpec {
+                x_m: x,
+                y_m: y,
+                heading_deg: h,
+            });
+        }
+        if let Some(r) = c.altitude_m {
+            s.vehicle.altitude_m = draw(&mut rng, r);
+        }
+        if let Some(p) = c.altitude_bias_probability {
+            if rng.uniform() >= p {
+                s.vehicle.altitude_bias = None;
+            }
+        }
+        s
+    }
+}
+
+impl CampaignSpec {
+    /// Requirements of the section on its own and against the scenario.
+    pub(crate) fn check(&self, s: &Scenario, c: &mut Checks) {
+        let range = |c: &mut Checks, name: &str, r: Option<Range>, lo: f64, hi: f64| {
+            if let Some([a, b]) = r {
+                c.within(&format!("campaign.{name}[0]"), a, lo, hi);
+                c.within(&format!("campaign.{name}[1]"), b, lo, hi);
+                c.require(
+                    a <= b || !(a.is_finite() && b.is_finite()),
+                    &format!("campaign.{name}"),
+                    format!("[{a}, {b}]"),
+                    "must be [min, max] with min <= max",
+                );
+            }
+        };
+        range(c, "flow_speed_mps", self.flow_speed_mps, 1e-4, 5.0);
+        if let Some(set) = &self.flow_direction_deg {
+            c.require(
+                !set.is_empty(),
+                "campaign.flow_direction_deg",
+                "[]",
+                "must list at least one [min, max] interval",
+            );
+            for (i, r) in set.iter().enumerate() {
+                range(
+                    c,
+                    &format!("flow_direction_deg[{i}]"),
+                    Some(*r),
+                    -720.0,
+                    720.0,
+                );
+            }
+        }
+        let big = 1.0e6;
+        range(c, "source_x_m", self.source_x_m, -big, big);
+        range(c, "source_y_m", self.source_y_m, -big, big);
+        range(c, "start_x_m", self.start_x_m, -big, big);
+        range(c, "start_y_m", self.start_y_m, -big, big);
+        range(
+            c,
+            "start_heading_deg",
+            self.start_heading_deg,
+            -720.0,
+            720.0,
+        );
+        range(c, "altitude_m", self.altitude_m, 0.0, 1000.0);
+        if let Some(p) = self.altitude_bias_probability {
+            c.within("campaign.altitude_bias_probability", p, 0.0, 1.0);
+            c.require(
+                s.vehicle.altitude_bias.is_some(),
+                "campaign.altitude_bias_probability",
+                p,
+                "needs a [vehicle.altitude_bias] section (the sloping bottom it switches on)",
+            );
+        }
+        let needs_start =
+            (self.start_x_m.is_some() != self.start_y_m.is_some()) && s.start.is_none();
+        c.require(
+            !needs_start,
+            "campaign.start_x_m, campaign.start_y_m",
+            "one of the two",
+            "give both, or a [start] section for the one not ranged",
+        );
+    }
+
+    /// The corners of the box every drawn source lies in, and of the box
+    /// every drawn start lies in (the scenario's fixed value where a key
+    /// is not ranged), for the checks against the mission.
+    pub(crate) fn extremes(&self, s: &Scenario, mission: &MissionConfig) -> (Box2, Box2) {
+        let p = &s.plume;
+        let src = Box2 {
+            x: self.source_x_m.unwrap_or([p.source_x_m; 2]),
+            y: self.source_y_m.unwrap_or([p.source_y_m; 2]),
+        };
+        let (sx, sy) = s
+            .start
+            .map_or((mission.start.x_m, mission.start.y_m), |st| {
+                (st.x_m, st.y_m)
+            });
+        let start = Box2 {
+            x: self.start_x_m.unwrap_or([sx; 2]),
+            y: self.start_y_m.unwrap_or([sy; 2]),
+        };
+        (src, start)
+    }
+}
+
+/// An axis-aligned box `[x0, x1] × [y0, y1]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Box2 {
+    pub x: Range,
+    pub y: Range,
+}
+
+impl Box2 {
+    pub fn corners(&self) -> [(f64, f64); 4] {
+        [
+            (self.x[0], self.y[0]),
+            (self.x[0], self.y[1]),
+            (self.x[1], self.y[0]),
+            (self.x[1], self.y[1]),
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario(campaign: &str) -> Scenario {
+        let text = format!(
+            "[flow]\nmean_speed_mps = 0.05\ndirection_deg = 135.0\n\
+             [plume]\nsource_x_m = -90.0\nsource_y_m = 30.0\nrelease_rate_hz = 0.25\n\
+             q_per_filament = 14.0\nsigma_v_m_per_sqrt_s = 0.21\nsigma_z_m_per_sqrt_s = 0.05\n\
+             [vehicle.altitude_bias]\noffshore_dir_deg = 240.0\nbottom_slope = 0.05\nlag_s = 20.0\n\
+             [campaign]\n{campaign}"
+        );
+        Scenario::from_toml_str(&text, std::path::Path::new("test.toml"))
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    #[test]
+    fn draws_stay_in_their_ranges_and_repeat_for_a_seed() {
+        let s = scenario(
+            "flow_speed_mps = [0.03, 0.12]\nflow_direction_deg = [[129.0, 150.0], [320.0, 340.0]]\n\
+             source_x_m = [-100.0, 100.0]\nsource_y_m = [-40.0, 40.0]\nstart_x_m = [-140.0, 140.0]\n\
+             start_y_m = [-45.0, 45.0]\nstart_heading_deg = [0.0, 360.0]\naltitude_m = [1.5, 2.0]\n\
+             altitude_bias_probability = 0.5\n",
+        );
+        let mut biased = 0;
+        let mut se = 0;
+        for seed in 1..=400 {
+            let d = s.for_seed(seed);
+            assert!(d.campaign.is_none());
+            assert_eq!(d, d.for_seed(seed + 1), "a concrete scenario draws nothing");
+            assert_eq!(d, s.for_seed(seed), "seed {seed} drew differently twice");
+            let f = &d.flow;
+            assert!((0.03..=0.12).contains(&f.mean_speed_mps));
+            let dir = f.direction_deg;
+            assert!(
+                (129.0..=150.0).contains(&dir) || (320.0..=340.0).contains(&dir),
+                "{dir}"
+            );
+            se += usize::from(dir < 200.0);
+            assert!((-100.0..=100.0).contains(&d.plume.source_x_m));
+            let st = d.start.unwrap();
+            assert!((-45.0..=45.0).contains(&st.y_m));
+            assert!((1.5..=2.0).contains(&d.vehicle.altitude_m));
+            biased += usize::from(d.vehicle.altitude_bias.is_some());
+            // Turbulence scaled with the flow: sigma_v^2 / U constant.
+            let k = d.plume.sigma_v_m_per_sqrt_s.powi(2) / f.mean_speed_mps;
+            assert!((k - 0.21f64.powi(2) / 0.05).abs() < 1e-9, "{k}");
+        }
+        // 21 of 41 degrees of width lie south-east; half the missions biased.
+        assert!(
+            (170..=240).contains(&se),
+            "{se} of 400 toward the south-east"
+        );
+        assert!(
+            (160..=240).contains(&biased),
+            "{biased} of 400 with the bias"
+        );
+        assert_ne!(s.for_seed(1), s.for_seed(2));
+    }
+
+    #[test]
+    fn inverted_ranges_and_a_bias_without_a_bottom_are_refused() {
+        let text = "[flow]\nmean_speed_mps = 0.05\ndirection_deg = 135.0\n\
+             [plume]\nsource_x_m = -90.0\nsource_y_m = 30.0\nrelease_rate_hz = 0.25\n\
+             q_per_filament = 14.0\nsigma_v_m_per_sqrt_s = 0.21\n\
+             [campaign]\nflow_speed_mps = [0.12, 0.03]\naltitude_bias_probability = 0.5\n";
+        let e = Scenario::from_toml_str(text, std::path::Path::new("c.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("campaign.flow_speed_mps") && e.contains("min <= max"),
+            "{e}"
+        );
+        assert!(e.contains("campaign.altitude_bias_probability"), "{e}");
+    }
+}
