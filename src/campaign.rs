@@ -54,6 +54,12 @@ pub struct Row {
     pub find_reentries: u64,
     pub cage_overrides: u64,
     pub cage_aborts: u64,
+    /// Declared at `declaration.at_time_s` without the rule agreeing.
+    pub low_confidence: bool,
+    /// The map's 95 % region at the declaration, and whether the true
+    /// source lay in it (missions with a map).
+    pub map_region_m2: Option<f64>,
+    pub source_in_map_region: Option<bool>,
     /// What the mission flew (drawn from the campaign ranges or fixed).
     pub geometry: Option<Geometry>,
 }
@@ -82,6 +88,9 @@ impl Row {
             find_reentries: run.counts.find_reentries,
             cage_overrides: run.counts.cage_overrides,
             cage_aborts: run.counts.cage_aborts,
+            low_confidence: run.low_confidence,
+            map_region_m2: run.map_region_m2,
+            source_in_map_region: run.source_in_map_region,
             geometry: run.geometry,
         }
     }
@@ -130,6 +139,12 @@ pub struct Stats {
     pub declared: usize,
     /// Missions that declared before the time limit, over all.
     pub declared_fraction: f64,
+    /// Declarations made at `declaration.at_time_s` (low confidence).
+    pub declared_low_confidence: usize,
+    /// Declared missions with a map whose true source lay in the map's
+    /// 95 % region, over the declared missions with a map.
+    pub source_in_map_region_fraction: Option<f64>,
+    pub map_region_m2: Spread,
     pub successes: usize,
     pub success_rate: f64,
     pub success_ci95: [f64; 2],
@@ -166,6 +181,13 @@ impl Stats {
             runs: n,
             declared,
             declared_fraction: frac(declared),
+            declared_low_confidence: rows.iter().filter(|r| r.low_confidence).count(),
+            source_in_map_region_fraction: {
+                let with: Vec<bool> = rows.iter().filter_map(|r| r.source_in_map_region).collect();
+                (!with.is_empty())
+                    .then(|| with.iter().filter(|b| **b).count() as f64 / with.len() as f64)
+            },
+            map_region_m2: Spread::of(rows.iter().map(|r| r.map_region_m2)),
             successes,
             success_rate: frac(successes),
             success_ci95: wilson95(successes, n),
@@ -427,6 +449,9 @@ pub fn runs_csv(rows: &[Row]) -> String {
             "find_reentries",
             "cage_overrides",
             "cage_aborts",
+            "low_confidence",
+            "map_region_m2",
+            "source_in_map_region",
             "flow_speed_mps",
             "flow_direction_deg",
             "source_x_m",
@@ -464,6 +489,9 @@ pub fn runs_csv(rows: &[Row]) -> String {
                 r.find_reentries.to_string(),
                 r.cage_overrides.to_string(),
                 r.cage_aborts.to_string(),
+                r.low_confidence.to_string(),
+                r.map_region_m2.map_or(String::new(), |v| format!("{v:.0}")),
+                r.source_in_map_region.map_or(String::new(), |b| b.to_string()),
                 gf(|g| g.flow_speed_mps, 4),
                 gf(|g| g.flow_direction_deg, 2),
                 gf(|g| g.source_x_m, 2),

@@ -117,6 +117,12 @@ pub struct MissionRun {
     /// The geometry flown (drawn from the scenario's campaign ranges, or
     /// the scenario's own).
     pub geometry: Option<Geometry>,
+    /// Declared at `declaration.at_time_s` without the rule agreeing.
+    pub low_confidence: bool,
+    /// The source-likelihood map at the declaration: its 95 % region's
+    /// area and whether the true source lay in it (missions with a map).
+    pub map_region_m2: Option<f64>,
+    pub source_in_map_region: Option<bool>,
     pub duration_s: f64,
     /// Seconds in each behavior (indexed by `Behavior as usize`).
     pub time_in_s: [f64; Behavior::ALL.len()],
@@ -152,6 +158,9 @@ impl MissionRun {
             path_to_declare_m: None,
             nav_offset_at_declare: None,
             geometry: None,
+            low_confidence: false,
+            map_region_m2: None,
+            source_in_map_region: None,
             duration_s: 0.0,
             time_in_s: [0.0; Behavior::ALL.len()],
             counts: Counts::default(),
@@ -366,8 +375,13 @@ pub fn run_logged(
                 },
                 Event::DeclarationPoint { .. } => out.counts.declaration_points += 1,
                 Event::DeclarationPointSkipped { .. } => out.counts.declaration_points_skipped += 1,
-                Event::SourceDeclared { at } => {
+                Event::SourceDeclared { at, low_confidence } => {
                     out.declared = Some(at);
+                    out.low_confidence = low_confidence;
+                    if let Some(m) = planner.source_map() {
+                        out.map_region_m2 = m.estimate().map(|e| e.region_m2);
+                        out.source_in_map_region = Some(m.in_region(out.source));
+                    }
                     out.time_to_declare_s = Some(t.as_secs_f64());
                     out.path_to_declare_m = Some(out.path_length_m);
                     let d = world.nav_drift_m();

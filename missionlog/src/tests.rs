@@ -94,6 +94,7 @@ fn a_log_reads_back_every_record_bit_for_bit_with_its_attachments() {
         t_ns: 10,
         event: Event::SourceDeclared {
             at: V2::new(1.25, -3.5),
+            low_confidence: false,
         },
     });
     let written = w.finish().unwrap();

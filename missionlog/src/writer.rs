@@ -499,7 +499,19 @@ fn event_json(e: &Event) -> (Topic, Value) {
             Topic::DeclarationPoint,
             json!({"x_m": at.x, "y_m": at.y, "off_upflow_deg": off_upflow_deg, "listed": false}),
         ),
-        Event::SourceDeclared { at } => (Topic::Declaration, json!({"x_m": at.x, "y_m": at.y})),
+        Event::SourceDeclared { at, low_confidence } => (
+            Topic::Declaration,
+            json!({"x_m": at.x, "y_m": at.y, "low_confidence": low_confidence}),
+        ),
+        Event::MapEstimate {
+            mean,
+            map,
+            region_m2,
+        } => (
+            Topic::Event,
+            json!({"event": "map_estimate", "mean_x_m": mean.x, "mean_y_m": mean.y,
+                   "map_x_m": map.x, "map_y_m": map.y, "region95_m2": region_m2}),
+        ),
         Event::CageAbort { outside_m } => (
             Topic::Abort,
             json!({"source": "planner", "latched": true, "cause": "cage", "outside_m": outside_m}),

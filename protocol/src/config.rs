@@ -71,6 +71,8 @@ pub struct MissionConfig {
     pub declaration: Declaration,
     /// Absent = no Fly-By: after declaration the vehicle goes straight home.
     pub flyby: Option<FlyBy>,
+    /// Absent = no source-likelihood map (the paper's planner).
+    pub map: Option<SourceMap>,
     #[serde(default)]
     pub cage: Cage,
     #[serde(default)]
@@ -304,6 +306,13 @@ pub struct Declaration {
     /// one regained within lambda.
     #[serde(default)]
     pub point_after_loss_s: Option<f64>,
+    /// Which rule declares the source.
+    pub rule: DeclarationRule,
+    /// When nothing has been declared by this mission time, declare the
+    /// best estimate there is (the map's, else the list's most upflow
+    /// point), flagged low-confidence. Absent = never: the mission can end
+    /// at its time limit without a declaration.
+    pub at_time_s: Option<f64>,
 }
 
 impl Default for Declaration {
@@ -313,9 +322,118 @@ impl Default for Declaration {
             points_compared: 3,
             max_heading_off_upflow_deg: None,
             point_after_loss_s: None,
+            rule: DeclarationRule::Paper,
+            at_time_s: None,
         }
     }
 }
+
+/// The rule that declares the source.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum DeclarationRule {
+    /// Paper III.H: the first `points_compared` points of the flow-sorted
+    /// list agree within `along_flow_spread_m`; declare the most upflow.
+    #[default]
+    Paper,
+    /// The source-likelihood map (`[map]`, required): declare its estimate
+    /// once its 95 % region is small and the estimate has stopped moving.
+    Map,
+}
+
+/// The source-likelihood map: a Bayesian grid over the OpArea (plus a
+/// margin) in the spirit of Pang and Farrell's source-likelihood mapping.
+/// Every detection and non-detection is explained by releases from cells
+/// upflow along the measured flow, with a cross-flow spread that grows
+/// with the distance travelled, and, for a bottom source seen from the
+/// vehicle's altitude, a rise: the dye reaches the fluorometer only some
+/// metres downflow. The numbers are priors about the water; README
+/// "Source-likelihood map" says where the defaults come from.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SourceMap {
+    /// Grid cell side.
+    pub cell_m: f64,
+    /// The grid extends this far beyond the OpArea.
+    pub margin_m: f64,
+    /// The samples of each such period make one reading (a detection if
+    /// any detected).
+    pub update_period_s: f64,
+    /// Longest distance upflow of a reading that a source is considered.
+    pub max_range_m: f64,
+    /// Cross-flow variance of the plume at the reading per metre of travel
+    /// from the source (sigma_c^2 = near_width_m^2 + this x distance).
+    pub cross_spread_m2_per_m: f64,
+    /// Cross-flow std of the plume at the source.
+    pub near_width_m: f64,
+    /// Uncertainty of the flow direction over the travel time (meander),
+    /// one std: adds (distance x this)^2 to the cross-flow variance.
+    pub direction_sigma_deg: f64,
+    /// The rise of a bottom source's dye to the vehicle's altitude: the
+    /// share of on-axis readings that see it grows as
+    /// `1 - exp(-(a / L)^2)` with the distance `a` downflow, where
+    /// `L = rise_length_m · (U / reference_speed_mps)^rise_speed_exponent`
+    /// for the measured flow speed U (faster water carries the dye farther
+    /// before it has mixed up). 0 = a source at the fluorometer's height.
+    pub rise_length_m: f64,
+    pub reference_speed_mps: f64,
+    pub rise_speed_exponent: f64,
+    /// Share of readings on the plume's axis, the dye risen, that exceed
+    /// the threshold at `reference_speed_mps` (the plume is patchy), and
+    /// how it scales with U: `p_detect · (U / reference)^exponent`, at
+    /// most `MAX_P_DETECT`.
+    pub p_detect: f64,
+    pub p_detect_speed_exponent: f64,
+    /// Probability of a detection where no plume is (noise, other dye).
+    pub p_false: f64,
+    /// Weight of a detection and of a non-detection reading (readings a
+    /// period apart are not independent: the patches are metres long).
+    pub detection_weight: f64,
+    pub non_detection_weight: f64,
+    /// The `map` rule declares once the 95 % region is at most this...
+    pub declare_region_m2: f64,
+    /// ... and the estimate has moved less than `stable_m` ...
+    pub stable_m: f64,
+    /// ... over this long, after at least `min_detections` detections.
+    pub stable_s: f64,
+    pub min_detections: u32,
+    /// Reacquire circles the map's estimate instead of the last detection
+    /// once the 95 % region is at most this.
+    pub reacquire_region_m2: f64,
+}
+
+impl Default for SourceMap {
+    fn default() -> Self {
+        SourceMap {
+            cell_m: 2.0,
+            margin_m: 10.0,
+            update_period_s: 1.0,
+            max_range_m: 150.0,
+            cross_spread_m2_per_m: 1.5,
+            near_width_m: 1.0,
+            direction_sigma_deg: 8.0,
+            rise_length_m: 14.0,
+            reference_speed_mps: 0.05,
+            rise_speed_exponent: 0.77,
+            p_detect: 0.9,
+            p_detect_speed_exponent: -0.5,
+            p_false: 0.002,
+            detection_weight: 0.5,
+            non_detection_weight: 0.5,
+            declare_region_m2: 150.0,
+            stable_m: 3.0,
+            stable_s: 60.0,
+            min_detections: 10,
+            reacquire_region_m2: 2000.0,
+        }
+    }
+}
+
+/// Highest on-axis detection share the map assumes, whatever the flow.
+pub const MAX_P_DETECT: f64 = 0.95;
+
+/// Most cells a source-likelihood map may have (memory and cost bound).
+pub const MAX_MAP_CELLS: usize = 1_000_000;
 
 /// Which passes the Fly-By makes over the declared source.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
@@ -814,9 +932,72 @@ impl MissionConfig {
             v.within("declaration.point_after_loss_s", g, 0.0, MAX_DURATION_S);
         }
 
+        if let Some(t) = d.at_time_s {
+            v.within("declaration.at_time_s", t, 0.0, MAX_MISSION_S);
+        }
+        v.require(
+            d.rule != DeclarationRule::Map || self.map.is_some(),
+            "declaration.rule",
+            "map",
+            "needs a [map] section",
+        );
+        if let Some(m) = &self.map {
+            self.check_map(m, v);
+        }
+
         if let Some(fb) = &self.flyby {
             v.within("flyby.offset_m", fb.offset_m, 0.0, MAX_DISTANCE_M);
             v.in_open_closed("flyby.leg_length_m", fb.leg_length_m, 0.0, MAX_DISTANCE_M);
+        }
+    }
+
+    fn check_map(&self, m: &SourceMap, v: &mut Checks) {
+        v.within("map.cell_m", m.cell_m, 0.1, 1000.0);
+        v.within("map.margin_m", m.margin_m, 0.0, 1000.0);
+        v.within("map.update_period_s", m.update_period_s, 0.01, MAX_DURATION_S);
+        v.within("map.max_range_m", m.max_range_m, 1.0, MAX_DISTANCE_M);
+        v.within("map.cross_spread_m2_per_m", m.cross_spread_m2_per_m, 0.0, 1000.0);
+        v.within("map.near_width_m", m.near_width_m, 0.01, 1000.0);
+        v.within("map.direction_sigma_deg", m.direction_sigma_deg, 0.0, 60.0);
+        v.within("map.rise_length_m", m.rise_length_m, 0.0, MAX_DISTANCE_M);
+        v.within("map.reference_speed_mps", m.reference_speed_mps, 1e-4, 5.0);
+        v.within("map.rise_speed_exponent", m.rise_speed_exponent, -3.0, 3.0);
+        v.open_interval("map.p_detect", m.p_detect, 0.0, 1.0);
+        v.within("map.p_detect_speed_exponent", m.p_detect_speed_exponent, -3.0, 3.0);
+        v.open_interval("map.p_false", m.p_false, 0.0, 1.0);
+        if m.p_detect.is_finite() && m.p_false.is_finite() {
+            v.require(
+                m.p_false < m.p_detect,
+                "map.p_false",
+                m.p_false,
+                format!("must be less than map.p_detect ({})", m.p_detect),
+            );
+        }
+        v.within("map.detection_weight", m.detection_weight, 0.0, 1.0);
+        v.within("map.non_detection_weight", m.non_detection_weight, 0.0, 1.0);
+        v.within("map.declare_region_m2", m.declare_region_m2, 0.0, 1.0e7);
+        v.within("map.stable_m", m.stable_m, 0.0, MAX_DISTANCE_M);
+        v.within("map.stable_s", m.stable_s, 0.0, MAX_DURATION_S);
+        v.within("map.reacquire_region_m2", m.reacquire_region_m2, 0.0, 1.0e7);
+        v.require(
+            m.min_detections <= 1_000_000,
+            "map.min_detections",
+            m.min_detections,
+            "must be at most 1000000",
+        );
+        let a = &self.oparea;
+        let w = (a.x_max_m - a.x_min_m + 2.0 * m.margin_m) / m.cell_m;
+        let h = (a.y_max_m - a.y_min_m + 2.0 * m.margin_m) / m.cell_m;
+        if w.is_finite() && h.is_finite() && m.cell_m > 0.0 {
+            v.require(
+                (w.ceil() * h.ceil()) <= MAX_MAP_CELLS as f64,
+                "map.cell_m",
+                m.cell_m,
+                format!(
+                    "gives {:.0} cells over the OpArea plus map.margin_m; at most {MAX_MAP_CELLS}",
+                    w.ceil() * h.ceil()
+                ),
+            );
         }
     }
 

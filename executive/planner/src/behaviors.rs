@@ -315,7 +315,10 @@ impl TrackPlume {
         if !self.loss_decided && lost_for >= self.point_after {
             self.loss_decided = true;
             if let Some(at) = self.list_point(ctx, &flow) {
-                ctx.events.push(Event::SourceDeclared { at });
+                ctx.events.push(Event::SourceDeclared {
+                    at,
+                    low_confidence: false,
+                });
                 return Proposal::Switch(Behavior::FlyBy, SwitchReason::SourceDeclared);
             }
         }

@@ -27,10 +27,13 @@ pub struct DeclarationList {
     len: usize,
     compared: usize,
     spread_m: f64,
+    /// The paper's rule declares; under another rule the list is kept (it
+    /// is logged and is the fallback estimate) but never declares.
+    declares: bool,
 }
 
 impl DeclarationList {
-    pub fn new(points_compared: usize, spread_m: f64) -> Self {
+    pub fn new(points_compared: usize, spread_m: f64, declares: bool) -> Self {
         DeclarationList {
             points: [DeclarationPoint {
                 at: V2::zeros(),
@@ -39,6 +42,7 @@ impl DeclarationList {
             len: 0,
             compared: points_compared.clamp(2, DECLARATION_LIST_CAPACITY),
             spread_m,
+            declares,
         }
     }
 
@@ -87,7 +91,7 @@ impl DeclarationList {
     /// The declared source, if the first `points_compared` points agree
     /// along the flow (re-sorted along `flow` first).
     pub fn check(&mut self, flow: &FlowFrame) -> Option<V2> {
-        if self.len < self.compared {
+        if !self.declares || self.len < self.compared {
             return None;
         }
         self.resort(flow);
@@ -107,7 +111,7 @@ mod tests {
     #[test]
     fn list_is_sorted_most_upflow_first() {
         let f = east_flow();
-        let mut l = DeclarationList::new(3, 4.0);
+        let mut l = DeclarationList::new(3, 4.0, true);
         for x in [10.0, -30.0, 5.0, -31.0] {
             l.add(V2::new(x, 0.0), &f);
         }
@@ -118,7 +122,7 @@ mod tests {
     #[test]
     fn declares_on_the_flow_sorted_list_not_the_most_recent_points() {
         let f = east_flow();
-        let mut l = DeclarationList::new(3, 4.0);
+        let mut l = DeclarationList::new(3, 4.0, true);
         // Three recent points close together but downflow of an older,
         // isolated upflow point: no declaration.
         for x in [-40.0, 10.0, 11.0, 12.0] {
@@ -135,7 +139,7 @@ mod tests {
     #[test]
     fn spread_at_the_limit_does_not_declare() {
         let f = east_flow();
-        let mut l = DeclarationList::new(3, 4.0);
+        let mut l = DeclarationList::new(3, 4.0, true);
         for x in [0.0, 2.0, 4.0] {
             l.add(V2::new(x, 0.0), &f);
         }
@@ -147,7 +151,7 @@ mod tests {
     #[test]
     fn a_full_list_drops_its_most_downflow_point() {
         let f = east_flow();
-        let mut l = DeclarationList::new(3, 0.5);
+        let mut l = DeclarationList::new(3, 0.5, true);
         for i in 0..DECLARATION_LIST_CAPACITY + 5 {
             l.add(V2::new(-(i as f64) * 10.0, 0.0), &f);
         }
@@ -160,7 +164,7 @@ mod tests {
 
     #[test]
     fn order_follows_the_flow_direction() {
-        let mut l = DeclarationList::new(2, 4.0);
+        let mut l = DeclarationList::new(2, 4.0, true);
         let north = FlowFrame::from_flow(V2::new(0.0, 0.1)).unwrap();
         l.add(V2::new(0.0, 10.0), &north);
         l.add(V2::new(0.0, -10.0), &north);

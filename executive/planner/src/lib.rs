@@ -25,6 +25,7 @@
 pub mod behaviors;
 pub mod declaration;
 pub mod geometry;
+pub mod map;
 pub mod scripted;
 
 use cpt_protocol::config::{MissionConfig, Violation};
@@ -32,8 +33,10 @@ use cpt_protocol::{Command, Nanos};
 
 use behaviors::{Ctx, FindPlume, FlyBy, GoTo, Proposal, Reacquire, TrackPlume};
 pub use cpt_protocol::codes::Behavior;
+use cpt_protocol::config::DeclarationRule;
 use declaration::DeclarationList;
 pub use geometry::V2;
+use map::SourceMap;
 use geometry::{compass_of, rotate, FlowFrame, Rect};
 
 cpt_protocol::closed_enum! {
@@ -105,6 +108,15 @@ pub enum Event {
     },
     SourceDeclared {
         at: V2,
+        /// Declared at `declaration.at_time_s` without the rule agreeing.
+        low_confidence: bool,
+    },
+    /// The source-likelihood map's estimate, recomputed (at most once per
+    /// `map.update_period_s`).
+    MapEstimate {
+        mean: V2,
+        map: V2,
+        region_m2: f64,
     },
     /// A Reacquire cloverleaf was completed without contact.
     CloverleafDone {
@@ -240,6 +252,10 @@ impl FlowEstimator {
     }
 }
 
+/// How often the map's estimate (every cell) is recomputed, s of sample
+/// time.
+const MAP_ESTIMATE_PERIOD_S: f64 = 5.0;
+
 /// Switches one tick may chain (e.g. Track-Out -> Reacquire ... ) before
 /// the planner gives up on the tick with the safe command.
 const MAX_SWITCHES_PER_TICK: usize = 4;
@@ -257,7 +273,10 @@ pub struct Planner {
     flyby: FlyBy,
     declaration: DeclarationList,
     flow: FlowEstimator,
+    map: Option<SourceMap>,
+    next_estimate: Nanos,
     declared: Option<V2>,
+    low_confidence: bool,
     last_t: Option<Nanos>,
     last_heading_deg: f64,
     faults: u8,
@@ -286,7 +305,11 @@ impl Planner {
             declaration: DeclarationList::new(
                 cfg.declaration.points_compared as usize,
                 cfg.declaration.along_flow_spread_m,
+                cfg.declaration.rule == DeclarationRule::Paper,
             ),
+            map: SourceMap::new(cfg),
+            next_estimate: Nanos::ZERO,
+            low_confidence: false,
             flow: FlowEstimator {
                 est: None,
                 updated: Nanos::ZERO,
@@ -311,6 +334,17 @@ impl Planner {
 
     pub fn declared(&self) -> Option<V2> {
         self.declared
+    }
+
+    /// The declaration was made at `declaration.at_time_s`, without the
+    /// declaration rule agreeing.
+    pub fn declared_low_confidence(&self) -> bool {
+        self.low_confidence
+    }
+
+    /// The source-likelihood map, when the mission has one.
+    pub fn source_map(&self) -> Option<&SourceMap> {
+        self.map.as_ref()
     }
 
     /// The declaration list, most upflow first.
@@ -435,6 +469,9 @@ impl Planner {
                 concentration: concentration.unwrap_or(0.0),
             });
         }
+        if self.behavior.listens() {
+            self.update_map(obs.t, p, detecting, flow.is_some(), events);
+        }
 
         let mut dir = None;
         for _ in 0..MAX_SWITCHES_PER_TICK {
@@ -523,6 +560,63 @@ impl Planner {
         (cmd, override_heading, outside_m)
     }
 
+    /// Feed the map, recompute its estimate when due, and declare when
+    /// the `map` rule agrees or the declaration time has come.
+    fn update_map(
+        &mut self,
+        t: Nanos,
+        p: V2,
+        detecting: bool,
+        flow_fresh: bool,
+        events: &mut Events,
+    ) {
+        if let (Some(map), Some(v), true) = (self.map.as_mut(), self.flow.est, flow_fresh) {
+            map.observe(t, p, detecting, v);
+            if t >= self.next_estimate {
+                let period = Nanos::from_secs_f64(MAP_ESTIMATE_PERIOD_S);
+                self.next_estimate = t.saturating_add(period);
+                if let Some(e) = map.update_estimate(t) {
+                    events.push(Event::MapEstimate {
+                        mean: e.mean,
+                        map: e.map,
+                        region_m2: e.region_m2,
+                    });
+                }
+            }
+        }
+        let ready = self.cfg.declaration.rule == DeclarationRule::Map
+            && self.map.as_ref().is_some_and(|m| m.ready_to_declare(t));
+        let late = self
+            .cfg
+            .declaration
+            .at_time_s
+            .is_some_and(|at| t.as_secs_f64() >= at);
+        if !(ready || late) {
+            return;
+        }
+        // The best estimate there is: the map's once it has seen the plume
+        // (`map.min_detections` readings), else the list's most upflow
+        // point; with neither, nothing is declared (a guess is worse than
+        // no declaration).
+        let min_detections = self.cfg.map.map_or(0, |m| m.min_detections);
+        let best = self
+            .map
+            .as_ref()
+            .and_then(|m| m.estimate())
+            .filter(|e| e.detections >= min_detections.max(1))
+            .map(|e| e.mean)
+            .or_else(|| self.declaration.points().first().map(|d| d.at));
+        if let Some(at) = best {
+            self.declared = Some(at);
+            self.low_confidence = !ready;
+            events.push(Event::SourceDeclared {
+                at,
+                low_confidence: !ready,
+            });
+            self.switch_to(Behavior::FlyBy, SwitchReason::SourceDeclared, p, self.flow.frame(t), events);
+        }
+    }
+
     fn switch_to(
         &mut self,
         to: Behavior,
@@ -552,19 +646,33 @@ impl Planner {
             Behavior::Reacquire => {
                 let resumed = !self.track.last_episode_listed() && self.reacquire.resume(p);
                 if !resumed {
-                    let (center, _) = self.track.last_detection();
+                    let (last, _) = self.track.last_detection();
+                    // Around the map's estimate once it has narrowed down.
+                    let center = self
+                        .map
+                        .as_ref()
+                        .and_then(|m| m.estimate())
+                        .filter(|e| {
+                            self.cfg
+                                .map
+                                .is_some_and(|c| e.region_m2 <= c.reacquire_region_m2)
+                        })
+                        .map_or(last, |e| e.mean);
                     self.reacquire.activate(p, center, &frame);
                 }
             }
             Behavior::FlyBy => {
-                let source = self.declaration.points().first().map_or(p, |d| d.at);
+                let source = self
+                    .declared
+                    .or_else(|| self.declaration.points().first().map(|d| d.at))
+                    .unwrap_or(p);
                 self.declared = Some(source);
                 if let Some(fb) = &self.cfg.flyby {
                     self.flyby.activate(fb, p, source, &frame);
                 }
             }
             Behavior::GoToHome => {
-                if reason == SwitchReason::SourceDeclared {
+                if reason == SwitchReason::SourceDeclared && self.declared.is_none() {
                     self.declared = self.declaration.points().first().map(|d| d.at);
                 }
                 let home = V2::new(self.cfg.home.x_m, self.cfg.home.y_m);

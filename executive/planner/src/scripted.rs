@@ -226,7 +226,7 @@ impl EventTally {
                 Event::Detection { .. } => self.detections += 1,
                 Event::Switched { from, to, .. } => self.switches.push((from, to)),
                 Event::DeclarationPoint { .. } => self.declaration_points += 1,
-                Event::SourceDeclared { at } => self.declared = Some(at),
+                Event::SourceDeclared { at, .. } => self.declared = Some(at),
                 Event::CloverleafDone { .. } => self.cloverleaves += 1,
                 Event::CageOverride { .. } => self.cage_overrides += 1,
                 _ => {}

@@ -1,0 +1,394 @@
+//! The source-likelihood map: where the source is, given every detection
+//! and non-detection so far (after Pang and Farrell's source-likelihood
+//! mapping, with a rise term for a bottom source seen from altitude).
+//!
+//! Contract:
+//! * A fixed grid over the OpArea plus `map.margin_m`, allocated in
+//!   [`SourceMap::new`]; [`SourceMap::observe`] and
+//!   [`SourceMap::estimate`] allocate nothing, read no clock and do no I/O.
+//!   Same readings, same map, bit for bit.
+//! * The model of one reading at `p`, for a source in cell `s`, with `a`
+//!   the distance from `s` to `p` along the flow estimate (downflow
+//!   positive) and `c` the distance across it:
+//!   - `a <= 0` or `a > max_range_m`: the source cannot have reached `p`;
+//!     a detection there is a false alarm (`p_false`);
+//!   - else `P(detect) = p_false + p_d · rise(a) · (σ_i / σ_t) ·
+//!     exp(-c² / 2σ_t²)`, with the instantaneous plume width
+//!     `σ_i² = near_width² + cross_spread · a`, the width of where it may
+//!     be `σ_t² = σ_i² + (a · direction_sigma)²` (the meander), and
+//!     `rise(a) = 1 - exp(-(a / L)²)`, the share of on-axis readings that
+//!     see a bottom source's dye once it has mixed up to the fluorometer;
+//!     `L` and `p_d` follow the measured flow speed (see
+//!     `cpt_protocol::config::SourceMap`).
+//! * One reading per `update_period_s` (a detection if any sample of the
+//!   period detected): a detection multiplies each cell's likelihood by
+//!   `(P / p_false)^detection_weight`, a non-detection by
+//!   `((1 - P) / (1 - p_false))^non_detection_weight` (constants common to
+//!   every cell dropped): only cells upflow of the reading within its cone
+//!   change. Log-likelihoods, uniform prior. Counting every sample of a
+//!   tracked stretch as independent evidence would pile the posterior up
+//!   at whatever distance upflow makes one detection most likely, wherever
+//!   the source is; one reading per period keeps the detections and the
+//!   non-detections that bound the plume's upflow end in proportion.
+
+use cpt_protocol::config::{MissionConfig, SourceMap as MapConfig, MAX_P_DETECT};
+use cpt_protocol::Nanos;
+
+use super::geometry::V2;
+
+/// The tables are rebuilt when the flow speed changes by more than this
+/// fraction.
+const TABLE_SPEED_TOLERANCE: f64 = 0.05;
+/// Distance step of the precomputed rise and width tables.
+const TABLE_STEP_M: f64 = 0.5;
+/// Largest table (entries): `max_range_m` is bounded by validation, the
+/// table by this.
+const MAX_TABLE: usize = 40_000;
+/// A reading implicates cells out to this many σ_t across the flow.
+const CONE_SIGMAS: f64 = 4.0;
+/// Bins of the log-posterior histogram that finds the 95 % region: 0.25
+/// nats each, down to 30 nats below the peak (e^-30 of the peak is
+/// nothing).
+const REGION_BINS: usize = 120;
+const REGION_BIN_NATS: f64 = 0.25;
+/// Probability mass of the reported region.
+pub const REGION_MASS: f64 = 0.95;
+
+/// The map's estimate of the source.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MapEstimate {
+    /// Maximum a posteriori: the centre of the most likely cell.
+    pub map: V2,
+    /// Posterior mean.
+    pub mean: V2,
+    /// Area of the smallest set of cells holding 95 % of the posterior.
+    pub region_m2: f64,
+    /// Log-posterior (relative to the peak) at and above which a cell is
+    /// in the region.
+    pub region_floor: f64,
+    /// Readings taken: detections and non-detections.
+    pub detections: u32,
+    pub non_detections: u32,
+}
+
+#[derive(Clone, Debug)]
+pub struct SourceMap {
+    cfg: MapConfig,
+    x0: f64,
+    y0: f64,
+    nx: usize,
+    ny: usize,
+    logp: Vec<f64>,
+    /// rise(a) · σ_i/σ_t · p_detect, and 1/(2σ_t²), per TABLE_STEP_M.
+    gain: Vec<f64>,
+    inv_two_var: Vec<f64>,
+    /// The flow speed the tables were made for.
+    table_speed: f64,
+    /// Cone half-width CONE_SIGMAS · σ_t at the far end.
+    max_half_width_m: f64,
+    next_reading: Nanos,
+    pending_detection: Option<V2>,
+    detections: u32,
+    non_detections: u32,
+    peak: f64,
+    estimate: Option<MapEstimate>,
+    /// The estimate was last more than `stable_m` from here, at this time.
+    anchor: Option<(V2, Nanos)>,
+    hist: [f64; REGION_BINS],
+}
+
+impl SourceMap {
+    /// The map of a mission with a `[map]` section; `None` without one.
+    pub fn new(cfg: &MissionConfig) -> Option<SourceMap> {
+        let m = cfg.map?;
+        let a = &cfg.oparea;
+        let x0 = a.x_min_m - m.margin_m;
+        let y0 = a.y_min_m - m.margin_m;
+        let nx = ((a.x_max_m + m.margin_m - x0) / m.cell_m).ceil().max(1.0) as usize;
+        let ny = ((a.y_max_m + m.margin_m - y0) / m.cell_m).ceil().max(1.0) as usize;
+        let n_table = ((m.max_range_m / TABLE_STEP_M).ceil() as usize + 2).min(MAX_TABLE);
+        let theta = m.direction_sigma_deg.to_radians();
+        let far = m.max_range_m;
+        let far_var = m.near_width_m * m.near_width_m
+            + m.cross_spread_m2_per_m * far
+            + (far * theta) * (far * theta);
+        Some(SourceMap {
+            cfg: m,
+            x0,
+            y0,
+            nx,
+            ny,
+            logp: vec![0.0; nx * ny],
+            gain: vec![0.0; n_table],
+            inv_two_var: vec![0.0; n_table],
+            table_speed: 0.0,
+            max_half_width_m: CONE_SIGMAS * far_var.sqrt(),
+            next_reading: Nanos::ZERO,
+            pending_detection: None,
+            detections: 0,
+            non_detections: 0,
+            peak: 0.0,
+            estimate: None,
+            anchor: None,
+            hist: [0.0; REGION_BINS],
+        })
+    }
+
+    /// Cells along x and y, and the side of one.
+    pub fn shape(&self) -> (usize, usize, f64) {
+        (self.nx, self.ny, self.cfg.cell_m)
+    }
+
+    /// South-west corner of the grid.
+    pub fn origin(&self) -> V2 {
+        V2::new(self.x0, self.y0)
+    }
+
+    /// Log-posterior of every cell (row-major from the south-west corner,
+    /// x fastest), up to a constant.
+    pub fn log_posterior(&self) -> &[f64] {
+        &self.logp
+    }
+
+    fn centre(&self, i: usize, j: usize) -> V2 {
+        V2::new(
+            self.x0 + (i as f64 + 0.5) * self.cfg.cell_m,
+            self.y0 + (j as f64 + 0.5) * self.cfg.cell_m,
+        )
+    }
+
+    /// Take one sample at `p` (navigation position) with the flow estimate
+    /// `flow` (m/s). The samples of one `update_period_s` make one reading:
+    /// a detection at the first detecting sample's position if any
+    /// detected, else a non-detection at the last position. Readings are
+    /// weighted alike (`detection_weight`, `non_detection_weight`): each is
+    /// one look at the plume, however many samples it spans. Returns true
+    /// when the map changed.
+    pub fn observe(&mut self, t: Nanos, p: V2, detected: bool, flow: V2) -> bool {
+        let speed = flow.norm();
+        if !(speed.is_finite() && speed > 0.0 && p.x.is_finite() && p.y.is_finite()) {
+            return false;
+        }
+        if detected && self.pending_detection.is_none() {
+            self.pending_detection = Some(p);
+        }
+        if t < self.next_reading {
+            return false;
+        }
+        self.next_reading = t.saturating_add(Nanos::from_secs_f64(self.cfg.update_period_s));
+        let (at, hit) = match self.pending_detection.take() {
+            Some(q) => (q, true),
+            None => (p, false),
+        };
+        self.apply(at, hit, flow);
+        true
+    }
+
+    /// Rebuild the rise and width tables for flow speed `u` when it has
+    /// changed by more than TABLE_SPEED_TOLERANCE since they were made.
+    fn tables_for(&mut self, u: f64) {
+        if self.table_speed > 0.0 && (u / self.table_speed - 1.0).abs() <= TABLE_SPEED_TOLERANCE {
+            return;
+        }
+        self.table_speed = u;
+        let m = &self.cfg;
+        let ratio = u / m.reference_speed_mps;
+        let rise_l = m.rise_length_m * ratio.powf(m.rise_speed_exponent);
+        let pd = (m.p_detect * ratio.powf(m.p_detect_speed_exponent)).min(MAX_P_DETECT);
+        let theta = m.direction_sigma_deg.to_radians();
+        for k in 0..self.gain.len() {
+            let dist = k as f64 * TABLE_STEP_M;
+            let var_i = m.near_width_m * m.near_width_m + m.cross_spread_m2_per_m * dist;
+            let var_t = var_i + (dist * theta) * (dist * theta);
+            let rise = if rise_l > 0.0 {
+                1.0 - (-(dist / rise_l) * (dist / rise_l)).exp()
+            } else {
+                1.0
+            };
+            self.gain[k] = pd * rise * (var_i / var_t).sqrt();
+            self.inv_two_var[k] = 0.5 / var_t;
+        }
+    }
+
+    fn apply(&mut self, p: V2, detected: bool, flow: V2) {
+        let speed = flow.norm();
+        self.tables_for(speed);
+        let down = flow / speed;
+        if detected {
+            self.detections += 1;
+        } else {
+            self.non_detections += 1;
+        }
+        let cross = V2::new(-down.y, down.x);
+        let up_end = p - down * self.cfg.max_range_m;
+        let w = self.max_half_width_m;
+        let (lo_x, hi_x) = (p.x.min(up_end.x) - w, p.x.max(up_end.x) + w);
+        let (lo_y, hi_y) = (p.y.min(up_end.y) - w, p.y.max(up_end.y) + w);
+        let cell = self.cfg.cell_m;
+        let clamp_i = |x: f64, n: usize| ((x / cell).floor().max(0.0) as usize).min(n);
+        let i0 = clamp_i(lo_x - self.x0, self.nx);
+        let i1 = clamp_i(hi_x - self.x0 + cell, self.nx);
+        let j0 = clamp_i(lo_y - self.y0, self.ny);
+        let j1 = clamp_i(hi_y - self.y0 + cell, self.ny);
+        let pf = self.cfg.p_false;
+        let (wd, wnd) = (self.cfg.detection_weight, self.cfg.non_detection_weight);
+        let ln_pf = pf.ln();
+        let ln_1pf = (1.0 - pf).ln();
+        let last = self.gain.len() - 1;
+        for j in j0..j1 {
+            for i in i0..i1 {
+                let d = p - self.centre(i, j);
+                let a = d.dot(&down);
+                if a <= 0.0 || a > self.cfg.max_range_m {
+                    continue;
+                }
+                let c = d.dot(&cross);
+                let k = ((a / TABLE_STEP_M) as usize).min(last);
+                let q = c * c * self.inv_two_var[k];
+                if q > 0.5 * CONE_SIGMAS * CONE_SIGMAS {
+                    continue;
+                }
+                let prob = (pf + self.gain[k] * (-q).exp()).min(0.999);
+                let cell_logp = &mut self.logp[j * self.nx + i];
+                if detected {
+                    *cell_logp += wd * (prob.ln() - ln_pf);
+                } else {
+                    *cell_logp += wnd * ((1.0 - prob).ln() - ln_1pf);
+                }
+            }
+        }
+    }
+
+    /// Recompute the estimate (every cell: call it at a low rate) and
+    /// follow its stability. `t` is the sample time.
+    pub fn update_estimate(&mut self, t: Nanos) -> Option<MapEstimate> {
+        let peak = self.logp.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if !peak.is_finite() {
+            self.estimate = None;
+            return None;
+        }
+        self.peak = peak;
+        let (mut z, mut sx, mut sy) = (0.0, 0.0, 0.0);
+        let mut best = None;
+        self.hist = [0.0; REGION_BINS];
+        for j in 0..self.ny {
+            for i in 0..self.nx {
+                let l = self.logp[j * self.nx + i] - peak;
+                if l == 0.0 && best.is_none() {
+                    best = Some((i, j));
+                }
+                let w = l.exp();
+                let c = self.centre(i, j);
+                z += w;
+                sx += w * c.x;
+                sy += w * c.y;
+                let b = ((-l / REGION_BIN_NATS) as usize).min(REGION_BINS - 1);
+                self.hist[b] += w;
+            }
+        }
+        // Smallest set holding REGION_MASS: the top bins, whole.
+        let mut mass = 0.0;
+        let mut floor_bin = REGION_BINS - 1;
+        for (b, m) in self.hist.iter().enumerate() {
+            mass += m;
+            if mass >= REGION_MASS * z {
+                floor_bin = b;
+                break;
+            }
+        }
+        let region_floor = -((floor_bin + 1) as f64) * REGION_BIN_NATS;
+        let cells = self
+            .logp
+            .iter()
+            .filter(|&&l| l - peak > region_floor)
+            .count();
+        let cell = self.cfg.cell_m;
+        let best = best.unwrap_or((0, 0));
+        let est = MapEstimate {
+            map: self.centre(best.0, best.1),
+            mean: V2::new(sx / z, sy / z),
+            region_m2: cells as f64 * cell * cell,
+            region_floor,
+            detections: self.detections,
+            non_detections: self.non_detections,
+        };
+        match self.anchor {
+            Some((at, _)) if (est.mean - at).norm() <= self.cfg.stable_m => {}
+            _ => self.anchor = Some((est.mean, t)),
+        }
+        self.estimate = Some(est);
+        self.estimate
+    }
+
+    /// The last estimate computed.
+    pub fn estimate(&self) -> Option<MapEstimate> {
+        self.estimate
+    }
+
+    /// Whether `p` lies in the 95 % region of the last estimate.
+    pub fn in_region(&self, p: V2) -> bool {
+        let Some(e) = self.estimate else { return false };
+        let cell = self.cfg.cell_m;
+        let (fi, fj) = ((p.x - self.x0) / cell, (p.y - self.y0) / cell);
+        if !(fi >= 0.0 && fj >= 0.0) {
+            return false;
+        }
+        let (i, j) = (fi as usize, fj as usize);
+        if i >= self.nx || j >= self.ny {
+            return false;
+        }
+        self.logp[j * self.nx + i] - self.peak > e.region_floor
+    }
+
+    /// The `map` rule: enough detections, a small region, an estimate that
+    /// has stayed within `stable_m` for `stable_s`.
+    pub fn ready_to_declare(&self, t: Nanos) -> bool {
+        let (Some(e), Some((_, since))) = (self.estimate, self.anchor) else {
+            return false;
+        };
+        e.detections >= self.cfg.min_detections
+            && e.region_m2 <= self.cfg.declare_region_m2
+            && t.saturating_sub(since).as_secs_f64() >= self.cfg.stable_s
+    }
+}
+
+/// Complementary error function, |error| < 1.2e-7 (Numerical Recipes'
+/// Chebyshev fit); pure arithmetic, no libm beyond `exp`.
+pub fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let r = t
+        * (-z * z - 1.265_512_23
+            + t * (1.000_023_68
+                + t * (0.374_091_96
+                    + t * (0.096_784_18
+                        + t * (-0.186_288_06
+                            + t * (0.278_868_07
+                                + t * (-1.135_203_98
+                                    + t * (1.488_515_87
+                                        + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
+            .exp();
+    if x >= 0.0 {
+        r
+    } else {
+        2.0 - r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn erfc_matches_reference_values() {
+        for (x, want) in [
+            (0.0, 1.0),
+            (0.5, 0.479_500_122),
+            (1.0, 0.157_299_207),
+            (2.0, 0.004_677_735),
+            (-1.0, 1.842_700_793),
+        ] {
+            assert!((erfc(x) - want).abs() < 2e-7, "erfc({x}) = {}", erfc(x));
+        }
+    }
+}
