@@ -491,7 +491,8 @@ pub fn runs_csv(rows: &[Row]) -> String {
                 r.cage_aborts.to_string(),
                 r.low_confidence.to_string(),
                 r.map_region_m2.map_or(String::new(), |v| format!("{v:.0}")),
-                r.source_in_map_region.map_or(String::new(), |b| b.to_string()),
+                r.source_in_map_region
+                    .map_or(String::new(), |b| b.to_string()),
                 gf(|g| g.flow_speed_mps, 4),
                 gf(|g| g.flow_direction_deg, 2),
                 gf(|g| g.source_x_m, 2),

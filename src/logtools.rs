@@ -162,7 +162,7 @@ fn scenario(log: &MissionLog, mission: &MissionConfig) -> Option<Result<Scenario
                     .map_err(|e| e.to_string())
             })
             // The geometry of the logged seed, when the scenario draws it.
-            .map(|s| seed(log).map_or_else(|| s.clone(), |k| s.for_seed(k))),
+            .map(|s| seed(log).map_or_else(|| s.clone(), |k| s.for_seed(k, &mission.oparea))),
     )
 }
 

@@ -222,7 +222,7 @@ pub fn run(
     // with its own error.
     run.geometry = cpt_simulator::Scenario::load_for(&opts.scenario, mission)
         .ok()
-        .map(|s| cpt_simulator::Geometry::of(&s.for_seed(opts.seed), mission));
+        .map(|s| cpt_simulator::Geometry::of(&s.for_seed(opts.seed, &mission.oparea), mission));
     let mut st = wire::StatusMsg::default();
     let mut abort_cause: Option<ReportedAbort> = None;
     let mut cmd_log: Vec<CommandRow> = Vec::new();

@@ -954,16 +954,31 @@ impl MissionConfig {
     fn check_map(&self, m: &SourceMap, v: &mut Checks) {
         v.within("map.cell_m", m.cell_m, 0.1, 1000.0);
         v.within("map.margin_m", m.margin_m, 0.0, 1000.0);
-        v.within("map.update_period_s", m.update_period_s, 0.01, MAX_DURATION_S);
+        v.within(
+            "map.update_period_s",
+            m.update_period_s,
+            0.01,
+            MAX_DURATION_S,
+        );
         v.within("map.max_range_m", m.max_range_m, 1.0, MAX_DISTANCE_M);
-        v.within("map.cross_spread_m2_per_m", m.cross_spread_m2_per_m, 0.0, 1000.0);
+        v.within(
+            "map.cross_spread_m2_per_m",
+            m.cross_spread_m2_per_m,
+            0.0,
+            1000.0,
+        );
         v.within("map.near_width_m", m.near_width_m, 0.01, 1000.0);
         v.within("map.direction_sigma_deg", m.direction_sigma_deg, 0.0, 60.0);
         v.within("map.rise_length_m", m.rise_length_m, 0.0, MAX_DISTANCE_M);
         v.within("map.reference_speed_mps", m.reference_speed_mps, 1e-4, 5.0);
         v.within("map.rise_speed_exponent", m.rise_speed_exponent, -3.0, 3.0);
         v.open_interval("map.p_detect", m.p_detect, 0.0, 1.0);
-        v.within("map.p_detect_speed_exponent", m.p_detect_speed_exponent, -3.0, 3.0);
+        v.within(
+            "map.p_detect_speed_exponent",
+            m.p_detect_speed_exponent,
+            -3.0,
+            3.0,
+        );
         v.open_interval("map.p_false", m.p_false, 0.0, 1.0);
         if m.p_detect.is_finite() && m.p_false.is_finite() {
             v.require(

@@ -36,8 +36,8 @@ pub use cpt_protocol::codes::Behavior;
 use cpt_protocol::config::DeclarationRule;
 use declaration::DeclarationList;
 pub use geometry::V2;
-use map::SourceMap;
 use geometry::{compass_of, rotate, FlowFrame, Rect};
+use map::SourceMap;
 
 cpt_protocol::closed_enum! {
     /// Why the planner switched behavior.
@@ -613,7 +613,13 @@ impl Planner {
                 at,
                 low_confidence: !ready,
             });
-            self.switch_to(Behavior::FlyBy, SwitchReason::SourceDeclared, p, self.flow.frame(t), events);
+            self.switch_to(
+                Behavior::FlyBy,
+                SwitchReason::SourceDeclared,
+                p,
+                self.flow.frame(t),
+                events,
+            );
         }
     }
 

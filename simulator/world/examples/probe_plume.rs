@@ -6,7 +6,10 @@ use std::path::Path;
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
     let m = MissionConfig::load(&root.join("mission.toml")).unwrap();
-    let speed: f64 = std::env::args().nth(1).map(|s| s.parse().unwrap()).unwrap_or(0.05);
+    let speed: f64 = std::env::args()
+        .nth(1)
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(0.05);
     let mut s = Scenario::load_for(&root.join("campaigns/paper_water.toml"), &m).unwrap();
     s.campaign = None;
     let k = speed / s.flow.mean_speed_mps;
@@ -20,15 +23,22 @@ fn main() {
     let mut w = World::new(&m, &s, 3).unwrap();
     let (ue, un) = (135f64.to_radians().sin(), 135f64.to_radians().cos());
     let (ce, cn) = (-un, ue);
-    let dists = [2.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, 80.0, 100.0, 120.0];
+    let dists = [
+        2.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, 80.0, 100.0, 120.0,
+    ];
     let crosses = [0.0, 3.0, 6.0, 10.0, 15.0];
     let alts = [1.5, 2.0];
     let mut hits = vec![0u32; dists.len() * crosses.len() * alts.len()];
     let mut n = 0u32;
-    let hold = Command { heading_deg: 0.0, speed_mps: 0.0 };
+    let hold = Command {
+        heading_deg: 0.0,
+        speed_mps: 0.0,
+    };
     for step in 0..40000 {
         w.step(&hold);
-        if step % 20 != 0 { continue; }
+        if step % 20 != 0 {
+            continue;
+        }
         n += 1;
         for (ia, &a) in alts.iter().enumerate() {
             for (id, &d) in dists.iter().enumerate() {
@@ -45,7 +55,14 @@ fn main() {
     for (ia, a) in alts.iter().enumerate() {
         println!("altitude {a} (P(c>=0.1), rows distance, cols cross {crosses:?})");
         for (id, d) in dists.iter().enumerate() {
-            let row: Vec<String> = (0..crosses.len()).map(|ic| format!("{:.3}", hits[(ia * dists.len() + id) * crosses.len() + ic] as f64 / n as f64)).collect();
+            let row: Vec<String> = (0..crosses.len())
+                .map(|ic| {
+                    format!(
+                        "{:.3}",
+                        hits[(ia * dists.len() + id) * crosses.len() + ic] as f64 / n as f64
+                    )
+                })
+                .collect();
             println!("  {d:5.0} m  {}", row.join(" "));
         }
     }

@@ -19,7 +19,7 @@
 use serde::{Deserialize, Serialize};
 
 use cpt_protocol::angle::wrap_deg_360;
-use cpt_protocol::config::{Checks, MissionConfig};
+use cpt_protocol::config::{Checks, MissionConfig, OpArea};
 
 use crate::rng::{Rng, Stream};
 use crate::scenario::{Scenario, StartSpec};
@@ -40,6 +40,12 @@ pub struct CampaignSpec {
     pub flow_direction_deg: Option<Vec<Range>>,
     pub source_x_m: Option<Range>,
     pub source_y_m: Option<Range>,
+    /// Only geometries whose plume runs at least this far inside the
+    /// OpArea, from the source along the mean flow to the OpArea's edge:
+    /// the direction and the source are drawn again (up to
+    /// `MAX_GEOMETRY_DRAWS` times, keeping the longest) until it does.
+    /// Absent = any.
+    pub min_plume_in_oparea_m: Option<f64>,
     pub start_x_m: Option<Range>,
     pub start_y_m: Option<Range>,
     /// Compass degrees.
@@ -102,10 +108,56 @@ fn draw(rng: &mut Rng, r: Range) -> f64 {
     r[0] + (r[1] - r[0]) * rng.uniform()
 }
 
+/// Most draws of direction and source for `min_plume_in_oparea_m`.
+pub const MAX_GEOMETRY_DRAWS: usize = 1000;
+
+/// A direction from a set of compass intervals: an interval with
+/// probability proportional to its width (uniformly when all are points),
+/// then uniformly in it.
+fn draw_direction(rng: &mut Rng, set: &[Range], fallback: f64) -> f64 {
+    let total: f64 = set.iter().map(|r| r[1] - r[0]).sum();
+    let u = rng.uniform();
+    if set.is_empty() {
+        return fallback;
+    }
+    if total <= 0.0 {
+        let i = ((u * set.len() as f64) as usize).min(set.len() - 1);
+        return wrap_deg_360(set[i][0]);
+    }
+    let mut pick = u * total;
+    for r in set {
+        let w = r[1] - r[0];
+        if pick <= w {
+            return wrap_deg_360(r[0] + pick);
+        }
+        pick -= w;
+    }
+    wrap_deg_360(set[set.len() - 1][1])
+}
+
+/// Distance from `(x, y)` along the compass direction `dir_deg` to the
+/// edge of `area` (0 when outside).
+pub fn plume_inside_m(area: &OpArea, x: f64, y: f64, dir_deg: f64) -> f64 {
+    if !area.contains(x, y) {
+        return 0.0;
+    }
+    let (ue, un) = (dir_deg.to_radians().sin(), dir_deg.to_radians().cos());
+    let along = |s: f64, u: f64, lo: f64, hi: f64| {
+        if u > 1e-12 {
+            (hi - s) / u
+        } else if u < -1e-12 {
+            (lo - s) / u
+        } else {
+            f64::INFINITY
+        }
+    };
+    along(x, ue, area.x_min_m, area.x_max_m).min(along(y, un, area.y_min_m, area.y_max_m))
+}
+
 impl Scenario {
     /// The concrete scenario of mission `seed`: every `[campaign]` range
     /// drawn, the section removed. Without a campaign, a copy.
-    pub fn for_seed(&self, seed: u64) -> Scenario {
+    pub fn for_seed(&self, seed: u64, area: &OpArea) -> Scenario {
         let mut s = self.clone();
         let Some(c) = s.campaign.take() else {
             return s;
@@ -133,30 +185,28 @@ impl Scenario {
             }
             s.flow.mean_speed_mps = u;
         }
-        if let Some(set) = &c.flow_direction_deg {
-            let total: f64 = set.iter().map(|r| r[1] - r[0]).sum();
-            let mut pick = rng.uniform() * total;
-            let mut dir = set.last().map_or(s.flow.direction_deg, |r| r[1]);
-            for r in set {
-                let w = r[1] - r[0];
-                if pick <= w {
-                    dir = r[0] + pick;
-                    break;
-                }
-                pick -= w;
+        let base = (s.flow.direction_deg, s.plume.source_x_m, s.plume.source_y_m);
+        let mut best: Option<((f64, f64, f64), f64)> = None;
+        for _ in 0..MAX_GEOMETRY_DRAWS {
+            let dir = match &c.flow_direction_deg {
+                Some(set) => draw_direction(&mut rng, set, base.0),
+                None => base.0,
+            };
+            let x = c.source_x_m.map_or(base.1, |r| draw(&mut rng, r));
+            let y = c.source_y_m.map_or(base.2, |r| draw(&mut rng, r));
+            let inside = plume_inside_m(area, x, y, dir);
+            if best.is_none_or(|(_, l)| inside > l) {
+                best = Some(((dir, x, y), inside));
             }
-            if total == 0.0 {
-                // Only points: choose one of them uniformly.
-                let i = ((rng.uniform() * set.len() as f64) as usize).min(set.len() - 1);
-                dir = set[i][0];
+            if c.min_plume_in_oparea_m.is_none_or(|min| inside >= min) {
+                best = Some(((dir, x, y), inside));
+                break;
             }
-            s.flow.direction_deg = wrap_deg_360(dir);
         }
-        if let Some(r) = c.source_x_m {
-            s.plume.source_x_m = draw(&mut rng, r);
-        }
-        if let Some(r) = c.source_y_m {
-            s.plume.source_y_m = draw(&mut rng, r);
+        if let Some(((dir, x, y), _)) = best {
+            s.flow.direction_deg = dir;
+            s.plume.source_x_m = x;
+            s.plume.source_y_m = y;
         }
         if c.start_x_m.is_some() || c.start_y_m.is_some() || c.start_heading_deg.is_some() {
             let base = s.start.unwrap_or(StartSpec {
@@ -234,6 +284,9 @@ impl CampaignSpec {
             720.0,
         );
         range(c, "altitude_m", self.altitude_m, 0.0, 1000.0);
+        if let Some(l) = self.min_plume_in_oparea_m {
+            c.within("campaign.min_plume_in_oparea_m", l, 0.0, 1.0e5);
+        }
         if let Some(p) = self.altitude_bias_probability {
             c.within("campaign.altitude_bias_probability", p, 0.0, 1.0);
             c.require(
@@ -297,6 +350,15 @@ impl Box2 {
 mod tests {
     use super::*;
 
+    fn area() -> OpArea {
+        OpArea {
+            x_min_m: -150.0,
+            x_max_m: 150.0,
+            y_min_m: -50.0,
+            y_max_m: 50.0,
+        }
+    }
+
     fn scenario(campaign: &str) -> Scenario {
         let text = format!(
             "[flow]\nmean_speed_mps = 0.05\ndirection_deg = 135.0\n\
@@ -315,15 +377,23 @@ mod tests {
             "flow_speed_mps = [0.03, 0.12]\nflow_direction_deg = [[129.0, 150.0], [320.0, 340.0]]\n\
              source_x_m = [-100.0, 100.0]\nsource_y_m = [-40.0, 40.0]\nstart_x_m = [-140.0, 140.0]\n\
              start_y_m = [-45.0, 45.0]\nstart_heading_deg = [0.0, 360.0]\naltitude_m = [1.5, 2.0]\n\
-             altitude_bias_probability = 0.5\n",
+             altitude_bias_probability = 0.5\nmin_plume_in_oparea_m = 50.0\n",
         );
         let mut biased = 0;
         let mut se = 0;
         for seed in 1..=400 {
-            let d = s.for_seed(seed);
+            let d = s.for_seed(seed, &area());
             assert!(d.campaign.is_none());
-            assert_eq!(d, d.for_seed(seed + 1), "a concrete scenario draws nothing");
-            assert_eq!(d, s.for_seed(seed), "seed {seed} drew differently twice");
+            assert_eq!(
+                d,
+                d.for_seed(seed + 1, &area()),
+                "a concrete scenario draws nothing"
+            );
+            assert_eq!(
+                d,
+                s.for_seed(seed, &area()),
+                "seed {seed} drew differently twice"
+            );
             let f = &d.flow;
             assert!((0.03..=0.12).contains(&f.mean_speed_mps));
             let dir = f.direction_deg;
@@ -333,6 +403,8 @@ mod tests {
             );
             se += usize::from(dir < 200.0);
             assert!((-100.0..=100.0).contains(&d.plume.source_x_m));
+            let inside = plume_inside_m(&area(), d.plume.source_x_m, d.plume.source_y_m, dir);
+            assert!(inside >= 50.0, "seed {seed}: {inside} m of plume inside");
             let st = d.start.unwrap();
             assert!((-45.0..=45.0).contains(&st.y_m));
             assert!((1.5..=2.0).contains(&d.vehicle.altitude_m));
@@ -350,7 +422,7 @@ mod tests {
             (160..=240).contains(&biased),
             "{biased} of 400 with the bias"
         );
-        assert_ne!(s.for_seed(1), s.for_seed(2));
+        assert_ne!(s.for_seed(1, &area()), s.for_seed(2, &area()));
     }
 
     #[test]

@@ -88,7 +88,7 @@ impl World {
     ) -> Result<World, SetupError> {
         // The geometry of this seed (a copy when the scenario has no
         // campaign ranges).
-        let scenario = &scenario.for_seed(seed);
+        let scenario = &scenario.for_seed(seed, &mission.oparea);
         let mut v = scenario.validate();
         if v.is_empty() {
             v.extend(scenario.check_against(mission));

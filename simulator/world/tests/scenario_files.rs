@@ -39,7 +39,7 @@ fn every_shipped_campaign_loads_and_each_draw_is_a_valid_world() {
             let s = Scenario::load_for(&path, &mission).unwrap_or_else(|e| panic!("{e}"));
             assert!(s.campaign.is_some(), "{}: no [campaign]", path.display());
             for seed in 1..=200 {
-                let d = s.for_seed(seed);
+                let d = s.for_seed(seed, &mission.oparea);
                 let mut v = d.validate();
                 v.extend(d.check_against(&mission));
                 assert!(v.is_empty(), "{} seed {seed}: {v:?}", path.display());
