@@ -390,6 +390,12 @@ pub struct SourceMap {
     /// period apart are not independent: the patches are metres long).
     pub detection_weight: f64,
     pub non_detection_weight: f64,
+    /// The reported 95 % region is that of the posterior raised to this
+    /// power (1 = the posterior itself): the model is simpler than the
+    /// water (one rise length for every altitude, a straight plume), and
+    /// an untempered region is too small to hold the source 95 % of the
+    /// time.
+    pub region_tempering: f64,
     /// The `map` rule declares once the 95 % region is at most this...
     pub declare_region_m2: f64,
     /// ... and the estimate has moved less than `stable_m` ...
@@ -412,17 +418,18 @@ impl Default for SourceMap {
             cross_spread_m2_per_m: 1.5,
             near_width_m: 1.0,
             direction_sigma_deg: 8.0,
-            rise_length_m: 14.0,
+            rise_length_m: 7.0,
             reference_speed_mps: 0.05,
             rise_speed_exponent: 0.77,
             p_detect: 0.9,
             p_detect_speed_exponent: -0.5,
             p_false: 0.002,
-            detection_weight: 0.5,
-            non_detection_weight: 0.5,
-            declare_region_m2: 150.0,
+            detection_weight: 0.25,
+            non_detection_weight: 0.25,
+            region_tempering: 0.5,
+            declare_region_m2: 300.0,
             stable_m: 3.0,
-            stable_s: 60.0,
+            stable_s: 100.0,
             min_detections: 10,
             reacquire_region_m2: 2000.0,
         }
@@ -990,6 +997,7 @@ impl MissionConfig {
         }
         v.within("map.detection_weight", m.detection_weight, 0.0, 1.0);
         v.within("map.non_detection_weight", m.non_detection_weight, 0.0, 1.0);
+        v.in_open_closed("map.region_tempering", m.region_tempering, 0.0, 1.0);
         v.within("map.declare_region_m2", m.declare_region_m2, 0.0, 1.0e7);
         v.within("map.stable_m", m.stable_m, 0.0, MAX_DISTANCE_M);
         v.within("map.stable_s", m.stable_s, 0.0, MAX_DURATION_S);

@@ -61,7 +61,8 @@ pub struct MapEstimate {
     pub map: V2,
     /// Posterior mean.
     pub mean: V2,
-    /// Area of the smallest set of cells holding 95 % of the posterior.
+    /// Area of the smallest set of cells holding 95 % of the posterior
+    /// tempered by `map.region_tempering`.
     pub region_m2: f64,
     /// Log-posterior (relative to the peak) at and above which a cell is
     /// in the region.
@@ -268,7 +269,8 @@ impl SourceMap {
             return None;
         }
         self.peak = peak;
-        let (mut z, mut sx, mut sy) = (0.0, 0.0, 0.0);
+        let (mut z, mut sx, mut sy, mut zt) = (0.0, 0.0, 0.0, 0.0);
+        let kappa = self.cfg.region_tempering;
         let mut best = None;
         self.hist = [0.0; REGION_BINS];
         for j in 0..self.ny {
@@ -282,8 +284,12 @@ impl SourceMap {
                 z += w;
                 sx += w * c.x;
                 sy += w * c.y;
-                let b = ((-l / REGION_BIN_NATS) as usize).min(REGION_BINS - 1);
-                self.hist[b] += w;
+                // The region from the tempered posterior.
+                let lt = l * kappa;
+                let b = ((-lt / REGION_BIN_NATS) as usize).min(REGION_BINS - 1);
+                let wt = lt.exp();
+                zt += wt;
+                self.hist[b] += wt;
             }
         }
         // Smallest set holding REGION_MASS: the top bins, whole.
@@ -291,7 +297,7 @@ impl SourceMap {
         let mut floor_bin = REGION_BINS - 1;
         for (b, m) in self.hist.iter().enumerate() {
             mass += m;
-            if mass >= REGION_MASS * z {
+            if mass >= REGION_MASS * zt {
                 floor_bin = b;
                 break;
             }
@@ -300,7 +306,7 @@ impl SourceMap {
         let cells = self
             .logp
             .iter()
-            .filter(|&&l| l - peak > region_floor)
+            .filter(|&&l| (l - peak) * kappa > region_floor)
             .count();
         let cell = self.cfg.cell_m;
         let best = best.unwrap_or((0, 0));
@@ -337,7 +343,7 @@ impl SourceMap {
         if i >= self.nx || j >= self.ny {
             return false;
         }
-        self.logp[j * self.nx + i] - self.peak > e.region_floor
+        (self.logp[j * self.nx + i] - self.peak) * self.cfg.region_tempering > e.region_floor
     }
 
     /// The `map` rule: enough detections, a small region, an estimate that
@@ -352,43 +358,91 @@ impl SourceMap {
     }
 }
 
-/// Complementary error function, |error| < 1.2e-7 (Numerical Recipes'
-/// Chebyshev fit); pure arithmetic, no libm beyond `exp`.
-pub fn erfc(x: f64) -> f64 {
-    let z = x.abs();
-    let t = 1.0 / (1.0 + 0.5 * z);
-    let r = t
-        * (-z * z - 1.265_512_23
-            + t * (1.000_023_68
-                + t * (0.374_091_96
-                    + t * (0.096_784_18
-                        + t * (-0.186_288_06
-                            + t * (0.278_868_07
-                                + t * (-1.135_203_98
-                                    + t * (1.488_515_87
-                                        + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
-            .exp();
-    if x >= 0.0 {
-        r
-    } else {
-        2.0 - r
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cpt_protocol::config::SourceMap as MapCfg;
+
+    fn mission(map: MapCfg) -> MissionConfig {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/mission.toml");
+        let mut cfg = MissionConfig::load(&path).unwrap();
+        cfg.map = Some(map);
+        cfg
+    }
+
+    /// Readings of a straight plume from `source` flowing east at 5 cm/s,
+    /// drawn from the map's own prior (width, rise over `rise_m`, two
+    /// readings in three on the axis), on lawnmower legs across the flow
+    /// every 4 m from 40 m upflow to 60 m downflow of the source.
+    fn survey(map: &mut SourceMap, source: V2, rise_m: f64) {
+        let flow = V2::new(0.05, 0.0);
+        let mut t = Nanos::ZERO;
+        let mut rng = 0x2545_f491_4f6c_dd1du64;
+        for leg in 0..26 {
+            let x = source.x - 40.0 + 4.0 * leg as f64;
+            for step in 0..40 {
+                let y = source.y - 40.0 + 2.0 * step as f64;
+                let (a, c) = (x - source.x, y - source.y);
+                let p = if a > 0.0 {
+                    let var = 1.0 + 1.5 * a;
+                    0.67 * (1.0 - (-(a / rise_m) * (a / rise_m)).exp())
+                        * (-c * c / (2.0 * var)).exp()
+                } else {
+                    0.0
+                };
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                let hit = ((rng >> 11) as f64 / (1u64 << 53) as f64) < p;
+                t = t.saturating_add(Nanos::from_secs(1));
+                map.observe(t, V2::new(x, y), hit, flow);
+            }
+        }
+        map.update_estimate(t);
+    }
 
     #[test]
-    fn erfc_matches_reference_values() {
-        for (x, want) in [
-            (0.0, 1.0),
-            (0.5, 0.479_500_122),
-            (1.0, 0.157_299_207),
-            (2.0, 0.004_677_735),
-            (-1.0, 1.842_700_793),
-        ] {
-            assert!((erfc(x) - want).abs() < 2e-7, "erfc({x}) = {}", erfc(x));
+    fn the_map_finds_a_source_upflow_of_where_its_dye_first_rises_to_the_vehicle() {
+        let source = V2::new(-60.0, 10.0);
+        let mut map = SourceMap::new(&mission(MapCfg::default())).unwrap();
+        survey(&mut map, source, 7.0);
+        let e = map.estimate().unwrap();
+        // The first detections lie 7 m downflow; the estimate is the
+        // source, not them.
+        assert!((e.mean - source).norm() < 4.0, "estimate {:?}", e.mean);
+        assert!(map.in_region(source), "source outside the 95 % region");
+        assert!(!map.in_region(source + V2::new(7.0, 0.0) * 3.0));
+        assert!(e.region_m2 < 300.0, "region {} m2", e.region_m2);
+    }
+
+    #[test]
+    fn without_the_rise_term_the_estimate_sits_downflow_where_the_dye_first_shows() {
+        let source = V2::new(-60.0, 10.0);
+        let no_rise = MapCfg {
+            rise_length_m: 0.0,
+            ..MapCfg::default()
+        };
+        let mut map = SourceMap::new(&mission(no_rise)).unwrap();
+        survey(&mut map, source, 7.0);
+        let e = map.estimate().unwrap();
+        let along = e.mean.x - source.x;
+        assert!(along > 3.0, "estimate {along:.1} m downflow");
+    }
+
+    #[test]
+    fn samples_of_one_period_make_one_reading_and_bad_input_is_no_reading() {
+        let mut map = SourceMap::new(&mission(MapCfg::default())).unwrap();
+        let flow = V2::new(0.05, 0.0);
+        for k in 0..10u64 {
+            // Ten samples in one second: one reading (a detection).
+            map.observe(Nanos(k * 100_000_000), V2::new(0.0, 0.0), k == 3, flow);
         }
+        map.observe(Nanos::from_secs(1), V2::new(0.0, 0.0), false, flow);
+        let e = map.update_estimate(Nanos::from_secs(1)).unwrap();
+        assert_eq!((e.detections, e.non_detections), (1, 1));
+        // A flow of zero or a non-finite position is no reading.
+        assert!(!map.observe(Nanos::from_secs(5), V2::new(0.0, 0.0), true, V2::zeros()));
+        assert!(!map.observe(Nanos::from_secs(6), V2::new(f64::NAN, 0.0), true, flow));
     }
 }

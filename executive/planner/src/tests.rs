@@ -18,6 +18,11 @@ fn default_config() -> MissionConfig {
     cfg.track.lambda_s = 10.0;
     cfg.declaration.max_heading_off_upflow_deg = Some(45.0);
     cfg.declaration.point_after_loss_s = None;
+    // The paper's rule, which these tables test (the map has tests of its
+    // own, in map.rs and through the simulator in tests/sim.rs).
+    cfg.declaration.rule = cpt_protocol::config::DeclarationRule::Paper;
+    cfg.declaration.at_time_s = None;
+    cfg.map = None;
     cfg
 }
 

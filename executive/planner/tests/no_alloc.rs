@@ -1,6 +1,7 @@
 //! The planner allocates nothing per tick: a counting global allocator
 //! watches 10 000 steady-state ticks of a scripted mission (after the
-//! planner and the world are built) and must see zero allocations.
+//! planner and the world are built) and must see zero allocations, the
+//! source-likelihood map's updates included.
 
 use cpt_planner::scripted::{CorridorPlume, ScriptedMission};
 use cpt_planner::{Behavior, V2};
@@ -13,6 +14,11 @@ static GLOBAL: cpt_testkit::CountingAlloc = cpt_testkit::CountingAlloc;
 fn planner_ticks_allocate_nothing() {
     let path = cpt_testkit::config_dir().join("mission.toml");
     let cfg = MissionConfig::load(&path).unwrap();
+    assert!(
+        cfg.map.is_some(),
+        "the shipped mission runs the source-likelihood map"
+    );
+    let mut estimates = 0;
     let mut plume = CorridorPlume::new(V2::new(-100.0, 25.0), 135.0, 11);
     plume.gaps[0] = (60.0, 72.0);
     let mut mission = ScriptedMission::new(&cfg, Some(plume), V2::zeros());
@@ -22,10 +28,18 @@ fn planner_ticks_allocate_nothing() {
         for _ in 0..10_000 {
             let tick = mission.step();
             seen[tick.output.behavior as usize] = true;
+            estimates += tick
+                .output
+                .events
+                .as_slice()
+                .iter()
+                .filter(|e| matches!(e, cpt_planner::Event::MapEstimate { .. }))
+                .count();
         }
     });
 
     assert_eq!(allocations, 0, "allocations in 10 000 ticks");
+    assert!(estimates > 100, "the map updated {estimates} times");
     // The ticks covered the search, not just a transit.
     for b in [
         Behavior::FindPlume,
