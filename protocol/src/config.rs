@@ -308,6 +308,9 @@ pub struct Declaration {
     pub point_after_loss_s: Option<f64>,
     /// Which rule declares the source.
     pub rule: DeclarationRule,
+    /// Rule `robust`: how many of the list's most upflow points may be
+    /// outliers.
+    pub max_outliers: u32,
     /// When nothing has been declared by this mission time, declare the
     /// best estimate there is (the map's, else the list's most upflow
     /// point), flagged low-confidence. Absent = never: the mission can end
@@ -323,6 +326,7 @@ impl Default for Declaration {
             max_heading_off_upflow_deg: None,
             point_after_loss_s: None,
             rule: DeclarationRule::Paper,
+            max_outliers: 1,
             at_time_s: None,
         }
     }
@@ -336,6 +340,11 @@ pub enum DeclarationRule {
     /// list agree within `along_flow_spread_m`; declare the most upflow.
     #[default]
     Paper,
+    /// The paper's rule robust to outliers at the head of the list: up to
+    /// `declaration.max_outliers` of the most upflow points may be left
+    /// out (an early detection downflow of a wandering plume, a noise
+    /// spike), and the first `points_compared` of the rest must agree.
+    Robust,
     /// The source-likelihood map (`[map]`, required): declare its estimate
     /// once its 95 % region is small and the estimate has stopped moving.
     Map,
@@ -942,6 +951,15 @@ impl MissionConfig {
         if let Some(t) = d.at_time_s {
             v.within("declaration.at_time_s", t, 0.0, MAX_MISSION_S);
         }
+        v.require(
+            d.max_outliers as usize + d.points_compared as usize <= DECLARATION_LIST_CAPACITY,
+            "declaration.max_outliers",
+            d.max_outliers,
+            format!(
+                "plus declaration.points_compared ({}) must be at most the list's capacity {DECLARATION_LIST_CAPACITY}",
+                d.points_compared
+            ),
+        );
         v.require(
             d.rule != DeclarationRule::Map || self.map.is_some(),
             "declaration.rule",

@@ -27,13 +27,27 @@ pub struct DeclarationList {
     len: usize,
     compared: usize,
     spread_m: f64,
-    /// The paper's rule declares; under another rule the list is kept (it
-    /// is logged and is the fallback estimate) but never declares.
+    /// The list rule declares (paper or robust); under the map rule the
+    /// list is kept (it is logged and is the fallback estimate) but never
+    /// declares.
     declares: bool,
+    /// Leading points that may be skipped as outliers (0: the paper).
+    outliers: usize,
 }
 
 impl DeclarationList {
     pub fn new(points_compared: usize, spread_m: f64, declares: bool) -> Self {
+        Self::with_outliers(points_compared, spread_m, declares, 0)
+    }
+
+    /// A list whose rule may leave out up to `outliers` of its most upflow
+    /// points (the robust rule).
+    pub fn with_outliers(
+        points_compared: usize,
+        spread_m: f64,
+        declares: bool,
+        outliers: usize,
+    ) -> Self {
         DeclarationList {
             points: [DeclarationPoint {
                 at: V2::zeros(),
@@ -43,6 +57,7 @@ impl DeclarationList {
             compared: points_compared.clamp(2, DECLARATION_LIST_CAPACITY),
             spread_m,
             declares,
+            outliers,
         }
     }
 
@@ -95,8 +110,13 @@ impl DeclarationList {
             return None;
         }
         self.resort(flow);
-        let spread = self.points[self.compared - 1].along_m - self.points[0].along_m;
-        (spread < self.spread_m).then(|| self.points[0].at)
+        // The first window that agrees, skipping at most `outliers` of the
+        // most upflow points.
+        let last_start = self.outliers.min(self.len - self.compared);
+        (0..=last_start).find_map(|i| {
+            let spread = self.points[i + self.compared - 1].along_m - self.points[i].along_m;
+            (spread < self.spread_m).then(|| self.points[i].at)
+        })
     }
 }
 
@@ -134,6 +154,34 @@ mod tests {
         assert_eq!(l.check(&f), None, "only two points near -40");
         l.add(V2::new(-37.5, -2.0), &f);
         assert_eq!(l.check(&f), Some(V2::new(-40.0, 0.0)));
+    }
+
+    #[test]
+    fn the_robust_rule_leaves_out_an_isolated_head_of_the_list() {
+        let f = east_flow();
+        // The traced timeout of issue 13: one early point 10.7 m downflow
+        // of the source heads the list, the next three agree within 1.4 m.
+        let pts = [-10.7, -16.0, -17.0, -17.4];
+        let mut paper = DeclarationList::new(3, 4.0, true);
+        let mut robust = DeclarationList::with_outliers(3, 4.0, true, 1);
+        for x in pts {
+            paper.add(V2::new(-x, 0.0), &f);
+            robust.add(V2::new(-x, 0.0), &f);
+        }
+        assert_eq!(paper.check(&f), None, "the paper's rule never fires");
+        assert_eq!(robust.check(&f), Some(V2::new(16.0, 0.0)));
+        // With no outlier to leave out, both declare the head.
+        let mut r = DeclarationList::with_outliers(3, 4.0, true, 1);
+        for x in [0.0, 1.0, 2.0] {
+            r.add(V2::new(x, 0.0), &f);
+        }
+        assert_eq!(r.check(&f), Some(V2::new(0.0, 0.0)));
+        // A list that does not declare (the map rule) never does.
+        let mut quiet = DeclarationList::new(3, 4.0, false);
+        for x in [0.0, 1.0, 2.0] {
+            quiet.add(V2::new(x, 0.0), &f);
+        }
+        assert_eq!(quiet.check(&f), None);
     }
 
     #[test]

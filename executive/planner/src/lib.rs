@@ -302,10 +302,15 @@ impl Planner {
             track: TrackPlume::new(cfg),
             reacquire: Reacquire::new(cfg),
             flyby: FlyBy::new(cfg),
-            declaration: DeclarationList::new(
+            declaration: DeclarationList::with_outliers(
                 cfg.declaration.points_compared as usize,
                 cfg.declaration.along_flow_spread_m,
-                cfg.declaration.rule == DeclarationRule::Paper,
+                cfg.declaration.rule != DeclarationRule::Map,
+                if cfg.declaration.rule == DeclarationRule::Robust {
+                    cfg.declaration.max_outliers as usize
+                } else {
+                    0
+                },
             ),
             map: SourceMap::new(cfg),
             next_estimate: Nanos::ZERO,
