@@ -60,12 +60,15 @@ pub struct Row {
     /// source lay in it (missions with a map).
     pub map_region_m2: Option<f64>,
     pub source_in_map_region: Option<bool>,
+    /// The true source came within `flyby.swath_half_width_m` of the
+    /// vehicle during the Fly-By (missions with a swath that flew it).
+    pub source_in_swath: Option<bool>,
     /// What the mission flew (drawn from the campaign ranges or fixed).
     pub geometry: Option<Geometry>,
 }
 
 impl Row {
-    pub fn new(scenario: &str, run: &MissionRun, radius_m: f64) -> Row {
+    pub fn new(scenario: &str, run: &MissionRun, radius_m: f64, swath_m: Option<f64>) -> Row {
         let e = run.errors();
         let start_dist = run.start_distance_m().unwrap_or(f64::NAN);
         Row {
@@ -91,6 +94,7 @@ impl Row {
             low_confidence: run.low_confidence,
             map_region_m2: run.map_region_m2,
             source_in_map_region: run.source_in_map_region,
+            source_in_swath: swath_m.zip(run.flyby_closest_m).map(|(w, d)| d <= w),
             geometry: run.geometry,
         }
     }
@@ -145,6 +149,9 @@ pub struct Stats {
     /// 95 % region, over the declared missions with a map.
     pub source_in_map_region_fraction: Option<f64>,
     pub map_region_m2: Spread,
+    /// Missions that flew a Fly-By with a swath whose true source lay in
+    /// it, over those missions.
+    pub source_in_swath_fraction: Option<f64>,
     pub successes: usize,
     pub success_rate: f64,
     pub success_ci95: [f64; 2],
@@ -188,6 +195,11 @@ impl Stats {
                     .then(|| with.iter().filter(|b| **b).count() as f64 / with.len() as f64)
             },
             map_region_m2: Spread::of(rows.iter().map(|r| r.map_region_m2)),
+            source_in_swath_fraction: {
+                let with: Vec<bool> = rows.iter().filter_map(|r| r.source_in_swath).collect();
+                (!with.is_empty())
+                    .then(|| with.iter().filter(|b| **b).count() as f64 / with.len() as f64)
+            },
             successes,
             success_rate: frac(successes),
             success_ci95: wilson95(successes, n),
@@ -232,6 +244,11 @@ pub struct Plan<'a> {
 }
 
 impl Plan<'_> {
+    /// The Fly-By's imaging swath, when the mission has one.
+    fn swath_m(&self) -> Option<f64> {
+        self.mission.flyby.and_then(|f| f.swath_half_width_m)
+    }
+
     /// Seed of mission `i` of a scenario.
     fn seed(&self, i: u64) -> u64 {
         self.first_seed.wrapping_add(i)
@@ -268,7 +285,7 @@ pub fn run(
                 };
                 let entry = &plan.entries[e];
                 let row = lockstep::run(plan.mission, &entry.scenario, seed, record)
-                    .map(|r| Row::new(&entry.name, &r, plan.success_radius_m));
+                    .map(|r| Row::new(&entry.name, &r, plan.success_radius_m, plan.swath_m()));
                 results
                     .lock()
                     .unwrap_or_else(|p| p.into_inner())
@@ -318,7 +335,12 @@ pub fn run_hil(
                 // iceoryx2's node counter as well.
                 res.domain.purge();
             }
-            rows.push(Row::new(&entry.name, &res.run, plan.success_radius_m));
+            rows.push(Row::new(
+                &entry.name,
+                &res.run,
+                plan.success_radius_m,
+                plan.swath_m(),
+            ));
             progress(rows.len());
         }
     }
@@ -452,6 +474,7 @@ pub fn runs_csv(rows: &[Row]) -> String {
             "low_confidence",
             "map_region_m2",
             "source_in_map_region",
+            "source_in_swath",
             "flow_speed_mps",
             "flow_direction_deg",
             "source_x_m",
@@ -493,6 +516,7 @@ pub fn runs_csv(rows: &[Row]) -> String {
                 r.map_region_m2.map_or(String::new(), |v| format!("{v:.0}")),
                 r.source_in_map_region
                     .map_or(String::new(), |b| b.to_string()),
+                r.source_in_swath.map_or(String::new(), |b| b.to_string()),
                 gf(|g| g.flow_speed_mps, 4),
                 gf(|g| g.flow_direction_deg, 2),
                 gf(|g| g.source_x_m, 2),

@@ -123,6 +123,9 @@ pub struct MissionRun {
     /// area and whether the true source lay in it (missions with a map).
     pub map_region_m2: Option<f64>,
     pub source_in_map_region: Option<bool>,
+    /// Closest the vehicle came to the true source during the Fly-By
+    /// (true positions: what the imaging sensor saw).
+    pub flyby_closest_m: Option<f64>,
     pub duration_s: f64,
     /// Seconds in each behavior (indexed by `Behavior as usize`).
     pub time_in_s: [f64; Behavior::ALL.len()],
@@ -161,6 +164,7 @@ impl MissionRun {
             low_confidence: false,
             map_region_m2: None,
             source_in_map_region: None,
+            flyby_closest_m: None,
             duration_s: 0.0,
             time_in_s: [0.0; Behavior::ALL.len()],
             counts: Counts::default(),
@@ -334,6 +338,10 @@ pub fn run_logged(
                 sample,
             };
             cpt_missionlog::push_tick(l, sample, command, &step, &planner, status);
+        }
+        if behavior == Behavior::FlyBy {
+            let d = (pos - out.source).norm();
+            out.flyby_closest_m = Some(out.flyby_closest_m.map_or(d, |c: f64| c.min(d)));
         }
         out.time_in_s[behavior as usize] += t.saturating_sub(last_sample_t).as_secs_f64();
         last_sample_t = t;

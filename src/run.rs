@@ -253,6 +253,10 @@ pub fn run(
             last_pos = Some(p);
             run.source = V2::new(m.source_x_m, m.source_y_m);
             run.flow_axis = V2::new(m.flow_e, m.flow_n);
+            if behavior == Behavior::FlyBy {
+                let d = (p - run.source).norm();
+                run.flyby_closest_m = Some(run.flyby_closest_m.map_or(d, |c: f64| c.min(d)));
+            }
             safe_action |= m.safe_action;
             t_now = m.header.t_ns;
             if run

@@ -470,9 +470,17 @@ pub enum FlyByPattern {
 pub struct FlyBy {
     /// Lateral offset of each pass from the declared source.
     pub offset_m: f64,
-    /// Length of each pass, centred on the declared source.
+    /// Length of each pass, centred on the declared source (longer when
+    /// the declared region needs it, see `swath_half_width_m`).
     pub leg_length_m: f64,
     pub pattern: FlyByPattern,
+    /// The imaging sensor's swath to each side of the track (side-scan
+    /// sonar range, camera footprint). When given, `offset_m` must be at
+    /// most this (the two passes' swaths meet over the declared point) and
+    /// each pass is at least four times the radius of the declared region
+    /// long, so the passes cover the region. Absent = passes as configured.
+    #[serde(default)]
+    pub swath_half_width_m: Option<f64>,
 }
 
 /// Cage (paper III.F).
@@ -973,6 +981,17 @@ impl MissionConfig {
         if let Some(fb) = &self.flyby {
             v.within("flyby.offset_m", fb.offset_m, 0.0, MAX_DISTANCE_M);
             v.in_open_closed("flyby.leg_length_m", fb.leg_length_m, 0.0, MAX_DISTANCE_M);
+            if let Some(w) = fb.swath_half_width_m {
+                v.in_open_closed("flyby.swath_half_width_m", w, 0.0, MAX_DISTANCE_M);
+                if w.is_finite() && fb.offset_m.is_finite() {
+                    v.require(
+                        fb.offset_m <= w,
+                        "flyby.offset_m",
+                        fb.offset_m,
+                        format!("must be at most flyby.swath_half_width_m ({w}) for the passes' swaths to meet over the declared source"),
+                    );
+                }
+            }
         }
     }
 

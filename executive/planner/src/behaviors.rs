@@ -530,14 +530,24 @@ impl FlyBy {
         (pts, n)
     }
 
+    /// Plan the passes over `source`; `region_m2` is the area of the
+    /// declared region (0 when unknown): with a swath configured, the legs
+    /// are at least four times its radius long.
     pub fn activate(
         &mut self,
         cfg: &cpt_protocol::config::FlyBy,
         p: V2,
         source: V2,
+        region_m2: f64,
         flow: &FlowFrame,
     ) {
-        let (mut pts, n) = Self::passes(source, flow, cfg.offset_m, cfg.leg_length_m, cfg.pattern);
+        let leg = match cfg.swath_half_width_m {
+            Some(_) => cfg
+                .leg_length_m
+                .max(4.0 * (region_m2.max(0.0) / std::f64::consts::PI).sqrt()),
+            None => cfg.leg_length_m,
+        };
+        let (mut pts, n) = Self::passes(source, flow, cfg.offset_m, leg, cfg.pattern);
         for q in pts.iter_mut() {
             *q = self.area.clamp(*q);
         }

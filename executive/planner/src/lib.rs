@@ -678,8 +678,13 @@ impl Planner {
                     .or_else(|| self.declaration.points().first().map(|d| d.at))
                     .unwrap_or(p);
                 self.declared = Some(source);
+                let region_m2 = self
+                    .map
+                    .as_ref()
+                    .and_then(|m| m.estimate())
+                    .map_or(0.0, |e| e.region_m2);
                 if let Some(fb) = &self.cfg.flyby {
-                    self.flyby.activate(fb, p, source, &frame);
+                    self.flyby.activate(fb, p, source, region_m2, &frame);
                 }
             }
             Behavior::GoToHome => {
