@@ -123,6 +123,8 @@ pub struct MissionRun {
     /// area and whether the true source lay in it (missions with a map).
     pub map_region_m2: Option<f64>,
     pub source_in_map_region: Option<bool>,
+    /// The source-likelihood map at the end (trajectory records only).
+    pub map_snapshot: Option<cpt_planner::map::MapSnapshot>,
     /// Closest the vehicle came to the true source during the Fly-By
     /// (true positions: what the imaging sensor saw).
     pub flyby_closest_m: Option<f64>,
@@ -165,6 +167,7 @@ impl MissionRun {
             map_region_m2: None,
             source_in_map_region: None,
             flyby_closest_m: None,
+            map_snapshot: None,
             duration_s: 0.0,
             time_in_s: [0.0; Behavior::ALL.len()],
             counts: Counts::default(),
@@ -422,6 +425,7 @@ pub fn run_logged(
     out.rejected_readings = ingest.counters().total_rejected();
     out.filaments_capped = world.plume().counts().capped;
     if record.trajectory {
+        out.map_snapshot = planner.source_map().map(|m| m.snapshot());
         let f = world.plume().filaments();
         out.plume_snapshot = f.iter().map(|p| (p.x_m, p.y_m)).collect();
     }

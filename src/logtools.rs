@@ -355,6 +355,17 @@ pub fn summary(log: &MissionLog) -> String {
 /// scenario and seed: the plume does not depend on the vehicle).
 pub fn run_from_log(log: &MissionLog, mission: &MissionConfig) -> MissionRun {
     let mut run = MissionRun::empty(seed(log).unwrap_or(0));
+    // The source-likelihood map is not logged cell by cell: the planner,
+    // fed the logged samples again, rebuilds it exactly (replay is
+    // bit-identical).
+    if mission.map.is_some() {
+        if let Ok(mut planner) = Planner::new(mission) {
+            for s in &log.samples {
+                planner.step(&Observation::from(&s.sample));
+            }
+            run.map_snapshot = planner.source_map().map(|m| m.snapshot());
+        }
+    }
     run.track = log
         .samples
         .iter()

@@ -45,6 +45,10 @@ pub fn write_mission(
     );
     plot::trajectory(run, &cfg.oparea, &title, &out.join("trajectory.png"))
         .map_err(|e| e.to_string())?;
+    if let Some(map) = &run.map_snapshot {
+        plot::likelihood(run, map, &cfg.oparea, &title, &out.join("likelihood.png"))
+            .map_err(|e| e.to_string())?;
+    }
     let csv = out.join("commands.csv");
     std::fs::write(&csv, commands_csv(commands))
         .map_err(|e| format!("{}: cannot write: {e}", csv.display()))

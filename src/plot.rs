@@ -150,3 +150,149 @@ pub fn trajectory(
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
+
+/// Colour of a cell of relative posterior `r` (1 at the peak): white to
+/// orange to dark red on a log scale over 12 nats.
+fn heat(r: f64) -> RGBColor {
+    let x = (1.0 + r.max(1e-300).ln() / 12.0).clamp(0.0, 1.0);
+    let lerp = |a: f64, b: f64, t: f64| (a + (b - a) * t) as u8;
+    if x < 0.5 {
+        let t = x / 0.5;
+        RGBColor(255, lerp(255.0, 170.0, t), lerp(255.0, 60.0, t))
+    } else {
+        let t = (x - 0.5) / 0.5;
+        RGBColor(
+            lerp(255.0, 140.0, t),
+            lerp(170.0, 0.0, t),
+            lerp(60.0, 0.0, t),
+        )
+    }
+}
+
+/// `likelihood.png`: the source-likelihood map (posterior on a log scale),
+/// its 95 % region outlined, the track, the detections, the true and the
+/// declared source.
+pub fn likelihood(
+    run: &MissionRun,
+    map: &cpt_planner::map::MapSnapshot,
+    area: &OpArea,
+    title: &str,
+    path: &Path,
+) -> Result<(), PlotError> {
+    let err = |e: &dyn std::fmt::Display| PlotError {
+        path: path.display().to_string(),
+        why: e.to_string(),
+    };
+    let labels = fonts_available();
+    let (x0, y0) = (map.origin.x, map.origin.y);
+    let (x1, y1) = (
+        x0 + map.nx as f64 * map.cell_m,
+        y0 + map.ny as f64 * map.cell_m,
+    );
+    let width = 1400u32;
+    let plot_h = (f64::from(width) * (y1 - y0) / (x1 - x0)).clamp(300.0, 1400.0) as u32;
+    let root = BitMapBackend::new(path, (width, plot_h + 110)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let mut builder = ChartBuilder::on(&root);
+    builder.margin(15);
+    if labels {
+        builder
+            .caption(format!("{title}: source likelihood"), ("sans-serif", 22))
+            .x_label_area_size(40)
+            .y_label_area_size(55);
+    }
+    let mut chart = builder
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| err(&e))?;
+    if labels {
+        chart
+            .configure_mesh()
+            .x_desc("x east (m)")
+            .y_desc("y north (m)")
+            .disable_mesh()
+            .draw()
+            .map_err(|e| err(&e))?;
+    }
+    let c = map.cell_m;
+    chart
+        .draw_series((0..map.ny).flat_map(|j| {
+            (0..map.nx).map(move |i| {
+                let (cx, cy) = (x0 + i as f64 * c, y0 + j as f64 * c);
+                Rectangle::new(
+                    [(cx, cy), (cx + c, cy + c)],
+                    heat(map.relative[j * map.nx + i]).filled(),
+                )
+            })
+        }))
+        .map_err(|e| err(&e))?;
+    // The region: cells on its edge.
+    let inside = |i: isize, j: isize| {
+        i >= 0
+            && j >= 0
+            && (i as usize) < map.nx
+            && (j as usize) < map.ny
+            && map.in_region[j as usize * map.nx + i as usize]
+    };
+    chart
+        .draw_series((0..map.ny as isize).flat_map(|j| {
+            (0..map.nx as isize).filter_map(move |i| {
+                let edge = inside(i, j)
+                    && !(inside(i - 1, j)
+                        && inside(i + 1, j)
+                        && inside(i, j - 1)
+                        && inside(i, j + 1));
+                edge.then(|| {
+                    let (cx, cy) = (x0 + i as f64 * c, y0 + j as f64 * c);
+                    Rectangle::new([(cx, cy), (cx + c, cy + c)], RGBColor(0, 110, 0).filled())
+                })
+            })
+        }))
+        .map_err(|e| err(&e))?;
+    let corners = [
+        (area.x_min_m, area.y_min_m),
+        (area.x_max_m, area.y_min_m),
+        (area.x_max_m, area.y_max_m),
+        (area.x_min_m, area.y_max_m),
+        (area.x_min_m, area.y_min_m),
+    ];
+    chart
+        .draw_series(LineSeries::new(corners, GREEN.stroke_width(2)))
+        .map_err(|e| err(&e))?;
+    chart
+        .draw_series(LineSeries::new(
+            run.track.iter().map(|p| (p.x_m, p.y_m)),
+            RGBAColor(60, 60, 60, 0.5).stroke_width(1),
+        ))
+        .map_err(|e| err(&e))?;
+    chart
+        .draw_series(
+            run.detections
+                .iter()
+                .map(|d| Cross::new((d.x, d.y), 3, BLUE.stroke_width(1))),
+        )
+        .map_err(|e| err(&e))?;
+    let s = run.source;
+    chart
+        .draw_series([TriangleMarker::new((s.x, s.y), 9, MAGENTA.filled())])
+        .map_err(|e| err(&e))?;
+    if let Some(d) = run.declared {
+        chart
+            .draw_series([Circle::new((d.x, d.y), 6, BLACK.filled())])
+            .map_err(|e| err(&e))?;
+    }
+    if labels {
+        let e = map.estimate;
+        let legend = format!(
+            "posterior (log scale, white to dark red)   green cells: 95 % region{}   grey: track   blue x: detections   black: declared   magenta: true source",
+            e.map_or(String::new(), |e| format!(" ({:.0} m2)", e.region_m2))
+        );
+        root.draw(&Text::new(
+            legend,
+            (20, (plot_h + 85) as i32),
+            ("sans-serif", 15).into_font().color(&BLACK),
+        ))
+        .map_err(|e| err(&e))?;
+    }
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}

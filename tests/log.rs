@@ -108,6 +108,9 @@ fn a_sim_log_holds_the_whole_mission_and_replays_identically() {
     assert!(t.contains(&format!("{} samples", log.samples.len())), "{t}");
 
     let png = out.join("replot.png");
+    // The map is rebuilt from the logged samples: likelihood.png beside.
+    let likelihood = out.join("likelihood.png");
+    let _ = std::fs::remove_file(&likelihood);
     let o = cpt(&[
         "plot",
         mcap.to_str().unwrap(),
@@ -116,6 +119,10 @@ fn a_sim_log_holds_the_whole_mission_and_replays_identically() {
     ]);
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(&std::fs::read(&png).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
+    assert_eq!(
+        &std::fs::read(&likelihood).expect("likelihood.png from the log")[..8],
+        b"\x89PNG\r\n\x1a\n"
+    );
     let _ = std::fs::remove_dir_all(&out);
 }
 

@@ -41,8 +41,10 @@ fn sim_with(seed: u64, out: &Path, extra: &[&str]) -> serde_json::Value {
     let stderr = String::from_utf8_lossy(&status.stderr);
     assert!(!stderr.contains("panicked"), "{stderr}");
     let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
-    let png = std::fs::read(out.join("trajectory.png")).expect("trajectory.png");
-    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    for chart in ["trajectory.png", "likelihood.png"] {
+        let png = std::fs::read(out.join(chart)).unwrap_or_else(|e| panic!("{chart}: {e}"));
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{chart}");
+    }
     serde_json::from_str(&text).unwrap()
 }
 

@@ -72,6 +72,22 @@ pub struct MapEstimate {
     pub non_detections: u32,
 }
 
+/// A copy of the map for plots and logs (allocates: not for the loop).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MapSnapshot {
+    /// South-west corner of the grid.
+    pub origin: V2,
+    pub nx: usize,
+    pub ny: usize,
+    pub cell_m: f64,
+    /// Posterior of each cell relative to the most likely (1 at the peak),
+    /// row-major from the south-west corner, x fastest.
+    pub relative: Vec<f64>,
+    /// Cells in the reported 95 % region, same order.
+    pub in_region: Vec<bool>,
+    pub estimate: Option<MapEstimate>,
+}
+
 #[derive(Clone, Debug)]
 pub struct SourceMap {
     cfg: MapConfig,
@@ -329,6 +345,26 @@ impl SourceMap {
     /// The last estimate computed.
     pub fn estimate(&self) -> Option<MapEstimate> {
         self.estimate
+    }
+
+    /// A copy of the map as of the last estimate.
+    pub fn snapshot(&self) -> MapSnapshot {
+        let peak = self.logp.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let floor = self.estimate.map_or(f64::NEG_INFINITY, |e| e.region_floor);
+        let kappa = self.cfg.region_tempering;
+        MapSnapshot {
+            origin: V2::new(self.x0, self.y0),
+            nx: self.nx,
+            ny: self.ny,
+            cell_m: self.cfg.cell_m,
+            relative: self.logp.iter().map(|l| (l - peak).exp()).collect(),
+            in_region: self
+                .logp
+                .iter()
+                .map(|l| self.estimate.is_some() && (l - peak) * kappa > floor)
+                .collect(),
+            estimate: self.estimate,
+        }
     }
 
     /// Whether `p` lies in the 95 % region of the last estimate.
