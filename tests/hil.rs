@@ -531,14 +531,19 @@ fn an_injected_slow_cycle_is_a_recorded_deadline_miss() {
         "the miss did not reach the watchdog through LoopStats"
     );
     let wd = std::fs::read_to_string(&wd_log).unwrap();
+    // cpt-sim's report (on a busy machine another daemon may report a
+    // real miss of its own first).
     let line = wd
         .lines()
-        .find(|l| l.contains("deadline misses reported"))
-        .unwrap();
-    assert!(
-        line.contains("cpt-sim") && line.contains("misses=1"),
-        "{line}"
-    );
+        .find(|l| l.contains("deadline misses reported") && l.contains("cpt-sim"))
+        .unwrap_or_else(|| panic!("no report of cpt-sim's miss:\n{wd}"));
+    // At least the injected miss; on a busy machine a 10 ms cycle at 10x
+    // can miss for real as well, and those are counted too.
+    let misses = line
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("misses="))
+        .and_then(|n| n.parse::<u64>().ok());
+    assert!(line.contains("cpt-sim") && misses >= Some(1), "{line}");
     // ... and the mission log, through the executive's LoopStats stream.
     let log = missionlog::read(&d.out.join("mission.mcap")).unwrap();
     let sim_misses = log

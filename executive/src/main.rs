@@ -278,6 +278,9 @@ fn run(args: &Args) -> Result<(), String> {
             );
             let _ = command_ev.notify();
             let react = sent.stamp_ns.saturating_sub(m.header.stamp_ns);
+            // The planner's deferred work (the source-likelihood map), now
+            // that the command is out.
+            planner.post_step();
             reaction.record(react);
             accounting.record(
                 woke.saturating_sub(m.header.stamp_ns),

@@ -275,6 +275,14 @@ pub struct Planner {
     flow: FlowEstimator,
     map: Option<SourceMap>,
     next_estimate: Nanos,
+    /// The last tick's reading (time, position, detecting, the flow
+    /// estimate if fresh), not yet taken by the map (see
+    /// [`Planner::post_step`]).
+    map_input: Option<(Nanos, V2, bool, Option<V2>)>,
+    /// An estimate computed by the deferred work, not yet reported.
+    new_estimate: Option<map::MapEstimate>,
+    /// The `map` rule agreed at the last estimate.
+    map_ready: bool,
     declared: Option<V2>,
     low_confidence: bool,
     last_t: Option<Nanos>,
@@ -314,6 +322,9 @@ impl Planner {
             ),
             map: SourceMap::new(cfg),
             next_estimate: Nanos::ZERO,
+            map_input: None,
+            new_estimate: None,
+            map_ready: false,
             low_confidence: false,
             flow: FlowEstimator {
                 est: None,
@@ -475,7 +486,11 @@ impl Planner {
             });
         }
         if self.behavior.listens() {
-            self.update_map(obs.t, p, detecting, flow.is_some(), events);
+            self.update_map(obs.t, p, events);
+            // This tick's reading, for the deferred map work.
+            // The flow estimate goes with it: the deferred work may run
+            // after the next sample has moved the estimate on.
+            self.map_input = Some((obs.t, p, detecting, flow.and(self.flow.est)));
         }
 
         let mut dir = None;
@@ -565,32 +580,43 @@ impl Planner {
         (cmd, override_heading, outside_m)
     }
 
-    /// Feed the map, recompute its estimate when due, and declare when
-    /// the `map` rule agrees or the declaration time has come.
-    fn update_map(
-        &mut self,
-        t: Nanos,
-        p: V2,
-        detecting: bool,
-        flow_fresh: bool,
-        events: &mut Events,
-    ) {
-        if let (Some(map), Some(v), true) = (self.map.as_mut(), self.flow.est, flow_fresh) {
+    /// The map work of the last tick: take its reading, recompute the
+    /// estimate when due. The executive calls this after it has sent the
+    /// tick's command (the work costs tens of microseconds, once a second,
+    /// and must not delay the command); a caller that does not is served
+    /// at the start of the next [`Planner::step`], before anything reads
+    /// the map, so the results are the same bit for bit either way.
+    pub fn post_step(&mut self) {
+        let Some((t, p, detecting, flow)) = self.map_input.take() else {
+            return;
+        };
+        if let (Some(map), Some(v)) = (self.map.as_mut(), flow) {
             map.observe(t, p, detecting, v);
             if t >= self.next_estimate {
                 let period = Nanos::from_secs_f64(MAP_ESTIMATE_PERIOD_S);
                 self.next_estimate = t.saturating_add(period);
                 if let Some(e) = map.update_estimate(t) {
-                    events.push(Event::MapEstimate {
-                        mean: e.mean,
-                        map: e.map,
-                        region_m2: e.region_m2,
-                    });
+                    self.map_ready = self.cfg.declaration.rule == DeclarationRule::Map
+                        && map.ready_to_declare(t);
+                    self.new_estimate = Some(e);
                 }
             }
         }
-        let ready = self.cfg.declaration.rule == DeclarationRule::Map
-            && self.map.as_ref().is_some_and(|m| m.ready_to_declare(t));
+    }
+
+    /// Report the map's new estimate (computed by the last tick's deferred
+    /// work) and declare when the `map` rule agrees or the declaration
+    /// time has come.
+    fn update_map(&mut self, t: Nanos, p: V2, events: &mut Events) {
+        self.post_step();
+        if let Some(e) = self.new_estimate.take() {
+            events.push(Event::MapEstimate {
+                mean: e.mean,
+                map: e.map,
+                region_m2: e.region_m2,
+            });
+        }
+        let ready = self.map_ready;
         let late = self
             .cfg
             .declaration
