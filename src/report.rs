@@ -46,6 +46,18 @@ pub struct ListPoint {
 pub struct Summary {
     pub outcome: Outcome,
     pub declared: Option<Position>,
+    /// Declared at `declaration.at_time_s`, without the rule agreeing.
+    pub declared_low_confidence: bool,
+    /// The source-likelihood map at the declaration: its 95 % region's
+    /// area, and (simulated in one process) whether the true source lay
+    /// in it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub map_region_m2: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub source_in_map_region: Option<bool>,
+    /// Closest the vehicle came to the true source during the Fly-By.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub flyby_closest_m: Option<f64>,
     pub source: Position,
     pub error_m: Option<f64>,
     pub error_along_flow_m: Option<f64>,
@@ -119,6 +131,10 @@ impl Summary {
         Summary {
             outcome: run.outcome,
             declared: run.declared.map(|d| Position::new(frame, d)),
+            declared_low_confidence: run.low_confidence,
+            map_region_m2: run.map_region_m2,
+            source_in_map_region: run.source_in_map_region,
+            flyby_closest_m: run.flyby_closest_m,
             source: Position::new(frame, run.source),
             error_m: errors.map(|e| e.0),
             error_along_flow_m: errors.map(|e| e.1),

@@ -289,6 +289,8 @@ pub fn run(
                 run.declared = Some(V2::new(m.declared_x_m, m.declared_y_m));
                 run.time_to_declare_s = Some(Nanos(m.header.t_ns).as_secs_f64());
                 run.path_to_declare_m = Some(run.path_length_m);
+                run.low_confidence = m.declared_low_confidence;
+                run.map_region_m2 = m.map_valid.then_some(m.map_region_m2);
             }
             match Behavior::try_from(m.behavior) {
                 Ok(b) => behavior = b,

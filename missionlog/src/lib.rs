@@ -248,6 +248,16 @@ pub fn update_status(st: &mut StatusMsg, planner: &Planner, out: &Output) {
     st.faults = planner
         .active_faults()
         .fold(0u8, |acc, f| acc | (1 << f as u8));
+    st.declared_low_confidence = planner.declared_low_confidence();
+    if let Some(e) = planner.source_map().and_then(|m| m.estimate()) {
+        st.map_valid = true;
+        st.map_mean_x_m = e.mean.x;
+        st.map_mean_y_m = e.mean.y;
+        st.map_peak_x_m = e.map.x;
+        st.map_peak_y_m = e.map.y;
+        st.map_region_m2 = e.region_m2;
+        st.map_detections = e.detections;
+    }
 }
 
 #[cfg(test)]

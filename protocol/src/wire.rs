@@ -129,7 +129,7 @@ pub const STATUS_LIST_HEAD: usize = 3;
 /// The executive's status, once per sample.
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cpt::StatusMsg.v1")]
+#[type_name("cpt::StatusMsg.v2")]
 pub struct StatusMsg {
     pub header: Header,
     /// `cpt_executive::Behavior as u8`.
@@ -152,6 +152,20 @@ pub struct StatusMsg {
     pub reacquires: u32,
     pub find_entries: u32,
     pub cage_overrides: u32,
+    /// The declaration was made at `declaration.at_time_s`, without the
+    /// rule agreeing.
+    pub declared_low_confidence: bool,
+    /// The source-likelihood map has an estimate (missions with a map).
+    pub map_valid: bool,
+    /// Its posterior mean and maximum a posteriori, local frame.
+    pub map_mean_x_m: f64,
+    pub map_mean_y_m: f64,
+    pub map_peak_x_m: f64,
+    pub map_peak_y_m: f64,
+    /// Area of its 95 % region.
+    pub map_region_m2: f64,
+    /// Detecting readings it has taken.
+    pub map_detections: u32,
 }
 
 /// The watchdog's verdict, published at a fixed rate: its heartbeat, and
