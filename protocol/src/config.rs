@@ -385,6 +385,9 @@ pub struct SourceMap {
     /// for the measured flow speed U (faster water carries the dye farther
     /// before it has mixed up). 0 = a source at the fluorometer's height.
     pub rise_length_m: f64,
+    /// How uncertain the rise length is: the share is averaged over
+    /// `L / spread`, `L` and `L · spread` (1 = L exactly).
+    pub rise_length_spread: f64,
     pub reference_speed_mps: f64,
     pub rise_speed_exponent: f64,
     /// Share of readings on the plume's axis, the dye risen, that exceed
@@ -428,6 +431,7 @@ impl Default for SourceMap {
             near_width_m: 1.0,
             direction_sigma_deg: 8.0,
             rise_length_m: 7.0,
+            rise_length_spread: 1.0,
             reference_speed_mps: 0.05,
             rise_speed_exponent: 0.77,
             p_detect: 0.9,
@@ -1014,6 +1018,7 @@ impl MissionConfig {
         v.within("map.near_width_m", m.near_width_m, 0.01, 1000.0);
         v.within("map.direction_sigma_deg", m.direction_sigma_deg, 0.0, 60.0);
         v.within("map.rise_length_m", m.rise_length_m, 0.0, MAX_DISTANCE_M);
+        v.within("map.rise_length_spread", m.rise_length_spread, 1.0, 10.0);
         v.within("map.reference_speed_mps", m.reference_speed_mps, 1e-4, 5.0);
         v.within("map.rise_speed_exponent", m.rise_speed_exponent, -3.0, 3.0);
         v.open_interval("map.p_detect", m.p_detect, 0.0, 1.0);

@@ -217,8 +217,16 @@ impl SourceMap {
             let dist = k as f64 * TABLE_STEP_M;
             let var_i = m.near_width_m * m.near_width_m + m.cross_spread_m2_per_m * dist;
             let var_t = var_i + (dist * theta) * (dist * theta);
+            // The rise length is uncertain (the vehicle's altitude, the
+            // mixing): the share is averaged over L / spread, L and
+            // L · spread.
             let rise = if rise_l > 0.0 {
-                1.0 - (-(dist / rise_l) * (dist / rise_l)).exp()
+                let f = m.rise_length_spread;
+                [rise_l / f, rise_l, rise_l * f]
+                    .iter()
+                    .map(|l| 1.0 - (-(dist / l) * (dist / l)).exp())
+                    .sum::<f64>()
+                    / 3.0
             } else {
                 1.0
             };
