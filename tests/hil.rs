@@ -647,3 +647,74 @@ fn the_daemons_die_with_a_killed_cpt_run() {
         std::thread::sleep(Duration::from_millis(50));
     }
 }
+
+#[test]
+fn a_tool_attached_to_cpt_map_receives_the_source_likelihood_map() {
+    use cpt_protocol::wire::{self, services};
+    use cpt_runtime::ipc::{node_named, Sub};
+    let d = TestDomain::new("map");
+    let mut run = cpt()
+        .args([
+            "run",
+            "--sync",
+            "--speed",
+            "50",
+            "--domain",
+            d.name(),
+            "--out",
+        ])
+        .arg(&d.out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut last: Option<wire::MapGridMsg> = None;
+    let mut received = 0u64;
+    {
+        // An outside tool: its own node, an observer of cpt/map, any epoch.
+        let cfg = d.domain.config().unwrap();
+        let node = node_named(&cfg, "test-map-reader").unwrap();
+        let mut sub: Sub<wire::MapGridMsg> =
+            Sub::observer(&node, &services::MAP, 0).expect("cpt/map opened");
+        sub.accept_any_epoch(true);
+        let start = Instant::now();
+        while run.try_wait().unwrap().is_none() {
+            assert!(
+                start.elapsed() < Duration::from_secs(120),
+                "cpt run did not end"
+            );
+            while let Some(m) = sub.take() {
+                received += 1;
+                last = Some(m);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        while let Some(m) = sub.take() {
+            received += 1;
+            last = Some(m);
+        }
+    }
+    let out = run.wait_with_output().unwrap();
+    let (stdout, stderr) = check(&out);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    let m = last.expect("no map received");
+    assert!(received >= 2, "only {received} maps");
+    let (nx, ny) = (usize::from(m.nx), usize::from(m.ny));
+    assert!(nx > 10 && ny > 5 && nx <= wire::MAP_GRID_MAX_X && ny <= wire::MAP_GRID_MAX_Y);
+    let cells = &m.levels[..nx * ny];
+    assert!(cells.contains(&255), "no peak in the grid");
+    let region = m.region[..nx * ny].iter().filter(|r| **r == 1).count();
+    assert!(
+        region > 0 && region < nx * ny / 4,
+        "{region} region cells of {}",
+        nx * ny
+    );
+    // The map's mean is where the run declared the source.
+    let s = summary(&d.out);
+    let (dx, dy) = (
+        s["declared"]["x_m"].as_f64().unwrap() - m.mean_x_m,
+        s["declared"]["y_m"].as_f64().unwrap() - m.mean_y_m,
+    );
+    assert!(dx.hypot(dy) < 1e-9, "declared vs map mean: {dx}, {dy}");
+    d.assert_clean();
+}

@@ -168,6 +168,58 @@ pub struct StatusMsg {
     pub map_detections: u32,
 }
 
+/// Most cells of the compact map grid along x and along y.
+pub const MAP_GRID_MAX_X: usize = 128;
+pub const MAP_GRID_MAX_Y: usize = 64;
+/// Cells of the compact map grid's arrays.
+pub const MAP_GRID_CELLS: usize = MAP_GRID_MAX_X * MAP_GRID_MAX_Y;
+
+/// The source-likelihood map in compact form, each time its estimate is
+/// recomputed (every 5 s of sample time): the planner's grid reduced by a
+/// whole number of cells per side until it fits `MAP_GRID_MAX_X` x
+/// `MAP_GRID_MAX_Y` (a compact cell holds the most likely of its cells).
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::MapGridMsg.v1")]
+pub struct MapGridMsg {
+    pub header: Header,
+    /// Compact cells along x and y; the arrays hold `nx * ny` of them.
+    pub nx: u16,
+    pub ny: u16,
+    /// Side of a compact cell, and the grid's south-west corner.
+    pub cell_m: f64,
+    pub origin_x_m: f64,
+    pub origin_y_m: f64,
+    /// Posterior mean and 95 % region area.
+    pub mean_x_m: f64,
+    pub mean_y_m: f64,
+    pub region_m2: f64,
+    /// Posterior relative to the peak on a log scale: 255 at the peak,
+    /// 0 at e^-12 of it or less (21.25 levels per nat). Row-major from the
+    /// south-west corner, x fastest.
+    pub levels: [u8; MAP_GRID_CELLS],
+    /// 1 where the compact cell holds a cell of the 95 % region.
+    pub region: [u8; MAP_GRID_CELLS],
+}
+
+impl Default for MapGridMsg {
+    fn default() -> Self {
+        MapGridMsg {
+            header: Header::default(),
+            nx: 0,
+            ny: 0,
+            cell_m: 0.0,
+            origin_x_m: 0.0,
+            origin_y_m: 0.0,
+            mean_x_m: 0.0,
+            mean_y_m: 0.0,
+            region_m2: 0.0,
+            levels: [0; MAP_GRID_CELLS],
+            region: [0; MAP_GRID_CELLS],
+        }
+    }
+}
+
 /// The watchdog's verdict, published at a fixed rate: its heartbeat, and
 /// the abort when latched. The vehicle side obeys `latched` over any
 /// command.
@@ -322,6 +374,9 @@ pub mod services {
     pub const SAMPLE: ServiceSpec = spec("cpt/sample", Process::Sensors, 4, 64, 0);
     pub const COMMAND: ServiceSpec = spec("cpt/command", Process::Executive, 4, 1024, 1);
     pub const STATUS: ServiceSpec = spec("cpt/status", Process::Executive, 4, 1024, 1);
+    // The source-likelihood map, every 5 s of sample time: a late reader
+    // gets the last one.
+    pub const MAP: ServiceSpec = spec("cpt/map", Process::Executive, 4, 4, 1);
     pub const ABORT: ServiceSpec = spec("cpt/abort", Process::Watchdog, 4, 16, 1);
     pub const LOOPSTATS: ServiceSpec = ServiceSpec {
         name: "cpt/loopstats",
@@ -334,7 +389,7 @@ pub mod services {
         history: 0,
     };
 
-    pub const ALL: [ServiceSpec; 11] = [
+    pub const ALL: [ServiceSpec; 12] = [
         NAV,
         HEADING,
         FLUOROMETER,
@@ -344,6 +399,7 @@ pub mod services {
         SAMPLE,
         COMMAND,
         STATUS,
+        MAP,
         ABORT,
         LOOPSTATS,
     ];

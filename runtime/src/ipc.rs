@@ -451,6 +451,7 @@ message!(
     wire::SampleMsg,
     wire::CommandMsg,
     wire::StatusMsg,
+    wire::MapGridMsg,
     wire::AbortMsg,
     wire::LoopStatsMsg,
 );

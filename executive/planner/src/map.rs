@@ -375,6 +375,51 @@ impl SourceMap {
         }
     }
 
+    /// The map as of the last estimate in compact form, written into
+    /// `levels` and `region` (row-major, x fastest) with at most `max_x` x
+    /// `max_y` cells: the grid reduced by a whole number `k` of cells per
+    /// side, a compact cell the most likely of its cells on a log scale
+    /// (255 at the peak, 0 at e^-12 of it or less), 1 in `region` where
+    /// one of them is in the 95 % region. Returns (nx, ny, k) of the
+    /// compact grid, or None before the first estimate or when the slices
+    /// are too short. Allocation-free.
+    pub fn compact(
+        &self,
+        max_x: usize,
+        max_y: usize,
+        levels: &mut [u8],
+        region: &mut [u8],
+    ) -> Option<(usize, usize, usize)> {
+        let e = self.estimate?;
+        if max_x == 0 || max_y == 0 {
+            return None;
+        }
+        let k = self.nx.div_ceil(max_x).max(self.ny.div_ceil(max_y)).max(1);
+        let (cx, cy) = (self.nx.div_ceil(k), self.ny.div_ceil(k));
+        if levels.len() < cx * cy || region.len() < cx * cy {
+            return None;
+        }
+        let kappa = self.cfg.region_tempering;
+        for v in levels[..cx * cy]
+            .iter_mut()
+            .chain(region[..cx * cy].iter_mut())
+        {
+            *v = 0;
+        }
+        for j in 0..self.ny {
+            for i in 0..self.nx {
+                let l = self.logp[j * self.nx + i] - self.peak;
+                let level = (255.0 * (1.0 + l / 12.0)).round().clamp(0.0, 255.0) as u8;
+                let c = (j / k) * cx + i / k;
+                levels[c] = levels[c].max(level);
+                if l * kappa > e.region_floor {
+                    region[c] = 1;
+                }
+            }
+        }
+        Some((cx, cy, k))
+    }
+
     /// Whether `p` lies in the 95 % region of the last estimate.
     pub fn in_region(&self, p: V2) -> bool {
         let Some(e) = self.estimate else { return false };
@@ -458,6 +503,40 @@ mod tests {
         assert!(map.in_region(source), "source outside the 95 % region");
         assert!(!map.in_region(source + V2::new(7.0, 0.0) * 3.0));
         assert!(e.region_m2 < 300.0, "region {} m2", e.region_m2);
+    }
+
+    #[test]
+    fn the_compact_grid_keeps_the_peak_and_the_region_in_fewer_cells() {
+        let source = V2::new(-60.0, 10.0);
+        let mut map = SourceMap::new(&mission(MapCfg::default())).unwrap();
+        let (mut levels, mut region) = ([0u8; 64 * 32], [0u8; 64 * 32]);
+        assert_eq!(
+            map.compact(64, 32, &mut levels, &mut region),
+            None,
+            "no estimate yet"
+        );
+        survey(&mut map, source, 7.0);
+        let (cx, cy, k) = map.compact(64, 32, &mut levels, &mut region).unwrap();
+        // 160 x 60 cells of 2 m in at most 64 x 32: 3 x 3 blocks.
+        assert_eq!((cx, cy, k), (54, 20, 3));
+        let peak = map.estimate().unwrap().map;
+        let o = map.origin();
+        let cell = 2.0 * k as f64;
+        let at = |p: V2| ((p.y - o.y) / cell) as usize * cx + ((p.x - o.x) / cell) as usize;
+        assert_eq!(levels[at(peak)], 255);
+        assert_eq!(region[at(source)], 1);
+        assert_eq!(region[at(source + V2::new(0.0, 40.0))], 0);
+        let in_region = region[..cx * cy].iter().filter(|r| **r == 1).count() as f64;
+        let area = map.estimate().unwrap().region_m2;
+        assert!(
+            in_region * cell * cell >= area,
+            "{in_region} compact cells for {area} m2"
+        );
+        assert_eq!(
+            map.compact(8, 4, &mut levels[..10], &mut region),
+            None,
+            "slice too short"
+        );
     }
 
     #[test]
