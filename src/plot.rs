@@ -7,6 +7,7 @@ use std::path::Path;
 use std::sync::OnceLock;
 
 use cpt_protocol::config::OpArea;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -34,6 +35,57 @@ pub fn fonts_available() -> bool {
         }
         false
     })
+}
+
+/// The chart both figures draw on.
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// What both figures show over their background: the OpArea (line width
+/// `area_width`), the track (`track` style), the detections (crosses of
+/// `cross` px), the true source and the declared one.
+fn overlay(
+    chart: &mut Chart<'_, '_>,
+    run: &MissionRun,
+    area: &OpArea,
+    area_width: u32,
+    track: ShapeStyle,
+    cross: i32,
+) -> Result<(), String> {
+    let e = |e: &dyn std::fmt::Display| e.to_string();
+    let corners = [
+        (area.x_min_m, area.y_min_m),
+        (area.x_max_m, area.y_min_m),
+        (area.x_max_m, area.y_max_m),
+        (area.x_min_m, area.y_max_m),
+        (area.x_min_m, area.y_min_m),
+    ];
+    chart
+        .draw_series(LineSeries::new(corners, GREEN.stroke_width(area_width)))
+        .map_err(|x| e(&x))?;
+    chart
+        .draw_series(LineSeries::new(
+            run.track.iter().map(|p| (p.x_m, p.y_m)),
+            track,
+        ))
+        .map_err(|x| e(&x))?;
+    chart
+        .draw_series(
+            run.detections
+                .iter()
+                .map(|d| Cross::new((d.x, d.y), cross, BLUE.stroke_width(1))),
+        )
+        .map_err(|x| e(&x))?;
+    let s = run.source;
+    chart
+        .draw_series([TriangleMarker::new((s.x, s.y), 9, MAGENTA.filled())])
+        .map_err(|x| e(&x))?;
+    if let Some(d) = run.declared {
+        chart
+            .draw_series([Circle::new((d.x, d.y), 7, BLACK.filled())])
+            .map_err(|x| e(&x))?;
+    }
+    Ok(())
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -104,40 +156,7 @@ pub fn trajectory(
         )
         .map_err(|e| err(&e))?;
 
-    let corners = [
-        (area.x_min_m, area.y_min_m),
-        (area.x_max_m, area.y_min_m),
-        (area.x_max_m, area.y_max_m),
-        (area.x_min_m, area.y_max_m),
-        (area.x_min_m, area.y_min_m),
-    ];
-    chart
-        .draw_series(LineSeries::new(corners, GREEN.stroke_width(3)))
-        .map_err(|e| err(&e))?;
-
-    chart
-        .draw_series(LineSeries::new(
-            run.track.iter().map(|p| (p.x_m, p.y_m)),
-            RED.stroke_width(2),
-        ))
-        .map_err(|e| err(&e))?;
-    chart
-        .draw_series(
-            run.detections
-                .iter()
-                .map(|d| Cross::new((d.x, d.y), 4, BLUE.stroke_width(1))),
-        )
-        .map_err(|e| err(&e))?;
-
-    let s = run.source;
-    chart
-        .draw_series([TriangleMarker::new((s.x, s.y), 9, MAGENTA.filled())])
-        .map_err(|e| err(&e))?;
-    if let Some(d) = run.declared {
-        chart
-            .draw_series([Circle::new((d.x, d.y), 7, BLACK.filled())])
-            .map_err(|e| err(&e))?;
-    }
+    overlay(&mut chart, run, area, 3, RED.stroke_width(2), 4).map_err(|e| err(&e))?;
     if labels {
         let legend = "red: track   blue x: detections   green: OpArea   black dot: declared source   magenta: true source   faint: plume filaments at the end";
         root.draw(&Text::new(
@@ -248,38 +267,15 @@ pub fn likelihood(
             })
         }))
         .map_err(|e| err(&e))?;
-    let corners = [
-        (area.x_min_m, area.y_min_m),
-        (area.x_max_m, area.y_min_m),
-        (area.x_max_m, area.y_max_m),
-        (area.x_min_m, area.y_max_m),
-        (area.x_min_m, area.y_min_m),
-    ];
-    chart
-        .draw_series(LineSeries::new(corners, GREEN.stroke_width(2)))
-        .map_err(|e| err(&e))?;
-    chart
-        .draw_series(LineSeries::new(
-            run.track.iter().map(|p| (p.x_m, p.y_m)),
-            RGBAColor(60, 60, 60, 0.5).stroke_width(1),
-        ))
-        .map_err(|e| err(&e))?;
-    chart
-        .draw_series(
-            run.detections
-                .iter()
-                .map(|d| Cross::new((d.x, d.y), 3, BLUE.stroke_width(1))),
-        )
-        .map_err(|e| err(&e))?;
-    let s = run.source;
-    chart
-        .draw_series([TriangleMarker::new((s.x, s.y), 9, MAGENTA.filled())])
-        .map_err(|e| err(&e))?;
-    if let Some(d) = run.declared {
-        chart
-            .draw_series([Circle::new((d.x, d.y), 6, BLACK.filled())])
-            .map_err(|e| err(&e))?;
-    }
+    overlay(
+        &mut chart,
+        run,
+        area,
+        2,
+        RGBAColor(60, 60, 60, 0.5).stroke_width(1),
+        3,
+    )
+    .map_err(|e| err(&e))?;
     if labels {
         let e = map.estimate;
         let legend = format!(

@@ -141,7 +141,18 @@ pub fn plume_inside_m(area: &OpArea, x: f64, y: f64, dir_deg: f64) -> f64 {
     if !area.contains(x, y) {
         return 0.0;
     }
-    let (ue, un) = (dir_deg.to_radians().sin(), dir_deg.to_radians().cos());
+    let u = (dir_deg.to_radians().sin(), dir_deg.to_radians().cos());
+    distance_to_edge(
+        (x, y),
+        u,
+        [area.x_min_m, area.x_max_m],
+        [area.y_min_m, area.y_max_m],
+    )
+}
+
+/// Distance from `p` along the unit vector `u` (east, north) to the edge
+/// of the box `x × y` (infinite along an axis `u` does not move on).
+pub(crate) fn distance_to_edge(p: (f64, f64), u: (f64, f64), x: Range, y: Range) -> f64 {
     let along = |s: f64, u: f64, lo: f64, hi: f64| {
         if u > 1e-12 {
             (hi - s) / u
@@ -151,7 +162,7 @@ pub fn plume_inside_m(area: &OpArea, x: f64, y: f64, dir_deg: f64) -> f64 {
             f64::INFINITY
         }
     };
-    along(x, ue, area.x_min_m, area.x_max_m).min(along(y, un, area.y_min_m, area.y_max_m))
+    along(p.0, u.0, x[0], x[1]).min(along(p.1, u.1, y[0], y[1]))
 }
 
 impl Scenario {

@@ -289,17 +289,7 @@ pub fn auto_spinup_s(mission: &MissionConfig, scenario: &Scenario) -> f64 {
     let d = Domain::new(&mission.oparea, &scenario.flow);
     let (ue, un) = unit_of_compass_deg(scenario.flow.direction_deg);
     let (sx, sy) = (scenario.plume.source_x_m, scenario.plume.source_y_m);
-    // Distance along (ue, un) from the source to the rectangle boundary.
-    let along = |s: f64, u: f64, lo: f64, hi: f64| {
-        if u > 1e-12 {
-            (hi - s) / u
-        } else if u < -1e-12 {
-            (lo - s) / u
-        } else {
-            f64::INFINITY
-        }
-    };
-    let l = along(sx, ue, d.x0, d.x1).min(along(sy, un, d.y0, d.y1));
+    let l = crate::campaign::distance_to_edge((sx, sy), (ue, un), [d.x0, d.x1], [d.y0, d.y1]);
     let l = if l.is_finite() { l.max(0.0) } else { 0.0 };
     (SPINUP_MARGIN * l / scenario.flow.mean_speed_mps).min(crate::scenario::MAX_SPINUP_S)
 }
