@@ -123,6 +123,14 @@ impl Spread {
     }
 }
 
+/// Share of `true` among the present values; None when none is present.
+fn true_share(values: impl Iterator<Item = Option<bool>>) -> Option<f64> {
+    let (n, k) = values
+        .flatten()
+        .fold((0usize, 0usize), |(n, k), b| (n + 1, k + usize::from(b)));
+    (n > 0).then(|| k as f64 / n as f64)
+}
+
 /// Wilson score interval for `k` successes in `n` trials at 95 %.
 pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
     if n == 0 {
@@ -189,17 +197,9 @@ impl Stats {
             declared,
             declared_fraction: frac(declared),
             declared_low_confidence: rows.iter().filter(|r| r.low_confidence).count(),
-            source_in_map_region_fraction: {
-                let with: Vec<bool> = rows.iter().filter_map(|r| r.source_in_map_region).collect();
-                (!with.is_empty())
-                    .then(|| with.iter().filter(|b| **b).count() as f64 / with.len() as f64)
-            },
+            source_in_map_region_fraction: true_share(rows.iter().map(|r| r.source_in_map_region)),
             map_region_m2: Spread::of(rows.iter().map(|r| r.map_region_m2)),
-            source_in_swath_fraction: {
-                let with: Vec<bool> = rows.iter().filter_map(|r| r.source_in_swath).collect();
-                (!with.is_empty())
-                    .then(|| with.iter().filter(|b| **b).count() as f64 / with.len() as f64)
-            },
+            source_in_swath_fraction: true_share(rows.iter().map(|r| r.source_in_swath)),
             successes,
             success_rate: frac(successes),
             success_ci95: wilson95(successes, n),

@@ -102,11 +102,6 @@ pub fn trajectory(
     title: &str,
     path: &Path,
 ) -> Result<(), PlotError> {
-    let err = |e: &dyn std::fmt::Display| PlotError {
-        path: path.display().to_string(),
-        why: e.to_string(),
-    };
-    let labels = fonts_available();
     // The view: the OpArea with a margin, grown to hold the whole track.
     let margin = 40.0;
     let (mut x0, mut x1, mut y0, mut y1) = (
@@ -121,48 +116,82 @@ pub fn trajectory(
         y0 = y0.min(p.y_m - 5.0);
         y1 = y1.max(p.y_m + 5.0);
     }
+    let legend = "red: track   blue x: detections   green: OpArea   black dot: declared source   magenta: true source   faint: plume filaments at the end";
+    let frame = Frame {
+        view: (x0..x1, y0..y1),
+        title,
+        grid: true,
+        legend,
+        legend_px: 16,
+    };
+    figure(path, frame, |chart| {
+        let e = |x: &dyn std::fmt::Display| x.to_string();
+        let plume = RGBAColor(90, 90, 220, 0.18);
+        chart
+            .draw_series(
+                run.plume_snapshot
+                    .iter()
+                    .filter(|(x, y)| *x >= x0 && *x <= x1 && *y >= y0 && *y <= y1)
+                    .map(|&(x, y)| Circle::new((x, y), 2, plume.filled())),
+            )
+            .map_err(|x| e(&x))?;
+        overlay(chart, run, area, 3, RED.stroke_width(2), 4)
+    })
+}
+
+/// What a figure is made of besides its content.
+struct Frame<'a> {
+    view: (std::ops::Range<f64>, std::ops::Range<f64>),
+    title: &'a str,
+    /// Light grid lines (else only the axes).
+    grid: bool,
+    legend: &'a str,
+    legend_px: u32,
+}
+
+/// A 1400 px wide PNG at `path` with the frame's view, caption, axes and
+/// legend (labels only when a font was found); `draw` adds the content.
+fn figure(
+    path: &Path,
+    frame: Frame<'_>,
+    draw: impl FnOnce(&mut Chart<'_, '_>) -> Result<(), String>,
+) -> Result<(), PlotError> {
+    let err = |e: &dyn std::fmt::Display| PlotError {
+        path: path.display().to_string(),
+        why: e.to_string(),
+    };
+    let labels = fonts_available();
+    let (xs, ys) = frame.view;
     let width = 1400u32;
-    let plot_h = (f64::from(width) * (y1 - y0) / (x1 - x0)).clamp(300.0, 1400.0) as u32;
+    let plot_h =
+        (f64::from(width) * (ys.end - ys.start) / (xs.end - xs.start)).clamp(300.0, 1400.0) as u32;
     let root = BitMapBackend::new(path, (width, plot_h + 110)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let mut builder = ChartBuilder::on(&root);
     builder.margin(15);
     if labels {
         builder
-            .caption(title, ("sans-serif", 22))
+            .caption(frame.title, ("sans-serif", 22))
             .x_label_area_size(40)
             .y_label_area_size(55);
     }
-    let mut chart = builder
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| err(&e))?;
+    let mut chart = builder.build_cartesian_2d(xs, ys).map_err(|e| err(&e))?;
     if labels {
-        chart
-            .configure_mesh()
-            .x_desc("x east (m)")
-            .y_desc("y north (m)")
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(|e| err(&e))?;
+        let mut mesh = chart.configure_mesh();
+        mesh.x_desc("x east (m)").y_desc("y north (m)");
+        if frame.grid {
+            mesh.light_line_style(RGBColor(235, 235, 235));
+        } else {
+            mesh.disable_mesh();
+        }
+        mesh.draw().map_err(|e| err(&e))?;
     }
-
-    let plume = RGBAColor(90, 90, 220, 0.18);
-    chart
-        .draw_series(
-            run.plume_snapshot
-                .iter()
-                .filter(|(x, y)| *x >= x0 && *x <= x1 && *y >= y0 && *y <= y1)
-                .map(|&(x, y)| Circle::new((x, y), 2, plume.filled())),
-        )
-        .map_err(|e| err(&e))?;
-
-    overlay(&mut chart, run, area, 3, RED.stroke_width(2), 4).map_err(|e| err(&e))?;
+    draw(&mut chart).map_err(|e| err(&e))?;
     if labels {
-        let legend = "red: track   blue x: detections   green: OpArea   black dot: declared source   magenta: true source   faint: plume filaments at the end";
         root.draw(&Text::new(
-            legend,
+            frame.legend,
             (20, (plot_h + 85) as i32),
-            ("sans-serif", 16).into_font().color(&BLACK),
+            ("sans-serif", frame.legend_px).into_font().color(&BLACK),
         ))
         .map_err(|e| err(&e))?;
     }
@@ -198,97 +227,68 @@ pub fn likelihood(
     title: &str,
     path: &Path,
 ) -> Result<(), PlotError> {
-    let err = |e: &dyn std::fmt::Display| PlotError {
-        path: path.display().to_string(),
-        why: e.to_string(),
-    };
-    let labels = fonts_available();
     let (x0, y0) = (map.origin.x, map.origin.y);
     let (x1, y1) = (
         x0 + map.nx as f64 * map.cell_m,
         y0 + map.ny as f64 * map.cell_m,
     );
-    let width = 1400u32;
-    let plot_h = (f64::from(width) * (y1 - y0) / (x1 - x0)).clamp(300.0, 1400.0) as u32;
-    let root = BitMapBackend::new(path, (width, plot_h + 110)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut builder = ChartBuilder::on(&root);
-    builder.margin(15);
-    if labels {
-        builder
-            .caption(format!("{title}: source likelihood"), ("sans-serif", 22))
-            .x_label_area_size(40)
-            .y_label_area_size(55);
-    }
-    let mut chart = builder
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| err(&e))?;
-    if labels {
-        chart
-            .configure_mesh()
-            .x_desc("x east (m)")
-            .y_desc("y north (m)")
-            .disable_mesh()
-            .draw()
-            .map_err(|e| err(&e))?;
-    }
-    let c = map.cell_m;
-    chart
-        .draw_series((0..map.ny).flat_map(|j| {
-            (0..map.nx).map(move |i| {
-                let (cx, cy) = (x0 + i as f64 * c, y0 + j as f64 * c);
-                Rectangle::new(
-                    [(cx, cy), (cx + c, cy + c)],
-                    heat(map.relative[j * map.nx + i]).filled(),
-                )
-            })
-        }))
-        .map_err(|e| err(&e))?;
-    // The region: cells on its edge.
-    let inside = |i: isize, j: isize| {
-        i >= 0
-            && j >= 0
-            && (i as usize) < map.nx
-            && (j as usize) < map.ny
-            && map.in_region[j as usize * map.nx + i as usize]
+    let legend = format!(
+        "posterior (log scale, white to dark red)   green cells: 95 % region{}   grey: track   blue x: detections   black: declared   magenta: true source",
+        map.estimate
+            .map_or(String::new(), |e| format!(" ({:.0} m2)", e.region_m2))
+    );
+    let title = format!("{title}: source likelihood");
+    let frame = Frame {
+        view: (x0..x1, y0..y1),
+        title: &title,
+        grid: false,
+        legend: &legend,
+        legend_px: 15,
     };
-    chart
-        .draw_series((0..map.ny as isize).flat_map(|j| {
-            (0..map.nx as isize).filter_map(move |i| {
-                let edge = inside(i, j)
-                    && !(inside(i - 1, j)
-                        && inside(i + 1, j)
-                        && inside(i, j - 1)
-                        && inside(i, j + 1));
-                edge.then(|| {
+    figure(path, frame, |chart| {
+        let err = |x: &dyn std::fmt::Display| x.to_string();
+        let c = map.cell_m;
+        chart
+            .draw_series((0..map.ny).flat_map(|j| {
+                (0..map.nx).map(move |i| {
                     let (cx, cy) = (x0 + i as f64 * c, y0 + j as f64 * c);
-                    Rectangle::new([(cx, cy), (cx + c, cy + c)], RGBColor(0, 110, 0).filled())
+                    Rectangle::new(
+                        [(cx, cy), (cx + c, cy + c)],
+                        heat(map.relative[j * map.nx + i]).filled(),
+                    )
                 })
-            })
-        }))
-        .map_err(|e| err(&e))?;
-    overlay(
-        &mut chart,
-        run,
-        area,
-        2,
-        RGBAColor(60, 60, 60, 0.5).stroke_width(1),
-        3,
-    )
-    .map_err(|e| err(&e))?;
-    if labels {
-        let e = map.estimate;
-        let legend = format!(
-            "posterior (log scale, white to dark red)   green cells: 95 % region{}   grey: track   blue x: detections   black: declared   magenta: true source",
-            e.map_or(String::new(), |e| format!(" ({:.0} m2)", e.region_m2))
-        );
-        root.draw(&Text::new(
-            legend,
-            (20, (plot_h + 85) as i32),
-            ("sans-serif", 15).into_font().color(&BLACK),
-        ))
-        .map_err(|e| err(&e))?;
-    }
-    root.present().map_err(|e| err(&e))?;
-    Ok(())
+            }))
+            .map_err(|e| err(&e))?;
+        // The region: cells on its edge.
+        let inside = |i: isize, j: isize| {
+            i >= 0
+                && j >= 0
+                && (i as usize) < map.nx
+                && (j as usize) < map.ny
+                && map.in_region[j as usize * map.nx + i as usize]
+        };
+        chart
+            .draw_series((0..map.ny as isize).flat_map(|j| {
+                (0..map.nx as isize).filter_map(move |i| {
+                    let edge = inside(i, j)
+                        && !(inside(i - 1, j)
+                            && inside(i + 1, j)
+                            && inside(i, j - 1)
+                            && inside(i, j + 1));
+                    edge.then(|| {
+                        let (cx, cy) = (x0 + i as f64 * c, y0 + j as f64 * c);
+                        Rectangle::new([(cx, cy), (cx + c, cy + c)], RGBColor(0, 110, 0).filled())
+                    })
+                })
+            }))
+            .map_err(|e| err(&e))?;
+        overlay(
+            chart,
+            run,
+            area,
+            2,
+            RGBAColor(60, 60, 60, 0.5).stroke_width(1),
+            3,
+        )
+    })
 }

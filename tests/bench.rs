@@ -9,31 +9,38 @@ fn bench(jobs: &str, out: &Path) -> serde_json::Value {
     bench_with(jobs, out, &[])
 }
 
-fn bench_with(jobs: &str, out: &Path, extra: &[&str]) -> serde_json::Value {
+/// Run `cpt` from the repository root; it must succeed without a panic.
+fn cpt(args: &[&str]) {
     let o = Command::new(env!("CARGO_BIN_EXE_cpt"))
-        .args([
-            "bench",
-            "--scenario",
-            "config/scenarios/default.toml",
-            "config/scenarios/nw_fast_12.toml",
-            "--runs",
-            "3",
-            "--seed",
-            "5",
-            "--jobs",
-            jobs,
-            "--out",
-        ])
-        .arg(out)
-        .args(extra)
+        .args(args)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(
         o.status.success() && !stderr.contains("panicked"),
-        "{stderr}"
+        "cpt {args:?}: {stderr}"
     );
+}
+
+fn bench_with(jobs: &str, out: &Path, extra: &[&str]) -> serde_json::Value {
+    let out_s = out.to_str().unwrap();
+    let mut args = vec![
+        "bench",
+        "--scenario",
+        "config/scenarios/default.toml",
+        "config/scenarios/nw_fast_12.toml",
+        "--runs",
+        "3",
+        "--seed",
+        "5",
+        "--jobs",
+        jobs,
+        "--out",
+        out_s,
+    ];
+    args.extend_from_slice(extra);
+    cpt(&args);
     for f in [
         "runs.csv",
         "declarations.png",
@@ -89,20 +96,8 @@ fn the_same_seeds_give_the_same_bench_json_on_one_or_two_threads() {
 fn a_campaign_draws_its_geometry_per_seed_and_cpt_sim_flies_mission_n_again() {
     let base = std::env::temp_dir().join(format!("cpt-campaign-test-{}", std::process::id()));
     let scenario = "config/campaigns/paper_water.toml";
-    let run = |args: &[&str]| {
-        let o = Command::new(env!("CARGO_BIN_EXE_cpt"))
-            .args(args)
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8_lossy(&o.stderr);
-        assert!(
-            o.status.success() && !stderr.contains("panicked"),
-            "{stderr}"
-        );
-    };
     let bench_out = base.join("bench");
-    run(&[
+    cpt(&[
         "bench",
         "--scenario",
         scenario,
@@ -141,7 +136,7 @@ fn a_campaign_draws_its_geometry_per_seed_and_cpt_sim_flies_mission_n_again() {
     let r = &rows[2];
     assert_eq!(&r[col("seed")], "13");
     let sim_out = base.join("sim");
-    run(&[
+    cpt(&[
         "sim",
         "--scenario",
         scenario,

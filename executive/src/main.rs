@@ -130,7 +130,7 @@ fn run(args: &Args) -> Result<(), String> {
     // Filled in place each time the map's estimate is recomputed (16 KiB:
     // on the heap, once).
     let mut grid_msg = Box::new(wire::MapGridMsg::default());
-    let mut last_map_readings = (0u32, 0u32);
+    let mut last_map_readings = None;
     let mut samples: Sub<wire::SampleMsg> =
         Sub::new(&node, &services::SAMPLE, me, e).map_err(err)?;
     let sample_ev = Wake::listener(&node, &services::SAMPLE).map_err(err)?;
@@ -288,30 +288,15 @@ fn run(args: &Args) -> Result<(), String> {
             // that the command is out; a new estimate goes out in compact
             // form.
             planner.post_step();
-            if let Some(map) = planner.source_map() {
-                if let Some(est) = map.estimate() {
-                    let readings = (est.detections, est.non_detections);
-                    if readings != last_map_readings {
-                        last_map_readings = readings;
-                        let g = &mut *grid_msg;
-                        if let Some((nx, ny, k)) = map.compact(
-                            wire::MAP_GRID_MAX_X,
-                            wire::MAP_GRID_MAX_Y,
-                            &mut g.levels,
-                            &mut g.region,
-                        ) {
-                            let (_, _, cell) = map.shape();
-                            let o = map.origin();
-                            g.nx = nx as u16;
-                            g.ny = ny as u16;
-                            g.cell_m = cell * k as f64;
-                            g.origin_x_m = o.x;
-                            g.origin_y_m = o.y;
-                            g.mean_x_m = est.mean.x;
-                            g.mean_y_m = est.mean.y;
-                            g.region_m2 = est.region_m2;
-                            map_grid.send(*g, last_t, daemon::monotonic_ns());
-                        }
+            let readings = planner
+                .source_map()
+                .and_then(|m| m.estimate())
+                .map(|e| (e.detections, e.non_detections));
+            if readings.is_some() && readings != last_map_readings {
+                last_map_readings = readings;
+                if let Some(map) = planner.source_map() {
+                    if missionlog::fill_map_grid(&mut grid_msg, map) {
+                        map_grid.send(*grid_msg, last_t, daemon::monotonic_ns());
                     }
                 }
             }

@@ -260,5 +260,32 @@ pub fn update_status(st: &mut StatusMsg, planner: &Planner, out: &Output) {
     }
 }
 
+/// The map in compact form for `cpt/map`, as of its last estimate; false
+/// (and `g` unchanged but for its arrays) before the first estimate.
+/// Allocation-free.
+pub fn fill_map_grid(
+    g: &mut cpt_protocol::wire::MapGridMsg,
+    map: &cpt_planner::map::SourceMap,
+) -> bool {
+    use cpt_protocol::wire::{MAP_GRID_MAX_X, MAP_GRID_MAX_Y};
+    let (Some(est), Some((nx, ny, k))) = (
+        map.estimate(),
+        map.compact(MAP_GRID_MAX_X, MAP_GRID_MAX_Y, &mut g.levels, &mut g.region),
+    ) else {
+        return false;
+    };
+    let (_, _, cell) = map.shape();
+    let o = map.origin();
+    g.nx = nx as u16;
+    g.ny = ny as u16;
+    g.cell_m = cell * k as f64;
+    g.origin_x_m = o.x;
+    g.origin_y_m = o.y;
+    g.mean_x_m = est.mean.x;
+    g.mean_y_m = est.mean.y;
+    g.region_m2 = est.region_m2;
+    true
+}
+
 #[cfg(test)]
 mod tests;

@@ -1,4 +1,11 @@
-//! Scratch calibration probe (not shipped).
+//! The rise prior of the source-likelihood map, measured on the simulated
+//! plume: `cargo run --release -p cpt-simulator --example probe_plume --
+//! [FLOW_MPS]` (default 0.05). The paper_water water at that flow speed
+//! (turbulence scaled as the campaign scales it), a bottom source at
+//! (-100, 40) flowing toward 135 deg, probed every 2 s of 4000 s at fixed
+//! points along and across the plume at 1.5 and 2 m altitude; prints the
+//! share of probes at or above the default mission's threshold (0.1).
+//! A calibration tool, outside the test run.
 use cpt_protocol::config::MissionConfig;
 use cpt_protocol::Command;
 use cpt_simulator::{Scenario, World};
@@ -11,6 +18,7 @@ fn main() {
         .map(|s| s.parse().unwrap())
         .unwrap_or(0.05);
     let mut s = Scenario::load_for(&root.join("campaigns/paper_water.toml"), &m).unwrap();
+    // The campaign's scaling, applied by hand at a fixed geometry.
     s.campaign = None;
     let k = speed / s.flow.mean_speed_mps;
     s.plume.sigma_v_m_per_sqrt_s *= k.sqrt();
