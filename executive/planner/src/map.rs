@@ -357,7 +357,9 @@ impl SourceMap {
 
     /// A copy of the map as of the last estimate.
     pub fn snapshot(&self) -> MapSnapshot {
-        let peak = self.logp.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        // Relative to the peak of the last estimate, as the region and
+        // `in_region` are (readings taken since may have moved the cells).
+        let peak = self.peak;
         let floor = self.estimate.map_or(f64::NEG_INFINITY, |e| e.region_floor);
         let kappa = self.cfg.region_tempering;
         MapSnapshot {
