@@ -415,13 +415,10 @@ fn killing_the_executive_mid_mission_makes_the_watchdog_abort() {
     d.assert_clean();
 }
 
-// Ignored in the suite: beside two CPU hogs the byte path still fails
-// (PD0 frames rejected on the aligner's bound, and once a samples_stale
-// abort after a cpt-sensors stall over 500 ms); idle it passes. Run it
-// with `cargo test --test hil -- --ignored byte_interface` (issue 14's
-// note has the diagnosis so far).
+// Under CPU load the reader of the ports is scheduled late; each datagram's
+// kernel receive stamp placed on the simulator's clock (ClockMap) keeps
+// the reception times true, so the aligner rejects nothing.
 #[test]
-#[ignore = "fails under CPU load: the byte path's reception timing in a warped simulated domain (issue 14)"]
 fn a_mission_over_the_byte_interface_declares_through_the_real_drivers_and_front_seat() {
     // Five processes: the simulator speaks Bluefin SPI over TCP to
     // cpt-frontseat, writes ECO lines to a pty and PD0 ensembles over UDP

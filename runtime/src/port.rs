@@ -13,7 +13,12 @@
 //! * [`PortSet::poll_until`] waits, with nanosecond resolution
 //!   (`ppoll`), until an absolute `CLOCK_MONOTONIC` deadline or until a
 //!   port has bytes, and hands each read to the caller with its reception
-//!   time (one clock read per read).
+//!   time.
+//! * Reception time: a UDP datagram carries the kernel's receive stamp
+//!   (`SO_TIMESTAMPNS`), mapped onto `CLOCK_MONOTONIC`, so a reader that
+//!   was not scheduled for a while still knows when each datagram came; a
+//!   tty or TCP read is stamped when it is made (no kernel stamp exists
+//!   for them).
 
 use std::io;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
@@ -50,7 +55,12 @@ pub struct PortCounters {
     /// Times it was lost (EOF, hang-up, error).
     pub losses: u64,
     pub write_errors: u64,
+    /// Datagrams longer than the read buffer, dropped.
+    pub truncated: u64,
 }
+
+/// Largest read: a whole UDP datagram fits.
+pub const READ_BUF: usize = 65_536;
 
 enum Transport {
     Serial(SerialSpec),
@@ -87,6 +97,8 @@ pub struct ByteStream {
     /// The last error while (re)opening, for the log (reported once per
     /// change).
     pub last_error: Option<String>,
+    /// Reception time (monotonic ns) of the last read's bytes.
+    last_rx_ns: u64,
 }
 
 /// What a read gave.
@@ -159,6 +171,7 @@ impl ByteStream {
             state: State::Closed { retry_at: 0 },
             counters: PortCounters::default(),
             last_error: None,
+            last_rx_ns: 0,
         };
         // A serial port whose settings the tty refuses is a configuration
         // error, found now rather than as silence.
@@ -256,10 +269,32 @@ impl ByteStream {
         let State::Open(fd) = &self.state else {
             return Read::Closed;
         };
+        if matches!(self.transport, Transport::Udp(_)) {
+            return match recv_stamped(fd.as_raw_fd(), buf) {
+                Ok(Some((n, rx, truncated))) => {
+                    self.last_rx_ns = rx.unwrap_or(now);
+                    if truncated {
+                        self.counters.truncated += 1;
+                        return Read::Idle;
+                    }
+                    self.counters.bytes += n as u64;
+                    self.counters.reads += 1;
+                    Read::Bytes(n)
+                }
+                Ok(None) => Read::Idle,
+                Err(e) => {
+                    // A UDP socket has no peer to lose; an error (an ICMP
+                    // report, say) is counted and the socket kept.
+                    self.note_err(format!("{}: recvmsg: {e}", self.name));
+                    Read::Idle
+                }
+            };
+        }
         // SAFETY: reading into a valid, exclusively borrowed buffer of
         // `buf.len()` bytes from a descriptor this port owns.
         let n = unsafe { libc::read(fd.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len()) };
         if n > 0 {
+            self.last_rx_ns = now;
             self.counters.bytes += n as u64;
             self.counters.reads += 1;
             return Read::Bytes(n as usize);
@@ -296,14 +331,23 @@ impl ByteStream {
         Read::Idle
     }
 
+    /// Reception time (monotonic ns) of the bytes the last
+    /// [`ByteStream::read`] gave: the kernel's stamp for a datagram, the
+    /// read's own time otherwise.
+    pub fn last_reception_ns(&self) -> u64 {
+        self.last_rx_ns
+    }
+
     /// Append everything readable now to `out` (non-blocking; reopens a
-    /// closed port when due).
-    pub fn read_all(&mut self, out: &mut Vec<u8>) {
-        let mut buf = [0u8; 4096];
+    /// closed port when due), and for each read the offset in `out` where
+    /// its bytes end and their reception time (monotonic ns).
+    pub fn read_all(&mut self, out: &mut Vec<u8>, reads: &mut Vec<(usize, u64)>) {
+        let mut buf = [0u8; READ_BUF];
         let now = monotonic_ns();
         self.service(now);
         while let Read::Bytes(n) = self.read(&mut buf, now) {
             out.extend_from_slice(&buf[..n]);
+            reads.push((out.len(), self.last_rx_ns));
         }
     }
 
@@ -372,7 +416,7 @@ impl PortSet {
     /// (then read them all: `on_bytes(port index, bytes, reception ns)`).
     /// Returns after the first batch of reads or at the deadline.
     pub fn poll_until(&mut self, deadline_ns: u64, mut on_bytes: impl FnMut(usize, &[u8], u64)) {
-        let mut buf = [0u8; 4096];
+        let mut buf = [0u8; READ_BUF];
         let now = monotonic_ns();
         self.fds.clear();
         self.which.clear();
@@ -425,7 +469,7 @@ impl PortSet {
             loop {
                 let t = monotonic_ns();
                 match p.read(&mut buf, t) {
-                    Read::Bytes(n) => on_bytes(i, &buf[..n], t),
+                    Read::Bytes(n) => on_bytes(i, &buf[..n], p.last_rx_ns),
                     Read::Idle | Read::Closed => break,
                 }
             }
@@ -559,7 +603,82 @@ fn open_udp(name: &str, addr: SocketAddr) -> Result<OwnedFd, PortError> {
     let s = UdpSocket::bind(addr).map_err(io_err(name, "bind"))?;
     s.set_nonblocking(true)
         .map_err(io_err(name, "set_nonblocking"))?;
+    let on: libc::c_int = 1;
+    // SAFETY: setting an int socket option on a socket this function owns.
+    cvt(unsafe {
+        libc::setsockopt(
+            s.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_TIMESTAMPNS,
+            (&on as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    })
+    .map_err(io_err(name, "setsockopt SO_TIMESTAMPNS"))?;
     Ok(OwnedFd::from(s))
+}
+
+/// One datagram into `buf`: its length, its kernel receive time mapped onto
+/// `CLOCK_MONOTONIC` (None if the kernel gave no stamp) and whether it was
+/// longer than `buf`; `None` when nothing is queued.
+fn recv_stamped(fd: RawFd, buf: &mut [u8]) -> io::Result<Option<(usize, Option<u64>, bool)>> {
+    // Room for one SCM_TIMESTAMPNS control message, aligned for cmsghdr.
+    let mut control = [0u64; 8];
+    let mut iov = libc::iovec {
+        iov_base: buf.as_mut_ptr().cast(),
+        iov_len: buf.len(),
+    };
+    // SAFETY: msghdr is plain data; the fields used are set below.
+    let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+    msg.msg_iov = &mut iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = control.as_mut_ptr().cast();
+    msg.msg_controllen = std::mem::size_of_val(&control) as _;
+    // SAFETY: `msg` points at a valid buffer and control area for the
+    // duration of the call.
+    let n = unsafe { libc::recvmsg(fd, &mut msg, libc::MSG_DONTWAIT) };
+    if n < 0 {
+        let e = io::Error::last_os_error();
+        return match e.kind() {
+            io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted => Ok(None),
+            _ => Err(e),
+        };
+    }
+    let mut stamp = None;
+    // SAFETY: walking the control messages the kernel wrote into
+    // `control`, with the libc macros that bound them by msg_controllen.
+    unsafe {
+        let mut c = libc::CMSG_FIRSTHDR(&msg);
+        while !c.is_null() {
+            if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
+                let ts = std::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<libc::timespec>());
+                stamp = Some(realtime_to_monotonic(ts));
+            }
+            c = libc::CMSG_NXTHDR(&msg, c);
+        }
+    }
+    Ok(Some((
+        n as usize,
+        stamp,
+        msg.msg_flags & libc::MSG_TRUNC != 0,
+    )))
+}
+
+/// A `CLOCK_REALTIME` instant (a kernel receive stamp) on `CLOCK_MONOTONIC`:
+/// its age now on the real-time clock, before the monotonic now. A step of
+/// the real-time clock between the stamp and now shifts it; one in the
+/// future is now.
+fn realtime_to_monotonic(ts: libc::timespec) -> u64 {
+    let ns = |t: libc::timespec| t.tv_sec as i128 * 1_000_000_000 + t.tv_nsec as i128;
+    let mut real = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes the struct.
+    unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut real) };
+    let mono = monotonic_ns();
+    let age = (ns(real) - ns(ts)).clamp(0, mono as i128);
+    mono - age as u64
 }
 
 /// Start a non-blocking connect; `Open` if it completed at once.
@@ -938,6 +1057,59 @@ mod tests {
         let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
         tx.send_to(b":BE,+00100,-00050,+00000,A\r\n", addr).unwrap();
         assert_eq!(read_all(&mut p, 28), b":BE,+00100,-00050,+00000,A\r\n");
+    }
+
+    #[test]
+    fn a_datagram_carries_its_kernel_reception_time_not_the_time_it_was_read() {
+        let probe = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let addr = probe.local_addr().unwrap();
+        drop(probe);
+        let mut p = ByteStream::new(
+            "flow",
+            &Port::Udp {
+                bind: addr.to_string(),
+            },
+        )
+        .unwrap();
+        p.service(monotonic_ns());
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        // The stamp must fall between a time read before the send and one
+        // read before the datagram is read: the gaps (sleeps, which a
+        // loaded machine only lengthens) are far wider than the error of
+        // mapping the real-time stamp onto the monotonic clock.
+        let before_send = monotonic_ns();
+        std::thread::sleep(std::time::Duration::from_millis(2));
+        tx.send_to(b"late reader", addr).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(30));
+        let before_read = monotonic_ns();
+        let mut out = Vec::new();
+        let mut reads = Vec::new();
+        p.read_all(&mut out, &mut reads);
+        assert_eq!(out, b"late reader");
+        assert_eq!(reads.len(), 1);
+        let (end, rx) = reads[0];
+        assert_eq!(end, 11);
+        assert!(
+            before_send < rx && rx < before_read,
+            "stamp {rx} not between the send ({before_send}) and the read ({before_read})"
+        );
+        // One datagram per read: two datagrams, two stamps, in order.
+        tx.send_to(b"one", addr).unwrap();
+        tx.send_to(b"two", addr).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        out.clear();
+        reads.clear();
+        p.read_all(&mut out, &mut reads);
+        assert_eq!(out, b"onetwo");
+        assert_eq!(reads.iter().map(|r| r.0).collect::<Vec<_>>(), [3, 6]);
+        assert!(reads[0].1 <= reads[1].1);
+        // A datagram longer than the reader's buffer is dropped and counted,
+        // never cut into a false frame.
+        tx.send_to(&[b'x'; 300], addr).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        let mut small = [0u8; 256];
+        assert_eq!(p.read(&mut small, monotonic_ns()), Read::Idle);
+        assert_eq!(p.counters.truncated, 1);
     }
 
     #[test]

@@ -18,6 +18,7 @@ use cpt_runtime::daemon::{self, DaemonArgs, Ticker};
 use cpt_runtime::ipc::{self, Message, Pub, Sub, Wake};
 use cpt_runtime::loopstats::Heartbeat;
 
+use cpt_ingest::clockmap::ClockMap;
 use cpt_ingest::decode::{FlowDecoder, FluorometerDecoder, NavDecoder, Raw};
 use cpt_ingest::Ingestor;
 use cpt_runtime::port::{ByteStream, PortSet};
@@ -144,12 +145,14 @@ fn run(args: &Args) -> Result<(), String> {
         }
     }
     let mut ports = PortSet::new(port_list);
-    // Each port's bytes of one wake-up (simulated domain), made once.
-    let mut port_bytes: Vec<Vec<u8>> = ports
+    // Each port's bytes of one wake-up (simulated domain) and where each
+    // read of them ends with its reception time, made once.
+    let mut port_bytes: Vec<(Vec<u8>, Vec<Reads>)> = ports
         .ports
         .iter()
-        .map(|_| Vec::with_capacity(1 << 16))
+        .map(|_| (Vec::with_capacity(1 << 16), Vec::with_capacity(1024)))
         .collect();
+    let mut clock_map = Box::<ClockMap>::default();
     let mut readings: Vec<Raw> = Vec::with_capacity(256);
     let mut stats: Pub<wire::LoopStatsMsg> =
         Pub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?;
@@ -169,7 +172,6 @@ fn run(args: &Args) -> Result<(), String> {
     let mut published = 0u64;
     let mut clock_sub = sim_clock;
     let mut last_tick_stamp = 0u64;
-    let mut last_tick_t = 0u64;
     // Port readings not yet due (stamped after the sample being built).
     let mut pending_raw: Vec<Raw> = Vec::with_capacity(256);
     let mut woke_at = 0u64;
@@ -183,15 +185,16 @@ fn run(args: &Args) -> Result<(), String> {
                 woke_at = daemon::monotonic_ns();
                 // Ports first, then the clock: every byte read was written
                 // before the newest tick read next (the simulator writes a
-                // step's bytes, then publishes its tick), so that tick's
-                // time is a true reception time whatever the scheduling.
-                for (buf, port) in port_bytes.iter_mut().zip(ports.ports.iter_mut()) {
+                // step's bytes, then publishes its tick), so the ticks place
+                // each read's reception on the simulated clock (ClockMap).
+                for ((buf, reads), port) in port_bytes.iter_mut().zip(ports.ports.iter_mut()) {
                     buf.clear();
-                    port.read_all(buf);
+                    reads.clear();
+                    port.read_all(buf, reads);
                 }
                 while let Some(tick) = clock.take() {
                     last_tick_stamp = tick.header.stamp_ns;
-                    last_tick_t = tick.header.t_ns;
+                    clock_map.tick(tick.header.stamp_ns, tick.header.t_ns);
                     let t = Nanos(tick.header.t_ns);
                     if t >= next_sample && n_due < due.len() {
                         due[n_due] = t.0;
@@ -215,14 +218,19 @@ fn run(args: &Args) -> Result<(), String> {
                 n_due = 1;
             }
         }
-        // In a simulated domain the port bytes read before the clock are
-        // received at the newest tick's time (not at a sample instant still
-        // being caught up on after a stall: readings newer than a sample
-        // wait for the next one); on a vehicle at the monotonic clock.
+        // In a simulated domain each read's bytes are received at the
+        // simulated time of the step that wrote them: a datagram's kernel
+        // stamp (a tty read's own time) before the first tick published
+        // after it. Readings newer than a sample wait for the next one. On
+        // a vehicle the reception is the monotonic clock (poll_until).
         if clock_sub.is_some() {
-            let reception = Nanos(last_tick_t);
-            for (d, buf) in decoders.iter_mut().zip(&port_bytes) {
-                d.push(buf, reception, &mut readings);
+            for (d, (buf, reads)) in decoders.iter_mut().zip(&port_bytes) {
+                let mut start = 0;
+                for &(end, rx) in reads {
+                    let reception = Nanos(clock_map.reception(rx));
+                    d.push(&buf[start..end], reception, &mut readings);
+                    start = end;
+                }
             }
         }
         for r in readings.drain(..) {
@@ -328,7 +336,7 @@ fn run(args: &Args) -> Result<(), String> {
         let k = d.counters();
         tracing::info!(
             port = p.name(), bytes = p.counters.bytes, opens = p.counters.opens,
-            losses = p.counters.losses, frames = k.accepted, rejected = k.total_rejected(),
+            losses = p.counters.losses, truncated = p.counters.truncated, frames = k.accepted, rejected = k.total_rejected(),
             rejects = %reject_summary(&k),
             "port"
         );
@@ -337,6 +345,10 @@ fn run(args: &Args) -> Result<(), String> {
     tracing::info!(published, accepted = ?k.accepted, rejected = k.total_rejected(), "cpt-sensors stopping");
     Ok(())
 }
+
+/// Where one read's bytes end in a port's buffer, and their reception
+/// time (monotonic ns).
+type Reads = (usize, u64);
 
 /// One port's decoder.
 enum Decoder {

@@ -14,6 +14,7 @@
 //!   periods of the instrument (`rates.*_hz`).
 //! * The same code serves `cpt sim` (lockstep) and the `cpt-sensors` daemon.
 
+pub mod clockmap;
 pub mod decode;
 
 use cpt_protocol::config::MissionConfig;
