@@ -12,8 +12,9 @@ fn a_mission_file_that_cannot_be_read_is_refused_by_name() {
 #[test]
 fn sigterm_ends_the_wait_for_a_missing_peer_at_once() {
     use std::time::{Duration, Instant};
-    let domain = format!("t{}-wait", std::process::id());
-    let root = std::env::temp_dir().join(format!("cpt-start-{}", std::process::id()));
+    // Short: the root and the name count in every socket path of the domain.
+    let domain = format!("w{}", std::process::id() % 100_000);
+    let root = std::env::temp_dir().join(format!("cs{}", std::process::id() % 100_000));
     let config = cpt_testkit::config_dir().join("mission.toml");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_cpt-executive"))
         .arg("--config")

@@ -144,6 +144,15 @@ fn secure_node_counter(cfg: &Config) -> Result<(), String> {
 /// Hex digits of a domain's salt (64 random bits).
 const SALT_HEX_DIGITS: usize = 16;
 
+/// Longest Unix socket path iceoryx2 can bind (`sun_path` less its NUL).
+const SOCKET_PATH_MAX: usize = 107;
+
+/// Decimal digits of an iceoryx2 listener id in an event socket's name
+/// (`<root>/<prefix><id>.event`): the id is a u128 whose top 32 bits are a
+/// per-process counter, 29-31 digits for the ids a daemon makes; 32 leaves
+/// room.
+const LISTENER_ID_DIGITS: usize = 32;
+
 /// An iceoryx2 domain: root path and prefix.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Domain {
@@ -158,6 +167,17 @@ pub struct Domain {
 pub enum IpcError {
     #[error("domain name {0:?}: use 1-32 characters of [A-Za-z0-9-]")]
     DomainName(String),
+    #[error(
+        "domain name {name:?} under the IPC root {parent:?}: iceoryx2's event sockets there would \
+         need paths of {needed} bytes, over the {SOCKET_PATH_MAX} a Unix socket allows; use a \
+         domain name of at most {max_name} characters (or a shorter --ipc-root)"
+    )]
+    DomainTooLong {
+        name: String,
+        parent: PathBuf,
+        needed: usize,
+        max_name: usize,
+    },
     #[error("iceoryx2 config for domain {domain}: {why}")]
     Config { domain: String, why: String },
     #[error("creating iceoryx2 node {name}: {why}")]
@@ -191,11 +211,37 @@ impl Domain {
         if !ok {
             return Err(IpcError::DomainName(name.to_string()));
         }
-        Ok(Domain {
+        let d = Domain {
             name: name.to_string(),
             kind,
             parent: parent.to_path_buf(),
-        })
+        };
+        // The name counts twice (root path and prefix, the latter without
+        // '-'): refused here, by name, rather than as a ResourceCreationFailed
+        // of whichever service first binds a socket past the limit.
+        let needed = d.event_socket_path_len();
+        if needed > SOCKET_PATH_MAX {
+            let fixed = needed - d.name.len() - d.name.replace('-', "").len();
+            return Err(IpcError::DomainTooLong {
+                name: d.name,
+                parent: d.parent,
+                needed,
+                max_name: SOCKET_PATH_MAX.saturating_sub(fixed) / 2,
+            });
+        }
+        Ok(d)
+    }
+
+    /// Length of the longest event socket path of the domain:
+    /// `<root>/<base prefix><salt>_<listener id>.event`.
+    fn event_socket_path_len(&self) -> usize {
+        self.root().as_os_str().len()
+            + 1
+            + self.base_prefix().len()
+            + SALT_HEX_DIGITS
+            + 1
+            + LISTENER_ID_DIGITS
+            + ".event".len()
     }
 
     /// The part of the prefix anyone can predict from the domain's name:
@@ -711,5 +757,30 @@ impl Wake {
     /// Sleep until notified or `timeout`; true when notified.
     pub fn wait(listener: &Listener<Svc>, timeout: Duration) -> bool {
         listener.timed_wait(|_| {}, timeout).is_ok_and(|n| n > 0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_domain_name_too_long_for_its_sockets_is_refused_with_the_limit() {
+        let run = Path::new("/run/cpt");
+        assert!(Domain::new("run-4194304", DomainKind::Sim, run).is_ok());
+        // Measured: 17 characters under /run/cpt failed to bind sockets.
+        let e = Domain::new("t28283-bffluorometer", DomainKind::Sim, run).unwrap_err();
+        let text = e.to_string();
+        assert!(
+            text.contains("t28283-bffluorometer") && text.contains("at most 14 characters"),
+            "{text}"
+        );
+        // The limit is what the root leaves: 14 characters fit here...
+        assert!(Domain::new("abcdefghijklmn", DomainKind::Sim, run).is_ok());
+        assert!(Domain::new("abcdefghijklmno", DomainKind::Sim, run).is_err());
+        // ...and fewer under a longer root.
+        let deep = Path::new("/run/user/1000/cpt");
+        assert!(Domain::new("abcdefghijklmn", DomainKind::Sim, deep).is_err());
+        assert!(Domain::new("abcdefghi", DomainKind::Sim, deep).is_ok());
     }
 }
