@@ -68,16 +68,28 @@ fn utc_tod() -> TimeOfDay {
 
 fn run(args: &Args) -> Result<(), String> {
     let c = &args.common;
-    let st = c.start()?;
+    let needs = |m: &cpt_protocol::config::MissionConfig| -> Result<(), String> {
+        let iface = m
+            .interface
+            .as_ref()
+            .ok_or("the mission file has no [interface] section: nothing to talk to")?;
+        iface
+            .frontseat
+            .as_ref()
+            .map(|_| ())
+            .ok_or_else(|| "the mission file has no [interface.frontseat]".to_string())
+    };
+    let st = c.start_checked(needs)?;
     let (mission, signals, domain, cfg) = (st.mission, st.signals, st.domain, st.ipc);
-    let iface = mission
-        .interface
-        .as_ref()
-        .ok_or("the mission file has no [interface] section: nothing to talk to")?;
-    let fs_cfg = iface
-        .frontseat
-        .as_ref()
-        .ok_or("the mission file has no [interface.frontseat]")?;
+    let (Some(iface), Some(fs_cfg)) = (
+        mission.interface.as_ref(),
+        mission
+            .interface
+            .as_ref()
+            .and_then(|i| i.frontseat.as_ref()),
+    ) else {
+        return Err("the mission file has no [interface.frontseat]".into());
+    };
     let FrontSeatProtocol::Bluefin = fs_cfg.protocol;
     let publish_nav = iface.nav.is_none();
     let publish_heading = !iface.heading_from_nmea();

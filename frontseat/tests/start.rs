@@ -10,12 +10,11 @@ fn cpt_frontseat_answers_help_and_refuses_a_mission_without_an_interface() {
     let out = Command::new(exe).arg("--help").output().unwrap();
     assert!(out.status.success());
     assert!(String::from_utf8_lossy(&out.stdout).contains("cpt-frontseat"));
+    let domain = format!("t{}-fs", std::process::id() % 100_000);
     let out = Command::new(exe)
-        .args([
-            "--domain",
-            &format!("t{}-fs", std::process::id()),
-            "--config",
-        ])
+        .args(["--domain", &domain, "--ipc-root"])
+        .arg(std::env::temp_dir().join(&domain))
+        .arg("--config")
         .arg(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/../config/mission.toml"
@@ -24,4 +23,6 @@ fn cpt_frontseat_answers_help_and_refuses_a_mission_without_an_interface() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("[interface]"));
+    // Refused before the IPC domain was touched: no root made.
+    assert!(!std::env::temp_dir().join(&domain).exists());
 }

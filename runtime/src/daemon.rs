@@ -81,7 +81,18 @@ impl DaemonArgs {
     /// What every daemon does first: read and validate its mission file,
     /// own SIGTERM/SIGINT, and open its domain's iceoryx2 configuration.
     pub fn start(&self) -> Result<Startup, String> {
+        self.start_checked(|_| Ok(()))
+    }
+
+    /// [`DaemonArgs::start`] with a check of the mission that this daemon
+    /// needs, made before anything of the IPC domain is touched (a refused
+    /// mission leaves nothing behind).
+    pub fn start_checked(
+        &self,
+        check: impl FnOnce(&MissionConfig) -> Result<(), String>,
+    ) -> Result<Startup, String> {
         let mission = MissionConfig::load(&self.config).map_err(|e| e.to_string())?;
+        check(&mission)?;
         let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
         let domain = self.domain().map_err(|e| e.to_string())?;
         let ipc = domain.config().map_err(|e| e.to_string())?;
