@@ -170,6 +170,9 @@ crate::closed_enum! {
         /// The persisted latch exists but cannot be read or parsed (fail
         /// closed: treated as latched).
         LatchUnreadable = 7 => "latch_unreadable",
+        /// A payload instrument's readings invalid for its budget (policy
+        /// "abort").
+        InstrumentStale = 8 => "instrument_stale",
     }
 }
 

@@ -583,6 +583,13 @@ pub struct WatchdogConfig {
     /// What stale samples are: an abort (latched), or a degradation that
     /// clears when samples come back.
     pub on_stale_samples: StalePolicy,
+    /// A payload instrument (fluorometer, flow) whose field of the samples
+    /// is invalid (no reading within `sensors.stale_after_periods`) for
+    /// this long in sample time is stale.
+    pub instrument_timeout_s: f64,
+    /// What a stale instrument is: an abort (latched), or a degradation
+    /// that clears when its readings come back.
+    pub on_stale_instrument: StalePolicy,
     /// Deadline misses of any daemon within one statistics window (about a
     /// second) beyond this are a fault (Degraded).
     pub miss_budget_per_window: u64,
@@ -606,6 +613,8 @@ impl Default for WatchdogConfig {
             startup_grace_s: 5.0,
             sample_timeout_periods: 10.0,
             on_stale_samples: StalePolicy::Abort,
+            instrument_timeout_s: 10.0,
+            on_stale_instrument: StalePolicy::Abort,
             miss_budget_per_window: 5,
             abort_misses_per_window: None,
         }
@@ -1099,6 +1108,12 @@ impl MissionConfig {
             "watchdog.sample_timeout_periods",
             w.sample_timeout_periods,
             format!("must be in [2, {MAX_PERIODS}] (one late sample must not count; a larger budget is no watchdog)"),
+        );
+        v.within(
+            "watchdog.instrument_timeout_s",
+            w.instrument_timeout_s,
+            1.0,
+            600.0,
         );
         if let Some(a) = w.abort_misses_per_window {
             v.require(

@@ -156,8 +156,15 @@ fn run(args: &Args) -> Result<(), String> {
         while commands.take().is_some() {
             wd.on_command(Nanos(daemon::monotonic_ns()));
         }
-        while samples.take().is_some() {
+        while let Some(m) = samples.take() {
             wd.on_sample(Nanos(daemon::monotonic_ns()));
+            let s = &m.sample;
+            // Valid and finite: a NaN concentration is no reading.
+            let valid = [
+                s.concentration.valid && s.concentration.value.is_finite(),
+                s.flow_mps.valid && s.flow_mps.x.is_finite() && s.flow_mps.y.is_finite(),
+            ];
+            wd.on_sample_fields(s.t(), valid);
         }
         while let Some(m) = loopstats.take() {
             let peer = match Process::try_from(m.process) {

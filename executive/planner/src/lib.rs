@@ -490,7 +490,9 @@ impl Planner {
             // This tick's reading, for the deferred map work.
             // The flow estimate goes with it: the deferred work may run
             // after the next sample has moved the estimate on.
-            self.map_input = Some((obs.t, p, detecting, flow.and(self.flow.est)));
+            // No reading (an instrument silent or invalid) is no evidence:
+            // it must not count against the cells upflow.
+            self.map_input = concentration.map(|_| (obs.t, p, detecting, flow.and(self.flow.est)));
         }
 
         let mut dir = None;

@@ -307,7 +307,9 @@ impl FrontSeat for Bluefin {
                         self.track(*b"ABT", Some(tod), now);
                     }
                 }
-                if entered || heartbeat_due {
+                // The stop request, while the payload still has the helm
+                // (once the front seat runs its abort it refuses requests).
+                if (entered || heartbeat_due) && self.status.in_control {
                     self.steer_safe(
                         tod,
                         &Request {

@@ -43,6 +43,9 @@ pub enum AbortCause {
     SamplesStale,
     /// A daemon missed `abort_misses_per_window` deadlines in one window.
     DeadlineMisses(Peer),
+    /// An instrument's field of the samples invalid (no reading, or one
+    /// too old) for `instrument_timeout_s` of sample time (policy "abort").
+    InstrumentStale(Instrument),
     /// Restored from the persisted latch after a watchdog restart; the
     /// original cause is kept.
     Restored(AbortCode),
@@ -61,6 +64,7 @@ impl AbortCause {
             AbortCause::PeerDead(_) => AbortCode::PeerDead,
             AbortCause::SamplesStale => AbortCode::SamplesStale,
             AbortCause::DeadlineMisses(_) => AbortCode::DeadlineMisses,
+            AbortCause::InstrumentStale(_) => AbortCode::InstrumentStale,
             AbortCause::Restored(c) => c,
             AbortCause::LatchUnreadable => AbortCode::LatchUnreadable,
         }
@@ -68,6 +72,15 @@ impl AbortCause {
 
     pub fn name(self) -> &'static str {
         self.code().name()
+    }
+}
+
+cpt_protocol::closed_enum! {
+    /// The payload instruments whose fields of the samples the watchdog
+    /// watches.
+    pub enum Instrument: "instrument" {
+        Fluorometer = 0 => "fluorometer",
+        Flow = 1 => "flow",
     }
 }
 
@@ -96,6 +109,8 @@ pub enum Fault {
     SamplesStale,
     /// A daemon missed more deadlines in its last window than the budget.
     DeadlineMisses(Peer),
+    /// An instrument stale under the "degrade" policy.
+    InstrumentStale(Instrument),
 }
 
 /// The watchdog's verdict after a check.
@@ -119,6 +134,9 @@ pub struct Budgets {
     pub samples: Nanos,
     pub startup_grace: Nanos,
     pub stale_samples_abort: bool,
+    /// An instrument's field invalid this long in sample time is stale.
+    pub instrument: Nanos,
+    pub stale_instrument_abort: bool,
     pub miss_budget: u64,
     pub abort_misses: Option<u64>,
 }
@@ -138,6 +156,9 @@ impl Budgets {
             samples: liveness_budget(samples, warp),
             startup_grace: Nanos::from_secs_f64(wd.startup_grace_s),
             stale_samples_abort: wd.on_stale_samples == cpt_protocol::config::StalePolicy::Abort,
+            instrument: Nanos::from_secs_f64(wd.instrument_timeout_s),
+            stale_instrument_abort: wd.on_stale_instrument
+                == cpt_protocol::config::StalePolicy::Abort,
             miss_budget: wd.miss_budget_per_window,
             // Under time warp a loop's deadline is the warped period: a
             // miss there is the simulated world running slower than asked,
@@ -164,6 +185,11 @@ pub struct Watchdog {
     last_nav_t: Option<Nanos>,
     last_command: Option<Nanos>,
     last_sample: Option<Nanos>,
+    /// Sample time: the first sample's, the newest's, and per instrument
+    /// the newest sample in which its field was valid.
+    first_sample_t: Option<Nanos>,
+    sample_t: Nanos,
+    instrument_valid_t: [Option<Nanos>; Instrument::ALL.len()],
     window_misses: [u64; Peer::ALL.len()],
     armed: bool,
     outside_m: f64,
@@ -183,6 +209,9 @@ impl Watchdog {
             last_nav_t: None,
             last_command: None,
             last_sample: None,
+            first_sample_t: None,
+            sample_t: Nanos::ZERO,
+            instrument_valid_t: [None; Instrument::ALL.len()],
             window_misses: [0; Peer::ALL.len()],
             armed: false,
             outside_m: 0.0,
@@ -222,6 +251,8 @@ impl Watchdog {
         self.last_nav_t = None;
         self.last_command = None;
         self.last_sample = None;
+        self.first_sample_t = None;
+        self.instrument_valid_t = [None; Instrument::ALL.len()];
         self.window_misses = [0; Peer::ALL.len()];
     }
 
@@ -272,6 +303,29 @@ impl Watchdog {
     pub fn on_sample(&mut self, now: Nanos) {
         self.started.get_or_insert(now);
         self.last_sample = Some(now);
+    }
+
+    /// What a sample of sample time `t` says of the instruments: whether
+    /// each one's field is valid (`valid[Instrument as usize]`). Judged on
+    /// sample time by [`Watchdog::check`], so a stalled simulator never
+    /// makes an instrument stale.
+    pub fn on_sample_fields(&mut self, t: Nanos, valid: [bool; Instrument::ALL.len()]) {
+        self.first_sample_t.get_or_insert(t);
+        self.sample_t = self.sample_t.max(t);
+        for (slot, ok) in self.instrument_valid_t.iter_mut().zip(valid) {
+            if ok {
+                *slot = Some(slot.map_or(t, |s| s.max(t)));
+            }
+        }
+    }
+
+    /// The instrument stale longest beyond its budget, if any.
+    fn stale_instrument(&self) -> Option<Instrument> {
+        let first = self.first_sample_t?;
+        Instrument::ALL.into_iter().find(|&i| {
+            let since = self.instrument_valid_t[i as usize].unwrap_or(first);
+            self.sample_t.saturating_sub(since) > self.budgets.instrument
+        })
     }
 
     /// A peer's loop statistics: deadline misses in its last window.
@@ -330,6 +384,12 @@ impl Watchdog {
         if cmd_judged && cmd > self.budgets.commands {
             return Verdict::Abort(self.latch(AbortCause::ExecutiveSilent));
         }
+        if let Some(i) = self.stale_instrument() {
+            if self.budgets.stale_instrument_abort {
+                return Verdict::Abort(self.latch(AbortCause::InstrumentStale(i)));
+            }
+            return Verdict::Degraded(Fault::InstrumentStale(i));
+        }
         if nav_judged
             && (nav_age.0 > self.budgets.nav.0 / 2 || nav_wall.0 > self.budgets.nav_wall.0 / 2)
         {
@@ -375,10 +435,89 @@ mod tests {
             samples: ms(400),
             startup_grace: ms(1000),
             stale_samples_abort: true,
+            instrument: ms(10_000),
+            stale_instrument_abort: true,
             miss_budget: 5,
             abort_misses: Some(50),
         };
         Watchdog::new(&c, b)
+    }
+
+    /// Every stream alive at wall `now` (sample time `t`), the instruments
+    /// as given.
+    fn feed(w: &mut Watchdog, now: Nanos, t: Nanos, valid: [bool; 2]) -> Verdict {
+        w.on_nav(now, t, 0.0, 0.0);
+        w.on_command(now);
+        w.on_sample(now);
+        w.on_sample_fields(t, valid);
+        w.check(now)
+    }
+
+    #[test]
+    fn an_instrument_silent_beyond_its_budget_in_sample_time_aborts_naming_it() {
+        let mut w = watchdog();
+        // 5 s of healthy samples at 10 Hz of sample time (wall 1:1 here).
+        for k in 0..50 {
+            assert_eq!(
+                feed(&mut w, ms(100 * k), ms(100 * k), [true; 2]),
+                Verdict::Healthy
+            );
+        }
+        // The fluorometer goes silent at 4.9 s: 10 s of sample time later
+        // (not one sample sooner) the mission aborts, naming it.
+        let mut k = 50;
+        while ms(100 * k) <= ms(4_900 + 10_000) {
+            let v = feed(&mut w, ms(100 * k), ms(100 * k), [false, true]);
+            assert_eq!(v, Verdict::Healthy, "at {k}");
+            k += 1;
+        }
+        let v = feed(&mut w, ms(100 * k), ms(100 * k), [false, true]);
+        assert_eq!(
+            v,
+            Verdict::Abort(AbortCause::InstrumentStale(Instrument::Fluorometer))
+        );
+        if let Verdict::Abort(c) = v {
+            assert_eq!(
+                (c.code(), c.name()),
+                (AbortCode::InstrumentStale, "instrument_stale")
+            );
+        }
+        // Latched: the fluorometer coming back does not clear it.
+        let v = feed(&mut w, ms(100 * k + 100), ms(100 * k + 100), [true; 2]);
+        assert!(matches!(v, Verdict::Abort(AbortCause::InstrumentStale(_))));
+    }
+
+    #[test]
+    fn instruments_are_judged_on_sample_time_and_the_degrade_policy_clears() {
+        let mut w = watchdog();
+        w.budgets.stale_instrument_abort = false;
+        for k in 0..20 {
+            feed(&mut w, ms(100 * k), ms(100 * k), [true; 2]);
+        }
+        // A simulator stalled on the wall clock: samples keep their sample
+        // times, so a long wall gap with the flow field valid is no fault.
+        let v = feed(&mut w, ms(2_100), ms(2_000), [true; 2]);
+        assert_eq!(v, Verdict::Healthy);
+        // The flow field invalid from the start of a fresh watchdog: stale
+        // once 10 s of samples have shown none.
+        let mut w = watchdog();
+        w.budgets.stale_instrument_abort = false;
+        for k in 0..=100 {
+            assert_eq!(
+                feed(&mut w, ms(100 * k), ms(100 * k), [true, false]),
+                Verdict::Healthy
+            );
+        }
+        assert_eq!(
+            feed(&mut w, ms(10_100), ms(10_100), [true, false]),
+            Verdict::Degraded(Fault::InstrumentStale(Instrument::Flow))
+        );
+        // Degrade clears when readings return.
+        assert_eq!(
+            feed(&mut w, ms(10_200), ms(10_200), [true; 2]),
+            Verdict::Healthy
+        );
+        assert_eq!(w.latched(), None);
     }
 
     #[test]
