@@ -325,6 +325,7 @@ pub fn run_hil(
                 warp,
                 sync,
                 bytes: false,
+                byte_faults: Vec::new(),
                 out: out.join("hil").join(format!("{}-{s}", entry.name)),
                 ipc_root: cpt_runtime::ipc::default_ipc_root(),
                 domain: None,

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use cmd::{abort, bench, check, demo, faults, latency, log, run, sim, soak, top};
+use cmd::{abort, bench, check, demo, faults, fuzz, latency, log, run, sim, soak, top};
 
 #[derive(Parser)]
 #[command(
@@ -67,6 +67,9 @@ enum Cmd {
         #[command(subcommand)]
         command: log::LogCmd,
     },
+    /// Fuzz every instrument and front-seat parser with mutated frames
+    /// (deterministic; default 10^6 inputs each); exit 1 if any panicked.
+    Fuzz(fuzz::Args),
     /// Fly the planner against a scripted corridor plume with a kinematic
     /// vehicle and report what it did.
     Demo(demo::Args),
@@ -95,6 +98,7 @@ fn main() -> ExitCode {
         Cmd::Plot(a) => log::plot(&a),
         Cmd::Log { command } => log::summary(&command),
         Cmd::Demo(a) => demo::run(&a),
+        Cmd::Fuzz(a) => fuzz::run(&a),
     };
     result.unwrap_or_else(|e| {
         eprintln!("error: {e}");

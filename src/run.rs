@@ -37,6 +37,8 @@ pub struct RunOptions {
     pub sync: bool,
     /// The byte-level HIL (`--interface bytes`).
     pub bytes: bool,
+    /// Faults it injects (`--byte-fault`).
+    pub byte_faults: Vec<cpt_protocol::interface::ByteFault>,
     pub out: PathBuf,
     pub ipc_root: PathBuf,
     pub domain: Option<String>,
@@ -179,6 +181,7 @@ pub fn run(
     let (listen, tty) = hil.as_ref().map_or((String::new(), String::new()), |h| {
         (h.frontseat.to_string(), h.tty.display().to_string())
     });
+    let faults: Vec<String> = opts.byte_faults.iter().map(|f| f.to_string()).collect();
     if hil.is_some() {
         sim_args.extend([
             "--frontseat-listen",
@@ -186,6 +189,9 @@ pub fn run(
             "--tty-link",
             tty.as_str(),
         ]);
+        for f in &faults {
+            sim_args.extend(["--byte-fault", f.as_str()]);
+        }
     }
     children.spawn(Process::Watchdog, &common(&[]))?;
     children.spawn(Process::Sim, &common(&sim_args))?;

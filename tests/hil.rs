@@ -33,7 +33,8 @@ struct TestDomain {
 impl TestDomain {
     fn new(tag: &str) -> TestDomain {
         let serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
-        let name = format!("t{}-{tag}", std::process::id());
+        // Five digits of the pid at most: the name counts twice in socket paths.
+        let name = format!("t{}-{tag}", std::process::id() % 100_000);
         let domain = Domain::new(&name, DomainKind::Sim, &default_ipc_root()).unwrap();
         domain.purge();
         let _ = std::fs::remove_file(latch(&domain));
@@ -440,24 +441,7 @@ fn a_mission_over_the_byte_interface_declares_through_the_real_drivers_and_front
         .output()
         .unwrap();
     let (stdout, stderr) = check(&run);
-    let logs = || {
-        [
-            "cpt-sim",
-            "cpt-frontseat",
-            "cpt-sensors",
-            "cpt-watchdog",
-            "cpt-executive",
-        ]
-        .map(|p| {
-            let text = std::fs::read_to_string(out.join(format!("{p}.log"))).unwrap_or_default();
-            let tail: Vec<&str> = text.lines().filter(|l| !l.contains("iceoryx2")).collect();
-            format!(
-                "== {p}\n{}",
-                tail[tail.len().saturating_sub(12)..].join("\n")
-            )
-        })
-        .join("\n")
-    };
+    let logs = || log_tails(&out);
     assert!(
         run.status.success(),
         "cpt run failed:\n{stdout}\n{stderr}\n{}",
@@ -493,6 +477,124 @@ fn a_mission_over_the_byte_interface_declares_through_the_real_drivers_and_front
         assert!(stop.contains(want), "{want}: {stop}");
     }
     assert!(fs.contains("front seat control granted=true"), "{fs}");
+    d.assert_clean();
+}
+
+/// The last lines of every daemon's log in `out` (for a failure message).
+fn log_tails(out: &Path) -> String {
+    [
+        "cpt-sim",
+        "cpt-frontseat",
+        "cpt-sensors",
+        "cpt-watchdog",
+        "cpt-executive",
+    ]
+    .map(|p| {
+        let text = std::fs::read_to_string(out.join(format!("{p}.log"))).unwrap_or_default();
+        let tail: Vec<&str> = text.lines().filter(|l| !l.contains("iceoryx2")).collect();
+        format!(
+            "== {p}\n{}",
+            tail[tail.len().saturating_sub(12)..].join("\n")
+        )
+    })
+    .join("\n")
+}
+
+/// Field `key=value` of the first line of `log` (a daemon's log in `out`)
+/// that contains `needle`, as a number.
+fn logged(out: &Path, log: &str, needle: &str, key: &str) -> u64 {
+    let text = std::fs::read_to_string(out.join(format!("{log}.log"))).unwrap();
+    let line = text
+        .lines()
+        .find(|l| l.contains(needle))
+        .unwrap_or_else(|| panic!("no {needle:?} in {log}.log:\n{text}"));
+    let at = line
+        .find(&format!(" {key}="))
+        .unwrap_or_else(|| panic!("no {key} in {line}"));
+    line[at + key.len() + 2..]
+        .split(|c: char| !c.is_ascii_digit())
+        .next()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("{key} in {line}"))
+}
+
+/// A byte-level HIL run of the default mission at 30x with `faults`, in a
+/// domain of its own (an abort stays latched in its domain).
+fn byte_run(name: &str, faults: &[&str]) -> (TestDomain, PathBuf, serde_json::Value) {
+    let d = TestDomain::new(name);
+    let out = d.out.join(name);
+    let mut c = cpt();
+    c.args(["run", "--interface", "bytes", "--domain", d.name(), "--out"])
+        .arg(&out);
+    for f in faults {
+        c.args(["--byte-fault", f]);
+    }
+    let run = c.output().unwrap();
+    let (stdout, stderr) = check(&run);
+    assert!(
+        out.join("summary.json").exists(),
+        "{name}: no summary\n{stdout}\n{stderr}"
+    );
+    let s = summary(&out);
+    (d, out, s)
+}
+
+#[test]
+fn byte_level_faults_end_in_the_documented_safe_state() {
+    let contains = |out: &Path, log: &str, needle: &str| {
+        let text = std::fs::read_to_string(out.join(format!("{log}.log"))).unwrap();
+        assert!(
+            text.contains(needle),
+            "{needle:?} not in {log}.log:\n{text}"
+        );
+    };
+    // Line noise on the fluorometer's serial line for a minute: every junk
+    // line is rejected and counted, no valid line is lost, nothing aborts.
+    // Then the line goes silent: instrument_stale, 10 s of sample time later.
+    let (d, out, s) = byte_run(
+        "bf-fl",
+        &["fluorometer-garbage@30+60", "fluorometer-silent@100"],
+    );
+    assert_eq!(s["outcome"], "aborted", "{s}");
+    assert_eq!(s["abort_cause"], "instrument_stale", "{s}");
+    assert_eq!(s["vehicle_safe_action"], true, "{}", log_tails(&out));
+    contains(&out, "cpt-watchdog", "InstrumentStale(Fluorometer)");
+    let written = logged(&out, "cpt-sim", "byte interface emitted", "eco_lines");
+    let junk = logged(&out, "cpt-sim", "byte interface emitted", "junk_lines");
+    assert!(junk >= 250, "a minute of noise before 5 Hz lines: {junk}");
+    let port = "port=\"fluorometer\"";
+    assert_eq!(logged(&out, "cpt-sensors", port, "frames"), written);
+    assert_eq!(logged(&out, "cpt-sensors", port, "rejected"), junk);
+    // The abort reached the vehicle through its front seat.
+    contains(&out, "cpt-frontseat", "abort_sent=true");
+    contains(&out, "cpt-sim", "the payload aborted the mission ($BPABT)");
+    d.assert_clean();
+    drop(d);
+
+    // The ADCP goes silent.
+    let (d, out, s) = byte_run("bf-adcp", &["flow-silent@60"]);
+    assert_eq!(s["abort_cause"], "instrument_stale", "{s}");
+    assert_eq!(s["vehicle_safe_action"], true, "{}", log_tails(&out));
+    contains(&out, "cpt-watchdog", "InstrumentStale(Flow)");
+    d.assert_clean();
+    drop(d);
+
+    // The front seat drops the TCP connection for 10 s: navigation stops,
+    // the watchdog aborts on it, cpt-frontseat reconnects and delivers the
+    // abort, which the front seat latches.
+    let (d, out, s) = byte_run("bf-fs", &["frontseat-drop@60+10"]);
+    assert_eq!(s["abort_cause"], "nav_stale", "{s}");
+    assert_eq!(s["vehicle_safe_action"], true, "{}", log_tails(&out));
+    assert_eq!(
+        logged(&out, "cpt-frontseat", "cpt-frontseat stopping", "losses"),
+        1
+    );
+    assert_eq!(
+        logged(&out, "cpt-frontseat", "cpt-frontseat stopping", "opens"),
+        2
+    );
+    contains(&out, "cpt-frontseat", "abort_sent=true");
+    contains(&out, "cpt-sim", "the payload aborted the mission ($BPABT)");
     d.assert_clean();
 }
 

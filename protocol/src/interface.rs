@@ -491,3 +491,128 @@ impl Interface {
         }
     }
 }
+
+/// A fault the byte-level HIL injects into the bytes it emulates
+/// (`cpt run --interface bytes --byte-fault KIND@START[+DURATION]`, times in
+/// seconds of mission time; without a duration the fault lasts to the end).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ByteFault {
+    pub kind: ByteFaultKind,
+    pub start_s: f64,
+    pub duration_s: Option<f64>,
+}
+
+/// What [`ByteFault`] does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ByteFaultKind {
+    /// The fluorometer's serial line carries nothing.
+    FluorometerSilent,
+    /// Line noise on the fluorometer's serial line: a burst of junk (binary
+    /// and text, ended by a line break) before every line.
+    FluorometerGarbage,
+    /// The ADCP sends no ensembles.
+    FlowSilent,
+    /// The front seat drops the payload's TCP connection and accepts none
+    /// for the duration.
+    FrontseatDrop,
+}
+
+impl ByteFaultKind {
+    pub const ALL: [ByteFaultKind; 4] = [
+        ByteFaultKind::FluorometerSilent,
+        ByteFaultKind::FluorometerGarbage,
+        ByteFaultKind::FlowSilent,
+        ByteFaultKind::FrontseatDrop,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ByteFaultKind::FluorometerSilent => "fluorometer-silent",
+            ByteFaultKind::FluorometerGarbage => "fluorometer-garbage",
+            ByteFaultKind::FlowSilent => "flow-silent",
+            ByteFaultKind::FrontseatDrop => "frontseat-drop",
+        }
+    }
+}
+
+/// The longest a byte fault may start after, or last: a day of mission.
+const MAX_FAULT_S: f64 = 86_400.0;
+
+impl ByteFault {
+    /// Whether the fault acts at mission time `t_s`.
+    pub fn active(&self, t_s: f64) -> bool {
+        t_s >= self.start_s && self.duration_s.is_none_or(|d| t_s < self.start_s + d)
+    }
+}
+
+impl std::str::FromStr for ByteFault {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<ByteFault, String> {
+        let names = || ByteFaultKind::ALL.map(ByteFaultKind::name).join(", ");
+        let (kind, when) = s.split_once('@').ok_or_else(|| {
+            format!(
+                "{s:?}: expected KIND@START_S[+DURATION_S], KIND one of {}",
+                names()
+            )
+        })?;
+        let kind = ByteFaultKind::ALL
+            .into_iter()
+            .find(|k| k.name() == kind)
+            .ok_or_else(|| format!("{kind:?}: not a byte fault (one of {})", names()))?;
+        let (start, duration) = match when.split_once('+') {
+            Some((a, d)) => (a, Some(d)),
+            None => (when, None),
+        };
+        let secs = |what: &str, v: &str| -> Result<f64, String> {
+            v.parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite() && (0.0..=MAX_FAULT_S).contains(x))
+                .ok_or_else(|| format!("{s:?}: {what} {v:?} must be seconds in [0, {MAX_FAULT_S}]"))
+        };
+        Ok(ByteFault {
+            kind,
+            start_s: secs("start", start)?,
+            duration_s: duration.map(|d| secs("duration", d)).transpose()?,
+        })
+    }
+}
+
+impl std::fmt::Display for ByteFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}@{}", self.kind.name(), self.start_s)?;
+        if let Some(d) = self.duration_s {
+            write!(f, "+{d}")?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod byte_fault_tests {
+    use super::*;
+
+    #[test]
+    fn byte_faults_parse_round_trip_and_bad_ones_say_what_was_expected() {
+        for s in [
+            "fluorometer-silent@60",
+            "frontseat-drop@120.5+10",
+            "flow-silent@0+0.5",
+        ] {
+            let f: ByteFault = s.parse().unwrap();
+            assert_eq!(f.to_string().parse::<ByteFault>().unwrap(), f, "{s}");
+        }
+        let f: ByteFault = "frontseat-drop@100+10".parse().unwrap();
+        assert!(!f.active(99.9) && f.active(100.0) && f.active(109.9) && !f.active(110.0));
+        for (bad, says) in [
+            ("frontseat-drop", "KIND@START_S"),
+            ("wobble@1", "not a byte fault"),
+            ("flow-silent@-1", "start \"-1\""),
+            ("flow-silent@1+nan", "duration \"nan\""),
+            ("flow-silent@1e9", "[0, 86400]"),
+        ] {
+            let e = bad.parse::<ByteFault>().unwrap_err();
+            assert!(e.contains(says), "{bad}: {e}");
+        }
+    }
+}

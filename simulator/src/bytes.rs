@@ -19,7 +19,7 @@ use cpt_drivers::framing::LineFramer;
 use cpt_drivers::pd0;
 use cpt_drivers::text::LineBuf;
 use cpt_protocol::geo::LocalFrame;
-use cpt_protocol::interface::{Interface, MAX_LINE_BYTES};
+use cpt_protocol::interface::{ByteFault, ByteFaultKind, Interface, MAX_LINE_BYTES};
 use cpt_protocol::{Command, Nanos};
 use cpt_runtime::port::Pty;
 use cpt_simulator::instruments::{FlowReading, FluorometerReading, HeadingReading, NavFix};
@@ -55,6 +55,15 @@ pub struct ByteHil {
     heading_deg: f64,
     pub bytes_dropped: u64,
     pub connections: u64,
+    /// What was emitted: ECO lines, junk lines (a fault), PD0 ensembles.
+    pub eco_lines: u64,
+    pub junk_lines: u64,
+    pub ensembles: u64,
+    /// Injected faults (`--byte-fault`), and the junk generator's state.
+    faults: Vec<ByteFault>,
+    junk: u64,
+    /// Faults seen acting, for the log (once each).
+    faults_started: Vec<bool>,
 }
 
 impl ByteHil {
@@ -67,6 +76,7 @@ impl ByteHil {
         frame: LocalFrame,
         frontseat: SocketAddr,
         tty_link: &Path,
+        faults: Vec<ByteFault>,
     ) -> Result<ByteHil, String> {
         use cpt_protocol::interface::Port;
         let listener = TcpListener::bind(frontseat)
@@ -116,13 +126,61 @@ impl ByteHil {
             heading_deg: 0.0,
             bytes_dropped: 0,
             connections: 0,
+            eco_lines: 0,
+            junk_lines: 0,
+            ensembles: 0,
+            faults_started: vec![false; faults.len()],
+            faults,
+            junk: 0x9E37_79B9_7F4A_7C15,
         })
+    }
+
+    /// Whether an injected fault of `kind` acts at simulated time `t`.
+    fn fault(&mut self, kind: ByteFaultKind, t: Nanos) -> bool {
+        let t_s = t.as_secs_f64();
+        let mut on = false;
+        for (f, started) in self.faults.iter().zip(self.faults_started.iter_mut()) {
+            if f.kind == kind && f.active(t_s) {
+                if !*started {
+                    *started = true;
+                    tracing::warn!(fault = %f, t_s, "injecting a byte-level fault");
+                }
+                on = true;
+            }
+        }
+        on
+    }
+
+    /// A burst of line noise: 8–71 bytes of anything but a line break,
+    /// then one (xorshift64, deterministic).
+    fn junk_line(&mut self, out: &mut [u8; 80]) -> usize {
+        let mut next = || {
+            self.junk ^= self.junk << 13;
+            self.junk ^= self.junk >> 7;
+            self.junk ^= self.junk << 17;
+            self.junk
+        };
+        let n = 8 + (next() % 64) as usize;
+        for b in out.iter_mut().take(n) {
+            *b = match (next() & 0xFF) as u8 {
+                b'\r' | b'\n' => b'#',
+                x => x,
+            };
+        }
+        out[n] = b'\r';
+        out[n + 1] = b'\n';
+        n + 2
     }
 
     /// Accept the payload, read its sentences, answer them; `t` is
     /// simulated time.
     pub fn service(&mut self, t: Nanos) {
-        if self.client.is_none() {
+        let dropped = self.fault(ByteFaultKind::FrontseatDrop, t);
+        if dropped && self.client.take().is_some() {
+            tracing::warn!("the emulated front seat drops the payload's connection");
+            self.huxley.on_disconnect();
+        }
+        if self.client.is_none() && !dropped {
             if let Ok((s, peer)) = self.listener.accept() {
                 let _ = s.set_nonblocking(true);
                 let _ = s.set_nodelay(true);
@@ -212,6 +270,16 @@ impl ByteHil {
 
     /// One fluorometer reading as an ECO line on the pty.
     pub fn fluorometer(&mut self, f: &FluorometerReading) {
+        if self.fault(ByteFaultKind::FluorometerSilent, f.t) {
+            return;
+        }
+        if self.fault(ByteFaultKind::FluorometerGarbage, f.t) {
+            let mut junk = [0u8; 80];
+            let n = self.junk_line(&mut junk);
+            let w = self.fluoro_pty.write(&junk[..n]);
+            self.bytes_dropped += (n - w) as u64;
+            self.junk_lines += 1;
+        }
         let counts = (f.concentration / self.scale_factor + self.dark_counts)
             .round()
             .clamp(0.0, f64::from(ECO_MAX_COUNTS)) as u32;
@@ -227,6 +295,7 @@ impl ByteHil {
             let b = line.as_bytes();
             let n = self.fluoro_pty.write(b);
             self.bytes_dropped += (b.len() - n) as u64;
+            self.eco_lines += 1;
         }
     }
 
@@ -234,6 +303,9 @@ impl ByteHil {
     /// (water relative to the ADCP) and bottom track (the bottom relative
     /// to the ADCP), so water-profile minus bottom track is the current.
     pub fn flow(&mut self, f: &FlowReading, ground_e: f64, ground_n: f64) {
+        if self.fault(ByteFaultKind::FlowSilent, f.t) {
+            return;
+        }
         self.ensemble_no = self.ensemble_no.wrapping_add(1);
         let wp = [f.east_mps - ground_e, f.north_mps - ground_n];
         let bt = [-ground_e, -ground_n];
@@ -243,6 +315,8 @@ impl ByteHil {
         if let Ok(n) = pd0::write_ensemble(&e, &mut buf) {
             if self.adcp.send_to(&buf[..n], self.adcp_to).is_err() {
                 self.bytes_dropped += n as u64;
+            } else {
+                self.ensembles += 1;
             }
         }
     }
@@ -357,6 +431,14 @@ pub struct Steer {
 
 impl Drop for ByteHil {
     fn drop(&mut self) {
+        tracing::info!(
+            eco_lines = self.eco_lines,
+            junk_lines = self.junk_lines,
+            ensembles = self.ensembles,
+            connections = self.connections,
+            bytes_dropped = self.bytes_dropped,
+            "byte interface emitted"
+        );
         let _ = std::fs::remove_file(&self.fluoro_link);
     }
 }

@@ -58,6 +58,12 @@ pub struct Args {
     /// `interface.fluorometer.port.path`).
     #[arg(long, value_name = "PATH")]
     pub tty_link: Option<PathBuf>,
+    /// Byte-level HIL: inject a fault into the emulated bytes,
+    /// `KIND@START_S[+DURATION_S]` in mission seconds; KIND is
+    /// fluorometer-silent, fluorometer-garbage, flow-silent or
+    /// frontseat-drop. Repeatable.
+    #[arg(long, value_name = "FAULT", requires = "frontseat_listen")]
+    pub byte_fault: Vec<cpt_protocol::interface::ByteFault>,
 }
 
 /// Wall time `--sync` waits for a sample's command before it steps on with
@@ -90,7 +96,13 @@ fn run(args: &Args) -> Result<(), String> {
                 .tty_link
                 .as_deref()
                 .ok_or("--frontseat-listen needs --tty-link")?;
-            Some(bytes::ByteHil::new(iface, mission.frame(), addr, link)?)
+            Some(bytes::ByteHil::new(
+                iface,
+                mission.frame(),
+                addr,
+                link,
+                args.byte_fault.clone(),
+            )?)
         }
         None => None,
     };

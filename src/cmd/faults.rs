@@ -73,6 +73,7 @@ pub fn run(a: &Args) -> CmdResult {
         speed: a.speed,
         sync: false,
         interface: super::Link::Ipc,
+        byte_fault: Vec::new(),
     }
     .checked()?;
     let cfg = load_mission(&a.config)?;

@@ -7,6 +7,7 @@ pub mod bench;
 pub mod check;
 pub mod demo;
 pub mod faults;
+pub mod fuzz;
 pub mod latency;
 pub mod log;
 pub mod run;
@@ -138,7 +139,7 @@ impl DomainArgs {
 }
 
 /// How the HIL stack's world runs against the wall clock.
-#[derive(clap::Args, Debug, Clone, Copy)]
+#[derive(clap::Args, Debug, Clone)]
 pub struct HilArgs {
     /// Time-warp factor: simulated seconds per wall second.
     #[arg(long, default_value_t = 30.0)]
@@ -154,6 +155,13 @@ pub struct HilArgs {
     /// by cpt-sensors' drivers).
     #[arg(long, value_enum, default_value_t = Link::Ipc)]
     pub interface: Link,
+    /// With `--interface bytes`: inject a fault into the emulated bytes,
+    /// `KIND@START_S[+DURATION_S]` in mission seconds. KIND:
+    /// fluorometer-silent, fluorometer-garbage (line noise before every
+    /// line), flow-silent, frontseat-drop (the front seat drops the TCP
+    /// connection and accepts none for the duration). Repeatable.
+    #[arg(long, value_name = "FAULT")]
+    pub byte_fault: Vec<cpt_protocol::interface::ByteFault>,
 }
 
 /// `--interface`.
@@ -167,9 +175,14 @@ pub enum Link {
 pub const MAX_SPEED: f64 = 1000.0;
 
 impl HilArgs {
-    pub fn checked(self) -> Result<HilArgs, CliError> {
+    pub fn checked(&self) -> Result<HilArgs, CliError> {
+        if !self.byte_fault.is_empty() && self.interface != Link::Bytes {
+            return Err(invalid(
+                "--byte-fault needs --interface bytes (the faults are injected into the emulated bytes)",
+            ));
+        }
         if self.speed.is_finite() && self.speed > 0.0 && self.speed <= MAX_SPEED {
-            Ok(self)
+            Ok(self.clone())
         } else {
             Err(invalid(format!(
                 "--speed ({}) must be a time-warp factor in (0, {MAX_SPEED}]",

@@ -44,6 +44,7 @@ pub fn run(a: &Args) -> CmdResult {
         warp: h.speed,
         sync: h.sync,
         bytes: h.interface == super::Link::Bytes,
+        byte_faults: h.byte_fault.clone(),
         out: a.out.clone(),
         ipc_root: a.root.ipc_root.clone(),
         domain: a.domain.clone(),

@@ -131,6 +131,7 @@ pub fn run(a: &Args) -> CmdResult {
             warp: h.speed,
             sync: h.sync,
             bytes: h.interface == super::Link::Bytes,
+            byte_faults: Vec::new(),
             out: a.out.join("runs").join(seed.to_string()),
             ipc_root: a.root.ipc_root.clone(),
             domain: None,

@@ -17,6 +17,7 @@
 //! never a panic: a bad sentence is a [`cpt_drivers::ParseError`], counted.
 
 pub mod bluefin;
+pub mod fuzz;
 pub mod huxley;
 pub mod spi;
 

@@ -46,8 +46,8 @@ cpt_protocol::closed_enum! {
 /// The outcome of a run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Report {
-    /// What was fuzzed.
-    pub target: Target,
+    /// What was fuzzed (a [`Target`]'s name, or an outside parser's).
+    pub target: &'static str,
     /// Inputs run.
     pub inputs: u64,
     /// Inputs accepted.
@@ -166,8 +166,44 @@ pub fn run(target: Target, inputs: u64, seed: u64) -> Report {
     let corpus: Vec<Vec<u8>> = (0..CORPUS_SIZE)
         .map(|_| seed_frame(target, &mut rng))
         .collect();
-    let mut report = Report {
+    run_corpus(
+        target.name(),
         target,
+        &corpus,
+        inputs,
+        &mut rng,
+        |input, splits| exercise(target, input, splits),
+    )
+}
+
+/// Fuzz a parser of NMEA-framed sentences (`$...*hh`) outside this crate
+/// (the front seat's, say): `frame` writes one valid sentence from random
+/// values, `parse` is the parser. The mutations are those of the NMEA
+/// target, checksum repairs included.
+pub fn run_nmea_framed(
+    name: &'static str,
+    inputs: u64,
+    seed: u64,
+    mut frame: impl FnMut(&mut Rng) -> Vec<u8>,
+    parse: impl Fn(&[u8]) -> Result<(), Reject>,
+) -> Report {
+    let mut rng = Rng::new(seed ^ 0x005E_ED0F_F00D);
+    let corpus: Vec<Vec<u8>> = (0..CORPUS_SIZE).map(|_| frame(&mut rng)).collect();
+    run_corpus(name, Target::Nmea, &corpus, inputs, &mut rng, |input, _| {
+        parse(input)
+    })
+}
+
+fn run_corpus(
+    name: &'static str,
+    mutation: Target,
+    corpus: &[Vec<u8>],
+    inputs: u64,
+    rng: &mut Rng,
+    exercise: impl Fn(&[u8], [usize; 2]) -> Result<(), Reject>,
+) -> Report {
+    let mut report = Report {
+        target: name,
         inputs: 0,
         accepted: 0,
         rejected: [0; Reject::ALL.len()],
@@ -178,9 +214,9 @@ pub fn run(target: Target, inputs: u64, seed: u64) -> Report {
             .get(rng.index(corpus.len()))
             .cloned()
             .unwrap_or_default();
-        let input = mutate(target, base, &mut rng);
+        let input = mutate(mutation, base, rng);
         let splits = [rng.index(input.len() + 1), rng.index(input.len() + 1)];
-        let outcome = catch_unwind(AssertUnwindSafe(|| exercise(target, &input, splits)));
+        let outcome = catch_unwind(AssertUnwindSafe(|| exercise(&input, splits)));
         report.inputs += 1;
         match outcome {
             Ok(Ok(())) => report.accepted += 1,
