@@ -393,8 +393,10 @@ pub(crate) struct InsideLookup<'a> {
     pub(crate) inv_spacing: f64,
     /// Nodes per row.
     pub(crate) nx: usize,
-    /// Cells per row and per column (nodes - 1).
+    /// Cells per row and per column (nodes - 1; the x86 kernels' bounds).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     pub(crate) cells_x: usize,
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     pub(crate) cells_y: usize,
     /// Node velocities (east, north), row-major.
     pub(crate) uv: &'a [[f64; 2]],

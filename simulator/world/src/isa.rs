@@ -64,6 +64,7 @@ impl Isa {
 
     /// Every variant this CPU can run (for tests that compare them).
     pub fn available() -> Vec<Isa> {
+        #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
         let mut v = vec![Isa::Portable];
         #[cfg(target_arch = "x86_64")]
         {
