@@ -126,25 +126,74 @@ fn scenario_value() -> toml::Value {
     doc(&std::fs::read_to_string(root().join("config/scenarios/default.toml")).unwrap())
 }
 
+/// One step of what reads `[interface]`: the decoders (on the vehicle's
+/// clock and on a 30x simulated one) with a valid frame each, and the
+/// front-seat driver's conversions.
+fn exercise_interface(cfg: &MissionConfig) {
+    use cpt_ingest::decode::{FlowDecoder, FluorometerDecoder, NavDecoder};
+    let Some(i) = &cfg.interface else { return };
+    for t in [i.timing, i.timing.on_warped_clock(30.0)] {
+        let at = Nanos::from_secs(100);
+        if let Some(f) = &i.fluorometer {
+            if let Ok(mut d) = FluorometerDecoder::new(f, &t) {
+                d.push(b"99/99/99\t99:99:99\t580\t1050\t540\r\n", at, |_| {});
+            }
+        }
+        if let Some(f) = &i.flow {
+            if let Ok(mut d) = FlowDecoder::new(f, &t) {
+                d.push(
+                    b":WE,-00500,+00200,+00000,A\r\n:BE,-00450,+00200,+00000,A\r\n",
+                    at,
+                    |_| {},
+                );
+            }
+        }
+        if i.nav.is_some() {
+            if let Ok(mut d) = NavDecoder::new(cfg.frame(), true, &t) {
+                d.push(b"$GPHDT,90.0,T*0C\r\n", at, |_| {});
+            }
+        }
+        let _ = cpt_drivers::timing::AlignConfig::from_timing(&t, 0);
+    }
+    if let Some(f) = &i.frontseat {
+        let _ = Nanos::from_secs_f64(f.heartbeat_s);
+        let _ = Nanos::from_secs_f64(f.nav_timeout_s);
+        let _ = f.port.describe();
+    }
+}
+
 #[test]
 fn no_extreme_mission_value_panics_and_every_refusal_names_its_key() {
-    let text = std::fs::read_to_string(root().join("config/mission.toml")).unwrap();
+    for file in ["mission.toml", "vehicle.toml"] {
+        extreme_mission_values(file);
+    }
+}
+
+fn extreme_mission_values(file: &str) {
+    let text = std::fs::read_to_string(root().join("config").join(file)).unwrap();
     let scenario_text =
         std::fs::read_to_string(root().join("config/scenarios/default.toml")).unwrap();
-    let base = MissionConfig::from_toml_str(&text, Path::new("mission.toml")).unwrap();
+    let base = MissionConfig::from_toml_str(&text, Path::new(file)).unwrap();
     let scenario =
         Scenario::from_toml_str_for(&scenario_text, Path::new("default.toml"), &base).unwrap();
     let mut keys = Vec::new();
     numeric_keys(&doc(&text), "", &mut keys);
     assert!(keys.len() > 30, "{keys:?}");
+    if file == "vehicle.toml" {
+        assert!(
+            keys.iter().any(|k| k == "interface.timing.bound_ms"),
+            "{keys:?}"
+        );
+    }
     let (mut refused, mut accepted) = (0, 0);
     for key in &keys {
         for x in EXTREMES {
             let edited = with_value(&text, key, x);
-            match MissionConfig::from_toml_str(&edited, Path::new("mission.toml")) {
+            match MissionConfig::from_toml_str(&edited, Path::new(file)) {
                 Ok(cfg) => {
                     accepted += 1;
                     exercise_mission(&cfg, &scenario);
+                    exercise_interface(&cfg);
                 }
                 Err(e) => {
                     refused += 1;
@@ -153,8 +202,7 @@ fn no_extreme_mission_value_panics_and_every_refusal_names_its_key() {
                     assert!(
                         // The key itself, or the requirement it broke in
                         // another key (start outside a shrunken OpArea).
-                        msg.contains("mission.toml")
-                            && (msg.contains(leaf) || msg.contains("invalid value")),
+                        msg.contains(file) && (msg.contains(leaf) || msg.contains("invalid value")),
                         "{key} = {x}: the error does not name the key: {msg}"
                     );
                 }

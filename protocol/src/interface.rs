@@ -29,30 +29,99 @@ pub const BAUD_RATES: [u32; 12] = [
 ];
 
 /// Where the bytes of one port come from.
+///
+/// Read through [`PortKeys`], a plain table, rather than as an internally
+/// tagged enum: serde buffers a tagged enum's content and loses the keys'
+/// positions, so `baud = 1e308` would be reported against the table, not
+/// the key.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(try_from = "PortKeys")]
 pub enum Port {
     /// A serial line (a tty), set raw with these termios settings.
     Serial {
         path: PathBuf,
         baud: u32,
-        #[serde(default = "default_data_bits")]
         data_bits: u8,
-        #[serde(default)]
         parity: Parity,
-        #[serde(default = "default_stop_bits")]
         stop_bits: u8,
-        #[serde(default)]
         flow_control: FlowControl,
     },
     /// UDP datagrams received on this local address (`0.0.0.0:5001`).
     Udp { bind: String },
     /// A TCP client; it reconnects after this long when the peer goes.
-    Tcp {
-        connect: String,
-        #[serde(default = "default_reconnect_s")]
-        reconnect_s: f64,
-    },
+    Tcp { connect: String, reconnect_s: f64 },
+}
+
+/// `kind` of a port.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum PortKind {
+    Serial,
+    Udp,
+    Tcp,
+}
+
+/// A port table as written: `kind` and the keys of every kind.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PortKeys {
+    kind: PortKind,
+    path: Option<PathBuf>,
+    baud: Option<u32>,
+    data_bits: Option<u8>,
+    parity: Option<Parity>,
+    stop_bits: Option<u8>,
+    flow_control: Option<FlowControl>,
+    bind: Option<String>,
+    connect: Option<String>,
+    reconnect_s: Option<f64>,
+}
+
+impl TryFrom<PortKeys> for Port {
+    type Error = String;
+
+    fn try_from(k: PortKeys) -> Result<Port, String> {
+        let name = match k.kind {
+            PortKind::Serial => "serial",
+            PortKind::Udp => "udp",
+            PortKind::Tcp => "tcp",
+        };
+        // Keys of another kind are an error, named.
+        let present = [
+            ("path", k.path.is_some(), PortKind::Serial),
+            ("baud", k.baud.is_some(), PortKind::Serial),
+            ("data_bits", k.data_bits.is_some(), PortKind::Serial),
+            ("parity", k.parity.is_some(), PortKind::Serial),
+            ("stop_bits", k.stop_bits.is_some(), PortKind::Serial),
+            ("flow_control", k.flow_control.is_some(), PortKind::Serial),
+            ("bind", k.bind.is_some(), PortKind::Udp),
+            ("connect", k.connect.is_some(), PortKind::Tcp),
+            ("reconnect_s", k.reconnect_s.is_some(), PortKind::Tcp),
+        ];
+        if let Some((key, _, _)) = present.iter().find(|(_, set, of)| *set && *of != k.kind) {
+            return Err(format!(
+                "`{key}` is not a key of a port of kind = \"{name}\""
+            ));
+        }
+        let need = |key: &str| format!("a port of kind = \"{name}\" needs `{key}`");
+        Ok(match k.kind {
+            PortKind::Serial => Port::Serial {
+                path: k.path.ok_or_else(|| need("path"))?,
+                baud: k.baud.ok_or_else(|| need("baud"))?,
+                data_bits: k.data_bits.unwrap_or_else(default_data_bits),
+                parity: k.parity.unwrap_or_default(),
+                stop_bits: k.stop_bits.unwrap_or_else(default_stop_bits),
+                flow_control: k.flow_control.unwrap_or_default(),
+            },
+            PortKind::Udp => Port::Udp {
+                bind: k.bind.ok_or_else(|| need("bind"))?,
+            },
+            PortKind::Tcp => Port::Tcp {
+                connect: k.connect.ok_or_else(|| need("connect"))?,
+                reconnect_s: k.reconnect_s.unwrap_or_else(default_reconnect_s),
+            },
+        })
+    }
 }
 
 fn default_data_bits() -> u8 {
