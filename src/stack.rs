@@ -82,6 +82,9 @@ impl Stack {
             .map_err(|e| format!("{}: {e}", log.display()))?;
         let out = log_file.try_clone().map_err(|e| e.to_string())?;
         let mut cmd = Command::new(&path);
+        for v in cpt_runtime::daemon::ENV_VARS {
+            cmd.env_remove(v);
+        }
         cmd.args(args)
             .stdin(Stdio::null())
             .stdout(out)

@@ -122,3 +122,157 @@ fn a_fifo_a_device_or_an_oversized_file_is_refused_without_reading_it() {
     assert_rejected(&out, &["big.toml", "larger than 1048576 bytes"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `cpt check --ports` against ports played here: the fluorometer's ECO
+/// lines on a pty, PD6 over UDP, a Bluefin front seat on TCP, and an NMEA
+/// navigation port that stays silent.
+#[test]
+fn check_ports_opens_every_port_and_reports_what_arrives_decoded() {
+    use cpt_drivers::text::LineBuf;
+    use cpt_drivers::{eco, pd6, TimeOfDay};
+    use std::io::{Read, Write};
+    use std::net::{TcpListener, UdpSocket};
+    use std::time::{Duration, Instant};
+
+    let pty = cpt_runtime::port::Pty::open().unwrap();
+    let front = TcpListener::bind("127.0.0.1:0").unwrap();
+    front.set_nonblocking(true).unwrap();
+    let free_udp = || {
+        UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+    };
+    let (flow, nav) = (free_udp(), free_udp());
+    let mission = format!(
+        r#"{}
+[interface.frontseat]
+protocol = "bluefin"
+port = {{ kind = "tcp", connect = "{}", reconnect_s = 0.1 }}
+vertical = {{ mode = "altitude", altitude_m = 2.0 }}
+
+[interface.fluorometer]
+format = "eco"
+port = {{ kind = "serial", path = "{}", baud = 19200 }}
+channel = 1
+scale_factor = 0.001
+dark_counts = 50.0
+
+[interface.flow]
+format = "pd6"
+port = {{ kind = "udp", bind = "{flow}" }}
+
+[interface.nav]
+port = {{ kind = "udp", bind = "{nav}" }}
+"#,
+        default_text(),
+        front.local_addr().unwrap(),
+        pty.slave_path.display()
+    );
+    let file = scratch("ports.toml", mission.as_bytes());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cpt"))
+        .args(["check", "--ports", "--seconds", "2"])
+        .arg(&file)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Play the instruments until the check has ended (however late a
+    // loaded machine starts it).
+    let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut peer = None;
+    let mut asked = Vec::new();
+    let mut line = LineBuf::new();
+    let t0 = Instant::now();
+    while child.try_wait().unwrap().is_none() && t0.elapsed() < Duration::from_secs(60) {
+        let eco_line = eco::EcoLine {
+            date: None,
+            time: None,
+            channels: [(580, 1050), (0, 0), (0, 0)],
+            n: 1,
+            extra: Some(540),
+        };
+        eco::write_eco(&eco_line, &mut line).unwrap();
+        pty.write(line.as_bytes());
+        for reference in [pd6::Reference::Water, pd6::Reference::Bottom] {
+            let v = pd6::Velocity {
+                reference,
+                axes: pd6::Axes::Earth,
+                v_m_s: match reference {
+                    pd6::Reference::Water => [Some(-0.5), Some(0.2), Some(0.0)],
+                    _ => [Some(-0.45), Some(0.2), Some(0.0)],
+                },
+                error_m_s: None,
+            };
+            pd6::write_velocity(&v, &mut line).unwrap();
+            tx.send_to(line.as_bytes(), flow).unwrap();
+        }
+        if peer.is_none() {
+            peer = front.accept().ok().map(|(s, _)| s);
+            if let Some(s) = &peer {
+                s.set_nonblocking(true).unwrap();
+            }
+        }
+        if let Some(s) = peer.as_mut() {
+            let nvg = cpt_backseat::spi::Nvg {
+                time: TimeOfDay::from_ns(43_200_000_000_000).unwrap(),
+                lat_deg: 32.98,
+                lon_deg: -118.54,
+                quality: 0,
+                altitude_m: Some(2.0),
+                depth_m: 10.0,
+                heading_deg: 90.0,
+                roll_deg: 0.0,
+                pitch_deg: 0.0,
+                nav_time: TimeOfDay::from_ns(43_200_000_000_000).unwrap(),
+            };
+            cpt_backseat::spi::write_nvg(&mut line, &nvg).unwrap();
+            let _ = s.write_all(line.as_bytes());
+            let mut buf = [0u8; 256];
+            if let Ok(n) = s.read(&mut buf) {
+                asked.extend_from_slice(&buf[..n]);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // The silent navigation port fails the check, by name.
+    assert_eq!(out.status.code(), Some(1), "{stdout}\n{stderr}");
+    let row = |name: &str| {
+        stdout
+            .lines()
+            .find(|l| l.starts_with(name))
+            .unwrap_or_else(|| panic!("no {name} row:\n{stdout}"))
+            .to_string()
+    };
+    let accepted = |l: &str| -> u64 {
+        let at = l.find(" frames accepted").unwrap();
+        l[..at].rsplit(' ').next().unwrap().parse().unwrap()
+    };
+    let fl = row("fluorometer");
+    assert!(
+        accepted(&fl) >= 10 && fl.contains("last concentration 1.0000"),
+        "{fl}"
+    );
+    let fw = row("flow");
+    assert!(
+        accepted(&fw) >= 10 && fw.contains("last current 0.050 m/s toward 90 deg"),
+        "{fw}"
+    );
+    let fs = row("frontseat");
+    assert!(
+        accepted(&fs) >= 10 && fs.contains("NVG") && fs.contains("last position 32N58.800"),
+        "{fs}"
+    );
+    let nv = row("nav");
+    assert!(
+        nv.contains("NOTHING VALID ARRIVED") && nv.contains(" 0 frames accepted"),
+        "{nv}"
+    );
+    // The one thing sent to the front seat: the request to stream.
+    let asked = String::from_utf8_lossy(&asked);
+    assert!(asked.starts_with("$BPLOG,ALL,ON*"), "{asked:?}");
+    assert_eq!(asked.matches('$').count(), 1, "{asked:?}");
+}

@@ -802,7 +802,22 @@ impl MissionConfig {
             self.detection.threshold,
             if self.flyby.is_some() { "on" } else { "off" },
             self.mission.time_limit_s,
-        )
+        ) + &self.interface.as_ref().map_or(String::new(), |i| {
+            let mut ports = Vec::new();
+            if let Some(f) = &i.frontseat {
+                ports.push(format!("front seat {}", f.port.describe()));
+            }
+            if let Some(f) = &i.fluorometer {
+                ports.push(format!("fluorometer {}", f.port.describe()));
+            }
+            if let Some(f) = &i.flow {
+                ports.push(format!("flow {}", f.port.describe()));
+            }
+            if let Some(n) = &i.nav {
+                ports.push(format!("nav {}", n.port.describe()));
+            }
+            format!("; interface: {}", ports.join(", "))
+        })
     }
 
     fn check_mission(&self, v: &mut Checks) {

@@ -21,22 +21,28 @@ use crate::ipc::{default_ipc_root, Domain, DomainKind, IpcError};
 use crate::loopstats::LoopAccounting;
 use cpt_protocol::{MissionConfig, Nanos};
 
+/// The environment variables [`DaemonArgs`] reads (a systemd unit's
+/// `EnvironmentFile`); a launcher that passes every option itself removes
+/// them from its children, so a variable left in a shell cannot turn a
+/// simulated stack into a vehicle one.
+pub const ENV_VARS: [&str; 3] = ["CPT_CONFIG", "CPT_DOMAIN", "CPT_VEHICLE"];
+
 /// Options every daemon takes.
 #[derive(Clone, Debug, clap::Args)]
 pub struct DaemonArgs {
     /// Mission file.
-    #[arg(long, default_value = "config/mission.toml")]
+    #[arg(long, default_value = "config/mission.toml", env = "CPT_CONFIG")]
     pub config: PathBuf,
     /// iceoryx2 domain name (root path and prefix); processes of one stack
     /// share it, two stacks on one machine must not.
-    #[arg(long, default_value = "cpt")]
+    #[arg(long, default_value = "cpt", env = "CPT_DOMAIN")]
     pub domain: String,
     /// Parent directory of the domain's iceoryx2 root path.
     #[arg(long, default_value_os_t = default_ipc_root(), env = "CPT_IPC_ROOT")]
     pub ipc_root: PathBuf,
     /// The stack drives a real vehicle (domain kind "veh") instead of the
     /// simulator (kind "sim"); the two never see each other's services.
-    #[arg(long)]
+    #[arg(long, env = "CPT_VEHICLE")]
     pub vehicle: bool,
     /// Run epoch: messages of other epochs are ignored.
     #[arg(long, default_value_t = 1)]

@@ -337,7 +337,7 @@ fn run(args: &Args) -> Result<(), String> {
         tracing::info!(
             port = p.name(), bytes = p.counters.bytes, opens = p.counters.opens,
             losses = p.counters.losses, truncated = p.counters.truncated, frames = k.accepted, rejected = k.total_rejected(),
-            rejects = %reject_summary(&k),
+            rejects = %k.reasons(),
             "port"
         );
     }
@@ -417,16 +417,4 @@ fn publish_raw(
         }
         _ => {}
     }
-}
-
-/// `checksum=3 too_long=1`: the reasons with a count.
-fn reject_summary(k: &cpt_drivers::Counters) -> String {
-    let mut s = String::new();
-    for r in cpt_drivers::Reject::ALL {
-        let n = k.rejected(r);
-        if n > 0 {
-            s.push_str(&format!("{}={n} ", r.name()));
-        }
-    }
-    s.trim_end().to_string()
 }

@@ -140,6 +140,22 @@ pub struct Counters {
 }
 
 impl Counters {
+    /// The rejections by reason, `format=3 checksum=1` (for logs and
+    /// reports; allocates).
+    pub fn reasons(&self) -> String {
+        let mut s = String::new();
+        for r in Reject::ALL {
+            let n = self.rejected(r);
+            if n > 0 {
+                if !s.is_empty() {
+                    s.push(' ');
+                }
+                s.push_str(&format!("{}={n}", r.name()));
+            }
+        }
+        s
+    }
+
     /// Count one outcome.
     pub fn record<T>(&mut self, r: &Result<T, ParseError>) {
         match r {
