@@ -326,6 +326,7 @@ pub fn run_hil(
                 sync,
                 bytes: false,
                 byte_faults: Vec::new(),
+                record_bytes: false,
                 out: out.join("hil").join(format!("{}-{s}", entry.name)),
                 ipc_root: cpt_runtime::ipc::default_ipc_root(),
                 domain: None,

@@ -7,7 +7,10 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use cmd::{abort, bench, check, demo, faults, fuzz, latency, log, run, sim, soak, top};
+use cmd::{
+    abort, bench, check, demo, faults, fuzz, latency, log, record, replay_bytes, run, sim, soak,
+    top,
+};
 
 #[derive(Parser)]
 #[command(
@@ -60,6 +63,13 @@ enum Cmd {
     /// commands with the recorded ones, bit for bit (exit 0: identical,
     /// 1: the first divergence, 2: the log cannot be replayed).
     Replay(log::ReplayArgs),
+    /// Fly the planner on recorded bytes (the instruments' and the front
+    /// seat's): the daemons' drivers, ingestion and planner in lockstep;
+    /// writes the mission log of what it would have done.
+    ReplayBytes(replay_bytes::Args),
+    /// Record every port of a mission file's [interface], with reception
+    /// times, into an MCAP byte recording (for `cpt replay-bytes`).
+    Record(record::Args),
     /// Redraw trajectory.png from a mission log.
     Plot(log::PlotArgs),
     /// Read a mission log.
@@ -99,6 +109,8 @@ fn main() -> ExitCode {
         Cmd::Log { command } => log::summary(&command),
         Cmd::Demo(a) => demo::run(&a),
         Cmd::Fuzz(a) => fuzz::run(&a),
+        Cmd::ReplayBytes(a) => replay_bytes::run(&a),
+        Cmd::Record(a) => record::run(&a),
     };
     result.unwrap_or_else(|e| {
         eprintln!("error: {e}");

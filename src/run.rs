@@ -39,6 +39,8 @@ pub struct RunOptions {
     pub bytes: bool,
     /// Faults it injects (`--byte-fault`).
     pub byte_faults: Vec<cpt_protocol::interface::ByteFault>,
+    /// Its daemons record the ports' bytes (`--record-bytes`).
+    pub record_bytes: bool,
     pub out: PathBuf,
     pub ipc_root: PathBuf,
     pub domain: Option<String>,
@@ -195,9 +197,26 @@ pub fn run(
     }
     children.spawn(Process::Watchdog, &common(&[]))?;
     children.spawn(Process::Sim, &common(&sim_args))?;
-    children.spawn(Process::Sensors, &common(&[]))?;
+    let recording = |who: &str| {
+        let path = opts
+            .out
+            .join(format!("bytes-{who}.mcap"))
+            .display()
+            .to_string();
+        if opts.record_bytes && hil.is_some() {
+            vec!["--record".to_string(), path]
+        } else {
+            Vec::new()
+        }
+    };
+    let sensors_args = recording("sensors");
+    let frontseat_args = recording("frontseat");
+    fn as_strs(v: &[String]) -> Vec<&str> {
+        v.iter().map(String::as_str).collect()
+    }
+    children.spawn(Process::Sensors, &common(&as_strs(&sensors_args)))?;
     if hil.is_some() {
-        children.spawn(Process::Frontseat, &common(&[]))?;
+        children.spawn(Process::Frontseat, &common(&as_strs(&frontseat_args)))?;
     }
     // The executive writes the mission log; the launcher gives it what
     // the executive itself must not know (scenario, seed) to embed.

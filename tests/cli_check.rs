@@ -128,11 +128,7 @@ fn a_fifo_a_device_or_an_oversized_file_is_refused_without_reading_it() {
 /// navigation port that stays silent.
 #[test]
 fn check_ports_opens_every_port_and_reports_what_arrives_decoded() {
-    use cpt_drivers::text::LineBuf;
-    use cpt_drivers::{eco, pd6, TimeOfDay};
-    use std::io::{Read, Write};
     use std::net::{TcpListener, UdpSocket};
-    use std::time::{Duration, Instant};
 
     let pty = cpt_runtime::port::Pty::open().unwrap();
     let front = TcpListener::bind("127.0.0.1:0").unwrap();
@@ -177,64 +173,7 @@ port = {{ kind = "udp", bind = "{nav}" }}
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    // Play the instruments until the check has ended (however late a
-    // loaded machine starts it).
-    let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let mut peer = None;
-    let mut asked = Vec::new();
-    let mut line = LineBuf::new();
-    let t0 = Instant::now();
-    while child.try_wait().unwrap().is_none() && t0.elapsed() < Duration::from_secs(60) {
-        let eco_line = eco::EcoLine {
-            date: None,
-            time: None,
-            channels: [(580, 1050), (0, 0), (0, 0)],
-            n: 1,
-            extra: Some(540),
-        };
-        eco::write_eco(&eco_line, &mut line).unwrap();
-        pty.write(line.as_bytes());
-        for reference in [pd6::Reference::Water, pd6::Reference::Bottom] {
-            let v = pd6::Velocity {
-                reference,
-                axes: pd6::Axes::Earth,
-                v_m_s: match reference {
-                    pd6::Reference::Water => [Some(-0.5), Some(0.2), Some(0.0)],
-                    _ => [Some(-0.45), Some(0.2), Some(0.0)],
-                },
-                error_m_s: None,
-            };
-            pd6::write_velocity(&v, &mut line).unwrap();
-            tx.send_to(line.as_bytes(), flow).unwrap();
-        }
-        if peer.is_none() {
-            peer = front.accept().ok().map(|(s, _)| s);
-            if let Some(s) = &peer {
-                s.set_nonblocking(true).unwrap();
-            }
-        }
-        if let Some(s) = peer.as_mut() {
-            let nvg = cpt_backseat::spi::Nvg {
-                time: TimeOfDay::from_ns(43_200_000_000_000).unwrap(),
-                lat_deg: 32.98,
-                lon_deg: -118.54,
-                quality: 0,
-                altitude_m: Some(2.0),
-                depth_m: 10.0,
-                heading_deg: 90.0,
-                roll_deg: 0.0,
-                pitch_deg: 0.0,
-                nav_time: TimeOfDay::from_ns(43_200_000_000_000).unwrap(),
-            };
-            cpt_backseat::spi::write_nvg(&mut line, &nvg).unwrap();
-            let _ = s.write_all(line.as_bytes());
-            let mut buf = [0u8; 256];
-            if let Ok(n) = s.read(&mut buf) {
-                asked.extend_from_slice(&buf[..n]);
-            }
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let asked = play_ports(&mut child, &pty, &front, flow);
     let out = child.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -275,4 +214,179 @@ port = {{ kind = "udp", bind = "{nav}" }}
     let asked = String::from_utf8_lossy(&asked);
     assert!(asked.starts_with("$BPLOG,ALL,ON*"), "{asked:?}");
     assert_eq!(asked.matches('$').count(), 1, "{asked:?}");
+}
+
+/// Play the fluorometer (ECO lines on `pty`), the ADCP (PD6 to `flow`) and
+/// a Bluefin front seat (`$BFNVG` to whoever connects to `front`) until
+/// `child` exits; returns what the front seat was sent.
+fn play_ports(
+    child: &mut std::process::Child,
+    pty: &cpt_runtime::port::Pty,
+    front: &std::net::TcpListener,
+    flow: std::net::SocketAddr,
+) -> Vec<u8> {
+    use cpt_drivers::text::LineBuf;
+    use cpt_drivers::{eco, pd6, TimeOfDay};
+    use std::io::{Read, Write};
+    use std::net::UdpSocket;
+    use std::time::{Duration, Instant};
+    // Play the instruments until the check has ended (however late a
+    // loaded machine starts it).
+    let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut peer = None;
+    let mut asked = Vec::new();
+    let mut line = LineBuf::new();
+    let t0 = Instant::now();
+    while child.try_wait().unwrap().is_none() && t0.elapsed() < Duration::from_secs(60) {
+        let eco_line = eco::EcoLine {
+            date: None,
+            time: None,
+            channels: [(580, 1050), (0, 0), (0, 0)],
+            n: 1,
+            extra: Some(540),
+        };
+        eco::write_eco(&eco_line, &mut line).unwrap();
+        pty.write(line.as_bytes());
+        for reference in [pd6::Reference::Water, pd6::Reference::Bottom] {
+            let v = pd6::Velocity {
+                reference,
+                axes: pd6::Axes::Earth,
+                v_m_s: match reference {
+                    pd6::Reference::Water => [Some(-0.5), Some(0.2), Some(0.0)],
+                    _ => [Some(-0.45), Some(0.2), Some(0.0)],
+                },
+                error_m_s: None,
+            };
+            pd6::write_velocity(&v, &mut line).unwrap();
+            tx.send_to(line.as_bytes(), flow).unwrap();
+        }
+        if peer.is_none() {
+            peer = front.accept().ok().map(|(s, _)| s);
+            if let Some(s) = &peer {
+                s.set_nonblocking(true).unwrap();
+            }
+        }
+        if let Some(s) = peer.as_mut() {
+            let nvg = cpt_backseat::spi::Nvg {
+                time: TimeOfDay::from_ns(43_200_000_000_000 + t0.elapsed().as_nanos() as u64)
+                    .unwrap(),
+                lat_deg: 32.98,
+                lon_deg: -118.54,
+                quality: 0,
+                altitude_m: Some(2.0),
+                depth_m: 10.0,
+                heading_deg: 90.0,
+                roll_deg: 0.0,
+                pitch_deg: 0.0,
+                nav_time: TimeOfDay::from_ns(43_200_000_000_000 + t0.elapsed().as_nanos() as u64)
+                    .unwrap(),
+            };
+            cpt_backseat::spi::write_nvg(&mut line, &nvg).unwrap();
+            let _ = s.write_all(line.as_bytes());
+            let mut buf = [0u8; 256];
+            if let Ok(n) = s.read(&mut buf) {
+                asked.extend_from_slice(&buf[..n]);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    asked
+}
+
+/// `cpt record` of played ports: every port's reads, with reception times,
+/// in a recording `cpt replay-bytes` reads back and decodes.
+#[test]
+fn cpt_record_writes_every_ports_bytes_and_replay_bytes_decodes_them() {
+    use std::net::{TcpListener, UdpSocket};
+
+    let pty = cpt_runtime::port::Pty::open().unwrap();
+    let front = TcpListener::bind("127.0.0.1:0").unwrap();
+    front.set_nonblocking(true).unwrap();
+    let flow = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    // A wide time bound: this test is about recording and decoding, and
+    // a loaded machine may read a batch of the played sentences late.
+    let mission = format!(
+        r#"{}
+[interface.timing]
+bound_ms = 5000.0
+
+[interface.frontseat]
+protocol = "bluefin"
+port = {{ kind = "tcp", connect = "{}", reconnect_s = 0.1 }}
+vertical = {{ mode = "altitude", altitude_m = 2.0 }}
+
+[interface.fluorometer]
+format = "eco"
+port = {{ kind = "serial", path = "{}", baud = 19200 }}
+scale_factor = 0.001
+dark_counts = 50.0
+
+[interface.flow]
+format = "pd6"
+port = {{ kind = "udp", bind = "{flow}" }}
+"#,
+        default_text(),
+        front.local_addr().unwrap(),
+        pty.slave_path.display()
+    );
+    let file = scratch("record.toml", mission.as_bytes());
+    let rec = file.with_extension("mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cpt"))
+        .args(["record", "--seconds", "2", "--config"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&rec)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let asked = play_ports(&mut child, &pty, &front, flow);
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&asked).starts_with("$BPLOG,ALL,ON*"));
+    let r = cpt_runtime::record::read(&rec).unwrap();
+    assert_eq!(r.clock, "monotonic");
+    let names: Vec<&str> = r.streams.iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(names, ["frontseat", "fluorometer", "flow", "frontseat.tx"]);
+    for (i, name) in names.iter().enumerate() {
+        let n = r.reads.iter().filter(|x| x.0 == i).count();
+        assert!(n >= 1, "no reads of {name}: {stdout}");
+    }
+    assert!(
+        r.reads.windows(2).all(|w| w[0].1 <= w[1].1),
+        "reads out of order"
+    );
+    // The recording flies the planner: every frame decodes.
+    let o = cpt(&[
+        "replay-bytes",
+        rec.to_str().unwrap(),
+        "--config",
+        file.to_str().unwrap(),
+        "--out",
+        file.with_extension("replay").to_str().unwrap(),
+    ]);
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{said}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for stream in ["fluorometer", "flow", "frontseat"] {
+        let row = said
+            .lines()
+            .find(|l| l.trim_start().starts_with(stream))
+            .unwrap_or_else(|| panic!("no {stream} row:\n{said}"));
+        assert!(
+            row.contains(" 0 rejected") && !row.contains(" 0 frames accepted"),
+            "{row}"
+        );
+    }
 }

@@ -431,6 +431,7 @@ fn a_mission_over_the_byte_interface_declares_through_the_real_drivers_and_front
             "run",
             "--interface",
             "bytes",
+            "--record-bytes",
             "--speed",
             "30",
             "--domain",
@@ -478,6 +479,70 @@ fn a_mission_over_the_byte_interface_declares_through_the_real_drivers_and_front
     }
     assert!(fs.contains("front seat control granted=true"), "{fs}");
     d.assert_clean();
+
+    // The recorded bytes fly the planner again, offline: every frame
+    // decodes, it declares near the true source, and twice gives the same
+    // mission log, byte for byte.
+    for log in ["cpt-sensors", "cpt-frontseat"] {
+        let text = std::fs::read_to_string(out.join(format!("{log}.log"))).unwrap();
+        let line = text
+            .lines()
+            .find(|l| l.contains("byte recording written"))
+            .unwrap_or_else(|| panic!("{log} wrote no recording:\n{text}"));
+        assert!(line.contains("dropped=0"), "{line}");
+    }
+    let replay = |dir: &str| {
+        let o = cpt()
+            .arg("replay-bytes")
+            .arg(out.join("bytes-sensors.mcap"))
+            .arg(out.join("bytes-frontseat.mcap"))
+            .arg("--config")
+            .arg(out.join("hil-bytes/mission.toml"))
+            .arg("--out")
+            .arg(out.join(dir))
+            .output()
+            .unwrap();
+        let (o_out, o_err) = check(&o);
+        assert!(o.status.success(), "{o_out}\n{o_err}");
+        o_out
+    };
+    let said = replay("replay-a");
+    for stream in ["fluorometer", "flow", "frontseat"] {
+        let row = said
+            .lines()
+            .find(|l| l.trim_start().starts_with(stream))
+            .unwrap_or_else(|| panic!("no {stream} row:\n{said}"));
+        assert!(
+            row.contains(" 0 rejected") && !row.contains(" 0 frames accepted"),
+            "{row}"
+        );
+    }
+    let declared = said
+        .lines()
+        .find_map(|l| l.strip_prefix("declared source ("))
+        .unwrap_or_else(|| panic!("the replay declared nothing:\n{said}"));
+    let xy: Vec<f64> = declared
+        .split(')')
+        .next()
+        .unwrap()
+        .split(',')
+        .map(|v| v.trim().parse().unwrap())
+        .collect();
+    let (sx, sy) = (
+        s["source"]["x_m"].as_f64().unwrap(),
+        s["source"]["y_m"].as_f64().unwrap(),
+    );
+    let miss = (xy[0] - sx).hypot(xy[1] - sy);
+    assert!(
+        miss < 10.0,
+        "the replay declared {miss:.1} m from the source:\n{said}"
+    );
+    replay("replay-b");
+    assert_eq!(
+        std::fs::read(out.join("replay-a/mission.mcap")).unwrap(),
+        std::fs::read(out.join("replay-b/mission.mcap")).unwrap(),
+        "two replays of the same bytes differ"
+    );
 }
 
 /// The last lines of every daemon's log in `out` (for a failure message).

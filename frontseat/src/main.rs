@@ -37,6 +37,7 @@ use cpt_runtime::daemon::{self, DaemonArgs};
 use cpt_runtime::ipc::{self, Pub, Sub};
 use cpt_runtime::loopstats::Heartbeat;
 use cpt_runtime::port::{ByteStream, PortSet};
+use cpt_runtime::record::{ByteRecorder, RecordClock, RecordedPort};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -47,6 +48,11 @@ use cpt_runtime::port::{ByteStream, PortSet};
 pub struct Args {
     #[command(flatten)]
     pub common: DaemonArgs,
+    /// Record the front seat's bytes, both ways, with their reception (or
+    /// sending) time (mission time in a simulated domain), in this MCAP
+    /// file: what `cpt replay-bytes` reads the navigation from.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<std::path::PathBuf>,
 }
 
 /// The loop's longest sleep: commands are forwarded within this (wall).
@@ -120,6 +126,30 @@ fn run(args: &Args) -> Result<(), String> {
     let mut aborts: Sub<wire::AbortMsg> = Sub::creating(&node, &services::ABORT, e).map_err(err)?;
 
     let port = ByteStream::new("frontseat", &fs_cfg.port).map_err(|e| e.to_string())?;
+    let recorder = match &args.record {
+        Some(path) => {
+            let stream = |name: &str, direction: &str| RecordedPort {
+                name: name.into(),
+                port: fs_cfg.port.describe(),
+                direction: direction.into(),
+            };
+            let (clock, now) = if c.vehicle {
+                (RecordClock::Monotonic, daemon::monotonic_ns())
+            } else {
+                (RecordClock::Simulated, 0)
+            };
+            let facts = [
+                ("mission", mission.mission.name.clone()),
+                ("recorder", "cpt-frontseat".into()),
+                ("warp", c.warp().to_string()),
+            ];
+            let streams = [stream("frontseat", "rx"), stream("frontseat.tx", "tx")];
+            Some(ByteRecorder::create(path, clock, now, &streams, &facts)?)
+        }
+        None => None,
+    };
+    // The cycle's raw bytes from the front seat, kept for the recorder.
+    let mut raw_rx: Vec<u8> = Vec::with_capacity(if recorder.is_some() { 1 << 16 } else { 0 });
     let mut ports = PortSet::new(vec![port]);
     let mut framer = LineFramer::<MAX_LINE_BYTES>::default();
     let mut driver = Bluefin::new(
@@ -177,7 +207,12 @@ fn run(args: &Args) -> Result<(), String> {
         line_bytes.clear();
         line_ends.clear();
         let deadline = daemon::monotonic_ns() + POLL.0;
+        raw_rx.clear();
+        let keep_raw = recorder.is_some();
         ports.poll_until(deadline, |_, bytes, _| {
+            if keep_raw {
+                raw_rx.extend_from_slice(bytes);
+            }
             framer.push(bytes, |l| match l {
                 Ok(l) => {
                     line_bytes.extend_from_slice(l);
@@ -194,6 +229,9 @@ fn run(args: &Args) -> Result<(), String> {
                 }
             }
             None => stream_now = Nanos(now),
+        }
+        if let (Some(r), false) = (&recorder, raw_rx.is_empty()) {
+            r.record(0, stream_now.0, &raw_rx);
         }
         let tod = if c.vehicle {
             utc_tod()
@@ -354,6 +392,9 @@ fn run(args: &Args) -> Result<(), String> {
             &mut out,
         );
         for l in out.lines() {
+            if let Some(r) = &recorder {
+                r.record(1, stream_now.0, l);
+            }
             ports.ports[0].write(l, now);
         }
         out.clear();
@@ -396,5 +437,16 @@ fn run(args: &Args) -> Result<(), String> {
         losses = ports.ports[0].counters.losses,
         "cpt-frontseat stopping"
     );
+    if let Some(r) = recorder {
+        match r.finish() {
+            Ok(st) => tracing::info!(
+                reads = st.reads,
+                bytes = st.bytes,
+                dropped = st.dropped,
+                "byte recording written"
+            ),
+            Err(e) => tracing::error!("byte recording: {e}"),
+        }
+    }
     Ok(())
 }

@@ -14,3 +14,4 @@ pub mod ipc;
 pub mod latch;
 pub mod loopstats;
 pub mod port;
+pub mod record;

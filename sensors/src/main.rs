@@ -22,6 +22,7 @@ use cpt_ingest::clockmap::ClockMap;
 use cpt_ingest::decode::{FlowDecoder, FluorometerDecoder, NavDecoder, Raw};
 use cpt_ingest::Ingestor;
 use cpt_runtime::port::{ByteStream, PortSet};
+use cpt_runtime::record::{ByteRecorder, RecordClock, RecordedPort};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -32,6 +33,11 @@ use cpt_runtime::port::{ByteStream, PortSet};
 pub struct Args {
     #[command(flatten)]
     pub common: DaemonArgs,
+    /// Record every read of every instrument port, with its reception time
+    /// (mission time in a simulated domain), in this MCAP file: what
+    /// `cpt replay-bytes` flies the planner from.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<std::path::PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -125,18 +131,22 @@ fn run(args: &Args) -> Result<(), String> {
         .map_err(err)?;
     let mut decoders: Vec<Decoder> = Vec::new();
     let mut port_list = Vec::new();
+    let mut port_cfgs = Vec::new();
     if let Some(i) = iface {
         let timing = i.timing.on_warped_clock(c.warp());
         if let Some(f) = &i.fluorometer {
             port_list.push(ByteStream::new("fluorometer", &f.port).map_err(|e| e.to_string())?);
+            port_cfgs.push(f.port.clone());
             decoders.push(Decoder::Fluorometer(FluorometerDecoder::new(f, &timing)?));
         }
         if let Some(f) = &i.flow {
             port_list.push(ByteStream::new("flow", &f.port).map_err(|e| e.to_string())?);
+            port_cfgs.push(f.port.clone());
             decoders.push(Decoder::Flow(Box::new(FlowDecoder::new(f, &timing)?)));
         }
         if let Some(n) = &i.nav {
             port_list.push(ByteStream::new("nav", &n.port).map_err(|e| e.to_string())?);
+            port_cfgs.push(n.port.clone());
             decoders.push(Decoder::Nav(NavDecoder::new(
                 mission.frame(),
                 n.heading,
@@ -144,6 +154,33 @@ fn run(args: &Args) -> Result<(), String> {
             )?));
         }
     }
+    let recorder = match &args.record {
+        Some(path) => {
+            let streams: Vec<RecordedPort> = port_list
+                .iter()
+                .zip(&port_cfgs)
+                .map(
+                    |(p, cfg): (&ByteStream, &cpt_protocol::interface::Port)| RecordedPort {
+                        name: p.name().to_string(),
+                        port: cfg.describe(),
+                        direction: "rx".into(),
+                    },
+                )
+                .collect();
+            let (clock, now) = if sim_clock.is_some() {
+                (RecordClock::Simulated, 0)
+            } else {
+                (RecordClock::Monotonic, daemon::monotonic_ns())
+            };
+            let facts = [
+                ("mission", mission.mission.name.clone()),
+                ("recorder", "cpt-sensors".into()),
+                ("warp", c.warp().to_string()),
+            ];
+            Some(ByteRecorder::create(path, clock, now, &streams, &facts)?)
+        }
+        None => None,
+    };
     let mut ports = PortSet::new(port_list);
     // Each port's bytes of one wake-up (simulated domain) and where each
     // read of them ends with its reception time, made once.
@@ -210,9 +247,14 @@ fn run(args: &Args) -> Result<(), String> {
             }
             None => {
                 // Read the ports until the sample falls due.
-                let (ps, ds, rs) = (&mut ports, &mut decoders, &mut readings);
+                let (ps, ds, rs, rec) = (&mut ports, &mut decoders, &mut readings, &recorder);
                 let now = ticker.wait_with(|deadline| {
-                    ps.poll_until(deadline, |i, bytes, t| ds[i].push(bytes, Nanos(t), rs));
+                    ps.poll_until(deadline, |i, bytes, t| {
+                        if let Some(r) = rec {
+                            r.record(i, t, bytes);
+                        }
+                        ds[i].push(bytes, Nanos(t), rs)
+                    });
                 });
                 due[0] = now;
                 n_due = 1;
@@ -224,10 +266,13 @@ fn run(args: &Args) -> Result<(), String> {
         // after it. Readings newer than a sample wait for the next one. On
         // a vehicle the reception is the monotonic clock (poll_until).
         if clock_sub.is_some() {
-            for (d, (buf, reads)) in decoders.iter_mut().zip(&port_bytes) {
+            for (i, (d, (buf, reads))) in decoders.iter_mut().zip(&port_bytes).enumerate() {
                 let mut start = 0;
                 for &(end, rx) in reads {
                     let reception = Nanos(clock_map.reception(rx));
+                    if let Some(r) = &recorder {
+                        r.record(i, reception.0, &buf[start..end]);
+                    }
                     d.push(&buf[start..end], reception, &mut readings);
                     start = end;
                 }
@@ -340,6 +385,17 @@ fn run(args: &Args) -> Result<(), String> {
             rejects = %k.reasons(),
             "port"
         );
+    }
+    if let Some(r) = recorder {
+        match r.finish() {
+            Ok(st) => tracing::info!(
+                reads = st.reads,
+                bytes = st.bytes,
+                dropped = st.dropped,
+                "byte recording written"
+            ),
+            Err(e) => tracing::error!("byte recording: {e}"),
+        }
     }
     let k = ingest.counters();
     tracing::info!(published, accepted = ?k.accepted, rejected = k.total_rejected(), "cpt-sensors stopping");

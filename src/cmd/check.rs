@@ -166,6 +166,28 @@ impl Probe {
     }
 }
 
+/// The ports of a mission's `[interface]`, named as the daemons name them.
+pub fn interface_ports(cfg: &MissionConfig) -> Result<Vec<(&'static str, Port)>, super::CliError> {
+    let iface = cfg
+        .interface
+        .as_ref()
+        .ok_or_else(|| invalid("the mission file has no [interface] section: no ports"))?;
+    let mut v = Vec::new();
+    if let Some(f) = &iface.frontseat {
+        v.push(("frontseat", f.port.clone()));
+    }
+    if let Some(f) = &iface.fluorometer {
+        v.push(("fluorometer", f.port.clone()));
+    }
+    if let Some(f) = &iface.flow {
+        v.push(("flow", f.port.clone()));
+    }
+    if let Some(n) = &iface.nav {
+        v.push(("nav", n.port.clone()));
+    }
+    Ok(v)
+}
+
 fn check_ports(cfg: &MissionConfig, listen: Duration) -> CmdResult {
     let iface = cfg
         .interface

@@ -74,6 +74,7 @@ pub fn run(a: &Args) -> CmdResult {
         sync: false,
         interface: super::Link::Ipc,
         byte_fault: Vec::new(),
+        record_bytes: false,
     }
     .checked()?;
     let cfg = load_mission(&a.config)?;

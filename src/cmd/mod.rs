@@ -10,6 +10,8 @@ pub mod faults;
 pub mod fuzz;
 pub mod latency;
 pub mod log;
+pub mod record;
+pub mod replay_bytes;
 pub mod run;
 pub mod sim;
 pub mod soak;
@@ -162,6 +164,11 @@ pub struct HilArgs {
     /// connection and accepts none for the duration). Repeatable.
     #[arg(long, value_name = "FAULT")]
     pub byte_fault: Vec<cpt_protocol::interface::ByteFault>,
+    /// With `--interface bytes`: cpt-sensors and cpt-frontseat record every
+    /// port's bytes (OUT/bytes-sensors.mcap, OUT/bytes-frontseat.mcap), for
+    /// `cpt replay-bytes`.
+    #[arg(long)]
+    pub record_bytes: bool,
 }
 
 /// `--interface`.
@@ -176,6 +183,9 @@ pub const MAX_SPEED: f64 = 1000.0;
 
 impl HilArgs {
     pub fn checked(&self) -> Result<HilArgs, CliError> {
+        if self.record_bytes && self.interface != Link::Bytes {
+            return Err(invalid("--record-bytes needs --interface bytes"));
+        }
         if !self.byte_fault.is_empty() && self.interface != Link::Bytes {
             return Err(invalid(
                 "--byte-fault needs --interface bytes (the faults are injected into the emulated bytes)",

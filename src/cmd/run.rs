@@ -45,6 +45,7 @@ pub fn run(a: &Args) -> CmdResult {
         sync: h.sync,
         bytes: h.interface == super::Link::Bytes,
         byte_faults: h.byte_fault.clone(),
+        record_bytes: h.record_bytes,
         out: a.out.clone(),
         ipc_root: a.root.ipc_root.clone(),
         domain: a.domain.clone(),

@@ -132,6 +132,7 @@ pub fn run(a: &Args) -> CmdResult {
             sync: h.sync,
             bytes: h.interface == super::Link::Bytes,
             byte_faults: Vec::new(),
+            record_bytes: false,
             out: a.out.join("runs").join(seed.to_string()),
             ipc_root: a.root.ipc_root.clone(),
             domain: None,
