@@ -199,6 +199,13 @@ fn run(args: &Args) -> Result<(), String> {
     let mut nav_rejected = 0u64;
     let mut lines_rejected = 0u64;
     let mut heartbeat = Heartbeat::new(start);
+    // The byte path's reaction in a simulated domain: from the simulator's
+    // tick (published right after it wrote that step's instrument and
+    // navigation bytes) to the $BPRMB written for the command answering
+    // the sample made at that tick. Recent ticks, (mission time, stamp).
+    let mut ticks: std::collections::VecDeque<(u64, u64)> =
+        std::collections::VecDeque::with_capacity(1024);
+    let mut reaction = cpt_runtime::loopstats::Latency::default();
     // This cycle's lines, end to end, and where each ends: buffers made
     // once, reused every cycle.
     let mut line_bytes: Vec<u8> = Vec::with_capacity(64 * MAX_LINE_BYTES);
@@ -226,6 +233,10 @@ fn run(args: &Args) -> Result<(), String> {
             Some(clock) => {
                 while let Some(m) = clock.take() {
                     stream_now = Nanos(m.header.t_ns);
+                    if ticks.len() == ticks.capacity() {
+                        ticks.pop_front();
+                    }
+                    ticks.push_back((m.header.t_ns, m.header.stamp_ns));
                 }
             }
             None => stream_now = Nanos(now),
@@ -321,7 +332,9 @@ fn run(args: &Args) -> Result<(), String> {
         }
 
         let mut new_command = None;
+        let mut answers_t: Option<u64> = None;
         while let Some(m) = commands.take() {
+            answers_t = Some(m.header.t_ns);
             let c = Command {
                 heading_deg: m.heading_deg,
                 speed_mps: m.speed_mps,
@@ -379,6 +392,7 @@ fn run(args: &Args) -> Result<(), String> {
                 );
             }
         }
+        let steering_before = driver.status().steering_sent;
         driver.step(
             stream_now,
             tod,
@@ -398,12 +412,20 @@ fn run(args: &Args) -> Result<(), String> {
             ports.ports[0].write(l, now);
         }
         out.clear();
+        if driver.status().steering_sent > steering_before {
+            if let Some(&(_, tick_stamp)) =
+                answers_t.and_then(|t| ticks.iter().rev().find(|(tt, _)| *tt == t))
+            {
+                reaction.record(daemon::monotonic_ns().saturating_sub(tick_stamp));
+            }
+        }
 
         if heartbeat.due(now) {
             let s = driver.status();
             stats.send(
                 wire::LoopStatsMsg {
                     process: Process::Frontseat as u8,
+                    reaction_ns: reaction.summary(),
                     foreign_epoch: commands.foreign_epoch + aborts.foreign_epoch,
                     seq_gaps: commands.seq_gaps + aborts.seq_gaps,
                     ..Default::default()

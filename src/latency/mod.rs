@@ -28,7 +28,7 @@ use serde::Serialize;
 
 use hops::{hop_iceoryx2, hop_udp};
 pub use hops::{peer, HOP};
-use stack::through_stack;
+use stack::{through_bytes, through_stack};
 
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct PathStats {
@@ -93,6 +93,10 @@ pub struct Report {
     pub udp: PathStats,
     pub reaction: PathStats,
     pub end_to_end: PathStats,
+    /// Through the byte interface at real time: a sample's bytes out of
+    /// the simulator to the `$BPRMB` written for it (cpt-frontseat's
+    /// measure).
+    pub byte_path: PathStats,
     #[serde(rename = "loop")]
     pub fixed_rate_loop: LoopFigures,
 }
@@ -113,6 +117,7 @@ impl Report {
             ("udp", &self.udp),
             ("reaction", &self.reaction),
             ("end_to_end", &self.end_to_end),
+            ("byte_path", &self.byte_path),
         ] {
             let _ = writeln!(
                 t,
@@ -220,13 +225,24 @@ pub fn run(
         let (reaction, end_to_end) =
             through_stack(seconds, ipc_root, spin_us, rt_priority, &signals)?;
         interrupted()?;
+        eprintln!("  the byte path: sample bytes out to $BPRMB back, at real time ({seconds} s)");
+        let byte_path = through_bytes(seconds, ipc_root, &signals)?;
+        interrupted()?;
         eprintln!("  fixed-rate loop at {rate_hz} Hz");
         let fixed_rate_loop = fixed_rate_loop(rate_hz, count, &signals);
         interrupted()?;
-        Ok::<_, String>((poll, event, udp, reaction, end_to_end, fixed_rate_loop))
+        Ok::<_, String>((
+            poll,
+            event,
+            udp,
+            reaction,
+            end_to_end,
+            byte_path,
+            fixed_rate_loop,
+        ))
     })();
     drop(hogs);
-    let (poll, event, udp, reaction, end_to_end, fixed_rate_loop) = measured?;
+    let (poll, event, udp, reaction, end_to_end, byte_path, fixed_rate_loop) = measured?;
     Ok(Report {
         rate_hz,
         seconds,
@@ -240,6 +256,7 @@ pub fn run(
         udp,
         reaction,
         end_to_end,
+        byte_path,
         fixed_rate_loop,
     })
 }

@@ -120,3 +120,81 @@ pub(super) fn through_stack(
     let expected = commands / 2;
     Ok((reaction, PathStats::of(&mut e2e, expected)))
 }
+
+/// The byte path at real time: `cpt run --interface bytes --speed 1` for
+/// `seconds`, and cpt-frontseat's measure of it: from the simulator's tick
+/// at which a sample's bytes are out (the Bluefin navigation on TCP, ECO
+/// lines on the pty, PD0 over UDP; the tick is published right after) to
+/// the `$BPRMB` written for the command answering that sample. In between:
+/// cpt-frontseat's and cpt-sensors' drivers, the sample, the executive.
+pub(super) fn through_bytes(
+    seconds: f64,
+    ipc_root: &Path,
+    signals: &Signals,
+) -> Result<PathStats, String> {
+    let name = format!("latb-{}", std::process::id() % 100_000);
+    let out = std::env::temp_dir().join(format!("cpt-{name}"));
+    let _ = std::fs::remove_dir_all(&out);
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let mut cmd = Proc::new(exe);
+    crate::stack::die_with_launcher(&mut cmd);
+    let mut child = cmd
+        .args([
+            "run",
+            "--interface",
+            "bytes",
+            "--speed",
+            "1",
+            "--domain",
+            &name,
+        ])
+        .arg("--ipc-root")
+        .arg(ipc_root)
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .map_err(|e| format!("cpt run --interface bytes: {e}"))?;
+    let result = (|| {
+        let domain = Domain::new(&name, DomainKind::Sim, ipc_root).map_err(|e| e.to_string())?;
+        let cfg = domain.config().map_err(|e| e.to_string())?;
+        let node = ipc::node_named(&cfg, "cpt-latency-bytes").map_err(|e| e.to_string())?;
+        let mut stats: Sub<wire::LoopStatsMsg> =
+            Sub::observer(&node, &services::LOOPSTATS, 0).map_err(|e| e.to_string())?;
+        // cpt run picks its stack's epoch.
+        stats.accept_any_epoch(true);
+        let mut reaction = [0u64; 6];
+        let start = Instant::now();
+        while start.elapsed().as_secs_f64() < seconds && !signals.stop_requested() {
+            std::thread::sleep(Duration::from_millis(20));
+            if child.try_wait().ok().flatten().is_some() {
+                return Err("the byte-level stack stopped early".to_string());
+            }
+            while let Some(s) = stats.take() {
+                if s.process == Process::Frontseat as u8 && s.reaction_ns[4] > 0 {
+                    reaction = s.reaction_ns;
+                }
+            }
+        }
+        Ok(reaction)
+    })();
+    // Ctrl-C for cpt run: it stops its stack and cleans up.
+    // SAFETY: kill(2) on our child.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGINT);
+    }
+    let _ = child.wait();
+    let _ = std::fs::remove_dir_all(&out);
+    let r = result?;
+    let us = |v: u64| v as f64 / 1000.0;
+    Ok(PathStats {
+        samples: r[4],
+        lost: 0,
+        p50_us: us(r[0]),
+        p90_us: us(r[5]),
+        p99_us: us(r[1]),
+        p999_us: us(r[2]),
+        max_us: us(r[3]),
+    })
+}
