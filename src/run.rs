@@ -266,6 +266,13 @@ pub fn run(
         Sub::observer(&observer, &services::COMMAND, epoch).map_err(open_err)?;
     let mut clock: Sub<wire::SimClock> =
         Sub::observer(&observer, &services::SIM_CLOCK, epoch).map_err(open_err)?;
+    // The source-likelihood map's grid as of the declaration: whether the
+    // true source lay in its 95 % region (the campaign's figure, at the
+    // grid's resolution).
+    let mut map_grid: Sub<wire::MapGridMsg> =
+        Sub::observer(&observer, &services::MAP, epoch).map_err(open_err)?;
+    let mut declaration_grid: Option<Box<wire::MapGridMsg>> = None;
+    let mut declared_t: Option<u64> = None;
 
     let wall = Instant::now();
     let mut run = MissionRun::empty(opts.seed);
@@ -338,6 +345,7 @@ pub fn run(
                 last_detections = m.detections;
             }
             if m.declared && run.declared.is_none() {
+                declared_t = Some(m.header.t_ns);
                 run.declared = Some(V2::new(m.declared_x_m, m.declared_y_m));
                 run.time_to_declare_s = Some(Nanos(m.header.t_ns).as_secs_f64());
                 run.path_to_declare_m = Some(run.path_length_m);
@@ -363,6 +371,12 @@ pub fn run(
         }
         while let Some(c) = clock.take() {
             finished |= c.finished;
+        }
+        while let Some(g) = map_grid.take() {
+            // The grids up to the declaration (the last is its estimate's).
+            if declared_t.is_none_or(|t| g.header.t_ns <= t) {
+                declaration_grid = Some(Box::new(g));
+            }
         }
         if !opts.quiet && last_line.elapsed() > Duration::from_millis(250) {
             last_line = Instant::now();
@@ -454,7 +468,19 @@ pub fn run(
     while let Some(m) = commands.take() {
         cmd_log.push(command_row(&m));
     }
-    drop((truth, status, aborts, commands, clock));
+    while let Some(g) = map_grid.take() {
+        if declared_t.is_none_or(|t| g.header.t_ns <= t) {
+            declaration_grid = Some(Box::new(g));
+        }
+    }
+    if let (Some(g), Some(_)) = (&declaration_grid, run.declared) {
+        run.source_in_map_region = Some(cpt_missionlog::grid_region_contains(
+            g,
+            run.source.x,
+            run.source.y,
+        ));
+    }
+    drop((truth, status, aborts, commands, clock, map_grid));
     drop(observer);
     children.stop(Duration::from_secs(5));
     let _ = domain.clean_dead_nodes();

@@ -970,5 +970,15 @@ fn a_tool_attached_to_cpt_map_receives_the_source_likelihood_map() {
         s["declared"]["y_m"].as_f64().unwrap() - m.mean_y_m,
     );
     assert!(dx.hypot(dy) < 1e-9, "declared vs map mean: {dx}, {dy}");
+    // The run's containment figure is this grid's, for the true source
+    // (the campaign's source_in_map_region, at the grid's resolution).
+    let inside = cpt_missionlog::grid_region_contains(
+        &m,
+        s["source"]["x_m"].as_f64().unwrap(),
+        s["source"]["y_m"].as_f64().unwrap(),
+    );
+    assert_eq!(s["source_in_map_region"], inside, "{s}");
+    // A point far outside the OpArea is in no region.
+    assert!(!cpt_missionlog::grid_region_contains(&m, 1e6, 1e6));
     d.assert_clean();
 }

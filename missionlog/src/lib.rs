@@ -287,5 +287,21 @@ pub fn fill_map_grid(
     true
 }
 
+/// Whether `(x_m, y_m)` lies in a compact cell of the grid's 95 % region
+/// (false outside the grid). A compact cell counts when it holds any cell
+/// of the region, so this is the region at the grid's resolution.
+pub fn grid_region_contains(g: &cpt_protocol::wire::MapGridMsg, x_m: f64, y_m: f64) -> bool {
+    if !(g.cell_m > 0.0 && x_m.is_finite() && y_m.is_finite()) {
+        return false;
+    }
+    let fx = (x_m - g.origin_x_m) / g.cell_m;
+    let fy = (y_m - g.origin_y_m) / g.cell_m;
+    if fx < 0.0 || fy < 0.0 || fx >= f64::from(g.nx) || fy >= f64::from(g.ny) {
+        return false;
+    }
+    let i = fy as usize * usize::from(g.nx) + fx as usize;
+    g.region.get(i).is_some_and(|&c| c == 1)
+}
+
 #[cfg(test)]
 mod tests;
