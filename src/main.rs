@@ -5,7 +5,7 @@ mod cmd;
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 
 use cmd::{
     abort, bench, check, demo, faults, fuzz, latency, log, record, replay_bytes, run, sim, soak,
@@ -80,6 +80,19 @@ enum Cmd {
     /// Fuzz every instrument and front-seat parser with mutated frames
     /// (deterministic; default 10^6 inputs each); exit 1 if any panicked.
     Fuzz(fuzz::Args),
+    /// Print a shell completion script (bash, zsh, fish, elvish,
+    /// powershell) to standard output.
+    Completions {
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+    /// Write the man pages (cpt.1 and one per subcommand, cpt-run.1 ...)
+    /// into a directory.
+    Man {
+        /// Where the pages go.
+        #[arg(long, default_value = "out/man")]
+        out: std::path::PathBuf,
+    },
     /// Fly the planner against a scripted corridor plume with a kinematic
     /// vehicle and report what it did.
     Demo(demo::Args),
@@ -109,6 +122,11 @@ fn main() -> ExitCode {
         Cmd::Log { command } => log::summary(&command),
         Cmd::Demo(a) => demo::run(&a),
         Cmd::Fuzz(a) => fuzz::run(&a),
+        Cmd::Completions { shell } => {
+            clap_complete::generate(shell, &mut Cli::command(), "cpt", &mut std::io::stdout());
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Man { out } => man_pages(&out),
         Cmd::ReplayBytes(a) => replay_bytes::run(&a),
         Cmd::Record(a) => record::run(&a),
     };
@@ -116,4 +134,27 @@ fn main() -> ExitCode {
         eprintln!("error: {e}");
         e.exit_code()
     })
+}
+
+/// cpt.1 and a page per visible subcommand.
+fn man_pages(out: &std::path::Path) -> cmd::CmdResult {
+    cmd::create_dir(out)?;
+    let write = |name: &str, c: clap::Command| {
+        let mut page = Vec::new();
+        clap_mangen::Man::new(c)
+            .render(&mut page)
+            .map_err(|e| cmd::failed(format!("{name}: {e}")))?;
+        let path = out.join(format!("{name}.1"));
+        std::fs::write(&path, page).map_err(|e| cmd::failed(format!("{}: {e}", path.display())))
+    };
+    let top = Cli::command();
+    let mut n = 1;
+    for sub in top.get_subcommands().filter(|s| !s.is_hide_set()) {
+        let name = format!("cpt-{}", sub.get_name());
+        write(&name, sub.clone().name(name.clone()))?;
+        n += 1;
+    }
+    write("cpt", top)?;
+    println!("wrote {n} man pages into {}", out.display());
+    Ok(ExitCode::SUCCESS)
 }

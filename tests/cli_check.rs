@@ -390,3 +390,53 @@ port = {{ kind = "udp", bind = "{flow}" }}
         );
     }
 }
+
+/// Completions and man pages come from the same clap definitions as the
+/// commands: every subcommand is in them.
+#[test]
+fn completions_and_man_pages_cover_every_subcommand() {
+    let subs = [
+        "check",
+        "sim",
+        "run",
+        "abort",
+        "latency",
+        "top",
+        "bench",
+        "soak",
+        "faults",
+        "replay",
+        "replay-bytes",
+        "record",
+        "plot",
+        "log",
+        "fuzz",
+        "demo",
+    ];
+    for shell in ["bash", "zsh", "fish"] {
+        let out = cpt(&["completions", shell]);
+        assert!(out.status.success(), "{shell}");
+        let text = String::from_utf8_lossy(&out.stdout);
+        for s in subs {
+            assert!(text.contains(s), "{shell} completions lack {s}");
+        }
+    }
+    assert!(!cpt(&["completions", "tcsh"]).status.success());
+    let dir = std::env::temp_dir().join(format!("cpt-man-{}", std::process::id()));
+    let out = cpt(&["man", "--out", dir.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for page in std::iter::once("cpt".to_string()).chain(subs.iter().map(|s| format!("cpt-{s}"))) {
+        let text = std::fs::read_to_string(dir.join(format!("{page}.1")))
+            .unwrap_or_else(|e| panic!("{page}.1: {e}"));
+        assert!(text.contains(&format!(".TH {page} 1")), "{page}.1");
+    }
+    assert!(
+        !dir.join("cpt-latency-peer.1").exists(),
+        "a hidden command got a page"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
