@@ -145,6 +145,23 @@ fn the_units_pass_systemd_analyze_verify() {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    let _ = std::fs::remove_dir_all(&dir);
     assert!(out.status.success() && said.trim().is_empty(), "{said}");
+    // Hardened: systemd's exposure score at most 4 ("OK") for every daemon.
+    for d in ["cpt-watchdog", "cpt-sensors", "cpt-executive", "cpt-sim", "cpt-frontseat"] {
+        let out = Command::new("systemd-analyze")
+            .args(["security", "--offline=yes"])
+            .arg(dir.join(format!("{d}.service")))
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout);
+        let score: f64 = text
+            .lines()
+            .find_map(|l| l.split("exposure level for").nth(1))
+            .and_then(|rest| rest.split(':').nth(1))
+            .and_then(|v| v.split_whitespace().next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("{d}: no exposure level in {text}"));
+        assert!(score <= 4.0, "{d}: exposure {score}\n{text}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
