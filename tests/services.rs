@@ -147,7 +147,13 @@ fn the_units_pass_systemd_analyze_verify() {
     );
     assert!(out.status.success() && said.trim().is_empty(), "{said}");
     // Hardened: systemd's exposure score at most 4 ("OK") for every daemon.
-    for d in ["cpt-watchdog", "cpt-sensors", "cpt-executive", "cpt-sim", "cpt-frontseat"] {
+    for d in [
+        "cpt-watchdog",
+        "cpt-sensors",
+        "cpt-executive",
+        "cpt-sim",
+        "cpt-frontseat",
+    ] {
         let out = Command::new("systemd-analyze")
             .args(["security", "--offline=yes"])
             .arg(dir.join(format!("{d}.service")))

@@ -72,6 +72,41 @@ pub struct Startup {
 pub enum LogFormat {
     Human,
     Json,
+    /// For journald (a systemd unit's stderr): each line starts with its
+    /// syslog priority, `<3>` error, `<4>` warning, `<6>` info, `<7>`
+    /// debug and trace, so `journalctl -p warning` shows the aborts; no
+    /// time stamp (the journal keeps its own).
+    Journal,
+}
+
+/// The syslog priority prefix of a tracing level (sd-daemon(3)).
+pub fn syslog_prefix(level: &tracing::Level) -> &'static str {
+    match *level {
+        tracing::Level::ERROR => "<3>",
+        tracing::Level::WARN => "<4>",
+        tracing::Level::INFO => "<6>",
+        _ => "<7>",
+    }
+}
+
+/// Text lines with the syslog priority first ([`LogFormat::Journal`]).
+struct JournalFormat<F>(F);
+
+impl<S, N, F> tracing_subscriber::fmt::FormatEvent<S, N> for JournalFormat<F>
+where
+    S: tracing::Subscriber + for<'a> tracing_subscriber::registry::LookupSpan<'a>,
+    N: for<'a> tracing_subscriber::fmt::FormatFields<'a> + 'static,
+    F: tracing_subscriber::fmt::FormatEvent<S, N>,
+{
+    fn format_event(
+        &self,
+        ctx: &tracing_subscriber::fmt::FmtContext<'_, S, N>,
+        mut writer: tracing_subscriber::fmt::format::Writer<'_>,
+        event: &tracing::Event<'_>,
+    ) -> std::fmt::Result {
+        writer.write_str(syslog_prefix(event.metadata().level()))?;
+        self.0.format_event(ctx, writer, event)
+    }
 }
 
 impl DaemonArgs {
@@ -132,6 +167,12 @@ pub fn init_logging(format: LogFormat) {
     let _ = match format {
         LogFormat::Human => builder.try_init(),
         LogFormat::Json => builder.json().try_init(),
+        LogFormat::Journal => builder
+            .with_ansi(false)
+            .event_format(JournalFormat(
+                tracing_subscriber::fmt::format().without_time(),
+            ))
+            .try_init(),
     };
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Warn);
 }
