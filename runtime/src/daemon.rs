@@ -79,6 +79,10 @@ pub enum LogFormat {
     Journal,
 }
 
+/// Exit status of a daemon refusing its configuration (sysexits'
+/// EX_CONFIG): the mission file, its checks, the domain name.
+pub const EX_CONFIG: u8 = 78;
+
 /// The syslog priority prefix of a tracing level (sd-daemon(3)).
 pub fn syslog_prefix(level: &tracing::Level) -> &'static str {
     match *level {
@@ -132,8 +136,17 @@ impl DaemonArgs {
         &self,
         check: impl FnOnce(&MissionConfig) -> Result<(), String>,
     ) -> Result<Startup, String> {
-        let mission = MissionConfig::load(&self.config).map_err(|e| e.to_string())?;
-        check(&mission)?;
+        // A configuration error is not a failure a restart can cure: it
+        // exits EX_CONFIG at once (the units' RestartPreventExitStatus),
+        // before anything of the domain exists.
+        let mission = MissionConfig::load(&self.config)
+            .map_err(|e| e.to_string())
+            .and_then(|m| check(&m).map(|()| m))
+            .and_then(|m| self.domain().map(|_| m).map_err(|e| e.to_string()))
+            .unwrap_or_else(|e| {
+                tracing::error!("{e}");
+                std::process::exit(i32::from(EX_CONFIG));
+            });
         let signals = Signals::install().map_err(|e| format!("signal handlers: {e}"))?;
         let domain = self.domain().map_err(|e| e.to_string())?;
         let ipc = domain.config().map_err(|e| e.to_string())?;

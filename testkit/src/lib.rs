@@ -105,16 +105,18 @@ pub fn config_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config")
 }
 
-/// A daemon binary given a mission file that cannot be read exits non-zero
-/// and names the file on stderr, before it opens any shared memory.
+/// A daemon binary given a mission file that cannot be read exits with
+/// EX_CONFIG (78, which the units do not restart) and names the file on
+/// stderr, before it opens any shared memory.
 pub fn daemon_refuses_unreadable_mission(binary: &str) {
     let missing = "/nonexistent/cpt-start-test/mission.toml";
     let out = Command::new(binary)
         .args(["--config", missing, "--domain", "start-test"])
         .output()
         .unwrap_or_else(|e| panic!("{binary}: cannot start: {e}"));
-    assert!(
-        !out.status.success(),
+    assert_eq!(
+        out.status.code(),
+        Some(78),
         "{binary}: exit status {}",
         out.status
     );
