@@ -186,6 +186,12 @@ pub(super) fn through_bytes(
     }
     let _ = child.wait();
     let _ = std::fs::remove_dir_all(&out);
+    // The domain was named here: nothing of it stays (salt, root, node
+    // counter).
+    if let Ok(domain) = Domain::new(&name, DomainKind::Sim, ipc_root) {
+        let _ = domain.clean_dead_nodes();
+        domain.purge();
+    }
     let r = result?;
     let us = |v: u64| v as f64 / 1000.0;
     Ok(PathStats {
