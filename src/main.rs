@@ -8,8 +8,8 @@ use std::process::ExitCode;
 use clap::{CommandFactory, Parser, Subcommand};
 
 use cmd::{
-    abort, bench, check, demo, faults, fuzz, latency, log, record, replay_bytes, run, sim, soak,
-    top,
+    abort, bench, check, demo, faults, fuzz, ipc_config, latency, log, record, replay_bytes, run,
+    sim, soak, top,
 };
 
 #[derive(Parser)]
@@ -80,6 +80,9 @@ enum Cmd {
     /// Fuzz every instrument and front-seat parser with mutated frames
     /// (deterministic; default 10^6 inputs each); exit 1 if any panicked.
     Fuzz(fuzz::Args),
+    /// Print (or write) the iceoryx2.toml of a domain, for outside tools
+    /// (iox2, the Python and C++ bindings): root path and salted prefix.
+    IpcConfig(ipc_config::Args),
     /// Print a shell completion script (bash, zsh, fish, elvish,
     /// powershell) to standard output.
     Completions {
@@ -122,6 +125,7 @@ fn main() -> ExitCode {
         Cmd::Log { command } => log::summary(&command),
         Cmd::Demo(a) => demo::run(&a),
         Cmd::Fuzz(a) => fuzz::run(&a),
+        Cmd::IpcConfig(a) => ipc_config::run(&a),
         Cmd::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "cpt", &mut std::io::stdout());
             Ok(ExitCode::SUCCESS)

@@ -8,6 +8,7 @@ pub mod check;
 pub mod demo;
 pub mod faults;
 pub mod fuzz;
+pub mod ipc_config;
 pub mod latency;
 pub mod log;
 pub mod record;
