@@ -376,7 +376,7 @@ pub mod services {
     const fn raw(name: &'static str) -> ServiceSpec {
         ServiceSpec {
             vehicle_side: true,
-            ..spec(name, Process::Sim, 4, 64, 0)
+            ..spec(name, Process::Sim, 8, 64, 0)
         }
     }
 
@@ -392,15 +392,17 @@ pub mod services {
     // The clock: cpt-sensors, the watchdog, the launcher, cpt-frontseat
     // and a user's tool.
     pub const SIM_CLOCK: ServiceSpec = spec("cpt/sim/clock", Process::Sim, 8, 1024, 0);
-    pub const TRUTH: ServiceSpec = spec("cpt/sim/truth", Process::Sim, 4, 1024, 0);
-    pub const SAMPLE: ServiceSpec = spec("cpt/sample", Process::Sensors, 4, 64, 0);
+    // Truth and samples: the launcher, the executive, the watchdog, and
+    // room for at least four outside tools.
+    pub const TRUTH: ServiceSpec = spec("cpt/sim/truth", Process::Sim, 8, 1024, 0);
+    pub const SAMPLE: ServiceSpec = spec("cpt/sample", Process::Sensors, 8, 64, 0);
     // Commands: cpt-sim, the watchdog, the launcher, cpt-frontseat, and
     // room for outside tools (cpt top, a user's).
     pub const COMMAND: ServiceSpec = spec("cpt/command", Process::Executive, 8, 1024, 1);
-    pub const STATUS: ServiceSpec = spec("cpt/status", Process::Executive, 4, 1024, 1);
+    pub const STATUS: ServiceSpec = spec("cpt/status", Process::Executive, 8, 1024, 1);
     // The source-likelihood map, every 5 s of sample time: a late reader
     // gets the last one.
-    pub const MAP: ServiceSpec = spec("cpt/map", Process::Executive, 4, 4, 1);
+    pub const MAP: ServiceSpec = spec("cpt/map", Process::Executive, 8, 4, 1);
     // The abort: cpt-sim, the launcher, cpt-frontseat, outside tools.
     pub const ABORT: ServiceSpec = spec("cpt/abort", Process::Watchdog, 8, 16, 1);
     pub const LOOPSTATS: ServiceSpec = ServiceSpec {
