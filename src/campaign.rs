@@ -27,7 +27,7 @@ pub struct Entry {
 }
 
 /// The figures of one mission, one row of `runs.csv`.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct Row {
     pub scenario: String,
     pub seed: u64,
@@ -241,6 +241,10 @@ pub struct Plan<'a> {
     pub runs: u64,
     pub first_seed: u64,
     pub success_radius_m: f64,
+    /// Run only the K-th of N disjoint slices `(K, N)`, K from 1: mission
+    /// `i` of the ordered (scenario, seed) list belongs to slice
+    /// `i % N + 1`.
+    pub shard: Option<(u64, u64)>,
 }
 
 impl Plan<'_> {
@@ -271,6 +275,9 @@ pub fn run(
     };
     let tasks: Vec<(usize, u64)> = (0..plan.entries.len())
         .flat_map(|e| (0..plan.runs).map(move |i| (e, plan.seed(i))))
+        .enumerate()
+        .filter(|(i, _)| plan.shard.is_none_or(|(k, n)| *i as u64 % n == k - 1))
+        .map(|(_, t)| t)
         .collect();
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
@@ -401,12 +408,12 @@ pub struct BenchReport<'a> {
     pub scenarios: &'a BTreeMap<String, Stats>,
     pub success_radius_m: f64,
     pub wall_jobs: usize,
-    pub wall_kernels: &'static str,
+    pub wall_kernels: String,
     pub wall_time_s: f64,
 }
 
 /// How a HIL campaign ran the stack.
-#[derive(Clone, Copy, Debug, Serialize)]
+#[derive(Clone, Copy, Debug, Serialize, serde::Deserialize)]
 pub struct HilMode {
     pub speed: f64,
     pub sync: bool,

@@ -19,7 +19,7 @@ use cpt_simulator::isa::Isa;
 use cpt_simulator::{Geometry, Readings, Scenario, World};
 
 /// How a mission ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Outcome {
     /// A source was declared (the vehicle then flew the Fly-By and home,

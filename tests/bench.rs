@@ -164,3 +164,77 @@ fn a_campaign_draws_its_geometry_per_seed_and_cpt_sim_flies_mission_n_again() {
     }
     let _ = std::fs::remove_dir_all(base);
 }
+
+#[test]
+fn shards_merged_give_the_single_runs_outputs_and_a_missing_slice_is_refused() {
+    let base = std::env::temp_dir().join(format!("cpt-shard-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let single = without_timing(bench("2", &base.join("all")));
+    let shard_out = |k: u64| base.join(format!("s{k}"));
+    for k in 1..=3u64 {
+        let shard = format!("{k}/3");
+        let out = shard_out(k);
+        let out_s = out.to_str().unwrap();
+        cpt(&[
+            "bench",
+            "--scenario",
+            "config/scenarios/default.toml",
+            "config/scenarios/nw_fast_12.toml",
+            "--runs",
+            "3",
+            "--seed",
+            "5",
+            "--jobs",
+            "1",
+            "--shard",
+            &shard,
+            "--out",
+            out_s,
+        ]);
+        // Six missions in three disjoint slices of two.
+        let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+        assert_eq!(csv.lines().count(), 1 + 2, "{shard}: {csv}");
+    }
+    let merged = base.join("merged");
+    let dirs: Vec<String> = [3, 1, 2]
+        .iter()
+        .map(|k| shard_out(*k).display().to_string())
+        .collect();
+    cpt(&[
+        "bench",
+        "merge",
+        &dirs[0],
+        &dirs[1],
+        &dirs[2],
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    let joined: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(merged.join("bench.json")).unwrap()).unwrap();
+    assert_eq!(without_timing(joined), single);
+    assert_eq!(
+        std::fs::read(merged.join("runs.csv")).unwrap(),
+        std::fs::read(base.join("all/runs.csv")).unwrap()
+    );
+    for chart in ["declarations.png", "success.png"] {
+        assert_eq!(
+            std::fs::read(merged.join(chart)).unwrap(),
+            std::fs::read(base.join("all").join(chart)).unwrap(),
+            "{chart}"
+        );
+    }
+    // A missing slice, or one given twice, is refused by name.
+    for given in [vec![&dirs[0], &dirs[1]], vec![&dirs[0], &dirs[0], &dirs[1]]] {
+        let mut args = vec!["bench", "merge"];
+        args.extend(given.iter().map(|d| d.as_str()));
+        let o = Command::new(env!("CARGO_BIN_EXE_cpt"))
+            .args(&args)
+            .args(["--out", base.join("bad").to_str().unwrap()])
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains("slice"), "{err}");
+    }
+    let _ = std::fs::remove_dir_all(&base);
+}

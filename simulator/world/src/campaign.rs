@@ -70,7 +70,7 @@ fn yes() -> bool {
 }
 
 /// The geometry one mission flew (drawn or fixed).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct Geometry {
     pub flow_speed_mps: f64,
     pub flow_direction_deg: f64,
