@@ -460,15 +460,7 @@ fn run(args: &Args) -> Result<(), String> {
         "cpt-frontseat stopping"
     );
     if let Some(r) = recorder {
-        match r.finish() {
-            Ok(st) => tracing::info!(
-                reads = st.reads,
-                bytes = st.bytes,
-                dropped = st.dropped,
-                "byte recording written"
-            ),
-            Err(e) => tracing::error!("byte recording: {e}"),
-        }
+        r.finish_logged();
     }
     Ok(())
 }

@@ -163,6 +163,20 @@ impl ByteRecorder {
         self.stop()
     }
 
+    /// [`ByteRecorder::finish`], its figures (or its error) logged: a
+    /// daemon's last word on its recording.
+    pub fn finish_logged(self) {
+        match self.finish() {
+            Ok(st) => tracing::info!(
+                reads = st.reads,
+                bytes = st.bytes,
+                dropped = st.dropped,
+                "byte recording written"
+            ),
+            Err(e) => tracing::error!("byte recording: {e}"),
+        }
+    }
+
     fn stop(&mut self) -> Result<RecordStats, String> {
         self.tx = None;
         match self.thread.take() {

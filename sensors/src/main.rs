@@ -305,18 +305,7 @@ fn run(args: &Args) -> Result<(), String> {
                 });
             }
             // Port readings stamped up to t.
-            pending_raw.retain(|r| {
-                if raw_t(r) > t {
-                    return true;
-                }
-                let _ = match r {
-                    Raw::Nav(x) => ingest.offer_nav(x),
-                    Raw::Heading(x) => ingest.offer_heading(x),
-                    Raw::Fluorometer(x) => ingest.offer_fluorometer(x),
-                    Raw::Flow(x) => ingest.offer_flow(x),
-                };
-                false
-            });
+            ingest.offer_due(&mut pending_raw, t);
             let sample = ingest.sample(Nanos(t));
             samples.send(
                 wire::SampleMsg {
@@ -387,15 +376,7 @@ fn run(args: &Args) -> Result<(), String> {
         );
     }
     if let Some(r) = recorder {
-        match r.finish() {
-            Ok(st) => tracing::info!(
-                reads = st.reads,
-                bytes = st.bytes,
-                dropped = st.dropped,
-                "byte recording written"
-            ),
-            Err(e) => tracing::error!("byte recording: {e}"),
-        }
+        r.finish_logged();
     }
     let k = ingest.counters();
     tracing::info!(published, accepted = ?k.accepted, rejected = k.total_rejected(), "cpt-sensors stopping");
@@ -430,15 +411,6 @@ impl Decoder {
             Decoder::Flow(d) => d.counters,
             Decoder::Nav(d) => d.counters,
         }
-    }
-}
-
-fn raw_t(r: &Raw) -> u64 {
-    match r {
-        Raw::Nav(x) => x.t_ns,
-        Raw::Heading(x) => x.t_ns,
-        Raw::Fluorometer(x) => x.t_ns,
-        Raw::Flow(x) => x.t_ns,
     }
 }
 

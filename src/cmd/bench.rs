@@ -240,16 +240,7 @@ pub fn run(a: &Args) -> CmdResult {
         std::fs::write(&path, text)
             .map_err(|e| failed(format!("{}: cannot write: {e}", path.display())))?;
     }
-    let bench_json = a.out.join("bench.json");
-    let csv = a.out.join("runs.csv");
-    let json = serde_json::to_string_pretty(&report).map_err(failed)?;
-    for (path, text) in [
-        (&bench_json, json + "\n"),
-        (&csv, campaign::runs_csv(&rows)),
-    ] {
-        std::fs::write(path, text)
-            .map_err(|e| failed(format!("{}: cannot write: {e}", path.display())))?;
-    }
+    let (bench_json, csv) = write_outputs(&a.out, &report, &rows)?;
     print!("{}", campaign::table(&per, &overall));
     println!(
         "{} missions in {:.1} s on {} threads: {:.0} missions/minute",
@@ -265,6 +256,22 @@ pub fn run(a: &Args) -> CmdResult {
         csv.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// bench.json and runs.csv into `out`; their paths.
+fn write_outputs(
+    out: &std::path::Path,
+    report: &BenchReport<'_>,
+    rows: &[campaign::Row],
+) -> Result<(PathBuf, PathBuf), super::CliError> {
+    let bench_json = out.join("bench.json");
+    let csv = out.join("runs.csv");
+    let json = serde_json::to_string_pretty(report).map_err(failed)?;
+    for (path, text) in [(&bench_json, json + "\n"), (&csv, campaign::runs_csv(rows))] {
+        std::fs::write(path, text)
+            .map_err(|e| failed(format!("{}: cannot write: {e}", path.display())))?;
+    }
+    Ok((bench_json, csv))
 }
 
 /// `cpt bench merge`: the shards' rows joined in the order of a single run
@@ -343,16 +350,7 @@ fn merge(shards: &[PathBuf], out: &std::path::Path) -> CmdResult {
         wall_kernels: first.wall_kernels.clone(),
         wall_time_s: wall_s,
     };
-    let bench_json = out.join("bench.json");
-    let csv = out.join("runs.csv");
-    let json = serde_json::to_string_pretty(&report).map_err(failed)?;
-    for (path, text) in [
-        (&bench_json, json + "\n"),
-        (&csv, campaign::runs_csv(&rows)),
-    ] {
-        std::fs::write(path, text)
-            .map_err(|e| failed(format!("{}: cannot write: {e}", path.display())))?;
-    }
+    let (bench_json, csv) = write_outputs(out, &report, &rows)?;
     print!("{}", campaign::table(&per, &overall));
     cpt::charts::campaign(&rows, &per, first.success_radius_m, out).map_err(failed)?;
     println!(

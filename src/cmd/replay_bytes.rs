@@ -112,15 +112,6 @@ impl Decode {
     }
 }
 
-fn raw_t(r: &Raw) -> u64 {
-    match r {
-        Raw::Nav(x) => x.t_ns,
-        Raw::Heading(x) => x.t_ns,
-        Raw::Fluorometer(x) => x.t_ns,
-        Raw::Flow(x) => x.t_ns,
-    }
-}
-
 pub fn run(a: &Args) -> CmdResult {
     let cfg = load_mission(&a.config)?;
     let iface = cfg.interface.as_ref().ok_or_else(|| {
@@ -261,18 +252,7 @@ pub fn run(a: &Args) -> CmdResult {
             pending.append(&mut fresh);
         }
         ingest.set_now(Nanos(next));
-        pending.retain(|r| {
-            if raw_t(r) > next {
-                return true;
-            }
-            let _ = match r {
-                Raw::Nav(x) => ingest.offer_nav(x),
-                Raw::Heading(x) => ingest.offer_heading(x),
-                Raw::Fluorometer(x) => ingest.offer_fluorometer(x),
-                Raw::Flow(x) => ingest.offer_flow(x),
-            };
-            false
-        });
+        ingest.offer_due(&mut pending, next);
         let sample = ingest.sample(Nanos(next));
         let step = planner.step(&Observation::from(&sample));
         planner.post_step();

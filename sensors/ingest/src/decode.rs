@@ -35,6 +35,18 @@ pub enum Raw {
     Flow(RawFlow),
 }
 
+impl Raw {
+    /// The reading's time, ns.
+    pub fn t_ns(&self) -> u64 {
+        match self {
+            Raw::Nav(x) => x.t_ns,
+            Raw::Heading(x) => x.t_ns,
+            Raw::Fluorometer(x) => x.t_ns,
+            Raw::Flow(x) => x.t_ns,
+        }
+    }
+}
+
 fn aligner(t: &Timing, latency: Nanos) -> Result<TimeAligner, String> {
     let cfg = AlignConfig::from_timing(t, latency.0)
         .ok_or_else(|| format!("interface.timing {t:?}: not usable by the time aligner"))?;

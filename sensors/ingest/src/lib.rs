@@ -235,6 +235,28 @@ impl Ingestor {
         )
     }
 
+    /// A decoded reading, whatever its kind.
+    pub fn offer_raw(&mut self, r: &decode::Raw) -> Result<(), Reject> {
+        match r {
+            decode::Raw::Nav(x) => self.offer_nav(x),
+            decode::Raw::Heading(x) => self.offer_heading(x),
+            decode::Raw::Fluorometer(x) => self.offer_fluorometer(x),
+            decode::Raw::Flow(x) => self.offer_flow(x),
+        }
+    }
+
+    /// Offer the readings of `pending` stamped at or before `t_ns` (for the
+    /// sample at `t_ns`) and keep the newer ones for a later sample.
+    pub fn offer_due(&mut self, pending: &mut Vec<decode::Raw>, t_ns: u64) {
+        pending.retain(|r| {
+            if r.t_ns() > t_ns {
+                return true;
+            }
+            let _ = self.offer_raw(r);
+            false
+        });
+    }
+
     /// The sample at time `t` (the loop's release time).
     pub fn sample(&mut self, t: Nanos) -> SensorSample {
         self.set_now(t);
