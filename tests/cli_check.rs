@@ -440,3 +440,35 @@ fn completions_and_man_pages_cover_every_subcommand() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A tool pointed at a domain that does not exist says so at once and
+/// makes nothing (no root, no salt, no node counter for a mistyped name).
+#[test]
+fn tools_refuse_a_domain_that_does_not_exist_and_leave_nothing() {
+    let name = format!("nosuch{}", std::process::id() % 100_000);
+    for args in [
+        vec!["top", "--domain", &name],
+        vec!["ipc-config", "--domain", &name],
+    ] {
+        let out = cpt(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(&name) && err.contains("no simulated domain"),
+            "{args:?}: {err}"
+        );
+    }
+    let d = cpt_runtime::ipc::Domain::new(
+        &name,
+        cpt_runtime::ipc::DomainKind::Sim,
+        &cpt_runtime::ipc::default_ipc_root(),
+    )
+    .unwrap();
+    assert!(!d.root().exists() && !d.salt_path().exists());
+    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&d.base_prefix()))
+        .collect();
+    assert!(shm.is_empty(), "{shm:?}");
+}

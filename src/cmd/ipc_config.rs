@@ -6,8 +6,6 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use cpt_runtime::ipc::Domain;
-
 use super::{failed, CmdResult, DomainArgs};
 
 #[derive(clap::Args, Debug)]
@@ -22,19 +20,7 @@ pub struct Args {
 
 pub fn run(a: &Args) -> CmdResult {
     let d = &a.domain;
-    let domain = Domain::new(&d.domain, d.kind(), &d.root.ipc_root).map_err(failed)?;
-    if !d
-        .root
-        .ipc_root
-        .join(domain.salt_path().file_name().unwrap_or_default())
-        .exists()
-    {
-        return Err(failed(format!(
-            "domain {:?} has no salt at {}: not started under this IPC root (or not readable by this user)",
-            d.domain,
-            domain.salt_path().display()
-        )));
-    }
+    let domain = d.existing()?;
     let cfg = domain.config().map_err(failed)?;
     let text = toml::to_string(&cfg).map_err(|e| failed(format!("iceoryx2 config: {e}")))?;
     let text = format!(

@@ -139,6 +139,25 @@ impl DomainArgs {
     pub fn open(&self) -> Result<Domain, CliError> {
         Domain::new(&self.domain, self.kind(), &self.root.ipc_root).map_err(invalid)
     }
+
+    /// [`DomainArgs::open`] for a tool that watches a stack: the domain
+    /// must exist (its salt is made by the stack's first daemon), or the
+    /// tool would create it, wait for services that never come and leave
+    /// a root and a node counter behind for a mistyped name.
+    pub fn existing(&self) -> Result<Domain, CliError> {
+        let d = self.open()?;
+        if !d.salt_path().exists() {
+            return Err(invalid(format!(
+                "no {} domain {:?} under {} (no {}): is its stack running, under this IPC root and user{}?",
+                if self.vehicle { "vehicle" } else { "simulated" },
+                self.domain,
+                self.root.ipc_root.display(),
+                d.salt_path().display(),
+                if self.vehicle { "" } else { ", or is it a vehicle one (--vehicle)" }
+            )));
+        }
+        Ok(d)
+    }
 }
 
 /// How the HIL stack's world runs against the wall clock.

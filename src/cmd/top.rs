@@ -15,6 +15,7 @@ pub struct Args {
 
 pub fn run(a: &Args) -> CmdResult {
     let d = &a.domain;
+    d.existing()?;
     cpt::top::run(&d.domain, &d.root.ipc_root, d.vehicle, a.seconds, 0).map_err(failed)?;
     Ok(ExitCode::SUCCESS)
 }
