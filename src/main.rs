@@ -109,6 +109,9 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    // The library's warnings (a port lost, a recording's error) on stderr;
+    // RUST_LOG for more, NO_COLOR honoured.
+    cpt_runtime::daemon::init_logging_at(cpt_runtime::daemon::LogFormat::Human, "warn");
     let result = match Cli::parse().command {
         Cmd::Check(a) => check::run(&a),
         Cmd::Sim(a) => sim::run(&a),
