@@ -25,6 +25,10 @@ pub struct Args {
     /// `env/N`.
     #[arg(long, value_name = "K/N")]
     pub shard: Option<String>,
+    /// No progress report (on a terminal a bar with an ETA, otherwise a
+    /// plain line every 5 %).
+    #[arg(long, short)]
+    pub quiet: bool,
     /// Mission file (TOML).
     #[arg(long, default_value = "config/mission.toml")]
     pub config: PathBuf,
@@ -182,15 +186,12 @@ pub fn run(a: &Args) -> CmdResult {
         .max(1);
     create_dir(&a.out)?;
     let total = entries.len() * a.runs as usize;
-    let step = (total / 20).max(1);
-    let progress = |done: usize| {
-        if done.is_multiple_of(step) || done == total {
-            eprint!("\r  {done}/{total} missions");
-            if done == total {
-                eprintln!();
-            }
-        }
+    let total = match shard {
+        Some((k, n)) => (0..total as u64).filter(|i| i % n == k - 1).count(),
+        None => total,
     };
+    let progress = Progress::new(total, a.quiet);
+    let progress = |done: usize| progress.tick(done);
     let wall = Instant::now();
     let plan = campaign::Plan {
         mission: &cfg,
@@ -256,6 +257,62 @@ pub fn run(a: &Args) -> CmdResult {
         csv.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// How a campaign reports its progress: a bar with an ETA on a terminal,
+/// a plain line every 5 % otherwise (a log file gets no carriage
+/// returns), nothing with `--quiet`.
+enum Progress {
+    Bar(indicatif::ProgressBar),
+    Lines {
+        total: usize,
+        step: usize,
+        start: Instant,
+    },
+    Quiet,
+}
+
+impl Progress {
+    fn new(total: usize, quiet: bool) -> Progress {
+        use std::io::IsTerminal;
+        if quiet {
+            Progress::Quiet
+        } else if std::io::stderr().is_terminal() {
+            let bar = indicatif::ProgressBar::new(total as u64);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "  {bar:40} {pos}/{len} missions, {elapsed} elapsed, ETA {eta}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            Progress::Bar(bar)
+        } else {
+            Progress::Lines {
+                total,
+                step: (total / 20).max(1),
+                start: Instant::now(),
+            }
+        }
+    }
+
+    fn tick(&self, done: usize) {
+        match self {
+            Progress::Bar(b) => {
+                b.set_position(done as u64);
+                if done as u64 >= b.length().unwrap_or(0) {
+                    b.finish_and_clear();
+                }
+            }
+            Progress::Lines { total, step, start } => {
+                if done.is_multiple_of(*step) || done == *total {
+                    let s = start.elapsed().as_secs_f64();
+                    let eta = s / done.max(1) as f64 * total.saturating_sub(done) as f64;
+                    eprintln!("  {done}/{total} missions, {s:.0} s, ETA {eta:.0} s");
+                }
+            }
+            Progress::Quiet => {}
+        }
+    }
 }
 
 /// bench.json and runs.csv into `out`; their paths.
