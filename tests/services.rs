@@ -171,3 +171,32 @@ fn the_units_pass_systemd_analyze_verify() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_sysusers_file_makes_the_cpt_user_in_dialout() {
+    let Ok(probe) = Command::new("systemd-sysusers").arg("--version").output() else {
+        eprintln!("SKIPPED: systemd-sysusers is not installed");
+        return;
+    };
+    assert!(probe.status.success());
+    let image = std::env::temp_dir().join(format!("cpt-sysusers-{}", std::process::id()));
+    std::fs::create_dir_all(&image).unwrap();
+    let out = Command::new("systemd-sysusers")
+        .arg("--dry-run")
+        .arg(format!("--root={}", image.display()))
+        .arg(root().join("config/systemd/cpt.sysusers"))
+        .output()
+        .unwrap();
+    let _ = std::fs::remove_dir_all(&image);
+    let said = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "{said}");
+    assert!(said.contains("Creating user 'cpt'"), "{said}");
+    assert!(
+        !said.contains("Unknown") && !said.contains("Failed"),
+        "{said}"
+    );
+}

@@ -36,17 +36,22 @@ pub struct Args {
 /// The consumer side of one measured path (started by `cpt latency`).
 #[derive(clap::Args, Debug)]
 pub struct PeerArgs {
+    /// Which hop this peer answers: iceoryx2 poll or event, or UDP.
     #[arg(long)]
     pub mode: String,
+    /// The measurement's iceoryx2 domain.
     #[arg(long)]
     pub domain: String,
+    /// UDP port to answer on (the UDP hop).
     #[arg(long, default_value_t = 0)]
     pub port: u16,
+    /// Messages to answer before exiting.
     #[arg(long)]
     pub count: u64,
     /// Give up this many seconds after starting.
     #[arg(long, default_value_t = 660.0)]
     pub timeout_s: f64,
+    /// SCHED_FIFO priority (1-99), as the measuring side's.
     #[arg(long)]
     pub rt_priority: Option<u8>,
     #[command(flatten)]
