@@ -29,6 +29,9 @@ pub enum Outcome {
     Aborted,
     /// The time limit came without a declaration.
     Timeout,
+    /// A HIL run stopped before its mission ended, without a declaration
+    /// or an abort (Ctrl-C, a daemon that exited: `stop_reason` says which).
+    Stopped,
 }
 
 impl Outcome {
@@ -37,6 +40,7 @@ impl Outcome {
             Outcome::Declared => "declared",
             Outcome::Aborted => "aborted",
             Outcome::Timeout => "timeout",
+            Outcome::Stopped => "stopped",
         }
     }
 }

@@ -508,6 +508,11 @@ pub fn run(
         Outcome::Aborted
     } else if run.declared.is_some() {
         Outcome::Declared
+    } else if matches!(
+        stop_reason,
+        StopReason::Interrupted | StopReason::ChildExited
+    ) {
+        Outcome::Stopped
     } else {
         Outcome::Timeout
     };

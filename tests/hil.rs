@@ -982,3 +982,29 @@ fn a_tool_attached_to_cpt_map_receives_the_source_likelihood_map() {
     assert!(!cpt_missionlog::grid_region_contains(&m, 1e6, 1e6));
     d.assert_clean();
 }
+
+#[test]
+fn ctrl_c_on_cpt_run_stops_the_stack_and_the_summary_says_so() {
+    let d = TestDomain::new("ctrlc");
+    let run = spawn_run_10x(&d, &[]);
+    // Once the mission runs (the simulator says so in its log).
+    assert!(
+        wait_for_log(
+            &d.out.join("cpt-sim.log"),
+            "mission time starts",
+            Duration::from_secs(60)
+        ),
+        "the mission never started"
+    );
+    // SAFETY: kill(2) on our child.
+    unsafe {
+        libc::kill(run.id() as libc::pid_t, libc::SIGINT);
+    }
+    let out = wait_run(run, Duration::from_secs(60));
+    let (stdout, stderr) = check(&out);
+    let s = summary(&d.out);
+    assert_eq!(s["stop_reason"], "interrupted", "{s}\n{stdout}\n{stderr}");
+    assert_eq!(s["outcome"], "stopped", "{s}");
+    assert!(!out.status.success(), "an interrupted run is no success");
+    d.assert_clean();
+}
