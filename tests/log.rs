@@ -183,46 +183,10 @@ fn a_replay_names_the_first_command_that_differs_by_one_ulp() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// The Python interpreter with the official `mcap` reader (PyPI `mcap`):
-/// `CPT_MCAP_PYTHON` if set (`.ci/run` sets it), else `.ci/venv`, else a
-/// `python3` that imports it, else a venv this test makes under `target/`
-/// with pip. No reader at all fails the test: it never passes unchecked.
+/// The Python interpreter with the official `mcap` reader (PyPI `mcap`;
+/// `CPT_MCAP_PYTHON`, which `.ci/run` sets, or as `python_with` finds it).
 fn mcap_python() -> String {
-    let imports_mcap = |py: &str| {
-        Command::new(py)
-            .args(["-c", "import mcap"])
-            .output()
-            .is_ok_and(|o| o.status.success())
-    };
-    if let Ok(py) = std::env::var("CPT_MCAP_PYTHON") {
-        assert!(imports_mcap(&py), "CPT_MCAP_PYTHON={py} cannot import mcap");
-        return py;
-    }
-    let ci = root().join(".ci/venv/bin/python").display().to_string();
-    if imports_mcap(&ci) {
-        return ci;
-    }
-    if imports_mcap("python3") {
-        return "python3".into();
-    }
-    let venv = root().join("target/mcap-venv");
-    let py = venv.join("bin/python").display().to_string();
-    if !imports_mcap(&py) {
-        let made = Command::new("python3")
-            .args(["-m", "venv"])
-            .arg(&venv)
-            .status()
-            .is_ok_and(|s| s.success())
-            && Command::new(&py)
-                .args(["-m", "pip", "install", "-q", "mcap>=1.1,<2"])
-                .status()
-                .is_ok_and(|s| s.success());
-        assert!(
-            made && imports_mcap(&py),
-            "no Python with the mcap reader: install it (python3 -m pip install 'mcap>=1.1,<2') or set CPT_MCAP_PYTHON"
-        );
-    }
-    py
+    cpt_testkit::python_with("mcap", "mcap>=1.1,<2", "CPT_MCAP_PYTHON", "mcap-venv")
 }
 
 #[test]

@@ -76,45 +76,15 @@ fn the_python_status_definitions_match_the_rust_wire_type() {
     assert_eq!(l["behaviors"], serde_json::json!(names));
 }
 
-/// A Python with PyPI's iceoryx2 0.10.0: `CPT_IOX2_PYTHON` (`.ci/run` sets
-/// it), `.ci/venv`, a `python3` that has it, or a venv made under target/.
+/// A Python with PyPI's iceoryx2 0.10.0 (`CPT_IOX2_PYTHON`, which
+/// `.ci/run` sets, or as `python_with` finds it).
 fn iox2_python() -> String {
-    let has = |py: &str| {
-        Command::new(py)
-            .args(["-c", "import iceoryx2"])
-            .output()
-            .is_ok_and(|o| o.status.success())
-    };
-    if let Ok(py) = std::env::var("CPT_IOX2_PYTHON") {
-        assert!(has(&py), "CPT_IOX2_PYTHON={py} cannot import iceoryx2");
-        return py;
-    }
-    for py in [
-        root().join(".ci/venv/bin/python").display().to_string(),
-        "python3".to_string(),
-    ] {
-        if has(&py) {
-            return py;
-        }
-    }
-    let venv = root().join("target/iox2-venv");
-    let py = venv.join("bin/python").display().to_string();
-    if !has(&py) {
-        let made = Command::new("python3")
-            .args(["-m", "venv"])
-            .arg(&venv)
-            .status()
-            .is_ok_and(|s| s.success())
-            && Command::new(&py)
-                .args(["-m", "pip", "install", "-q", "iceoryx2==0.10.0"])
-                .status()
-                .is_ok_and(|s| s.success());
-        assert!(
-            made && has(&py),
-            "no Python with iceoryx2: python3 -m pip install iceoryx2==0.10.0, or set CPT_IOX2_PYTHON"
-        );
-    }
-    py
+    cpt_testkit::python_with(
+        "iceoryx2",
+        "iceoryx2==0.10.0",
+        "CPT_IOX2_PYTHON",
+        "iox2-venv",
+    )
 }
 
 #[test]

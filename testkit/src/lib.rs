@@ -105,6 +105,51 @@ pub fn config_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config")
 }
 
+/// A Python interpreter that imports `module`: the one `env_var` names (it
+/// must import it), else the CI venv (`.ci/venv`), else a `python3` that
+/// has it, else a venv made under `target/<venv>` with `pip install
+/// <pip_spec>`. None at all fails the calling test: it never passes
+/// unchecked.
+pub fn python_with(module: &str, pip_spec: &str, env_var: &str, venv: &str) -> String {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let imports = |py: &str| {
+        Command::new(py)
+            .args(["-c", &format!("import {module}")])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if let Ok(py) = std::env::var(env_var) {
+        assert!(imports(&py), "{env_var}={py} cannot import {module}");
+        return py;
+    }
+    for py in [
+        root.join(".ci/venv/bin/python").display().to_string(),
+        "python3".to_string(),
+    ] {
+        if imports(&py) {
+            return py;
+        }
+    }
+    let venv = root.join("target").join(venv);
+    let py = venv.join("bin/python").display().to_string();
+    if !imports(&py) {
+        let made = Command::new("python3")
+            .args(["-m", "venv"])
+            .arg(&venv)
+            .status()
+            .is_ok_and(|s| s.success())
+            && Command::new(&py)
+                .args(["-m", "pip", "install", "-q", pip_spec])
+                .status()
+                .is_ok_and(|s| s.success());
+        assert!(
+            made && imports(&py),
+            "no Python with {module}: python3 -m pip install '{pip_spec}', or set {env_var}"
+        );
+    }
+    py
+}
+
 /// A daemon binary given a mission file that cannot be read exits with
 /// EX_CONFIG (78, which the units do not restart) and names the file on
 /// stderr, before it opens any shared memory.
