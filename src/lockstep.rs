@@ -232,6 +232,7 @@ fn offer(ing: &mut Ingestor, r: &Readings) {
             t_ns: n.t.0,
             x_m: n.x_m,
             y_m: n.y_m,
+            altitude_m: n.altitude_m,
         });
     }
     if let Some(h) = r.heading {

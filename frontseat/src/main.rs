@@ -289,6 +289,7 @@ fn run(args: &Args) -> Result<(), String> {
                             t_ns: t.0,
                             x_m,
                             y_m,
+                            altitude_m: n.altitude_m.unwrap_or(f64::NAN),
                         };
                         p.send(
                             wire::NavMsg {

@@ -40,6 +40,11 @@ fn sample(seq: u64) -> SensorSample {
             age_ns: 1,
             valid: true,
         },
+        altitude_m: Scalar {
+            value: 1.5 + f(0.9) * 1e-3,
+            age_ns: 3,
+            valid: !seq.is_multiple_of(3),
+        },
     }
 }
 

@@ -583,6 +583,7 @@ fn schema(t: Topic) -> Value {
                 ("heading_deg", &scalar),
                 ("flow_mps", &vector),
                 ("concentration", &scalar),
+                ("altitude_m", &scalar),
             ]);
             obj(&[("stamp_ns", &int), ("sample", &sample)])
         }

@@ -386,13 +386,21 @@ pub struct SourceMap {
     /// `1 - exp(-(a / L)^2)` with the distance `a` downflow, where
     /// `L = rise_length_m · (U / reference_speed_mps)^rise_speed_exponent`
     /// for the measured flow speed U (faster water carries the dye farther
-    /// before it has mixed up). 0 = a source at the fluorometer's height.
+    /// before it has mixed up), times `(h / reference_altitude_m)^
+    /// rise_altitude_exponent` for the measured altitude h above the bed
+    /// (the dye mixes up to h in a time that grows with h). 0 = a source at
+    /// the fluorometer's height.
     pub rise_length_m: f64,
     /// How uncertain the rise length is: the share is averaged over
     /// `L / spread`, `L` and `L · spread` (1 = L exactly).
     pub rise_length_spread: f64,
     pub reference_speed_mps: f64,
     pub rise_speed_exponent: f64,
+    /// The altitude `rise_length_m` is for; a reading without a valid
+    /// altitude is taken at this altitude.
+    pub reference_altitude_m: f64,
+    /// 0 = one rise length whatever the altitude.
+    pub rise_altitude_exponent: f64,
     /// Share of readings on the plume's axis, the dye risen, that exceed
     /// the threshold at `reference_speed_mps` (the plume is patchy), and
     /// how it scales with U: `p_detect · (U / reference)^exponent`, at
@@ -437,6 +445,8 @@ impl Default for SourceMap {
             rise_length_spread: 1.0,
             reference_speed_mps: 0.05,
             rise_speed_exponent: 0.77,
+            reference_altitude_m: 1.75,
+            rise_altitude_exponent: 2.0,
             p_detect: 0.9,
             p_detect_speed_exponent: -0.5,
             p_false: 0.002,
@@ -1051,6 +1061,18 @@ impl MissionConfig {
         v.within("map.rise_length_spread", m.rise_length_spread, 1.0, 10.0);
         v.within("map.reference_speed_mps", m.reference_speed_mps, 1e-4, 5.0);
         v.within("map.rise_speed_exponent", m.rise_speed_exponent, -3.0, 3.0);
+        v.within(
+            "map.reference_altitude_m",
+            m.reference_altitude_m,
+            0.1,
+            100.0,
+        );
+        v.within(
+            "map.rise_altitude_exponent",
+            m.rise_altitude_exponent,
+            0.0,
+            4.0,
+        );
         v.open_interval("map.p_detect", m.p_detect, 0.0, 1.0);
         v.within(
             "map.p_detect_speed_exponent",

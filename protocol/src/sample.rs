@@ -40,7 +40,7 @@ pub struct Vector2 {
 #[cfg_attr(
     feature = "wire",
     derive(ZeroCopySend),
-    type_name("cpt::SensorSample.v1")
+    type_name("cpt::SensorSample.v2")
 )]
 #[repr(C)]
 pub struct SensorSample {
@@ -56,6 +56,11 @@ pub struct SensorSample {
     pub flow_mps: Vector2,
     /// Fluorometer concentration.
     pub concentration: Scalar,
+    /// Altitude above the bed, m (from the navigation source: the
+    /// vehicle's altimeter or DVL). Logs written before it existed read
+    /// back as never valid.
+    #[serde(default)]
+    pub altitude_m: Scalar,
 }
 
 impl SensorSample {
@@ -65,13 +70,29 @@ impl SensorSample {
 }
 
 /// A navigation fix.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "wire", derive(ZeroCopySend), type_name("cpt::RawNav.v1"))]
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "wire", derive(ZeroCopySend), type_name("cpt::RawNav.v2"))]
 #[repr(C)]
 pub struct RawNav {
     pub t_ns: u64,
     pub x_m: f64,
     pub y_m: f64,
+    /// Altitude above the bed, m, as the navigation source reports it
+    /// (altimeter or DVL bottom track); NaN when it has none (no bottom
+    /// lock, a GNSS fix). A raw reading, not a sample: the ingestion stage
+    /// turns NaN into an invalid field.
+    pub altitude_m: f64,
+}
+
+impl Default for RawNav {
+    fn default() -> RawNav {
+        RawNav {
+            t_ns: 0,
+            x_m: 0.0,
+            y_m: 0.0,
+            altitude_m: f64::NAN,
+        }
+    }
 }
 
 /// A heading reading, compass degrees.

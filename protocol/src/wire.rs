@@ -37,7 +37,7 @@ pub struct Header {
 /// A raw instrument reading from the vehicle (or `cpt-sim`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cpt::NavMsg.v1")]
+#[type_name("cpt::NavMsg.v2")]
 pub struct NavMsg {
     pub header: Header,
     pub reading: RawNav,
@@ -102,7 +102,7 @@ pub struct Truth {
 /// The fixed-rate sample, as published by `cpt-sensors`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cpt::SampleMsg.v1")]
+#[type_name("cpt::SampleMsg.v2")]
 pub struct SampleMsg {
     pub header: Header,
     pub sample: SensorSample,

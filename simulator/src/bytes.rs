@@ -243,7 +243,7 @@ impl ByteHil {
     }
 
     /// One navigation fix as `$BFNVG` + `$BFNVR`.
-    pub fn nav(&mut self, n: &NavFix, ground_e: f64, ground_n: f64, altitude_m: f64) {
+    pub fn nav(&mut self, n: &NavFix, ground_e: f64, ground_n: f64) {
         let p = self.frame.to_geodetic(n.x_m, n.y_m);
         let tod = sim_tod(n.t);
         let nvg = Nvg {
@@ -251,7 +251,7 @@ impl ByteHil {
             lat_deg: p.lat_deg,
             lon_deg: p.lon_deg,
             quality: 0,
-            altitude_m: Some(altitude_m),
+            altitude_m: Some(n.altitude_m),
             depth_m: 0.0,
             heading_deg: self.heading_deg.rem_euclid(360.0),
             roll_deg: 0.0,

@@ -283,7 +283,7 @@ fn run(args: &Args) -> Result<(), String> {
                     h.heading(&x);
                 }
                 if let Some(n) = r.nav {
-                    h.nav(&n, ge, gn, v.altitude_m);
+                    h.nav(&n, ge, gn);
                 }
                 if let Some(f) = r.fluorometer {
                     h.fluorometer(&f);
@@ -297,6 +297,7 @@ fn run(args: &Args) -> Result<(), String> {
                     t_ns: n.t.0,
                     x_m: n.x_m,
                     y_m: n.y_m,
+                    altitude_m: n.altitude_m,
                 };
                 p.send(
                     wire::NavMsg {

@@ -90,6 +90,7 @@ impl Decode {
                         t_ns: t.0,
                         x_m,
                         y_m,
+                        altitude_m: n.altitude_m.unwrap_or(f64::NAN),
                     }));
                     out.push(Raw::Heading(RawHeading {
                         t_ns: t.0,

@@ -121,7 +121,7 @@ fn map_costs(cfg: &MissionConfig) {
                     .concentration
                     .is_some_and(|c| c >= cfg.detection.threshold);
                 let t0 = Instant::now();
-                let changed = map.observe(o.t, p, hit, flow);
+                let changed = map.observe(o.t, p, o.altitude_m, hit, flow);
                 let dt = t0.elapsed().as_nanos() as f64;
                 if changed {
                     reading.push(dt);

@@ -190,6 +190,20 @@ pub struct Observation {
     pub flow_mps: Option<V2>,
     /// Fluorometer concentration.
     pub concentration: Option<f64>,
+    /// Altitude above the bed, metres (the map's rise distance follows it).
+    pub altitude_m: Option<f64>,
+}
+
+/// One tick's reading for the deferred map work.
+#[derive(Clone, Copy, Debug)]
+struct MapInput {
+    t: Nanos,
+    at: V2,
+    altitude_m: Option<f64>,
+    detecting: bool,
+    /// The flow estimate if fresh: the deferred work may run after the
+    /// next sample has moved the estimate on.
+    flow: Option<V2>,
 }
 
 impl From<&cpt_protocol::sample::SensorSample> for Observation {
@@ -202,6 +216,7 @@ impl From<&cpt_protocol::sample::SensorSample> for Observation {
             heading_deg: s.heading_deg.valid.then_some(s.heading_deg.value),
             flow_mps: v2(&s.flow_mps),
             concentration: s.concentration.valid.then_some(s.concentration.value),
+            altitude_m: s.altitude_m.valid.then_some(s.altitude_m.value),
         }
     }
 }
@@ -275,10 +290,9 @@ pub struct Planner {
     flow: FlowEstimator,
     map: Option<SourceMap>,
     next_estimate: Nanos,
-    /// The last tick's reading (time, position, detecting, the flow
-    /// estimate if fresh), not yet taken by the map (see
+    /// The last tick's reading, not yet taken by the map (see
     /// [`Planner::post_step`]).
-    map_input: Option<(Nanos, V2, bool, Option<V2>)>,
+    map_input: Option<MapInput>,
     /// An estimate computed by the deferred work, not yet reported.
     new_estimate: Option<map::MapEstimate>,
     /// The `map` rule agreed at the last estimate.
@@ -492,7 +506,13 @@ impl Planner {
             // after the next sample has moved the estimate on.
             // No reading (an instrument silent or invalid) is no evidence:
             // it must not count against the cells upflow.
-            self.map_input = concentration.map(|_| (obs.t, p, detecting, flow.and(self.flow.est)));
+            self.map_input = concentration.map(|_| MapInput {
+                t: obs.t,
+                at: p,
+                altitude_m: obs.altitude_m,
+                detecting,
+                flow: flow.and(self.flow.est),
+            });
         }
 
         let mut dir = None;
@@ -589,11 +609,18 @@ impl Planner {
     /// at the start of the next [`Planner::step`], before anything reads
     /// the map, so the results are the same bit for bit either way.
     pub fn post_step(&mut self) {
-        let Some((t, p, detecting, flow)) = self.map_input.take() else {
+        let Some(MapInput {
+            t,
+            at,
+            altitude_m,
+            detecting,
+            flow,
+        }) = self.map_input.take()
+        else {
             return;
         };
         if let (Some(map), Some(v)) = (self.map.as_mut(), flow) {
-            map.observe(t, p, detecting, v);
+            map.observe(t, at, altitude_m, detecting, v);
             if t >= self.next_estimate {
                 let period = Nanos::from_secs_f64(MAP_ESTIMATE_PERIOD_S);
                 self.next_estimate = t.saturating_add(period);

@@ -18,7 +18,8 @@
 //!     be `σ_t² = σ_i² + (a · direction_sigma)²` (the meander), and
 //!     `rise(a) = 1 - exp(-(a / L)²)`, the share of on-axis readings that
 //!     see a bottom source's dye once it has mixed up to the fluorometer;
-//!     `L` and `p_d` follow the measured flow speed (see
+//!     `L` and `p_d` follow the measured flow speed, and `L` the
+//!     measured altitude above the bed at the reading (see
 //!     `cpt_protocol::config::SourceMap`).
 //! * One reading per `update_period_s` (a detection if any sample of the
 //!   period detected): a detection multiplies each cell's likelihood by
@@ -99,12 +100,14 @@ pub struct SourceMap {
     /// rise(a) · σ_i/σ_t · p_detect, and 1/(2σ_t²), per TABLE_STEP_M.
     gain: Vec<f64>,
     inv_two_var: Vec<f64>,
-    /// The flow speed the tables were made for.
+    /// The flow speed and the altitude the tables were made for.
     table_speed: f64,
+    table_altitude: f64,
     /// Cone half-width CONE_SIGMAS · σ_t at the far end.
     max_half_width_m: f64,
     next_reading: Nanos,
-    pending_detection: Option<V2>,
+    /// The first detection of the period: where, and at what altitude.
+    pending_detection: Option<(V2, Option<f64>)>,
     detections: u32,
     non_detections: u32,
     peak: f64,
@@ -139,6 +142,7 @@ impl SourceMap {
             gain: vec![0.0; n_table],
             inv_two_var: vec![0.0; n_table],
             table_speed: 0.0,
+            table_altitude: 0.0,
             max_half_width_m: CONE_SIGMAS * far_var.sqrt(),
             next_reading: Nanos::ZERO,
             pending_detection: None,
@@ -179,38 +183,53 @@ impl SourceMap {
     /// a detection at the first detecting sample's position if any
     /// detected, else a non-detection at the last position. Readings are
     /// weighted alike (`detection_weight`, `non_detection_weight`): each is
-    /// one look at the plume, however many samples it spans. Returns true
-    /// when the map changed.
-    pub fn observe(&mut self, t: Nanos, p: V2, detected: bool, flow: V2) -> bool {
+    /// one look at the plume, however many samples it spans. `altitude_m`
+    /// is the measured altitude above the bed (`None`: unknown, taken as
+    /// `reference_altitude_m`). Returns true when the map changed.
+    pub fn observe(
+        &mut self,
+        t: Nanos,
+        p: V2,
+        altitude_m: Option<f64>,
+        detected: bool,
+        flow: V2,
+    ) -> bool {
         let speed = flow.norm();
         if !(speed.is_finite() && speed > 0.0 && p.x.is_finite() && p.y.is_finite()) {
             return false;
         }
+        let altitude_m = altitude_m.filter(|h| h.is_finite() && *h >= 0.0);
         if detected && self.pending_detection.is_none() {
-            self.pending_detection = Some(p);
+            self.pending_detection = Some((p, altitude_m));
         }
         if t < self.next_reading {
             return false;
         }
         self.next_reading = t.saturating_add(Nanos::from_secs_f64(self.cfg.update_period_s));
-        let (at, hit) = match self.pending_detection.take() {
-            Some(q) => (q, true),
-            None => (p, false),
+        let (at, h, hit) = match self.pending_detection.take() {
+            Some((q, h)) => (q, h, true),
+            None => (p, altitude_m, false),
         };
-        self.apply(at, hit, flow);
+        self.apply(at, h, hit, flow);
         true
     }
 
-    /// Rebuild the rise and width tables for flow speed `u` when it has
-    /// changed by more than TABLE_SPEED_TOLERANCE since they were made.
-    fn tables_for(&mut self, u: f64) {
-        if self.table_speed > 0.0 && (u / self.table_speed - 1.0).abs() <= TABLE_SPEED_TOLERANCE {
+    /// Rebuild the rise and width tables for flow speed `u` and altitude
+    /// `h` when either has changed by more than TABLE_SPEED_TOLERANCE
+    /// since they were made.
+    fn tables_for(&mut self, u: f64, h: f64) {
+        let near =
+            |now: f64, made: f64| made > 0.0 && (now / made - 1.0).abs() <= TABLE_SPEED_TOLERANCE;
+        if near(u, self.table_speed) && near(h, self.table_altitude) {
             return;
         }
         self.table_speed = u;
+        self.table_altitude = h;
         let m = &self.cfg;
         let ratio = u / m.reference_speed_mps;
-        let rise_l = m.rise_length_m * ratio.powf(m.rise_speed_exponent);
+        let rise_l = m.rise_length_m
+            * ratio.powf(m.rise_speed_exponent)
+            * (h / m.reference_altitude_m).powf(m.rise_altitude_exponent);
         let pd = (m.p_detect * ratio.powf(m.p_detect_speed_exponent)).min(MAX_P_DETECT);
         let theta = m.direction_sigma_deg.to_radians();
         for k in 0..self.gain.len() {
@@ -235,9 +254,14 @@ impl SourceMap {
         }
     }
 
-    fn apply(&mut self, p: V2, detected: bool, flow: V2) {
+    fn apply(&mut self, p: V2, altitude_m: Option<f64>, detected: bool, flow: V2) {
         let speed = flow.norm();
-        self.tables_for(speed);
+        // A vehicle on the bed sees the source's dye at once; keep the
+        // tables finite.
+        let h = altitude_m
+            .unwrap_or(self.cfg.reference_altitude_m)
+            .max(0.01);
+        self.tables_for(speed, h);
         let down = flow / speed;
         if detected {
             self.detections += 1;
@@ -465,8 +489,9 @@ mod tests {
     /// Readings of a straight plume from `source` flowing east at 5 cm/s,
     /// drawn from the map's own prior (width, rise over `rise_m`, two
     /// readings in three on the axis), on lawnmower legs across the flow
-    /// every 4 m from 40 m upflow to 60 m downflow of the source.
-    fn survey(map: &mut SourceMap, source: V2, rise_m: f64) {
+    /// every 4 m from 40 m upflow to 60 m downflow of the source, with the
+    /// altitude `altitude_m` reported.
+    fn survey_at(map: &mut SourceMap, source: V2, rise_m: f64, altitude_m: Option<f64>) {
         let flow = V2::new(0.05, 0.0);
         let mut t = Nanos::ZERO;
         let mut rng = 0x2545_f491_4f6c_dd1du64;
@@ -487,10 +512,46 @@ mod tests {
                 rng ^= rng << 17;
                 let hit = ((rng >> 11) as f64 / (1u64 << 53) as f64) < p;
                 t = t.saturating_add(Nanos::from_secs(1));
-                map.observe(t, V2::new(x, y), hit, flow);
+                map.observe(t, V2::new(x, y), altitude_m, hit, flow);
             }
         }
         map.update_estimate(t);
+    }
+
+    fn survey(map: &mut SourceMap, source: V2, rise_m: f64) {
+        survey_at(map, source, rise_m, None);
+    }
+
+    #[test]
+    fn the_rise_follows_the_measured_altitude() {
+        // Flown at 2.5 m, where the dye takes (2.5 / 1.75)^2 times the
+        // reference 7 m to rise: 14.3 m.
+        let cfg = MapCfg::default();
+        let h = 2.5;
+        let rise =
+            cfg.rise_length_m * (h / cfg.reference_altitude_m).powf(cfg.rise_altitude_exponent);
+        let source = V2::new(-60.0, 10.0);
+        let mut known = SourceMap::new(&mission(cfg)).unwrap();
+        survey_at(&mut known, source, rise, Some(h));
+        let e = known.estimate().unwrap();
+        // The survey's plume is patchier than the map's prior (two on-axis
+        // readings in three), which leaves some metres of downflow bias
+        // whatever the rise.
+        assert!((e.mean - source).norm() < 5.5, "estimate {:?}", e.mean);
+        assert!(known.in_region(source), "source outside the 95 % region");
+        // The same readings without the altitude: taken at the reference
+        // altitude, the rise is too short and the estimate sits farther
+        // downflow.
+        let mut unknown = SourceMap::new(&mission(cfg)).unwrap();
+        survey_at(&mut unknown, source, rise, None);
+        let (along_known, along_unknown) = (
+            e.mean.x - source.x,
+            unknown.estimate().unwrap().mean.x - source.x,
+        );
+        assert!(
+            along_unknown > along_known + 2.0,
+            "{along_known:.1} m downflow with the altitude, {along_unknown:.1} m without"
+        );
     }
 
     #[test]
@@ -561,13 +622,31 @@ mod tests {
         let flow = V2::new(0.05, 0.0);
         for k in 0..10u64 {
             // Ten samples in one second: one reading (a detection).
-            map.observe(Nanos(k * 100_000_000), V2::new(0.0, 0.0), k == 3, flow);
+            map.observe(
+                Nanos(k * 100_000_000),
+                V2::new(0.0, 0.0),
+                None,
+                k == 3,
+                flow,
+            );
         }
-        map.observe(Nanos::from_secs(1), V2::new(0.0, 0.0), false, flow);
+        map.observe(Nanos::from_secs(1), V2::new(0.0, 0.0), None, false, flow);
         let e = map.update_estimate(Nanos::from_secs(1)).unwrap();
         assert_eq!((e.detections, e.non_detections), (1, 1));
         // A flow of zero or a non-finite position is no reading.
-        assert!(!map.observe(Nanos::from_secs(5), V2::new(0.0, 0.0), true, V2::zeros()));
-        assert!(!map.observe(Nanos::from_secs(6), V2::new(f64::NAN, 0.0), true, flow));
+        assert!(!map.observe(
+            Nanos::from_secs(5),
+            V2::new(0.0, 0.0),
+            None,
+            true,
+            V2::zeros()
+        ));
+        assert!(!map.observe(
+            Nanos::from_secs(6),
+            V2::new(f64::NAN, 0.0),
+            None,
+            true,
+            flow
+        ));
     }
 }

@@ -164,6 +164,7 @@ impl ScriptedMission {
             heading_deg: Some(self.vehicle.heading_deg),
             flow_mps: Some(self.current_mps()),
             concentration: Some(c),
+            altitude_m: None,
         }
     }
 

@@ -33,6 +33,7 @@ fn obs(t_s: f64, p: V2, flow: V2, c: f64) -> Observation {
         heading_deg: Some(0.0),
         flow_mps: Some(flow),
         concentration: Some(c),
+        altitude_m: None,
     }
 }
 

@@ -247,10 +247,13 @@ impl NavDecoder {
                         lat_deg: g.lat_deg,
                         lon_deg: g.lon_deg,
                     });
+                    // GGA's altitude is the antenna's above the geoid, not
+                    // the vehicle's above the bed.
                     Ok(Some(Raw::Nav(RawNav {
                         t_ns: t.0,
                         x_m,
                         y_m,
+                        altitude_m: f64::NAN,
                     })))
                 }
                 nmea::Sentence::Rmc(_) => Ok(None),

@@ -12,6 +12,11 @@
 //! * A sample field holds the newest accepted reading with its age; it is
 //!   valid only while that age is within `sensors.stale_after_periods`
 //!   periods of the instrument (`rates.*_hz`).
+//! * The altitude above the bed rides on the navigation fix: a fix without
+//!   one (NaN: no bottom lock) or with one out of range still updates the
+//!   position, and the sample's altitude ages until a fix brings one. It is
+//!   not counted as a rejection: a missing altitude is the instrument's
+//!   normal state off the bottom, not a fault.
 //! * The same code serves `cpt sim` (lockstep) and the `cpt-sensors` daemon.
 
 pub mod clockmap;
@@ -25,6 +30,9 @@ use cpt_protocol::Nanos;
 
 /// Positions farther than this from the origin are not believed, m.
 pub const MAX_RANGE_M: f64 = 100_000.0;
+/// Altitudes above the bed beyond this are not believed, m (a DVL's
+/// bottom-track range is a few hundred metres at most).
+pub const MAX_ALTITUDE_M: f64 = 1_000.0;
 /// Faster water than this is not believed, m/s.
 pub const MAX_FLOW_MPS: f64 = 5.0;
 /// Concentrations beyond this magnitude are not believed. Slightly negative
@@ -152,6 +160,7 @@ impl<const N: usize> Channel<N> {
 #[derive(Clone, Debug)]
 pub struct Ingestor {
     nav: Channel<2>,
+    altitude: Channel<1>,
     heading: Channel<1>,
     fluoro: Channel<1>,
     flow: Channel<2>,
@@ -166,6 +175,7 @@ impl Ingestor {
         let k = cfg.sensors.stale_after_periods;
         Ingestor {
             nav: Channel::new(Instrument::Nav, r.nav_hz, k),
+            altitude: Channel::new(Instrument::Nav, r.nav_hz, k),
             heading: Channel::new(Instrument::Heading, r.heading_hz, k),
             fluoro: Channel::new(Instrument::Fluorometer, r.fluorometer_hz, k),
             flow: Channel::new(Instrument::Flow, r.flow_hz, k),
@@ -196,13 +206,20 @@ impl Ingestor {
     }
 
     pub fn offer_nav(&mut self, r: &RawNav) -> Result<(), Reject> {
-        self.nav.offer(
+        let verdict = self.nav.offer(
             &mut self.counters,
             self.now,
             Nanos(r.t_ns),
             [r.x_m, r.y_m],
             |v| v[0].hypot(v[1]) <= MAX_RANGE_M,
-        )
+        );
+        let altitude = r.altitude_m;
+        if verdict.is_ok() && altitude.is_finite() && (0.0..=MAX_ALTITUDE_M).contains(&altitude) {
+            // Accepted with the fix it came on (so never older or newer).
+            self.altitude.t = Some(Nanos(r.t_ns));
+            self.altitude.v = [altitude];
+        }
+        verdict
     }
 
     pub fn offer_heading(&mut self, r: &RawHeading) -> Result<(), Reject> {
@@ -268,6 +285,7 @@ impl Ingestor {
             heading_deg: scalar(&self.heading, t),
             flow_mps: vector(&self.flow, t),
             concentration: scalar(&self.fluoro, t),
+            altitude_m: scalar(&self.altitude, t),
         }
     }
 }
@@ -304,7 +322,39 @@ mod tests {
             t_ns: Nanos::from_secs_f64(t_s).0,
             x_m: x,
             y_m: y,
+            altitude_m: f64::NAN,
         }
+    }
+
+    #[test]
+    fn the_altitude_rides_on_the_fix_and_a_fix_without_one_still_navigates() {
+        let mut ing = ingestor();
+        let at = |t_s: f64, h: f64| RawNav {
+            altitude_m: h,
+            ..nav(t_s, 1.0, 2.0)
+        };
+        ing.set_now(Nanos::from_secs(10));
+        assert_eq!(ing.offer_nav(&at(10.0, 1.8)), Ok(()));
+        let s = ing.sample(Nanos::from_secs(10));
+        assert!(s.position_m.valid && s.altitude_m.valid);
+        assert_eq!(s.altitude_m.value, 1.8);
+        // No bottom lock, then a reading out of range: the fixes count,
+        // the altitude keeps its last value and ages out.
+        assert_eq!(ing.offer_nav(&at(10.5, f64::NAN)), Ok(()));
+        assert_eq!(ing.offer_nav(&at(11.0, -3.0)), Ok(()));
+        assert_eq!(ing.counters().total_rejected(), 0);
+        let later = Nanos::from_secs(11);
+        let s = ing.sample(later);
+        assert!(s.position_m.valid);
+        assert_eq!(s.altitude_m.value, 1.8);
+        assert_eq!(s.altitude_m.age_ns, Nanos::from_secs(1).0);
+        let budget = ing.budget(Instrument::Nav);
+        let s = ing.sample(
+            Nanos::from_secs(10)
+                .saturating_add(budget)
+                .saturating_add(Nanos(1)),
+        );
+        assert!(!s.altitude_m.valid);
     }
 
     #[test]

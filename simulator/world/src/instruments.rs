@@ -26,6 +26,8 @@ pub struct NavFix {
     pub t: Nanos,
     pub x_m: f64,
     pub y_m: f64,
+    /// Altitude above the bed (the DVL's range), m.
+    pub altitude_m: f64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -107,6 +109,7 @@ pub struct NavSensor {
     spec: NavSpec,
     pub(crate) schedule: Schedule,
     rng: Rng,
+    altimeter: Rng,
     drift: [f64; 2],
     last: Nanos,
 }
@@ -127,13 +130,14 @@ impl NavSensor {
             spec,
             schedule: Schedule::from_hz(hz),
             rng,
+            altimeter: Rng::new(seed, Stream::Altimeter),
             drift,
             last: Nanos::ZERO,
         }
     }
 
-    /// Fix of the true position `(x, y)` at time `t`.
-    pub fn sample(&mut self, t: Nanos, x: f64, y: f64) -> NavFix {
+    /// Fix of the true position `(x, y)` and altitude at time `t`.
+    pub fn sample(&mut self, t: Nanos, x: f64, y: f64, altitude_m: f64) -> NavFix {
         let dt = t.saturating_sub(self.last).as_secs_f64();
         self.last = t;
         match self.spec.model {
@@ -159,6 +163,8 @@ impl NavSensor {
             t,
             x_m: x + self.drift[0] + s * self.rng.normal(),
             y_m: y + self.drift[1] + s * self.rng.normal(),
+            altitude_m: (altitude_m + self.spec.altitude_noise_std_m * self.altimeter.normal())
+                .max(0.0),
         }
     }
 

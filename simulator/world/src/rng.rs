@@ -24,6 +24,9 @@ pub enum Stream {
     FlowSensor = 7,
     /// Per-seed campaign geometry ([`crate::campaign`]).
     Campaign = 8,
+    /// The altitude the navigation fix carries (its own stream, so the
+    /// position fixes are those of a vehicle without an altimeter).
+    Altimeter = 9,
 }
 
 /// xoshiro256++ (Blackman & Vigna), seeded through splitmix64.

@@ -221,6 +221,9 @@ pub struct NavSpec {
     pub bias_std_m: f64,
     /// LBL: correlation time of the bias.
     pub bias_tau_s: f64,
+    /// Noise of the altitude above the bed the fix carries (the DVL's
+    /// bottom-track range), m.
+    pub altitude_noise_std_m: f64,
 }
 
 impl Default for NavSpec {
@@ -235,6 +238,8 @@ impl Default for NavSpec {
             fix_noise_std_m: 1.0,
             bias_std_m: 3.0,
             bias_tau_s: 900.0,
+            // A DVL's range to the bed at 2 m: centimetres.
+            altitude_noise_std_m: 0.05,
         }
     }
 }
@@ -594,6 +599,12 @@ impl Scenario {
         );
         c.within("instruments.nav.bias_std_m", i.nav.bias_std_m, 0.0, 1000.0);
         c.within("instruments.nav.bias_tau_s", i.nav.bias_tau_s, 1.0, 1.0e6);
+        c.within(
+            "instruments.nav.altitude_noise_std_m",
+            i.nav.altitude_noise_std_m,
+            0.0,
+            10.0,
+        );
         c.within(
             "instruments.heading.noise_std_deg",
             i.heading.noise_std_deg,

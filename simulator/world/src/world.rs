@@ -183,7 +183,7 @@ impl World {
         let (x, y) = self.vehicle.position();
         let mut out = Readings::default();
         if self.nav.schedule.due(t) {
-            out.nav = Some(self.nav.sample(t, x, y));
+            out.nav = Some(self.nav.sample(t, x, y, self.vehicle.altitude_m()));
         }
         if self.heading.schedule.due(t) {
             let h = self.vehicle.truth().heading_deg;

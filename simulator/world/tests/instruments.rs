@@ -97,6 +97,36 @@ fn heading_and_flow_noise_have_the_configured_std_around_the_truth() {
 }
 
 #[test]
+fn the_fix_carries_the_altitude_with_its_own_noise_and_the_positions_of_a_fix_without() {
+    let spec = NavSpec {
+        altitude_noise_std_m: 0.05,
+        ..NavSpec::default()
+    };
+    let quiet = NavSpec {
+        altitude_noise_std_m: 0.0,
+        ..spec
+    };
+    let (mut nav, mut exact) = (NavSensor::new(spec, 1.0, 2), NavSensor::new(quiet, 1.0, 2));
+    let mut e = Vec::new();
+    for k in 1..=4000 {
+        let (a, b) = (
+            nav.sample(Nanos::from_secs(k), 3.0, 4.0, 1.8),
+            exact.sample(Nanos::from_secs(k), 3.0, 4.0, 1.8),
+        );
+        // The altimeter draws from its own stream: the positions are
+        // those of the sensor without altitude noise.
+        assert_eq!((a.x_m, a.y_m), (b.x_m, b.y_m));
+        assert_eq!(b.altitude_m, 1.8);
+        e.push(a.altitude_m - 1.8);
+    }
+    let (m, s) = common::mean_std(&e);
+    assert!(
+        m.abs() < 0.005 && (s / 0.05 - 1.0).abs() < 0.05,
+        "{m} ± {s}"
+    );
+}
+
+#[test]
 fn nav_fix_noise_and_drift_grow_as_configured() {
     // Fix noise alone.
     let spec = NavSpec {
@@ -106,7 +136,7 @@ fn nav_fix_noise_and_drift_grow_as_configured() {
     };
     let mut nav = NavSensor::new(spec, 1.0, 2);
     let e: Vec<f64> = (1..=4000)
-        .map(|k| nav.sample(Nanos::from_secs(k), 10.0, 0.0).x_m - 10.0)
+        .map(|k| nav.sample(Nanos::from_secs(k), 10.0, 0.0, 2.0).x_m - 10.0)
         .collect();
     let (m, s) = common::mean_std(&e);
     assert!(m.abs() < 0.1 && (s / 1.5 - 1.0).abs() < 0.05, "{m} ± {s}");
@@ -121,7 +151,7 @@ fn nav_fix_noise_and_drift_grow_as_configured() {
             let mut nav = NavSensor::new(spec, 1.0, seed);
             let mut last = 0.0;
             for k in 1..=900 {
-                last = nav.sample(Nanos::from_secs(k), 0.0, 0.0).y_m;
+                last = nav.sample(Nanos::from_secs(k), 0.0, 0.0, 2.0).y_m;
             }
             last
         })
@@ -150,12 +180,12 @@ fn lbl_bias_stays_bounded_with_its_std_and_decorrelates_over_its_time_constant()
     let mut lag_products = Vec::new();
     for seed in 0..600 {
         let mut nav = NavSensor::new(spec, 1.0, seed);
-        let first = nav.sample(Nanos::from_secs(1), 0.0, 0.0).x_m;
+        let first = nav.sample(Nanos::from_secs(1), 0.0, 0.0, 2.0).x_m;
         at0.push(first);
         let mut at_tau = 0.0;
         let mut last = 0.0;
         for k in 2..=6000 {
-            last = nav.sample(Nanos::from_secs(k), 0.0, 0.0).x_m;
+            last = nav.sample(Nanos::from_secs(k), 0.0, 0.0, 2.0).x_m;
             if k == 601 {
                 at_tau = last;
             }
