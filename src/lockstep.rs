@@ -289,6 +289,7 @@ pub fn run_logged(
     let mut cmd = Command {
         heading_deg: world.vehicle().heading_deg,
         speed_mps: mission.safety.safe_speed_mps,
+        altitude_m: None,
     };
     let mut behavior = planner.behavior();
     let mut last_sample_t = Nanos::ZERO;
@@ -333,6 +334,7 @@ pub fn run_logged(
                 sample_seq: sample.seq,
                 heading_deg: step.command.heading_deg,
                 speed_mps: step.command.speed_mps,
+                altitude_m: step.command.altitude_m,
                 kind: CommandKind::Planner,
             };
             cpt_missionlog::update_status(&mut status, &planner, &step);

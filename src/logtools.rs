@@ -45,8 +45,12 @@ pub enum ReplayError {
     Incomplete { path: String, dropped: u64 },
 }
 
-fn bits(c: &Command) -> (u64, u64) {
-    (c.heading_deg.to_bits(), c.speed_mps.to_bits())
+fn bits(c: &Command) -> (u64, u64, Option<u64>) {
+    (
+        c.heading_deg.to_bits(),
+        c.speed_mps.to_bits(),
+        c.altitude_m.map(f64::to_bits),
+    )
 }
 
 /// Feed the recorded samples, in order, to a planner built from the
@@ -119,13 +123,14 @@ pub fn replay(log: &MissionLog) -> Result<Replay, ReplayError> {
         let got = Command {
             heading_deg: rec.heading_deg,
             speed_mps: rec.speed_mps,
+            altitude_m: rec.altitude_m,
         };
         if bits(&want) != bits(&got) {
             return Ok(Replay {
                 compared,
                 divergence: diverged(format!(
-                    "recorded heading {:?} deg speed {:?} m/s ({:?}), replayed heading {:?} deg speed {:?} m/s",
-                    got.heading_deg, got.speed_mps, rec.kind, want.heading_deg, want.speed_mps
+                    "recorded heading {:?} deg speed {:?} m/s altitude {:?} m ({:?}), replayed heading {:?} deg speed {:?} m/s altitude {:?} m",
+                    got.heading_deg, got.speed_mps, got.altitude_m, rec.kind, want.heading_deg, want.speed_mps, want.altitude_m
                 )),
             });
         }
@@ -403,6 +408,7 @@ pub fn run_from_log(log: &MissionLog, mission: &MissionConfig) -> MissionRun {
             let hold = Command {
                 heading_deg: 0.0,
                 speed_mps: mission.safety.safe_speed_mps,
+                altitude_m: None,
             };
             while world.time() < end {
                 world.step(&hold);

@@ -569,6 +569,13 @@ impl ByteHil {
             .and_then(|s| s.local_addr())
             .map_err(|e| format!("a free UDP port: {e}"))?;
         let tty = dir.join("fluorometer.tty");
+        // The altitude the front seat is asked to hold when the planner
+        // asks for none: the one the scenario's vehicle holds on the
+        // iceoryx2 path (a scenario cpt-sim cannot read stops it, named).
+        let altitude_m = cpt_simulator::Scenario::load_for(&opts.scenario, mission)
+            .map_or(2.0, |s| {
+                s.for_seed(opts.seed, &mission.oparea).vehicle.altitude_m
+            });
         let text = std::fs::read_to_string(&opts.config)
             .map_err(|e| format!("{}: {e}", opts.config.display()))?;
         let section = format!(
@@ -580,7 +587,7 @@ impl ByteHil {
 protocol = "bluefin"
 port = {{ kind = "tcp", connect = "{tcp}", reconnect_s = 0.2 }}
 heartbeat_s = 1.0
-vertical = {{ mode = "altitude", altitude_m = 2.0 }}
+vertical = {{ mode = "altitude", altitude_m = {altitude_m:?} }}
 
 [interface.fluorometer]
 format = "eco"

@@ -113,6 +113,7 @@ fn world_steps(cfg: &MissionConfig, s: &Scenario) {
             let _ = w.step(&Command {
                 heading_deg: 90.0,
                 speed_mps: cfg.vehicle.speed_mps,
+                altitude_m: None,
             });
         }
     }

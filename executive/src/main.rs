@@ -272,12 +272,10 @@ fn run(args: &Args) -> Result<(), String> {
             last_t = m.header.t_ns;
             let sent = commands.send(
                 wire::CommandMsg {
-                    heading_deg: cmd.heading_deg,
-                    speed_mps: cmd.speed_mps,
                     sample_seq: m.header.seq,
                     sample_stamp_ns: m.header.stamp_ns,
                     safe,
-                    ..Default::default()
+                    ..wire::CommandMsg::of(&cmd)
                 },
                 last_t,
                 daemon::monotonic_ns(),
@@ -320,6 +318,7 @@ fn run(args: &Args) -> Result<(), String> {
                     sample_seq: m.header.seq,
                     heading_deg: cmd.heading_deg,
                     speed_mps: cmd.speed_mps,
+                    altitude_m: cmd.altitude_m,
                     kind: if unmonitored {
                         CommandKind::Abort
                     } else {
@@ -359,10 +358,8 @@ fn run(args: &Args) -> Result<(), String> {
             let cmd = planner.safe_command();
             let h = commands.send(
                 wire::CommandMsg {
-                    heading_deg: cmd.heading_deg,
-                    speed_mps: cmd.speed_mps,
                     safe: true,
-                    ..Default::default()
+                    ..wire::CommandMsg::of(&cmd)
                 },
                 last_t,
                 now,
@@ -374,6 +371,7 @@ fn run(args: &Args) -> Result<(), String> {
                     sample_seq: 0,
                     heading_deg: cmd.heading_deg,
                     speed_mps: cmd.speed_mps,
+                    altitude_m: cmd.altitude_m,
                     kind: CommandKind::Stale,
                 }));
             }

@@ -336,10 +336,7 @@ fn run(args: &Args) -> Result<(), String> {
         let mut answers_t: Option<u64> = None;
         while let Some(m) = commands.take() {
             answers_t = Some(m.header.t_ns);
-            let c = Command {
-                heading_deg: m.heading_deg,
-                speed_mps: m.speed_mps,
-            };
+            let c = m.command();
             new_command = Some(c);
             latest_cmd = Some(c);
             last_cmd_wall = now;

@@ -128,6 +128,9 @@ pub struct CommandRecord {
     pub sample_seq: u64,
     pub heading_deg: f64,
     pub speed_mps: f64,
+    /// Altitude request; absent (logs from before it existed) = none.
+    #[serde(default)]
+    pub altitude_m: Option<f64>,
     pub kind: CommandKind,
 }
 

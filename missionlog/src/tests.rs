@@ -72,6 +72,7 @@ fn a_log_reads_back_every_record_bit_for_bit_with_its_attachments() {
             sample_seq: seq,
             heading_deg: s.heading_deg.value * 1.000_000_1,
             speed_mps: 1.5 - 1e-15 * seq as f64,
+            altitude_m: (seq % 2 == 0).then_some(1.0 + 1e-15 * seq as f64),
             kind: if seq % 3 == 0 {
                 CommandKind::Abort
             } else {

@@ -593,6 +593,7 @@ fn schema(t: Topic) -> Value {
             ("sample_seq", &int),
             ("heading_deg", &num),
             ("speed_mps", &num),
+            ("altitude_m", &json!({"type": ["number", "null"]})),
             (
                 "kind",
                 &json!({"type": "string", "enum": ["planner", "abort", "stale"]}),

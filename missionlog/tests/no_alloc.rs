@@ -44,6 +44,7 @@ fn logging_a_tick_from_a_control_loop_allocates_nothing() {
                 sample_seq: sample.seq,
                 heading_deg: tick.output.command.heading_deg,
                 speed_mps: tick.output.command.speed_mps,
+                altitude_m: tick.output.command.altitude_m,
                 kind: CommandKind::Planner,
             }));
             cpt_missionlog::push_events(&log, t_ns, &tick.output, &mission.planner);

@@ -73,6 +73,8 @@ pub struct MissionConfig {
     pub flyby: Option<FlyBy>,
     /// Absent = no source-likelihood map (the paper's planner).
     pub map: Option<SourceMap>,
+    /// Absent = the vehicle keeps its own altitude throughout.
+    pub verify: Option<Verify>,
     #[serde(default)]
     pub cage: Cage,
     #[serde(default)]
@@ -190,6 +192,13 @@ pub struct Detection {
     /// Concentration at or above which the chemical counts as detected
     /// (the fluorometer's units).
     pub threshold: f64,
+    /// The fluorometer's response time (its first-order time constant,
+    /// from its data sheet): a reading describes the water the vehicle
+    /// was in this long ago, and the map places it there (back along the
+    /// vehicle's velocity over ground: heading and speed through the water
+    /// plus the measured flow). 0 = where the sample says.
+    #[serde(default)]
+    pub response_time_s: f64,
 }
 
 /// How the planner estimates the flow direction from the measured flow.
@@ -460,6 +469,30 @@ impl Default for SourceMap {
             reacquire_region_m2: 2000.0,
         }
     }
+}
+
+/// Verification at a lower altitude (the paper's lesson: the altitude
+/// decides how far downflow a bottom source's dye first shows). Once the
+/// map has narrowed the source down, the planner asks the vehicle to fly
+/// the rest of the search at `altitude_m` above the bed, where the dye
+/// rises to the fluorometer closer to the source; after the declaration
+/// (Fly-By, home) and in every safe command it asks for no altitude, and
+/// the vehicle returns to its own.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Verify {
+    /// Altitude above the bed asked for while verifying.
+    pub altitude_m: f64,
+    /// The planner never asks for less (bottom clearance for this vehicle
+    /// and bottom); `altitude_m` must be at least this.
+    pub min_altitude_m: f64,
+    /// Verify once the map's 95 % region is at most this.
+    #[serde(default = "default_verify_region_m2")]
+    pub region_m2: f64,
+}
+
+fn default_verify_region_m2() -> f64 {
+    2000.0
 }
 
 /// Highest on-axis detection share the map assumes, whatever the flow.
@@ -912,6 +945,12 @@ impl MissionConfig {
         );
         v.in_open_closed("vehicle.max_turn_rate_dps", s.max_turn_rate_dps, 0.0, 180.0);
         v.in_open_closed("detection.threshold", self.detection.threshold, 0.0, 1e12);
+        v.within(
+            "detection.response_time_s",
+            self.detection.response_time_s,
+            0.0,
+            60.0,
+        );
         let f = &self.flow;
         v.within("flow.filter_tau_s", f.filter_tau_s, 0.0, MAX_DURATION_S);
         v.in_open_closed("flow.max_age_s", f.max_age_s, 0.0, MAX_DURATION_S);
@@ -1020,6 +1059,26 @@ impl MissionConfig {
         );
         if let Some(m) = &self.map {
             self.check_map(m, v);
+        }
+        if let Some(vf) = &self.verify {
+            v.require(
+                self.map.is_some(),
+                "verify",
+                "[verify]",
+                "needs a [map] section (it starts from the map's region)",
+            );
+            v.within("verify.min_altitude_m", vf.min_altitude_m, 0.1, 1000.0);
+            v.within("verify.altitude_m", vf.altitude_m, 0.1, 1000.0);
+            v.require(
+                vf.altitude_m >= vf.min_altitude_m || vf.altitude_m.is_nan(),
+                "verify.altitude_m",
+                vf.altitude_m,
+                format!(
+                    "must be at least verify.min_altitude_m ({})",
+                    vf.min_altitude_m
+                ),
+            );
+            v.in_open_closed("verify.region_m2", vf.region_m2, 0.0, 1e9);
         }
 
         if let Some(fb) = &self.flyby {
@@ -1368,6 +1427,28 @@ mod tests {
         ] {
             assert!(fields.contains(&f), "{f} missing from {got:?}");
         }
+    }
+
+    #[test]
+    fn a_verification_needs_a_map_and_an_altitude_above_its_floor() {
+        let verify = "[verify]\naltitude_m = 0.5\nmin_altitude_m = 0.8\n";
+        let got = violations(&format!("{MINIMAL}\n{verify}"));
+        assert!(
+            got.iter()
+                .any(|g| g.starts_with("verify ([verify]) needs a [map] section")),
+            "{got:?}"
+        );
+        assert!(
+            got.iter().any(
+                |g| g == "verify.altitude_m (0.5) must be at least verify.min_altitude_m (0.8)"
+            ),
+            "{got:?}"
+        );
+        let ok = parse(&format!(
+            "{MINIMAL}\n[map]\n[verify]\naltitude_m = 1.0\nmin_altitude_m = 0.8\n"
+        ))
+        .unwrap();
+        assert_eq!(ok.verify.map(|v| v.region_m2), Some(2000.0));
     }
 
     #[test]

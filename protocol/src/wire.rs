@@ -111,16 +111,43 @@ pub struct SampleMsg {
 /// A command, computed from the sample it names.
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cpt::CommandMsg.v1")]
+#[type_name("cpt::CommandMsg.v2")]
 pub struct CommandMsg {
     pub header: Header,
     pub heading_deg: f64,
     pub speed_mps: f64,
+    /// Altitude above the bed to hold, when `altitude_valid`; otherwise the
+    /// vehicle keeps its own vertical mode.
+    pub altitude_m: f64,
+    pub altitude_valid: bool,
     /// `seq` and publication stamp of the sample it answers.
     pub sample_seq: u64,
     pub sample_stamp_ns: u64,
     /// The planner's safe command (invalid input or terminal state).
     pub safe: bool,
+}
+
+impl CommandMsg {
+    /// The message of a command (header, sample and `safe` left to the
+    /// caller).
+    pub fn of(c: &crate::Command) -> CommandMsg {
+        CommandMsg {
+            heading_deg: c.heading_deg,
+            speed_mps: c.speed_mps,
+            altitude_m: c.altitude_m.unwrap_or(0.0),
+            altitude_valid: c.altitude_m.is_some(),
+            ..Default::default()
+        }
+    }
+
+    /// The command it carries.
+    pub fn command(&self) -> crate::Command {
+        crate::Command {
+            heading_deg: self.heading_deg,
+            speed_mps: self.speed_mps,
+            altitude_m: self.altitude_valid.then_some(self.altitude_m),
+        }
+    }
 }
 
 /// Declaration list entries carried in [`StatusMsg`].

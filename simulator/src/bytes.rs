@@ -331,15 +331,18 @@ impl ByteHil {
         let hold = |speed_mps| Command {
             heading_deg: hold_heading_deg,
             speed_mps,
+            altitude_m: None,
         };
         let (command, front_seat_in_control, aborted) = match self.helm() {
             Helm::Payload {
                 heading_deg,
                 speed_mps,
+                altitude_m,
             } => (
                 Command {
                     heading_deg,
                     speed_mps,
+                    altitude_m,
                 },
                 false,
                 false,

@@ -190,6 +190,7 @@ fn run(args: &Args) -> Result<(), String> {
     let mut cmd = Command {
         heading_deg: world.vehicle().heading_deg,
         speed_mps: mission.safety.safe_speed_mps,
+        altitude_m: None,
     };
     let mut abort_latched = false;
     let mut safe_action = false;
@@ -221,10 +222,7 @@ fn run(args: &Args) -> Result<(), String> {
             (last_cmd_wall, last_beat_wall) = (now, now);
             (cmd_seen, beat_seen) = (true, true);
         } else if let Some(m) = commands.latest() {
-            cmd = Command {
-                heading_deg: m.heading_deg,
-                speed_mps: m.speed_mps,
-            };
+            cmd = m.command();
             last_cmd_wall = now;
             cmd_seen = true;
         }
@@ -267,6 +265,7 @@ fn run(args: &Args) -> Result<(), String> {
             Command {
                 heading_deg: world.vehicle().heading_deg,
                 speed_mps: mission.safety.safe_speed_mps,
+                altitude_m: None,
             }
         } else {
             cmd
@@ -446,10 +445,7 @@ fn wait_for_command(
     let deadline = daemon::monotonic_ns() + SYNC_WAIT.as_nanos() as u64;
     loop {
         while let Some(m) = commands.take() {
-            *cmd = Command {
-                heading_deg: m.heading_deg,
-                speed_mps: m.speed_mps,
-            };
+            *cmd = m.command();
             if m.header.t_ns >= t.0 {
                 return true;
             }

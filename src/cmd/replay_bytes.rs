@@ -279,6 +279,7 @@ pub fn run(a: &Args) -> CmdResult {
             sample_seq: sample.seq,
             heading_deg: step.command.heading_deg,
             speed_mps: step.command.speed_mps,
+            altitude_m: step.command.altitude_m,
             kind: CommandKind::Planner,
         };
         cpt_missionlog::push_tick(

@@ -299,6 +299,9 @@ pub struct Planner {
     map_ready: bool,
     declared: Option<V2>,
     low_confidence: bool,
+    /// The map has narrowed the source down to `verify.region_m2`: the
+    /// search goes on at `verify.altitude_m` (latched until declared).
+    verifying: bool,
     last_t: Option<Nanos>,
     last_heading_deg: f64,
     faults: u8,
@@ -348,6 +351,7 @@ impl Planner {
                 min_speed_mps: cfg.flow.min_speed_mps,
             },
             declared: None,
+            verifying: false,
             last_t: None,
             last_heading_deg: 0.0,
             faults: 0,
@@ -408,6 +412,7 @@ impl Planner {
         Command {
             heading_deg: self.last_heading_deg,
             speed_mps: self.cfg.safety.safe_speed_mps,
+            altitude_m: None,
         }
     }
 
@@ -506,9 +511,10 @@ impl Planner {
             // after the next sample has moved the estimate on.
             // No reading (an instrument silent or invalid) is no evidence:
             // it must not count against the cells upflow.
+            let at = self.reading_position(p, obs);
             self.map_input = concentration.map(|_| MapInput {
                 t: obs.t,
-                at: p,
+                at,
                 altitude_m: obs.altitude_m,
                 detecting,
                 flow: flow.and(self.flow.est),
@@ -588,6 +594,7 @@ impl Planner {
         let cmd = Command {
             heading_deg: compass_of(dir),
             speed_mps: self.cfg.vehicle.speed_mps,
+            altitude_m: self.altitude_request(),
         };
         let ok = cmd.heading_deg.is_finite()
             && (0.0..360.0).contains(&cmd.heading_deg)
@@ -636,6 +643,32 @@ impl Planner {
     /// Report the map's new estimate (computed by the last tick's deferred
     /// work) and declare when the `map` rule agrees or the declaration
     /// time has come.
+    /// Where the water of this tick's fluorometer reading was: the
+    /// fluorometer answers `detection.response_time_s` late, so back along
+    /// the velocity over ground (heading at the commanded speed through the
+    /// water, plus the measured flow) by that long. Without a heading, the
+    /// sample's position.
+    fn reading_position(&self, p: V2, obs: &Observation) -> V2 {
+        let lag = self.cfg.detection.response_time_s;
+        let Some(h) = obs.heading_deg.filter(|h| h.is_finite() && lag > 0.0) else {
+            return p;
+        };
+        let (e, n) = cpt_protocol::angle::unit_of_compass_deg(h);
+        let current = obs
+            .flow_mps
+            .filter(|f| f.x.is_finite() && f.y.is_finite())
+            .unwrap_or_else(V2::zeros);
+        p - (V2::new(e, n) * self.cfg.vehicle.speed_mps + current) * lag
+    }
+
+    /// The altitude the vehicle is asked to hold: the verification
+    /// altitude while verifying and still searching, else none.
+    fn altitude_request(&self) -> Option<f64> {
+        let v = self.cfg.verify?;
+        (self.verifying && self.declared.is_none() && self.behavior.listens())
+            .then_some(v.altitude_m.max(v.min_altitude_m))
+    }
+
     fn update_map(&mut self, t: Nanos, p: V2, events: &mut Events) {
         self.post_step();
         if let Some(e) = self.new_estimate.take() {
@@ -644,6 +677,10 @@ impl Planner {
                 map: e.map,
                 region_m2: e.region_m2,
             });
+            let min_detections = self.cfg.map.map_or(0, |m| m.min_detections);
+            if let Some(v) = self.cfg.verify {
+                self.verifying |= e.region_m2 <= v.region_m2 && e.detections >= min_detections;
+            }
         }
         let ready = self.map_ready;
         let late = self

@@ -16,6 +16,11 @@ fn default_config() -> MissionConfig {
     let mut cfg = MissionConfig::load(&path).expect("the shipped mission file is valid");
     cfg.detection.threshold = 1.0;
     cfg.track.lambda_s = 10.0;
+    // The shipped 10 m reaches plumes near the edges; the corner turns of
+    // these scripted tables were laid out for 20 m (at 10 m the scripted
+    // vehicle in an east current ends 30.1 m outside at a corner: README
+    // "Which way the Cage turns").
+    cfg.find.boundary_margin_m = 20.0;
     cfg.declaration.max_heading_off_upflow_deg = Some(45.0);
     cfg.declaration.point_after_loss_s = None;
     // The paper's rule, which these tables test (the map has tests of its
@@ -525,7 +530,11 @@ fn find_plume_covers_the_oparea_when_nothing_is_detected() {
                 }
             }
         });
-        assert_eq!(m.planner.behavior(), Behavior::FindPlume);
+        assert_eq!(
+            m.planner.behavior(),
+            Behavior::FindPlume,
+            "flow {flow:?}: {max_outside:.1} m outside"
+        );
         let covered = seen.iter().filter(|s| **s).count() as f64 / seen.len() as f64;
         assert!(
             covered > 0.6,
@@ -796,4 +805,49 @@ fn the_paper_preset_lists_every_track_in_end_at_once() {
     let out = pl.step(&obs(1.1, V2::new(-0.1, 0.0), east, 0.0));
     assert_eq!(out.behavior, Behavior::TrackOut);
     assert_eq!(listed(&out), Some(V2::zeros()));
+}
+
+#[test]
+fn verification_asks_for_its_altitude_once_the_map_has_narrowed_down_and_never_after_the_declaration(
+) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/mission.toml");
+    let mut cfg = MissionConfig::load(&path).unwrap();
+    cfg.verify = Some(cpt_protocol::config::Verify {
+        altitude_m: 1.0,
+        min_altitude_m: 0.8,
+        region_m2: 2000.0,
+    });
+    let plume = CorridorPlume::new(V2::new(-100.0, 25.0), 135.0, 1);
+    let mut m = ScriptedMission::new(&cfg, Some(plume), V2::zeros());
+    let (mut before, mut during, mut after) = (0u32, 0u32, 0u32);
+    let mut declared = false;
+    let mut first_request = None;
+    let end = m.run(Nanos::from_secs_f64(cfg.mission.time_limit_s * 3.0), |t| {
+        let out = &t.output;
+        let asked = out.command.altitude_m;
+        if declared {
+            after += u32::from(asked.is_some());
+        } else if let Some(h) = asked {
+            assert_eq!(h, 1.0);
+            assert!(out.behavior.listens(), "{:?} asked for {h}", out.behavior);
+            during += 1;
+            first_request.get_or_insert(t.t);
+        } else if first_request.is_none() {
+            before += 1;
+        }
+        declared |= out
+            .events
+            .as_slice()
+            .iter()
+            .any(|e| matches!(e, Event::SourceDeclared { .. }));
+    });
+    assert_eq!(end, Behavior::Complete);
+    assert!(declared, "the map declared");
+    assert!(
+        before > 100 && during > 10,
+        "{before} ticks before, {during} verifying"
+    );
+    assert_eq!(after, 0, "altitude asked for after the declaration");
+    let planner = Planner::new(&cfg).unwrap();
+    assert_eq!(planner.safe_command().altitude_m, None);
 }

@@ -281,7 +281,11 @@ impl FrontSeat for Bluefin {
         match mode {
             Mode::Drive => {
                 if let (Some(c), true) = (req.new_command, self.status.in_control) {
-                    let v = self.vertical;
+                    // The planner's altitude request when it makes one,
+                    // else the configured vertical mode.
+                    let v = c
+                        .altitude_m
+                        .map_or(self.vertical, VerticalRequest::Altitude);
                     if self.send(out, |l| {
                         spi::write_rmb(l, tod, c.heading_deg, v, c.speed_mps)
                     }) {

@@ -28,8 +28,14 @@ pub fn sim_tod(t: Nanos) -> TimeOfDay {
 /// Who steers the emulated vehicle.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Helm {
-    /// The payload's newest `$BPRMB` (heading deg, speed m/s).
-    Payload { heading_deg: f64, speed_mps: f64 },
+    /// The payload's newest `$BPRMB` (heading deg, speed m/s, and the
+    /// altitude above the bed when it asked for one; a depth or pitch
+    /// request leaves the emulated vehicle at its own altitude).
+    Payload {
+        heading_deg: f64,
+        speed_mps: f64,
+        altitude_m: Option<f64>,
+    },
     /// The payload asked for the stop form (zero rudder, pitch, RPM).
     Stop,
     /// The front seat's own behaviour: the payload has no control (not
@@ -192,6 +198,10 @@ impl Huxley {
             (true, Some(r)) if !r.rudder && !r.rpm => Helm::Payload {
                 heading_deg: r.horizontal,
                 speed_mps: r.speed,
+                altitude_m: match r.vertical {
+                    spi::VerticalRequest::Altitude(a) => Some(a),
+                    spi::VerticalRequest::Depth(_) | spi::VerticalRequest::Pitch(_) => None,
+                },
             },
             _ => Helm::FrontSeat,
         }
@@ -274,6 +284,7 @@ mod tests {
     const CMD: Command = Command {
         heading_deg: 135.0,
         speed_mps: 1.5,
+        altitude_m: None,
     };
 
     #[test]
@@ -288,12 +299,34 @@ mod tests {
             p.fs.helm(),
             Helm::Payload {
                 heading_deg: 135.0,
-                speed_mps: 1.5
+                speed_mps: 1.5,
+                altitude_m: Some(2.0),
             }
         );
         let s = p.bs.status();
         assert_eq!((s.acks_refused, s.acks_missing, s.steering_sent), (0, 0, 1));
         assert!(s.acks_ok >= 4, "LOG, LOG, STS, RMB acknowledged: {s:?}");
+    }
+
+    #[test]
+    fn the_planners_altitude_request_replaces_the_configured_vertical_while_it_lasts() {
+        let mut p = Pair::new();
+        p.step(&drive(None));
+        p.step(&drive(None));
+        let low = Command {
+            altitude_m: Some(1.0),
+            ..CMD
+        };
+        p.step(&drive(Some(low)));
+        let payload = |altitude_m| Helm::Payload {
+            heading_deg: 135.0,
+            speed_mps: 1.5,
+            altitude_m,
+        };
+        assert_eq!(p.fs.helm(), payload(Some(1.0)));
+        // No request: the configured 2 m again.
+        p.step(&drive(Some(CMD)));
+        assert_eq!(p.fs.helm(), payload(Some(2.0)));
     }
 
     #[test]

@@ -53,6 +53,7 @@ impl Zigzag {
         Command {
             heading_deg: cpt_protocol::angle::wrap_deg_360(base + side),
             speed_mps: 1.5,
+            altitude_m: None,
         }
     }
 }

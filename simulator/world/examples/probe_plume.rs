@@ -3,7 +3,7 @@
 //! [FLOW_MPS]` (default 0.05). The paper_water water at that flow speed
 //! (turbulence scaled as the campaign scales it), a bottom source at
 //! (-100, 40) flowing toward 135 deg, probed every 2 s of 4000 s at fixed
-//! points along and across the plume at 1.5 and 2 m altitude; prints the
+//! points along and across the plume at 1, 1.5 and 2 m altitude; prints the
 //! share of probes at or above the default mission's threshold (0.1).
 //! A calibration tool, outside the test run.
 use cpt_protocol::config::MissionConfig;
@@ -35,12 +35,13 @@ fn main() {
         2.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, 80.0, 100.0, 120.0,
     ];
     let crosses = [0.0, 3.0, 6.0, 10.0, 15.0];
-    let alts = [1.5, 2.0];
+    let alts = [1.0, 1.5, 2.0];
     let mut hits = vec![0u32; dists.len() * crosses.len() * alts.len()];
     let mut n = 0u32;
     let hold = Command {
         heading_deg: 0.0,
         speed_mps: 0.0,
+        altitude_m: None,
     };
     for step in 0..40000 {
         w.step(&hold);

@@ -141,8 +141,14 @@ pub struct PlumeSpec {
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct VehicleSpec {
-    /// Altitude above the bed the vehicle holds (the fluorometer's height).
+    /// Altitude above the bed the vehicle holds (the fluorometer's height)
+    /// unless a command asks for another.
     pub altitude_m: f64,
+    /// First-order response of the altitude to a new setpoint, and the
+    /// fastest the vehicle climbs or dives (a REMUS 100 pitches about 10°
+    /// at 1.5 m/s: 0.25 m/s).
+    pub altitude_tau_s: f64,
+    pub max_vertical_speed_mps: f64,
     /// First-order speed response time constant.
     pub speed_tau_s: f64,
     /// First-order heading response time constant.
@@ -160,6 +166,8 @@ impl Default for VehicleSpec {
     fn default() -> Self {
         VehicleSpec {
             altitude_m: 2.0,
+            altitude_tau_s: 4.0,
+            max_vertical_speed_mps: 0.25,
             speed_tau_s: 2.0,
             yaw_tau_s: 1.0,
             max_turn_rate_dps: None,
@@ -557,6 +565,13 @@ impl Scenario {
     fn check_vehicle(&self, c: &mut Checks) {
         let v = &self.vehicle;
         c.within("vehicle.altitude_m", v.altitude_m, 0.0, 1000.0);
+        c.within("vehicle.altitude_tau_s", v.altitude_tau_s, 0.0, 600.0);
+        c.within(
+            "vehicle.max_vertical_speed_mps",
+            v.max_vertical_speed_mps,
+            0.001,
+            10.0,
+        );
         c.within("vehicle.speed_tau_s", v.speed_tau_s, 0.0, 600.0);
         c.within("vehicle.yaw_tau_s", v.yaw_tau_s, 0.0, 600.0);
         c.within("vehicle.step_s", v.step_s, 0.001, 1.0);

@@ -7,6 +7,11 @@
 //! * Ground velocity = own water velocity + the local current it is given.
 //! * A non-finite command field is ignored (the last valid one is held);
 //!   speed is clamped to `[0, max_speed]`. No allocation, no clock.
+//! * Altitude: the vehicle holds `altitude_m` (its own mission altitude)
+//!   until a command asks for another; it follows a new setpoint with a
+//!   first-order response, its vertical speed limited to
+//!   `max_vertical_speed_mps`. A non-finite or negative request is ignored
+//!   (the last valid one held); `None` returns to the vehicle's own.
 //! * Optional altitude bias over a sloping bottom (paper section IV): the
 //!   altitude error approaches `lag · d(depth)/dt`, positive when the water
 //!   under the vehicle deepens.
@@ -26,8 +31,10 @@ pub struct VehicleParams {
     pub yaw_tau_s: f64,
     pub max_turn_rate_dps: f64,
     pub max_speed_mps: f64,
-    /// Commanded altitude above the bed.
+    /// The vehicle's own altitude above the bed (held without a request).
     pub altitude_m: f64,
+    pub altitude_tau_s: f64,
+    pub max_vertical_speed_mps: f64,
     pub altitude_bias: Option<AltitudeBias>,
 }
 
@@ -51,12 +58,16 @@ pub struct Vehicle {
     speed_alpha: f64,
     yaw_alpha: f64,
     alt_alpha: f64,
+    hold_alpha: f64,
+    max_dz: f64,
     max_dpsi: f64,
     x: f64,
     y: f64,
     /// Compass heading, radians in [0, 2π).
     psi: f64,
     speed: f64,
+    /// Altitude the controller holds (before the bias).
+    alt: f64,
     alt_err: f64,
     ground: Velocity,
     cmd: Command,
@@ -89,16 +100,20 @@ impl Vehicle {
             speed_alpha: alpha(dt_s, p.speed_tau_s),
             yaw_alpha: alpha(dt_s, p.yaw_tau_s),
             alt_alpha: p.altitude_bias.map_or(1.0, |b| alpha(dt_s, b.lag_s)),
+            hold_alpha: alpha(dt_s, p.altitude_tau_s),
+            max_dz: p.max_vertical_speed_mps * dt_s,
             max_dpsi: p.max_turn_rate_dps.to_radians() * dt_s,
             x,
             y,
             psi,
             speed: 0.0,
+            alt: p.altitude_m,
             alt_err: 0.0,
             ground: Velocity::default(),
             cmd: Command {
                 heading_deg,
                 speed_mps: 0.0,
+                altitude_m: None,
             },
         }
     }
@@ -115,6 +130,13 @@ impl Vehicle {
         if cmd.speed_mps.is_finite() {
             self.cmd.speed_mps = cmd.speed_mps.clamp(0.0, self.p.max_speed_mps);
         }
+        match cmd.altitude_m {
+            Some(h) if h.is_finite() && h >= 0.0 => self.cmd.altitude_m = Some(h),
+            Some(_) => {}
+            None => self.cmd.altitude_m = None,
+        }
+        let setpoint = self.cmd.altitude_m.unwrap_or(self.p.altitude_m);
+        self.alt += ((setpoint - self.alt) * self.hold_alpha).clamp(-self.max_dz, self.max_dz);
         let target = self.cmd.heading_deg.to_radians();
         let err = wrap_pi(target - self.psi);
         let dpsi = (err * self.yaw_alpha).clamp(-self.max_dpsi, self.max_dpsi);
@@ -156,7 +178,7 @@ impl Vehicle {
 
     /// Height of the fluorometer above the bed.
     pub fn altitude_m(&self) -> f64 {
-        (self.p.altitude_m + self.alt_err).max(0.0)
+        (self.alt + self.alt_err).max(0.0)
     }
 }
 

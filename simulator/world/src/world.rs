@@ -140,6 +140,8 @@ impl World {
                 .unwrap_or(mission.vehicle.max_turn_rate_dps),
             max_speed_mps: mission.vehicle.max_speed_mps,
             altitude_m: vs.altitude_m,
+            altitude_tau_s: vs.altitude_tau_s,
+            max_vertical_speed_mps: vs.max_vertical_speed_mps,
             altitude_bias: vs.altitude_bias,
         };
         let (sx, sy, sh) = match &scenario.start {

@@ -26,6 +26,7 @@ fn zigzag(k: usize) -> Command {
             340.0
         },
         speed_mps: 1.5,
+        altitude_m: None,
     }
 }
 
@@ -75,6 +76,7 @@ fn vehicle_commands_do_not_change_the_plume_or_the_flow() {
     let (_, circling) = run(5, |k| Command {
         heading_deg: (k % 360) as f64,
         speed_mps: 2.0,
+        altitude_m: None,
     });
     assert_eq!(flying, parked);
     assert_eq!(flying, circling);

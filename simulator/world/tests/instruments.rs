@@ -22,6 +22,7 @@ fn each_instrument_reports_at_its_own_rate_stamped_with_the_sample_time() {
     let cmd = Command {
         heading_deg: 90.0,
         speed_mps: 1.5,
+        altitude_m: None,
     };
     let r = collect(&mut w, 100.0, &cmd);
     let count = |f: &dyn Fn(&Readings) -> Option<Nanos>| {
@@ -66,6 +67,7 @@ fn heading_and_flow_noise_have_the_configured_std_around_the_truth() {
     let cmd = Command {
         heading_deg: 270.0,
         speed_mps: 1.5,
+        altitude_m: None,
     };
     collect(&mut w, 30.0, &cmd);
     let (mut dh, mut de) = (Vec::new(), Vec::new());

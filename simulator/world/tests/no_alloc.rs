@@ -28,6 +28,7 @@ fn stepping_the_world_allocates_nothing() {
             let cmd = Command {
                 heading_deg: if (k / 200) % 2 == 0 { 250.0 } else { 340.0 },
                 speed_mps: 1.5,
+                altitude_m: None,
             };
             let r = w.step(&cmd);
             seen += usize::from(r.fluorometer.is_some());

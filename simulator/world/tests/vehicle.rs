@@ -15,8 +15,42 @@ fn params() -> VehicleParams {
         max_turn_rate_dps: 5.0,
         max_speed_mps: 2.5,
         altitude_m: 2.0,
+        altitude_tau_s: 4.0,
+        max_vertical_speed_mps: 0.25,
         altitude_bias: None,
     }
+}
+
+#[test]
+fn a_requested_altitude_is_reached_at_the_vertical_speed_limit_and_released_by_none() {
+    let mut v = Vehicle::new(params(), 0.0, 0.0, 0.0, DT);
+    let at = |h: Option<f64>| Command {
+        heading_deg: 0.0,
+        speed_mps: 1.5,
+        altitude_m: h,
+    };
+    // 2 m -> 0.5 m: rate-limited at 0.25 m/s while the first-order
+    // response would be faster (more than 1 m off with tau 4 s).
+    let mut track = Vec::new();
+    for _ in 0..300 {
+        v.step(&at(Some(0.5)), STILL);
+        track.push(v.altitude_m());
+    }
+    let rate = (track[0] - track[10]) / (10.0 * DT);
+    assert!((rate - 0.25).abs() < 1e-9, "descent {rate} m/s");
+    assert!(track.windows(2).all(|w| w[1] <= w[0] && w[1] >= 0.5));
+    assert!((v.altitude_m() - 0.5).abs() < 1e-3, "{}", v.altitude_m());
+    // A bad request holds the last good one; None returns to the vehicle's
+    // own altitude.
+    for _ in 0..50 {
+        v.step(&at(Some(f64::NAN)), STILL);
+        v.step(&at(Some(-1.0)), STILL);
+    }
+    assert!((v.altitude_m() - 0.5).abs() < 1e-3, "{}", v.altitude_m());
+    for _ in 0..300 {
+        v.step(&at(None), STILL);
+    }
+    assert!((v.altitude_m() - 2.0).abs() < 1e-3, "{}", v.altitude_m());
 }
 
 const STILL: Velocity = Velocity {
@@ -30,6 +64,7 @@ fn a_saturated_turn_has_radius_speed_over_max_turn_rate() {
     let cruise = |h: f64| Command {
         heading_deg: h,
         speed_mps: 1.5,
+        altitude_m: None,
     };
     for _ in 0..300 {
         v.step(&cruise(0.0), STILL);
@@ -63,6 +98,7 @@ fn heading_settles_with_the_yaw_time_constant_for_small_steps() {
     let cmd = Command {
         heading_deg: 4.0,
         speed_mps: 1.0,
+        altitude_m: None,
     };
     // 4 deg / 1 s is under the 5 deg/s limit: a pure first-order response.
     for _ in 0..10 {
@@ -104,6 +140,7 @@ fn ground_velocity_is_water_velocity_plus_current() {
     let east = Command {
         heading_deg: 90.0,
         speed_mps: 1.5,
+        altitude_m: None,
     };
     for _ in 0..600 {
         v.step(&east, current);
@@ -126,6 +163,7 @@ fn non_finite_commands_are_ignored_and_speed_is_clamped() {
     let go = Command {
         heading_deg: 0.0,
         speed_mps: 9.0,
+        altitude_m: None,
     };
     for _ in 0..300 {
         v.step(&go, STILL);
@@ -137,6 +175,7 @@ fn non_finite_commands_are_ignored_and_speed_is_clamped() {
     let bad = Command {
         heading_deg: f64::NAN,
         speed_mps: f64::INFINITY,
+        altitude_m: None,
     };
     for _ in 0..100 {
         v.step(&bad, STILL);
@@ -162,6 +201,7 @@ fn altitude_rises_offshore_and_drops_onshore_over_a_slope() {
         let cmd = Command {
             heading_deg: heading,
             speed_mps: 1.5,
+            altitude_m: None,
         };
         for _ in 0..1200 {
             v.step(&cmd, STILL);
