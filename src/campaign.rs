@@ -101,7 +101,7 @@ impl Row {
 }
 
 /// p50 / p90 / max of a sample (absent values left out).
-#[derive(Clone, Debug, Serialize, Default)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize, Default)]
 pub struct Spread {
     pub n: usize,
     pub p50: Option<f64>,
@@ -145,7 +145,7 @@ pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
 }
 
 /// The statistics of a set of missions.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct Stats {
     pub runs: usize,
     pub declared: usize,

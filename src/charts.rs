@@ -47,7 +47,11 @@ pub fn campaign(
         "time to declare (s)",
         &dir.join("time_to_declare.png"),
     )?;
-    success(per, &dir.join("success.png"))
+    success(
+        per,
+        "success rate per scenario (95 % Wilson interval)",
+        &dir.join("success.png"),
+    )
 }
 
 fn scatter(rows: &[Row], radius_m: f64, path: &Path) -> Result<(), PlotError> {
@@ -154,44 +158,48 @@ fn histogram(values: impl Iterator<Item = f64>, what: &str, path: &Path) -> Resu
     root.present().map_err(|e| err(path, e))
 }
 
-fn success(per: &BTreeMap<String, Stats>, path: &Path) -> Result<(), PlotError> {
+/// Success rate with its 95 % Wilson interval, one bar per entry of `per`
+/// (a scenario, a sweep point), under `caption`.
+pub fn success(per: &BTreeMap<String, Stats>, caption: &str, path: &Path) -> Result<(), PlotError> {
+    fonts_available();
     let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path, e))?;
     let n = per.len().max(1);
     let mut chart = ChartBuilder::on(&root)
         .margin(15)
-        .caption(
-            "success rate per scenario (95 % Wilson interval)",
-            ("sans-serif", 22),
-        )
+        .caption(caption, ("sans-serif", 22))
         .x_label_area_size(60)
         .y_label_area_size(55)
-        .build_cartesian_2d(0.0..n as f64, 0.0..100.0)
+        // A segmented axis of 0..=last: one slot per bar, labelled at its
+        // centre.
+        .build_cartesian_2d((0..n - 1).into_segmented(), 0.0..100.0)
         .map_err(|e| err(path, e))?;
     let names: Vec<&String> = per.keys().collect();
     chart
         .configure_mesh()
         .x_labels(n)
-        .x_label_formatter(&|x| {
-            let i = (*x - 0.5).round() as usize;
-            names.get(i).map_or(String::new(), |s| s.to_string())
+        .x_label_formatter(&|x| match x {
+            SegmentValue::CenterOf(i) => names.get(*i).map_or(String::new(), |s| s.to_string()),
+            _ => String::new(),
         })
         .y_desc("success (%)")
         .draw()
         .map_err(|e| err(path, e))?;
     for (i, s) in per.values().enumerate() {
-        let x = i as f64;
-        chart
-            .draw_series([Rectangle::new(
-                [(x + 0.2, 0.0), (x + 0.8, s.success_rate * 100.0)],
-                PALETTE[i % PALETTE.len()].filled(),
-            )])
-            .map_err(|e| err(path, e))?;
+        let mut bar = Rectangle::new(
+            [
+                (SegmentValue::Exact(i), 0.0),
+                (SegmentValue::Exact(i + 1), s.success_rate * 100.0),
+            ],
+            PALETTE[i % PALETTE.len()].filled(),
+        );
+        bar.set_margin(0, 0, 12, 12);
+        chart.draw_series([bar]).map_err(|e| err(path, e))?;
         chart
             .draw_series([PathElement::new(
                 vec![
-                    (x + 0.5, s.success_ci95[0] * 100.0),
-                    (x + 0.5, s.success_ci95[1] * 100.0),
+                    (SegmentValue::CenterOf(i), s.success_ci95[0] * 100.0),
+                    (SegmentValue::CenterOf(i), s.success_ci95[1] * 100.0),
                 ],
                 BLACK.stroke_width(2),
             )])

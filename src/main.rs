@@ -9,7 +9,7 @@ use clap::{CommandFactory, Parser, Subcommand};
 
 use cmd::{
     abort, bench, check, demo, faults, fuzz, ipc_config, latency, log, record, replay_bytes, run,
-    sim, soak, top,
+    sim, soak, sweep, top,
 };
 
 #[derive(Parser)]
@@ -51,6 +51,10 @@ enum Cmd {
     /// Monte Carlo campaign: N seeded lockstep missions per scenario on J
     /// threads; writes bench.json and runs.csv.
     Bench(bench::Args),
+    /// One campaign per point of a grid of mission-file keys (`--set
+    /// SECTION.KEY=V1,V2,...`, repeated): sweep.csv, sweep.json and a
+    /// success chart; shardable like `cpt bench`.
+    Sweep(sweep::Args),
     /// Nominal HIL missions one after the other, optionally beside CPU
     /// hogs: counts aborts, daemon deaths and log losses (exit 0: none);
     /// writes soak.json.
@@ -122,6 +126,7 @@ fn main() -> ExitCode {
         Cmd::Top(a) => top::run(&a),
         Cmd::LatencyPeer(a) => latency::peer(&a),
         Cmd::Bench(a) => bench::run(&a),
+        Cmd::Sweep(a) => sweep::run(&a),
         Cmd::Soak(a) => soak::run(&a),
         Cmd::Faults(a) => faults::run(&a),
         Cmd::Replay(a) => log::replay(&a),

@@ -238,3 +238,97 @@ fn shards_merged_give_the_single_runs_outputs_and_a_missing_slice_is_refused() {
     }
     let _ = std::fs::remove_dir_all(&base);
 }
+
+/// `cpt sweep` over two keys: each point is the campaign of its own
+/// mission file, and the shards merged give the single run's table.
+#[test]
+fn a_sweep_point_is_the_bench_of_its_mission_and_shards_merge_to_the_whole() {
+    let base = std::env::temp_dir().join(format!("cpt-sweep-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let sweep = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "sweep",
+            "--scenario",
+            "config/scenarios/default.toml",
+            "--runs",
+            "2",
+            "--seed",
+            "5",
+            "--jobs",
+            "1",
+            "--quiet",
+            "--set",
+            "find.boundary_margin_m=10.0,20.0",
+            "--set",
+            "declaration.rule=\"map\",\"robust\"",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        cpt(&args);
+    };
+    let all = base.join("all");
+    sweep(&all, &[]);
+    let table = std::fs::read_to_string(all.join("sweep.csv")).unwrap();
+    assert_eq!(table.lines().count(), 1 + 4, "{table}");
+    assert!(table.starts_with("point,find.boundary_margin_m,declaration.rule,runs,"));
+    assert!(all.join("success.png").exists());
+    // Point 3 (20 m, robust) is `cpt bench` of its own mission file.
+    let point = all.join("point-003");
+    let mission = std::fs::read_to_string(point.join("mission.toml")).unwrap();
+    assert!(mission.contains("boundary_margin_m = 20.0") && mission.contains("rule = \"robust\""));
+    let direct = base.join("direct");
+    cpt(&[
+        "bench",
+        "--config",
+        point.join("mission.toml").to_str().unwrap(),
+        "--scenario",
+        "config/scenarios/default.toml",
+        "--runs",
+        "2",
+        "--seed",
+        "5",
+        "--jobs",
+        "1",
+        "--quiet",
+        "--out",
+        direct.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        std::fs::read(direct.join("runs.csv")).unwrap(),
+        std::fs::read(point.join("runs.csv")).unwrap()
+    );
+    for k in 1..=2 {
+        sweep(&base.join(format!("s{k}")), &["--shard", &format!("{k}/2")]);
+    }
+    let merged = base.join("merged");
+    cpt(&[
+        "sweep",
+        "merge",
+        base.join("s2").to_str().unwrap(),
+        base.join("s1").to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        std::fs::read_to_string(merged.join("sweep.csv")).unwrap(),
+        table
+    );
+    // A key the mission file does not have is refused by name.
+    let o = Command::new(env!("CARGO_BIN_EXE_cpt"))
+        .args([
+            "sweep",
+            "--scenario",
+            "config/scenarios/default.toml",
+            "--set",
+            "find.margin_m=1.0",
+            "--out",
+            base.join("bad").to_str().unwrap(),
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("margin_m"), "{err}");
+    let _ = std::fs::remove_dir_all(&base);
+}

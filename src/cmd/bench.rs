@@ -79,7 +79,10 @@ pub enum BenchCmd {
 }
 
 /// `--shard K/N` (or `env`, `env/N`) as (K, N).
-fn parse_shard(text: &str, env: impl Fn(&str) -> Option<String>) -> Result<(u64, u64), String> {
+pub(super) fn parse_shard(
+    text: &str,
+    env: impl Fn(&str) -> Option<String>,
+) -> Result<(u64, u64), String> {
     let bad = |why: &str| {
         format!("--shard {text:?}: {why} (expected K/N with 1 <= K <= N, env or env/N)")
     };
@@ -262,7 +265,7 @@ pub fn run(a: &Args) -> CmdResult {
 /// How a campaign reports its progress: a bar with an ETA on a terminal,
 /// a plain line every 5 % otherwise (a log file gets no carriage
 /// returns), nothing with `--quiet`.
-enum Progress {
+pub(super) enum Progress {
     Bar(indicatif::ProgressBar),
     Lines {
         total: usize,
@@ -273,7 +276,7 @@ enum Progress {
 }
 
 impl Progress {
-    fn new(total: usize, quiet: bool) -> Progress {
+    pub(super) fn new(total: usize, quiet: bool) -> Progress {
         use std::io::IsTerminal;
         if quiet {
             Progress::Quiet
@@ -295,7 +298,7 @@ impl Progress {
         }
     }
 
-    fn tick(&self, done: usize) {
+    pub(super) fn tick(&self, done: usize) {
         match self {
             Progress::Bar(b) => {
                 b.set_position(done as u64);
@@ -316,7 +319,7 @@ impl Progress {
 }
 
 /// bench.json and runs.csv into `out`; their paths.
-fn write_outputs(
+pub(super) fn write_outputs(
     out: &std::path::Path,
     report: &BenchReport<'_>,
     rows: &[campaign::Row],

@@ -16,6 +16,7 @@ pub mod replay_bytes;
 pub mod run;
 pub mod sim;
 pub mod soak;
+pub mod sweep;
 pub mod top;
 
 use std::path::{Path, PathBuf};
