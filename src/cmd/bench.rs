@@ -25,11 +25,29 @@ pub struct Args {
     /// `env/N`.
     #[arg(long, value_name = "K/N")]
     pub shard: Option<String>,
+    #[command(flatten)]
+    pub campaign: CampaignArgs,
+    /// Output directory: bench.json, runs.csv and the charts.
+    #[arg(long, default_value = "out/bench")]
+    pub out: PathBuf,
+    /// Run the missions through the real four-process stack, one after
+    /// the other (the HIL bench), instead of in-process.
+    #[arg(long)]
+    pub hil: bool,
+    /// HIL: the stack's time warp (`--speed`) or `--sync`.
+    #[command(flatten)]
+    pub hil_mode: HilArgs,
+}
+
+/// What every campaign command takes: the mission, the scenarios, the
+/// seeds, the scoring and the threads.
+#[derive(clap::Args, Debug)]
+pub struct CampaignArgs {
     /// No progress report (on a terminal a bar with an ETA, otherwise a
     /// plain line every 5 %).
     #[arg(long, short)]
     pub quiet: bool,
-    /// Mission file (TOML).
+    /// Mission file (TOML; `cpt sweep` sets its keys).
     #[arg(long, default_value = "config/mission.toml")]
     pub config: PathBuf,
     /// Scenario files (one or more).
@@ -47,20 +65,47 @@ pub struct Args {
     /// A declaration within this distance of the true source is a success.
     #[arg(long, default_value_t = 10.0)]
     pub success_radius_m: f64,
-    /// Output directory: bench.json, runs.csv and the charts.
-    #[arg(long, default_value = "out/bench")]
-    pub out: PathBuf,
-    /// Run the missions through the real four-process stack, one after
-    /// the other (the HIL bench), instead of in-process.
-    #[arg(long)]
-    pub hil: bool,
-    /// HIL: the stack's time warp (`--speed`) or `--sync`.
-    #[command(flatten)]
-    pub hil_mode: HilArgs,
     /// Simulator kernels of the in-process missions (the figures are the
     /// same whatever the choice).
     #[arg(long, value_enum, default_value_t = Kernels::Auto)]
     pub kernels: Kernels,
+}
+
+impl CampaignArgs {
+    pub(super) fn jobs(&self) -> usize {
+        self.jobs
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .max(1)
+    }
+
+    pub(super) fn radius(&self) -> Result<f64, super::CliError> {
+        let r = self.success_radius_m;
+        if r.is_finite() && r > 0.0 {
+            Ok(r)
+        } else {
+            Err(invalid(format!("--success-radius-m ({r}) must be > 0")))
+        }
+    }
+
+    /// The scenarios, each checked against `cfg`.
+    pub(super) fn entries(
+        &self,
+        cfg: &cpt_protocol::config::MissionConfig,
+    ) -> Result<Vec<campaign::Entry>, super::CliError> {
+        self.scenario
+            .iter()
+            .map(|path| {
+                Ok(campaign::Entry {
+                    path: path.clone(),
+                    name: path.file_stem().map_or_else(
+                        || path.display().to_string(),
+                        |s| s.to_string_lossy().into_owned(),
+                    ),
+                    scenario: load_scenario(path, cfg)?,
+                })
+            })
+            .collect()
+    }
 }
 
 #[derive(clap::Subcommand, Debug)]
@@ -164,48 +209,31 @@ pub fn run(a: &Args) -> CmdResult {
     } else {
         None
     };
-    let kernels = a.kernels.isa()?;
-    let cfg = load_mission(&a.config)?;
-    let radius = a.success_radius_m;
-    if !(radius.is_finite() && radius > 0.0) {
-        return Err(invalid(format!(
-            "--success-radius-m ({radius}) must be > 0"
-        )));
-    }
-    let mut entries = Vec::new();
-    for path in &a.scenario {
-        entries.push(campaign::Entry {
-            path: path.clone(),
-            name: path.file_stem().map_or_else(
-                || path.display().to_string(),
-                |s| s.to_string_lossy().into_owned(),
-            ),
-            scenario: load_scenario(path, &cfg)?,
-        });
-    }
-    let jobs = a
-        .jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .max(1);
+    let c = &a.campaign;
+    let kernels = c.kernels.isa()?;
+    let cfg = load_mission(&c.config)?;
+    let radius = c.radius()?;
+    let entries = c.entries(&cfg)?;
+    let jobs = c.jobs();
     create_dir(&a.out)?;
-    let total = entries.len() * a.runs as usize;
+    let total = entries.len() * c.runs as usize;
     let total = match shard {
         Some((k, n)) => (0..total as u64).filter(|i| i % n == k - 1).count(),
         None => total,
     };
-    let progress = Progress::new(total, a.quiet);
+    let progress = Progress::new(total, c.quiet);
     let progress = |done: usize| progress.tick(done);
     let wall = Instant::now();
     let plan = campaign::Plan {
         mission: &cfg,
         entries: &entries,
-        runs: a.runs,
-        first_seed: a.seed,
+        runs: c.runs,
+        first_seed: c.seed,
         success_radius_m: radius,
         shard,
     };
     let rows = match hil {
-        Some(h) => campaign::run_hil(&plan, &a.config, h.speed, h.sync, &a.out, &progress),
+        Some(h) => campaign::run_hil(&plan, &c.config, h.speed, h.sync, &a.out, &progress),
         None => campaign::run(&plan, jobs, kernels, &progress).map_err(|e| e.to_string()),
     }
     .map_err(invalid)?;
@@ -213,13 +241,13 @@ pub fn run(a: &Args) -> CmdResult {
     let (per, overall) = campaign::summarise(&rows);
     let jobs_used = if hil.is_some() { 1 } else { jobs };
     let report = BenchReport {
-        config: a.config.display().to_string(),
+        config: c.config.display().to_string(),
         false_declaration_m: campaign::FALSE_DECLARATION_M,
-        first_seed: a.seed,
+        first_seed: c.seed,
         hil,
         missions_per_second: rows.len() as f64 / wall_s,
         overall: &overall,
-        runs_per_scenario: a.runs,
+        runs_per_scenario: c.runs,
         scenarios: &per,
         success_radius_m: radius,
         wall_jobs: jobs_used,
@@ -228,9 +256,9 @@ pub fn run(a: &Args) -> CmdResult {
     };
     if let Some((k, n)) = shard {
         let file = ShardFile {
-            config: a.config.display().to_string(),
-            first_seed: a.seed,
-            runs_per_scenario: a.runs,
+            config: c.config.display().to_string(),
+            first_seed: c.seed,
+            runs_per_scenario: c.runs,
             success_radius_m: radius,
             scenarios: entries.iter().map(|e| e.name.clone()).collect(),
             shard: [k, n],

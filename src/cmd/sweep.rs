@@ -10,8 +10,8 @@ use std::time::Instant;
 use cpt::campaign::{self, BenchReport, Stats};
 use cpt_protocol::config::MissionConfig;
 
-use super::bench::{parse_shard, write_outputs, Progress};
-use super::{create_dir, failed, invalid, load_mission, load_scenario, CmdResult, Kernels};
+use super::bench::{parse_shard, write_outputs, CampaignArgs, Progress};
+use super::{create_dir, failed, invalid, load_mission, CmdResult};
 
 #[derive(clap::Args, Debug)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
@@ -28,34 +28,12 @@ pub struct Args {
     /// bench --shard`; `cpt sweep merge` joins the slices.
     #[arg(long, value_name = "K/N")]
     pub shard: Option<String>,
-    /// No progress report.
-    #[arg(long, short)]
-    pub quiet: bool,
-    /// The mission file the keys are set in (TOML).
-    #[arg(long, default_value = "config/mission.toml")]
-    pub config: PathBuf,
-    /// Scenario files (one or more), flown at every point.
-    #[arg(long, num_args = 1.., required = true)]
-    pub scenario: Vec<PathBuf>,
-    /// Missions per scenario and point.
-    #[arg(long, default_value_t = 100)]
-    pub runs: u64,
-    /// First seed; mission i of each scenario uses seed + i at every point.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    pub jobs: Option<usize>,
-    /// A declaration within this distance of the true source is a success.
-    #[arg(long, default_value_t = 10.0)]
-    pub success_radius_m: f64,
+    #[command(flatten)]
+    pub campaign: CampaignArgs,
     /// Output directory: sweep.csv, sweep.json, success.png and one
     /// directory per point (its mission.toml, bench.json and runs.csv).
     #[arg(long, default_value = "out/sweep")]
     pub out: PathBuf,
-    /// Simulator kernels (the figures are the same whatever the choice).
-    #[arg(long, value_enum, default_value_t = Kernels::Auto)]
-    pub kernels: Kernels,
 }
 
 #[derive(clap::Subcommand, Debug)]
@@ -217,17 +195,13 @@ pub fn run(a: &Args) -> CmdResult {
         .map(|t| parse_shard(t, |v| std::env::var(v).ok()))
         .transpose()
         .map_err(invalid)?;
-    let radius = a.success_radius_m;
-    if !(radius.is_finite() && radius > 0.0) {
-        return Err(invalid(format!(
-            "--success-radius-m ({radius}) must be > 0"
-        )));
-    }
-    let base = std::fs::read_to_string(&a.config)
-        .map_err(|e| invalid(format!("{}: {e}", a.config.display())))?;
+    let c = &a.campaign;
+    let radius = c.radius()?;
+    let base = std::fs::read_to_string(&c.config)
+        .map_err(|e| invalid(format!("{}: {e}", c.config.display())))?;
     // The base must be valid on its own: an error then is the file's, not
     // a point's.
-    load_mission(&a.config)?;
+    load_mission(&c.config)?;
     let all = grid(&axes);
     // Every point's mission is built and checked before anything flies.
     let mut missions = Vec::new();
@@ -237,7 +211,7 @@ pub fn run(a: &Args) -> CmdResult {
             .zip(values)
             .map(|(x, v)| (x.key.as_str(), v.as_str()))
             .collect();
-        let name = format!("{} with {}", a.config.display(), label(&axes, values));
+        let name = format!("{} with {}", c.config.display(), label(&axes, values));
         let text = with_keys(&base, &keys).map_err(|e| invalid(format!("{name}: {e}")))?;
         let cfg = MissionConfig::from_toml_str(&text, Path::new(&name)).map_err(invalid)?;
         missions.push((i, values.clone(), text, cfg));
@@ -245,28 +219,15 @@ pub fn run(a: &Args) -> CmdResult {
     if let Some((k, n)) = shard {
         missions.retain(|(i, ..)| *i as u64 % n == k - 1);
     }
-    let kernels = a.kernels.isa()?;
-    let jobs = a
-        .jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .max(1);
+    let kernels = c.kernels.isa()?;
+    let jobs = c.jobs();
     create_dir(&a.out)?;
-    let total = missions.len() * a.scenario.len() * a.runs as usize;
-    let progress = Progress::new(total, a.quiet);
+    let total = missions.len() * c.scenario.len() * c.runs as usize;
+    let progress = Progress::new(total, c.quiet);
     let mut points = Vec::new();
     let mut done = 0usize;
     for (i, values, text, cfg) in &missions {
-        let mut entries = Vec::new();
-        for path in &a.scenario {
-            entries.push(campaign::Entry {
-                path: path.clone(),
-                name: path.file_stem().map_or_else(
-                    || path.display().to_string(),
-                    |s| s.to_string_lossy().into_owned(),
-                ),
-                scenario: load_scenario(path, cfg)?,
-            });
-        }
+        let entries = c.entries(cfg)?;
         let dir = a.out.join(format!("point-{i:03}"));
         create_dir(&dir)?;
         let mission_path = dir.join("mission.toml");
@@ -275,8 +236,8 @@ pub fn run(a: &Args) -> CmdResult {
         let plan = campaign::Plan {
             mission: cfg,
             entries: &entries,
-            runs: a.runs,
-            first_seed: a.seed,
+            runs: c.runs,
+            first_seed: c.seed,
             success_radius_m: radius,
             shard: None,
         };
@@ -290,11 +251,11 @@ pub fn run(a: &Args) -> CmdResult {
         let report = BenchReport {
             config: mission_path.display().to_string(),
             false_declaration_m: campaign::FALSE_DECLARATION_M,
-            first_seed: a.seed,
+            first_seed: c.seed,
             hil: None,
             missions_per_second: rows.len() as f64 / wall_s,
             overall: &overall,
-            runs_per_scenario: a.runs,
+            runs_per_scenario: c.runs,
             scenarios: &per,
             success_radius_m: radius,
             wall_jobs: jobs,
@@ -309,10 +270,10 @@ pub fn run(a: &Args) -> CmdResult {
         });
     }
     let file = SweepFile {
-        config: a.config.display().to_string(),
-        scenarios: a.scenario.iter().map(|p| p.display().to_string()).collect(),
-        first_seed: a.seed,
-        runs_per_scenario: a.runs,
+        config: c.config.display().to_string(),
+        scenarios: c.scenario.iter().map(|p| p.display().to_string()).collect(),
+        first_seed: c.seed,
+        runs_per_scenario: c.runs,
         success_radius_m: radius,
         axes,
         points_in_grid: all.len(),
