@@ -141,7 +141,7 @@ fn run(args: &Args) -> Result<(), String> {
         Some(path) => {
             let text = std::fs::read(&c.config)
                 .map_err(|e| format!("{}: cannot read: {e}", c.config.display()))?;
-            let meta = log_meta(args, text)?;
+            let meta = log_meta(args, text)?.origin(mission.origin.lat_deg, mission.origin.lon_deg);
             Some(
                 LogWriter::create(
                     path,

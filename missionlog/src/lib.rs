@@ -66,10 +66,17 @@ pub enum Topic {
     Event,
     LoopStats,
     Log,
+    /// Foxglove's `foxglove.LocationFix`: the vehicle's navigated position,
+    /// for the Map panel (needs the mission's origin in [`LogMeta`]).
+    Location,
+    /// `foxglove.LocationFix` of the declared source.
+    DeclaredLocation,
+    /// `foxglove.LocationFix` of the true source (simulation only).
+    TrueSourceLocation,
 }
 
 impl Topic {
-    pub const ALL: [Topic; 12] = [
+    pub const ALL: [Topic; 15] = [
         Topic::Sample,
         Topic::Command,
         Topic::Status,
@@ -82,6 +89,9 @@ impl Topic {
         Topic::Event,
         Topic::LoopStats,
         Topic::Log,
+        Topic::Location,
+        Topic::DeclaredLocation,
+        Topic::TrueSourceLocation,
     ];
 
     pub fn name(self) -> &'static str {
@@ -98,6 +108,20 @@ impl Topic {
             Topic::Event => "/cpt/event",
             Topic::LoopStats => "/cpt/loop_stats",
             Topic::Log => "/cpt/log",
+            Topic::Location => "/cpt/location",
+            Topic::DeclaredLocation => "/cpt/declared_location",
+            Topic::TrueSourceLocation => "/cpt/true_source_location",
+        }
+    }
+
+    /// The schema's name: Foxglove's well-known name where the message is
+    /// one of its schemas (its panels find them by name), else the topic.
+    pub fn schema_name(self) -> &'static str {
+        match self {
+            Topic::Location | Topic::DeclaredLocation | Topic::TrueSourceLocation => {
+                "foxglove.LocationFix"
+            }
+            t => t.name(),
         }
     }
 

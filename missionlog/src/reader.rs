@@ -282,6 +282,8 @@ fn decode(log: &mut MissionLog, topic: Topic, t_ns: u64, data: &[u8]) -> Result<
             log.dropped = r.dropped;
             log.closed |= r.last;
         }
+        // Geodetic copies of positions the log already has in metres.
+        Topic::Location | Topic::DeclaredLocation | Topic::TrueSourceLocation => {}
     }
     Ok(())
 }

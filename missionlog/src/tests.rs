@@ -226,3 +226,91 @@ fn a_file_that_is_not_a_log_is_refused_with_its_name() {
     );
     let _ = std::fs::remove_dir_all(path.parent().unwrap());
 }
+
+#[test]
+fn with_an_origin_the_positions_are_also_foxglove_location_fixes() {
+    use cpt_protocol::geo::{LatLon, LocalFrame};
+    let path = temp_path("location");
+    let origin = LatLon {
+        lat_deg: 32.98083,
+        lon_deg: -118.53767,
+    };
+    let w = LogWriter::create(
+        &path,
+        &meta()
+            .origin(origin.lat_deg, origin.lon_deg)
+            .true_source(-90.0, 30.0),
+        Overflow::Wait,
+    )
+    .unwrap();
+    for seq in 1..=20 {
+        let mut s = sample(seq);
+        // Every fifth sample without a valid position: no fix for it.
+        s.position_m.valid = seq % 5 != 0;
+        w.push(Entry::Sample(SampleRecord {
+            stamp_ns: seq,
+            sample: s,
+        }));
+    }
+    w.push(Entry::Event {
+        t_ns: 2_500_000_000,
+        event: Event::SourceDeclared {
+            at: V2::new(-84.0, 26.0),
+            low_confidence: false,
+        },
+    });
+    w.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let frame = LocalFrame::new(origin);
+    let mut fixes: std::collections::BTreeMap<String, Vec<(u64, serde_json::Value)>> =
+        std::collections::BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic.ends_with("location") {
+            let schema = m.channel.schema.as_ref().unwrap();
+            assert_eq!(
+                (schema.name.as_str(), schema.encoding.as_str()),
+                ("foxglove.LocationFix", "jsonschema")
+            );
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            fixes
+                .entry(m.channel.topic.clone())
+                .or_default()
+                .push((m.log_time, v));
+        }
+    }
+    let at = |v: &serde_json::Value| {
+        (
+            v["latitude"].as_f64().unwrap(),
+            v["longitude"].as_f64().unwrap(),
+        )
+    };
+    let track = &fixes["/cpt/location"];
+    assert_eq!(track.len(), 16, "one fix per sample with a valid position");
+    for (t, v) in track {
+        let seq = t / 100_000_000;
+        let want = sample(seq);
+        let p = frame.to_geodetic(want.position_m.x, want.position_m.y);
+        assert_eq!(at(v), (p.lat_deg, p.lon_deg), "sample {seq}");
+        assert_eq!(
+            v["timestamp"]["sec"].as_u64().unwrap() * 1_000_000_000
+                + v["timestamp"]["nsec"].as_u64().unwrap(),
+            *t
+        );
+    }
+    let p = frame.to_geodetic(-84.0, 26.0);
+    assert_eq!(fixes["/cpt/declared_location"].len(), 1);
+    assert_eq!(
+        at(&fixes["/cpt/declared_location"][0].1),
+        (p.lat_deg, p.lon_deg)
+    );
+    let p = frame.to_geodetic(-90.0, 30.0);
+    assert_eq!(
+        at(&fixes["/cpt/true_source_location"][0].1),
+        (p.lat_deg, p.lon_deg)
+    );
+    // The reader takes them in its stride.
+    let log = read(&path).unwrap();
+    assert_eq!(log.samples.len(), 20);
+    let _ = std::fs::remove_dir_all(path.parent().unwrap());
+}

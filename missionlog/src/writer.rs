@@ -17,6 +17,7 @@ use super::{Entry, Topic, FLUSH_INTERVAL, METADATA_NAME, PROFILE};
 use cpt_planner::Behavior;
 use cpt_planner::Event;
 use cpt_protocol::codes::AbortCode;
+use cpt_protocol::geo::{LatLon, LocalFrame};
 use cpt_protocol::wire::{LoopWindow, Process, StatusMsg};
 
 /// Entries the queue holds: 10 s of a 10 Hz mission's samples, commands,
@@ -41,11 +42,28 @@ pub struct LogMeta {
     pub facts: BTreeMap<String, String>,
     /// `(name, media type, bytes)`: the mission file, the scenario.
     pub attachments: Vec<(String, String, Vec<u8>)>,
+    /// The mission's geodetic origin: with it the log also has the
+    /// positions as `foxglove.LocationFix` (`/cpt/location`,
+    /// `/cpt/declared_location`).
+    pub origin: Option<LatLon>,
+    /// The true source in the local frame (simulation), written once to
+    /// `/cpt/true_source_location` at time 0.
+    pub true_source_m: Option<[f64; 2]>,
 }
 
 impl LogMeta {
     pub fn fact(mut self, key: &str, value: impl ToString) -> Self {
         self.facts.insert(key.to_string(), value.to_string());
+        self
+    }
+
+    pub fn origin(mut self, lat_deg: f64, lon_deg: f64) -> Self {
+        self.origin = Some(LatLon { lat_deg, lon_deg });
+        self
+    }
+
+    pub fn true_source(mut self, x_m: f64, y_m: f64) -> Self {
+        self.true_source_m = Some([x_m, y_m]);
         self
     }
 
@@ -206,6 +224,8 @@ struct Sink {
     last_t: u64,
     written: Written,
     failed: Option<String>,
+    /// The mission's local frame, for the LocationFix channels.
+    frame: Option<LocalFrame>,
 }
 
 impl Sink {
@@ -220,7 +240,7 @@ impl Sink {
         for t in Topic::ALL {
             let schema = serde_json::to_vec(&schema(t)).map_err(|e| e.to_string())?;
             let sid = mcap
-                .add_schema(t.name(), "jsonschema", &schema)
+                .add_schema(t.schema_name(), "jsonschema", &schema)
                 .map_err(|e| e.to_string())?;
             channels[t as usize] = mcap
                 .add_channel(sid, t.name(), "json", &BTreeMap::new())
@@ -245,7 +265,8 @@ impl Sink {
             .map_err(|e| e.to_string())?;
         }
         mcap.flush().map_err(|e| e.to_string())?;
-        Ok(Sink {
+        let frame = meta.origin.map(LocalFrame::new);
+        let mut sink = Sink {
             path: path.to_path_buf(),
             mcap: Some(mcap),
             sync_handle,
@@ -256,7 +277,34 @@ impl Sink {
             last_t: 0,
             written: Written::default(),
             failed: None,
-        })
+            frame,
+        };
+        if let Some([x, y]) = meta.true_source_m {
+            sink.write_location(Topic::TrueSourceLocation, 0, x, y);
+        }
+        Ok(sink)
+    }
+
+    /// A `foxglove.LocationFix` of local position `(x, y)` at mission time
+    /// `t_ns`, when the log knows its origin.
+    fn write_location(&mut self, topic: Topic, t_ns: u64, x_m: f64, y_m: f64) {
+        let Some(frame) = &self.frame else {
+            return;
+        };
+        if !(x_m.is_finite() && y_m.is_finite()) {
+            return;
+        }
+        let p = frame.to_geodetic(x_m, y_m);
+        let v = json!({
+            "timestamp": {"sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000},
+            "frame_id": "local",
+            "latitude": p.lat_deg,
+            "longitude": p.lon_deg,
+            "altitude": 0.0,
+            "position_covariance": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            "position_covariance_type": 0,
+        });
+        self.write_ser(topic, t_ns, 0, &v);
     }
 
     fn run(&mut self, shared: &Shared, periodic: bool) -> Result<Written, LogWriteError> {
@@ -342,6 +390,10 @@ impl Sink {
         match e {
             Entry::Sample(s) => {
                 self.write_ser(Topic::Sample, s.sample.t_ns, s.stamp_ns, s);
+                let p = &s.sample.position_m;
+                if p.valid {
+                    self.write_location(Topic::Location, s.sample.t_ns, p.x, p.y);
+                }
             }
             Entry::Command(c) => self.write_ser(Topic::Command, c.t_ns, c.stamp_ns, c),
             Entry::Status(s) => {
@@ -351,6 +403,9 @@ impl Sink {
             Entry::Event { t_ns, event } => {
                 let (topic, v) = event_json(event);
                 self.write_ser(topic, *t_ns, 0, &v);
+                if let Event::SourceDeclared { at, .. } = event {
+                    self.write_location(Topic::DeclaredLocation, *t_ns, at.x, at.y);
+                }
             }
             Entry::ListPoint {
                 t_ns,
@@ -675,7 +730,23 @@ fn schema(t: Topic) -> Value {
             ])
         }
         Topic::Log => obj(&[("dropped", &int), ("messages", &int), ("final", &boolean)]),
+        // Foxglove's foxglove.LocationFix, as its JSON schema has it.
+        Topic::Location | Topic::DeclaredLocation | Topic::TrueSourceLocation => {
+            let time = obj(&[("sec", &int), ("nsec", &int)]);
+            json!({
+                "type": "object",
+                "properties": {
+                    "timestamp": time,
+                    "frame_id": string,
+                    "latitude": num,
+                    "longitude": num,
+                    "altitude": num,
+                    "position_covariance": {"type": "array", "items": num, "minItems": 9, "maxItems": 9},
+                    "position_covariance_type": {"type": "integer", "enum": [0, 1, 2, 3]},
+                },
+            })
+        }
     };
-    s["title"] = json!(t.name());
+    s["title"] = json!(t.schema_name());
     s
 }

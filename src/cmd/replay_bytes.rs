@@ -202,6 +202,7 @@ pub fn run(a: &Args) -> CmdResult {
     create_dir(&a.out)?;
     let log_path = a.out.join("mission.mcap");
     let mut meta = LogMeta::default()
+        .origin(cfg.origin.lat_deg, cfg.origin.lon_deg)
         .fact("mode", "replay-bytes")
         .fact("launcher", "cpt replay-bytes")
         .fact("recording_clock", &clock)

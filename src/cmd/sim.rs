@@ -42,7 +42,16 @@ pub fn run(a: &Args) -> CmdResult {
         kernels: Some(isa),
         ..Record::default()
     };
-    let log = sim_log(&a.out.join(MISSION_LOG), &a.world, seed, isa)?;
+    // The true source of this seed's draw, for the log's Map channel.
+    let drawn = scenario.for_seed(seed, &cfg.oparea);
+    let log = sim_log(
+        &a.out.join(MISSION_LOG),
+        &a.world,
+        seed,
+        isa,
+        &cfg,
+        [drawn.plume.source_x_m, drawn.plume.source_y_m],
+    )?;
     let run = lockstep::run_logged(&cfg, &scenario, seed, record, Some(&log)).map_err(invalid)?;
     log.finish().map_err(failed)?;
     let summary = Summary::new(
@@ -90,11 +99,15 @@ fn sim_log(
     world: &WorldArgs,
     seed: u64,
     kernels: Isa,
+    cfg: &cpt_protocol::config::MissionConfig,
+    true_source_m: [f64; 2],
 ) -> Result<LogWriter, super::CliError> {
     let read = |p: &Path| {
         std::fs::read(p).map_err(|e| failed(format!("{}: cannot read: {e}", p.display())))
     };
     let meta = LogMeta::default()
+        .origin(cfg.origin.lat_deg, cfg.origin.lon_deg)
+        .true_source(true_source_m[0], true_source_m[1])
         .fact("mode", "sim")
         .fact("launcher", "cpt sim")
         .fact("seed", seed)
