@@ -171,6 +171,13 @@ pub(super) fn parse_shard(
     Ok((k, n))
 }
 
+/// The `--shard` option, read from the environment where it says `env`.
+pub(super) fn shard_of(arg: Option<&str>) -> Result<Option<(u64, u64)>, super::CliError> {
+    arg.map(|t| parse_shard(t, |v| std::env::var(v).ok()))
+        .transpose()
+        .map_err(invalid)
+}
+
 /// What a shard writes beside its outputs (rows.json): its plan and its
 /// rows at full precision, for `cpt bench merge`.
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -191,12 +198,7 @@ pub fn run(a: &Args) -> CmdResult {
     if let Some(BenchCmd::Merge { shards, out }) = &a.merge {
         return merge(shards, out);
     }
-    let shard = a
-        .shard
-        .as_deref()
-        .map(|t| parse_shard(t, |v| std::env::var(v).ok()))
-        .transpose()
-        .map_err(invalid)?;
+    let shard = shard_of(a.shard.as_deref())?;
     if shard.is_some() && a.hil {
         return Err(invalid("--shard runs in-process campaigns; not with --hil"));
     }

@@ -10,7 +10,7 @@ use std::time::Instant;
 use cpt::campaign::{self, BenchReport, Stats};
 use cpt_protocol::config::MissionConfig;
 
-use super::bench::{parse_shard, write_outputs, CampaignArgs, Progress};
+use super::bench::{shard_of, write_outputs, CampaignArgs, Progress};
 use super::{create_dir, failed, invalid, load_mission, CmdResult};
 
 #[derive(clap::Args, Debug)]
@@ -189,12 +189,7 @@ pub fn run(a: &Args) -> CmdResult {
             dup.1.key
         )));
     }
-    let shard = a
-        .shard
-        .as_deref()
-        .map(|t| parse_shard(t, |v| std::env::var(v).ok()))
-        .transpose()
-        .map_err(invalid)?;
+    let shard = shard_of(a.shard.as_deref())?;
     let c = &a.campaign;
     let radius = c.radius()?;
     let base = std::fs::read_to_string(&c.config)

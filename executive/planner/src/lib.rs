@@ -671,13 +671,13 @@ impl Planner {
 
     fn update_map(&mut self, t: Nanos, p: V2, events: &mut Events) {
         self.post_step();
+        let min_detections = self.cfg.map.map_or(0, |m| m.min_detections);
         if let Some(e) = self.new_estimate.take() {
             events.push(Event::MapEstimate {
                 mean: e.mean,
                 map: e.map,
                 region_m2: e.region_m2,
             });
-            let min_detections = self.cfg.map.map_or(0, |m| m.min_detections);
             if let Some(v) = self.cfg.verify {
                 self.verifying |= e.region_m2 <= v.region_m2 && e.detections >= min_detections;
             }
@@ -695,7 +695,6 @@ impl Planner {
         // (`map.min_detections` readings), else the list's most upflow
         // point; with neither, nothing is declared (a guess is worse than
         // no declaration).
-        let min_detections = self.cfg.map.map_or(0, |m| m.min_detections);
         let best = self
             .map
             .as_ref()
