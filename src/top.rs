@@ -41,7 +41,7 @@ pub fn run(
     nav.accept_any_epoch(epoch == 0);
     samples.accept_any_epoch(epoch == 0);
     commands.accept_any_epoch(epoch == 0);
-    let mut latest: [Option<LoopStatsMsg>; 4] = [None; 4];
+    let mut latest: [Option<LoopStatsMsg>; Process::ALL.len()] = [None; Process::ALL.len()];
     let start = Instant::now();
     let mut window = Instant::now();
     let mut counts = [0u64; 3];
@@ -102,7 +102,9 @@ pub fn run(
                             w.skips,
                             m.total.misses
                         );
-                        if p == Process::Executive && m.reaction_ns[4] > 0 {
+                        if matches!(p, Process::Executive | Process::Frontseat)
+                            && m.reaction_ns[4] > 0
+                        {
                             let r = m.reaction_ns;
                             println!(
                                 "{:<14} reaction p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us  ({} commands)",
@@ -115,7 +117,7 @@ pub fn run(
                             );
                         }
                     }
-                    None => println!("{:<14} (no statistics yet)", p.name()),
+                    None => println!("{:<14} (not heard from)", p.name()),
                 }
             }
         }

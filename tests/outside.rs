@@ -91,26 +91,7 @@ fn iox2_python() -> String {
 fn the_python_client_reads_a_running_stacks_status() {
     let python = iox2_python();
     let name = format!("py{}", std::process::id() % 100_000);
-    let domain = Domain::new(&name, DomainKind::Sim, &default_ipc_root()).unwrap();
-    domain.purge();
-    let out = std::env::temp_dir().join(format!("cpt-{name}"));
-    let mut run = Command::new(env!("CARGO_BIN_EXE_cpt"))
-        .args(["run", "--speed", "30", "--domain", &name, "--out"])
-        .arg(&out)
-        .current_dir(root())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    // The salt exists once the first daemon made the domain.
-    let start = Instant::now();
-    while !domain.salt_path().exists() {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "the stack made no domain"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let (domain, out, mut run) = start_stack(&name);
     let cfg = out.with_extension("iox2.toml");
     let o = Command::new(env!("CARGO_BIN_EXE_cpt"))
         .args(["ipc-config", "--domain", &name, "--out"])
@@ -125,12 +106,7 @@ fn the_python_client_reads_a_running_stacks_status() {
         .args(["--count", "30", "--timeout", "60"])
         .output()
         .unwrap();
-    // Ctrl-C for cpt run: it stops the stack and cleans up.
-    // SAFETY: kill(2) on our child.
-    unsafe {
-        libc::kill(run.id() as libc::pid_t, libc::SIGINT);
-    }
-    let _ = run.wait();
+    stop_stack(&mut run);
     let said = String::from_utf8_lossy(&client.stdout);
     assert!(
         client.status.success(),
@@ -149,6 +125,76 @@ fn the_python_client_reads_a_running_stacks_status() {
         "{said}"
     );
     let _ = std::fs::remove_file(&cfg);
+    let _ = std::fs::remove_dir_all(&out);
+    domain.purge();
+    assert!(domain.leftovers().is_empty(), "{:?}", domain.leftovers());
+}
+
+/// `cpt run --speed 30` in the background, once its domain exists.
+fn start_stack(name: &str) -> (Domain, std::path::PathBuf, std::process::Child) {
+    let domain = Domain::new(name, DomainKind::Sim, &default_ipc_root()).unwrap();
+    domain.purge();
+    let out = std::env::temp_dir().join(format!("cpt-{name}"));
+    let run = Command::new(env!("CARGO_BIN_EXE_cpt"))
+        .args(["run", "--speed", "30", "--domain", name, "--out"])
+        .arg(&out)
+        .current_dir(root())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // The salt exists once the first daemon made the domain.
+    let start = Instant::now();
+    while !domain.salt_path().exists() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "the stack made no domain"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    (domain, out, run)
+}
+
+/// Ctrl-C for cpt run: it stops the stack and cleans up.
+fn stop_stack(run: &mut std::process::Child) {
+    // SAFETY: kill(2) on our child.
+    unsafe {
+        libc::kill(run.id() as libc::pid_t, libc::SIGINT);
+    }
+    let _ = run.wait();
+}
+
+/// `cpt top` on a running stack prints a table a second for every
+/// process it hears from, the executive's reaction among them, and ends
+/// by itself after `--seconds`. (It indexed its table by the four
+/// processes of the simulated stack and panicked on the fifth,
+/// cpt-frontseat, at its first table.)
+#[test]
+fn cpt_top_prints_every_process_of_a_running_stack() {
+    let name = format!("top{}", std::process::id() % 100_000);
+    let (domain, out, mut run) = start_stack(&name);
+    let top = Command::new(env!("CARGO_BIN_EXE_cpt"))
+        .args(["top", "--domain", &name, "--seconds", "3.5"])
+        .output()
+        .unwrap();
+    stop_stack(&mut run);
+    let said = String::from_utf8_lossy(&top.stdout);
+    assert!(
+        top.status.success(),
+        "{said}\n{}",
+        String::from_utf8_lossy(&top.stderr)
+    );
+    let tables = said.matches("\ndomain ").count();
+    assert!(tables >= 2, "{tables} tables: {said}");
+    for p in ["cpt-sim", "cpt-sensors", "cpt-executive", "cpt-watchdog"] {
+        assert!(
+            said.lines()
+                .any(|l| l.starts_with(p) && !l.contains("not heard from")),
+            "no statistics from {p}: {said}"
+        );
+    }
+    assert!(said.contains("reaction p50"), "{said}");
+    assert!(said.contains("cpt-frontseat"), "{said}");
     let _ = std::fs::remove_dir_all(&out);
     domain.purge();
     assert!(domain.leftovers().is_empty(), "{:?}", domain.leftovers());
