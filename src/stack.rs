@@ -24,6 +24,25 @@ pub fn daemon_path(name: &str) -> PathBuf {
         .unwrap_or_else(|| PathBuf::from(name))
 }
 
+/// The SCHED_FIFO priority of each daemon in a stack run at `base` (the
+/// executive's): the layering of the shipped systemd units
+/// (config/systemd, at base 50), checked against them by a test. The
+/// watchdog above everything it judges; the front seat above the
+/// executive (it forwards the command); the executive above the sensors,
+/// which must not be able to delay a command once its sample is out; the
+/// simulator, the plant, lowest. With one priority for all, the
+/// simulator's 0.3-0.6 ms steps held off the sample on a 2-core machine.
+pub fn service_priority(p: Process, base: u8) -> u8 {
+    let offset: i16 = match p {
+        Process::Watchdog => 10,
+        Process::Frontseat => 5,
+        Process::Executive => 0,
+        Process::Sensors => -5,
+        Process::Sim => -10,
+    };
+    (i16::from(base) + offset).clamp(1, 99) as u8
+}
+
 /// Arm `cmd` so that its process gets SIGTERM when this one dies
 /// (`PR_SET_PDEATHSIG`), and refuses to start if this one is already gone.
 pub fn die_with_launcher(cmd: &mut Command) {
@@ -178,5 +197,37 @@ impl Stack {
 impl Drop for Stack {
     fn drop(&mut self) {
         self.stop(Duration::from_secs(3));
+    }
+}
+
+#[cfg(test)]
+mod priority_tests {
+    use super::*;
+
+    /// The shipped units run each daemon at `service_priority(p, 50)`.
+    #[test]
+    fn the_units_layer_priorities_as_service_priority_says() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/systemd");
+        for p in Process::ALL {
+            let unit = dir.join(format!("{}.service", p.name()));
+            let text = std::fs::read_to_string(&unit).unwrap();
+            let exec = text
+                .lines()
+                .find(|l| l.starts_with("ExecStart="))
+                .unwrap_or_else(|| panic!("{}: no ExecStart", unit.display()));
+            let prio = exec
+                .split_whitespace()
+                .skip_while(|w| *w != "--rt-priority")
+                .nth(1)
+                .unwrap_or_else(|| panic!("{}: no --rt-priority", unit.display()));
+            assert_eq!(
+                prio.parse::<u8>().unwrap(),
+                service_priority(p, 50),
+                "{}",
+                unit.display()
+            );
+        }
+        assert_eq!(service_priority(Process::Sim, 5), 1);
+        assert_eq!(service_priority(Process::Watchdog, 95), 99);
     }
 }

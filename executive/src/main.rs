@@ -12,6 +12,7 @@ use clap::Parser;
 use cpt_protocol::time::{liveness_budget, WATCHDOG_SILENCE};
 use cpt_protocol::wire::{self, services, Process};
 use cpt_protocol::Nanos;
+use cpt_runtime::arrival::ArrivalPredictor;
 use cpt_runtime::daemon::{self, DaemonArgs};
 use cpt_runtime::ipc::{self, Pub, Sub, Wake};
 use cpt_runtime::loopstats::Heartbeat;
@@ -97,10 +98,13 @@ fn log_meta(args: &Args, mission_text: Vec<u8>) -> Result<LogMeta, String> {
 /// loop falls back to sleeping on the event.
 const SPIN_OVERRUN_NS: u64 = 2_000_000;
 
-/// How much earlier than the spin the event wait ends: its timeout can
-/// overshoot by a scheduler tick (4 ms at HZ=250); the rest is slept on
-/// `clock_nanosleep` (a sample arriving in that window waits for the spin).
-const EVENT_WAIT_SLACK_NS: u64 = 5_000_000;
+/// How much earlier than the spin the event wait ends: its timeout
+/// overshoots (measured here: 6 ms and more past a 40 ms wait, under
+/// load; with 5 ms of slack the sample's own event ended the wait in 96 %
+/// of the samples of some runs, and the spin never ran); the rest is
+/// slept on `clock_nanosleep` (a sample arriving in that window waits for
+/// the spin).
+const EVENT_WAIT_SLACK_NS: u64 = 20_000_000;
 
 /// The spin is used only while spin + overrun is at most this share of the
 /// wall-clock sample period (a time-warped run has short periods, and a
@@ -214,6 +218,9 @@ fn run(args: &Args) -> Result<(), String> {
             }
         );
     }
+    // When the next sample is due, for the spin: the samples' grid plus
+    // their least recent delay (a late sample delays no prediction).
+    let mut arrivals = ArrivalPredictor::new(period_wall_ns);
     let mut expected_ns: Option<u64> = None;
     while !signals.stop_requested() {
         let mut first = wait_for_sample(&sample_ev, &mut samples, expected_ns, spin_ns, budget);
@@ -282,6 +289,7 @@ fn run(args: &Args) -> Result<(), String> {
             );
             let _ = command_ev.notify();
             let react = sent.stamp_ns.saturating_sub(m.header.stamp_ns);
+            arrivals.observe(m.header.seq, m.header.stamp_ns);
             // The planner's deferred work (the source-likelihood map), now
             // that the command is out; a new estimate goes out in compact
             // form.
@@ -345,7 +353,7 @@ fn run(args: &Args) -> Result<(), String> {
         let now = daemon::monotonic_ns();
         if got {
             last_sample_wall = now;
-            expected_ns = Some(woke + period_wall_ns);
+            expected_ns = arrivals.expected_next_ns();
             if stale {
                 stale = false;
                 tracing::info!("samples back");

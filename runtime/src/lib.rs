@@ -9,6 +9,7 @@
 //! * [`port`]: byte ports (serial ttys, UDP, TCP clients), ptys.
 //! * [`latch`]: the watchdog's persisted abort latch (fails closed).
 
+pub mod arrival;
 pub mod daemon;
 pub mod ipc;
 pub mod latch;

@@ -26,6 +26,10 @@ pub struct Args {
     /// warning where not permitted.
     #[arg(long)]
     pub rt_priority: Option<u8>,
+    /// What to measure, comma-separated (default: all of them, in this
+    /// order).
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = cpt::latency::Measure::ALL)]
+    pub paths: Vec<cpt::latency::Measure>,
     /// Output directory (latency.json).
     #[arg(long, default_value = "out/latency")]
     pub out: PathBuf,
@@ -88,14 +92,15 @@ pub fn run(a: &Args) -> CmdResult {
             ""
         }
     );
-    let r = cpt::latency::run(
-        rate,
+    let r = cpt::latency::run(&cpt::latency::Plan {
+        rate_hz: rate,
         seconds,
-        a.load,
-        &a.root.ipc_root,
-        a.executive_spin_us,
-        a.rt_priority,
-    )
+        load: a.load,
+        ipc_root: &a.root.ipc_root,
+        spin_us: a.executive_spin_us,
+        rt_priority: a.rt_priority,
+        paths: &a.paths,
+    })
     .map_err(failed)?;
     print!("{}", r.table(rate));
     let path = a.out.join("latency.json");

@@ -37,7 +37,8 @@ pub(super) fn through_stack(
         if p == Process::Executive {
             cmd.args(["--spin-us", &spin_us.to_string()]);
         }
-        if let Some(prio) = rt_priority {
+        if let Some(base) = rt_priority {
+            let prio = crate::stack::service_priority(p, base);
             cmd.args(["--rt-priority", &prio.to_string()]);
         }
         let child = cmd
