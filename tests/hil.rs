@@ -1008,3 +1008,56 @@ fn ctrl_c_on_cpt_run_stops_the_stack_and_the_summary_says_so() {
     assert!(!out.status.success(), "an interrupted run is no success");
     d.assert_clean();
 }
+
+/// `cpt soak --parallel 2` flies its missions two at a time, each stack in
+/// a domain of its own, counts what a nominal mission must never show and
+/// leaves nothing behind.
+#[test]
+fn a_parallel_soak_flies_every_mission_in_its_own_domain_and_leaves_nothing() {
+    let d = TestDomain::new("soak");
+    let run = cpt()
+        .args([
+            "soak",
+            "--runs",
+            "3",
+            "--parallel",
+            "2",
+            "--time-limit-s",
+            "60",
+            "--speed",
+            "30",
+            "--seed",
+            "7",
+            "--out",
+        ])
+        .arg(&d.out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = run.id();
+    let out = run.wait_with_output().unwrap();
+    let (o, e) = check(&out);
+    assert!(out.status.success(), "{o}\n{e}");
+    let soak: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.out.join("soak.json")).unwrap()).unwrap();
+    assert_eq!(soak["runs"], 3, "{soak}");
+    assert_eq!(soak["parallel"], 2, "{soak}");
+    assert_eq!(soak["aborts"], 0, "{soak}");
+    assert_eq!(soak["daemon_exits"], 0, "{soak}");
+    assert_eq!(soak["missions_with_log_loss"], 0, "{soak}");
+    let seeds: Vec<u64> = soak["missions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["seed"].as_u64().unwrap())
+        .collect();
+    assert_eq!(seeds, [7, 8, 9], "{soak}");
+    for seed in seeds {
+        assert!(d.out.join(format!("runs/{seed}/mission.mcap")).exists());
+        let name = format!("s{}-{seed}", pid % 10_000);
+        let domain = Domain::new(&name, DomainKind::Sim, &default_ipc_root()).unwrap();
+        assert!(domain.leftovers().is_empty(), "{name}: {:?}", domain.leftovers());
+        assert!(!domain.root().exists() && !domain.salt_path().exists(), "{name}");
+    }
+}

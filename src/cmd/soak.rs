@@ -39,6 +39,10 @@ pub struct Args {
     /// CPU hogs (busy threads) beside the stack for the whole soak.
     #[arg(long, default_value_t = 0)]
     pub hogs: usize,
+    /// Missions flown at once, each its own stack in its own domain (more
+    /// load than `--hogs` alone: every stack is load for the others).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=16))]
+    pub parallel: u64,
     #[command(flatten)]
     pub hil: HilArgs,
     /// Output directory: soak.json, and each mission's outputs under
@@ -68,6 +72,7 @@ struct Soak {
     speed: f64,
     sync: bool,
     hogs: usize,
+    parallel: u64,
     time_limit_s: f64,
     runs: usize,
     aborts: usize,
@@ -107,8 +112,9 @@ pub fn run(a: &Args) -> CmdResult {
     let signals = Signals::install().map_err(|e| failed(format!("signal handlers: {e}")))?;
     let hogs = (a.hogs > 0).then(|| Hogs::start(a.hogs));
     eprintln!(
-        "cpt soak: {} missions of {:.0} s, {}, {} CPU hog(s)",
+        "cpt soak: {} missions of {:.0} s, {} at once, {}, {} CPU hog(s)",
         a.runs,
+        a.parallel,
         cfg.mission.time_limit_s,
         if h.sync {
             "synchronous".to_string()
@@ -118,12 +124,9 @@ pub fn run(a: &Args) -> CmdResult {
         a.hogs
     );
     let wall = Instant::now();
-    let mut missions = Vec::new();
-    for i in 0..a.runs {
-        if signals.stop_requested() {
-            break;
-        }
-        let seed = a.seed + i;
+    let next = std::sync::atomic::AtomicU64::new(0);
+    let done = std::sync::Mutex::new(Vec::new());
+    let fly = |seed: u64| -> Result<Mission, String> {
         let opts = RunOptions {
             config: config.clone(),
             scenario: a.scenario.clone(),
@@ -135,10 +138,13 @@ pub fn run(a: &Args) -> CmdResult {
             record_bytes: false,
             out: a.out.join("runs").join(seed.to_string()),
             ipc_root: a.root.ipc_root.clone(),
-            domain: None,
+            // One domain per mission when several fly at once (the
+            // default, run-<pid>, is one per process).
+            domain: (a.parallel > 1)
+                .then(|| format!("s{}-{}", std::process::id() % 10_000, seed % 100_000)),
             quiet: true,
         };
-        let res = hil::run(&opts, &cfg, &signals).map_err(failed)?;
+        let res = hil::run(&opts, &cfg, &signals)?;
         if res.domain.leftovers().is_empty() {
             res.domain.purge();
         }
@@ -167,7 +173,35 @@ pub fn run(a: &Args) -> CmdResult {
                 ""
             }
         );
-        missions.push(m);
+        Ok(m)
+    };
+    // A mission that cannot be flown at all ends the soak.
+    let broken = std::sync::atomic::AtomicBool::new(false);
+    let worker = || -> Result<(), String> {
+        use std::sync::atomic::Ordering::Relaxed;
+        loop {
+            let i = next.fetch_add(1, Relaxed);
+            if i >= a.runs || signals.stop_requested() || broken.load(Relaxed) {
+                return Ok(());
+            }
+            let m = fly(a.seed + i).inspect_err(|_| broken.store(true, Relaxed))?;
+            done.lock().map_err(|_| "a soak worker panicked")?.push(m);
+        }
+    };
+    let outcome: Result<(), String> = std::thread::scope(|s| {
+        let workers: Vec<_> = (0..a.parallel).map(|_| s.spawn(worker)).collect();
+        // The scope joins any worker left after an error.
+        workers
+            .into_iter()
+            .try_for_each(|w| w.join().unwrap_or(Err("a soak worker panicked".into())))
+    });
+    let mut missions = done
+        .into_inner()
+        .map_err(|_| failed("a soak worker panicked"))?;
+    missions.sort_by_key(|m| m.seed);
+    if let Err(e) = outcome {
+        drop(hogs);
+        return Err(failed(e));
     }
     drop(hogs);
     let mut by_cause = BTreeMap::new();
@@ -182,6 +216,7 @@ pub fn run(a: &Args) -> CmdResult {
         speed: h.speed,
         sync: h.sync,
         hogs: a.hogs,
+        parallel: a.parallel,
         time_limit_s: cfg.mission.time_limit_s,
         runs: missions.len(),
         aborts: missions.iter().filter(|m| m.abort_cause.is_some()).count(),
