@@ -67,7 +67,14 @@ pub enum LogOverflow {
 
 /// The log's metadata and attachments from the command line.
 fn log_meta(args: &Args, mission_text: Vec<u8>) -> Result<LogMeta, String> {
+    // The clocks now: the log's times are dates (mission time from now),
+    // its publish times wall-clock instants.
+    let mono_now = daemon::monotonic_ns();
+    let unix_now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
     let mut meta = LogMeta::default()
+        .clock(missionlog::LogClock::at(mono_now, unix_now))
         .fact("mode", "hil")
         .fact("domain", &args.common.domain)
         .fact("epoch", args.common.epoch)

@@ -33,7 +33,7 @@ use cpt_planner::{Behavior, Event, Output, Planner, V2};
 use cpt_protocol::wire::STATUS_LIST_HEAD;
 
 pub use reader::{read, MissionLog};
-pub use writer::{LogMeta, LogWriter, Overflow, Written};
+pub use writer::{LogClock, LogMeta, LogWriter, Overflow, Written};
 
 /// MCAP profile string of cpt mission logs; bumped with the record layout.
 pub const PROFILE: &str = "cpt-mission-log.v1";
@@ -45,6 +45,10 @@ pub const MISSION_ATTACHMENT: &str = "mission.toml";
 pub const SCENARIO_ATTACHMENT: &str = "scenario.toml";
 /// Name of the metadata record holding seed, mode and run facts.
 pub const METADATA_NAME: &str = "cpt";
+
+/// The metadata fact holding mission time 0 on the Unix clock (ns) when
+/// the log times are dates; the reader takes it off again.
+pub const LOG_TIME_ORIGIN_FACT: &str = "log_time_origin_unix_ns";
 
 /// Longest time an entry that is not a key event stays in memory before
 /// it is written out (daemons only; lockstep logs are flushed at the end).

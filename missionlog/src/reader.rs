@@ -8,7 +8,9 @@ use cpt_protocol::MissionConfig;
 use serde::Deserialize;
 use serde_json::Value;
 
-use super::{CommandRecord, SampleRecord, Topic, METADATA_NAME, MISSION_ATTACHMENT};
+use super::{
+    CommandRecord, SampleRecord, Topic, LOG_TIME_ORIGIN_FACT, METADATA_NAME, MISSION_ATTACHMENT,
+};
 
 /// Why a log could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -212,6 +214,9 @@ fn parse(path: &Path, bytes: &[u8]) -> Result<MissionLog, LogReadError> {
         ..MissionLog::default()
     };
     let mut topics: BTreeMap<u16, Topic> = BTreeMap::new();
+    // Mission time 0 on the Unix clock, when the log times are dates (the
+    // metadata comes before the messages).
+    let mut origin = 0u64;
     for r in records {
         let r = match r {
             Ok(r) => r,
@@ -228,7 +233,16 @@ fn parse(path: &Path, bytes: &[u8]) -> Result<MissionLog, LogReadError> {
                     topics.insert(c.id, t);
                 }
             }
-            Record::Metadata(m) if m.name == METADATA_NAME => log.facts = m.metadata,
+            Record::Metadata(m) if m.name == METADATA_NAME => {
+                log.facts = m.metadata;
+                if let Some(o) = log.facts.get(LOG_TIME_ORIGIN_FACT) {
+                    origin = o.parse().map_err(|_| {
+                        not_mcap(format!(
+                            "metadata {LOG_TIME_ORIGIN_FACT} = {o:?}: expected nanoseconds"
+                        ))
+                    })?;
+                }
+            }
             Record::Attachment { header, data, .. } => {
                 log.attachments.insert(header.name, data.into_owned());
             }
@@ -237,7 +251,8 @@ fn parse(path: &Path, bytes: &[u8]) -> Result<MissionLog, LogReadError> {
                     continue;
                 };
                 *log.counts.entry(topic.name().to_string()).or_insert(0) += 1;
-                decode(&mut log, topic, header.log_time, &data).map_err(|why| {
+                let t_ns = header.log_time.saturating_sub(origin);
+                decode(&mut log, topic, t_ns, &data).map_err(|why| {
                     LogReadError::Record {
                         path: path.to_path_buf(),
                         topic: topic.name(),

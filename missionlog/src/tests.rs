@@ -314,3 +314,70 @@ fn with_an_origin_the_positions_are_also_foxglove_location_fixes() {
     assert_eq!(log.samples.len(), 20);
     let _ = std::fs::remove_dir_all(path.parent().unwrap());
 }
+
+/// With the clocks, the log times are dates (mission time from the log's
+/// start on the Unix clock, recorded as a fact) and the publish times the
+/// wall-clock instants of the stamps; the reader gives back mission time.
+/// Without them (cpt sim) both are mission time.
+#[test]
+fn log_times_are_dates_and_publish_times_wall_clock_when_the_clocks_are_known() {
+    let unix0 = 1_765_800_000_000_000_000u64; // 2025-12-15
+    let mono0 = 5_000_000_000u64;
+    for clock in [Some(LogClock::at(mono0, unix0)), None] {
+        let path = temp_path("clock");
+        let mut m = meta();
+        if let Some(c) = clock {
+            m = m.clock(c);
+        }
+        let w = LogWriter::create(&path, &m, Overflow::Wait).unwrap();
+        for seq in 1..=10 {
+            w.push(Entry::Sample(SampleRecord {
+                // Stamped 2 ms after the log's start plus 50 ms a sample
+                // (mission time runs 2x faster: 100 ms a sample).
+                stamp_ns: mono0 + 2_000_000 + seq * 50_000_000,
+                sample: sample(seq),
+            }));
+        }
+        w.push(Entry::Event {
+            t_ns: 700_000_000,
+            event: Event::SourceDeclared {
+                at: V2::new(1.0, 2.0),
+                low_confidence: false,
+            },
+        });
+        w.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let mut seen = 0;
+        for msg in mcap::MessageStream::new(&bytes).unwrap() {
+            let msg = msg.unwrap();
+            if msg.channel.topic != Topic::Sample.name() {
+                continue;
+            }
+            seen += 1;
+            let v: serde_json::Value = serde_json::from_slice(&msg.data).unwrap();
+            let t = v["sample"]["t_ns"].as_u64().unwrap();
+            let stamp = v["stamp_ns"].as_u64().unwrap();
+            match clock {
+                Some(_) => {
+                    assert_eq!(msg.log_time, unix0 + t);
+                    assert_eq!(msg.publish_time, unix0 + (stamp - mono0));
+                }
+                None => assert_eq!((msg.log_time, msg.publish_time), (t, t)),
+            }
+        }
+        assert_eq!(seen, 10);
+        let log = read(&path).unwrap();
+        assert_eq!(
+            log.facts.get(LOG_TIME_ORIGIN_FACT).cloned(),
+            clock.map(|c| c.unix_at_start_ns.to_string())
+        );
+        // Mission time again, whatever the log times.
+        assert_eq!(log.declaration.as_ref().unwrap().t_ns, 700_000_000);
+        assert_eq!(log.samples.len(), 10);
+        let _ = std::fs::remove_dir_all(path.parent().unwrap());
+    }
+    // A stamp before the start cannot go below the Unix epoch.
+    let c = LogClock::at(10, 3);
+    assert_eq!(c.publish_time(1), Some(0));
+    assert_eq!(c.publish_time(0), None);
+}

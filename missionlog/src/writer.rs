@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use crossbeam::queue::ArrayQueue;
 use serde_json::{json, Value};
 
-use super::{Entry, Topic, FLUSH_INTERVAL, METADATA_NAME, PROFILE};
+use super::{Entry, Topic, FLUSH_INTERVAL, LOG_TIME_ORIGIN_FACT, METADATA_NAME, PROFILE};
 use cpt_planner::Behavior;
 use cpt_planner::Event;
 use cpt_protocol::codes::AbortCode;
@@ -49,6 +49,47 @@ pub struct LogMeta {
     /// The true source in the local frame (simulation), written once to
     /// `/cpt/true_source_location` at time 0.
     pub true_source_m: Option<[f64; 2]>,
+    /// Where mission time 0 is on the clocks ([`LogMeta::clock`]): with it
+    /// the log times are dates (a viewer shows the day of the mission)
+    /// and the publish times the wall-clock instants the records were
+    /// published; without it (`cpt sim`, deterministic) log times are
+    /// mission time from 0 and publish times equal them.
+    pub clock: Option<LogClock>,
+}
+
+/// The log's start on the Unix clock and on the stamps' clock
+/// (`CLOCK_MONOTONIC`), read together when the log is created. Mission
+/// time 0 is shown as the start's date (the executive starts with its
+/// stack); a stamp is placed on the Unix clock by its distance from the
+/// start.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LogClock {
+    pub unix_at_start_ns: u64,
+    pub monotonic_at_start_ns: u64,
+}
+
+impl LogClock {
+    /// `monotonic_now_ns` and `unix_now_ns`: the same instant.
+    pub fn at(monotonic_now_ns: u64, unix_now_ns: u64) -> LogClock {
+        LogClock {
+            unix_at_start_ns: unix_now_ns,
+            monotonic_at_start_ns: monotonic_now_ns,
+        }
+    }
+
+    /// The log time of mission time `t_ns`.
+    pub fn log_time(&self, t_ns: u64) -> u64 {
+        self.unix_at_start_ns.saturating_add(t_ns)
+    }
+
+    /// The Unix instant of a monotonic stamp (0: not stamped).
+    pub fn publish_time(&self, stamp_ns: u64) -> Option<u64> {
+        (stamp_ns != 0).then(|| {
+            let t = i128::from(self.unix_at_start_ns) + i128::from(stamp_ns)
+                - i128::from(self.monotonic_at_start_ns);
+            t.clamp(0, i128::from(u64::MAX)) as u64
+        })
+    }
 }
 
 impl LogMeta {
@@ -59,6 +100,11 @@ impl LogMeta {
 
     pub fn origin(mut self, lat_deg: f64, lon_deg: f64) -> Self {
         self.origin = Some(LatLon { lat_deg, lon_deg });
+        self
+    }
+
+    pub fn clock(mut self, clock: LogClock) -> Self {
+        self.clock = Some(clock);
         self
     }
 
@@ -226,6 +272,7 @@ struct Sink {
     failed: Option<String>,
     /// The mission's local frame, for the LocationFix channels.
     frame: Option<LocalFrame>,
+    clock: Option<LogClock>,
 }
 
 impl Sink {
@@ -249,6 +296,9 @@ impl Sink {
         let mut facts = meta.facts.clone();
         facts.insert("format".into(), PROFILE.into());
         facts.insert("cpt_version".into(), env!("CARGO_PKG_VERSION").into());
+        if let Some(c) = &meta.clock {
+            facts.insert(LOG_TIME_ORIGIN_FACT.into(), c.unix_at_start_ns.to_string());
+        }
         mcap.write_metadata(&mcap::records::Metadata {
             name: METADATA_NAME.into(),
             metadata: facts,
@@ -278,6 +328,7 @@ impl Sink {
             written: Written::default(),
             failed: None,
             frame,
+            clock: meta.clock,
         };
         if let Some([x, y]) = meta.true_source_m {
             sink.write_location(Topic::TrueSourceLocation, 0, x, y);
@@ -295,8 +346,9 @@ impl Sink {
             return;
         }
         let p = frame.to_geodetic(x_m, y_m);
+        let at = self.clock.map_or(t_ns, |c| c.log_time(t_ns));
         let v = json!({
-            "timestamp": {"sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000},
+            "timestamp": {"sec": at / 1_000_000_000, "nsec": at % 1_000_000_000},
             "frame_id": "local",
             "latitude": p.lat_deg,
             "longitude": p.lon_deg,
@@ -480,11 +532,20 @@ impl Sink {
         };
         let i = topic as usize;
         self.sequence[i] = self.sequence[i].wrapping_add(1);
+        // With the clocks, dates (log: mission time from the mission's
+        // start; publish: the wall-clock instant); without, mission time.
+        let (log_time, publish_time) = match &self.clock {
+            Some(c) => (
+                c.log_time(t_ns),
+                c.publish_time(stamp_ns).unwrap_or(c.log_time(t_ns)),
+            ),
+            None => (t_ns, t_ns),
+        };
         let header = mcap::records::MessageHeader {
             channel_id: self.channels[i],
             sequence: self.sequence[i],
-            log_time: t_ns,
-            publish_time: stamp_ns,
+            log_time,
+            publish_time,
         };
         match m.write_to_known_channel(&header, &self.buf) {
             Ok(()) => self.written.messages += 1,

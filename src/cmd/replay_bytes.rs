@@ -215,6 +215,16 @@ pub fn run(a: &Args) -> CmdResult {
     for (i, p) in a.recordings.iter().enumerate() {
         meta = meta.fact(&format!("recording_{i}"), p.display());
     }
+    // The first recording's clocks make the log times the dates of the
+    // recording (as the recording's own log times are): deterministic,
+    // so two replays still give the same bytes.
+    let fact = |k: &str| recs.first()?.facts.get(k)?.parse::<u64>().ok();
+    if let (Some(unix), Some(clock)) = (fact("unix_at_start_ns"), fact("clock_at_start_ns")) {
+        meta = meta.clock(cpt_missionlog::LogClock {
+            unix_at_start_ns: unix.saturating_sub(clock),
+            monotonic_at_start_ns: 0,
+        });
+    }
     let log = LogWriter::create(&log_path, &meta, Overflow::Wait).map_err(failed)?;
 
     let mut planner = Planner::new(&cfg).map_err(|v| {

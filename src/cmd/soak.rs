@@ -114,8 +114,8 @@ pub fn run(a: &Args) -> CmdResult {
     eprintln!(
         "cpt soak: {} missions of {:.0} s, {} at once, {}, {} CPU hog(s)",
         a.runs,
-        a.parallel,
         cfg.mission.time_limit_s,
+        a.parallel,
         if h.sync {
             "synchronous".to_string()
         } else {
