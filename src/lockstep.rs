@@ -303,6 +303,7 @@ pub fn run_logged(
     let mut next_checkpoint = checkpoint;
     let mut find_entries = 0u64;
     let mut status = StatusMsg::default();
+    let mut map_feed = cpt_missionlog::MapGridFeed::default();
     let truth = world.vehicle();
     let mut last_pos = V2::new(truth.x_m, truth.y_m);
 
@@ -348,6 +349,10 @@ pub fn run_logged(
                 sample,
             };
             cpt_missionlog::push_tick(l, sample, command, &step, &planner, status);
+            // The deferred map work (the next step would do it first; the
+            // same bits either way), then the map into the log when due.
+            planner.post_step();
+            map_feed.update(&planner, t.0, Some(l));
         }
         if behavior == Behavior::FlyBy {
             let d = (pos - out.source).norm();

@@ -75,6 +75,14 @@ fn a_sim_log_holds_the_whole_mission_and_replays_identically() {
     assert!(log.commands.iter().all(|c| c.kind == CommandKind::Planner));
     assert!(!log.detections.is_empty() && !log.switches.is_empty());
     assert!(!log.declaration_list.is_empty());
+    // The source-likelihood map as foxglove.Grid, every 10 s of mission
+    // time once the map has an estimate.
+    let maps = log.counts.get("/cpt/map").copied().unwrap_or(0);
+    let last_t = log.samples.last().unwrap().sample.t_ns;
+    assert!(
+        maps >= 10 && maps <= last_t / missionlog::MAP_LOG_PERIOD_NS + 1,
+        "{maps} maps in {last_t} ns"
+    );
     // The log's declaration is the one summary.json reports.
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();

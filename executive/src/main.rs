@@ -140,8 +140,7 @@ fn run(args: &Args) -> Result<(), String> {
         Pub::new(&node, &services::MAP, me, e).map_err(err)?;
     // Filled in place each time the map's estimate is recomputed (16 KiB:
     // on the heap, once).
-    let mut grid_msg = Box::new(wire::MapGridMsg::default());
-    let mut last_map_readings = None;
+    let mut map_feed = missionlog::MapGridFeed::default();
     let mut samples: Sub<wire::SampleMsg> =
         Sub::new(&node, &services::SAMPLE, me, e).map_err(err)?;
     let sample_ev = Wake::listener(&node, &services::SAMPLE).map_err(err)?;
@@ -301,17 +300,8 @@ fn run(args: &Args) -> Result<(), String> {
             // that the command is out; a new estimate goes out in compact
             // form.
             planner.post_step();
-            let readings = planner
-                .source_map()
-                .and_then(|m| m.estimate())
-                .map(|e| (e.detections, e.non_detections));
-            if readings.is_some() && readings != last_map_readings {
-                last_map_readings = readings;
-                if let Some(map) = planner.source_map() {
-                    if missionlog::fill_map_grid(&mut grid_msg, map) {
-                        map_grid.send(*grid_msg, last_t, daemon::monotonic_ns());
-                    }
-                }
+            if let Some(g) = map_feed.update(&planner, last_t, log.as_ref()) {
+                map_grid.send(*g, last_t, daemon::monotonic_ns());
             }
             reaction.record(react);
             accounting.record(

@@ -77,10 +77,13 @@ pub enum Topic {
     DeclaredLocation,
     /// `foxglove.LocationFix` of the true source (simulation only).
     TrueSourceLocation,
+    /// `foxglove.Grid` of the source-likelihood map, every
+    /// [`MAP_LOG_PERIOD_NS`] of mission time.
+    Map,
 }
 
 impl Topic {
-    pub const ALL: [Topic; 15] = [
+    pub const ALL: [Topic; 16] = [
         Topic::Sample,
         Topic::Command,
         Topic::Status,
@@ -96,6 +99,7 @@ impl Topic {
         Topic::Location,
         Topic::DeclaredLocation,
         Topic::TrueSourceLocation,
+        Topic::Map,
     ];
 
     pub fn name(self) -> &'static str {
@@ -115,6 +119,7 @@ impl Topic {
             Topic::Location => "/cpt/location",
             Topic::DeclaredLocation => "/cpt/declared_location",
             Topic::TrueSourceLocation => "/cpt/true_source_location",
+            Topic::Map => "/cpt/map",
         }
     }
 
@@ -125,6 +130,7 @@ impl Topic {
             Topic::Location | Topic::DeclaredLocation | Topic::TrueSourceLocation => {
                 "foxglove.LocationFix"
             }
+            Topic::Map => "foxglove.Grid",
             t => t.name(),
         }
     }
@@ -316,6 +322,59 @@ pub fn fill_map_grid(
     g.mean_y_m = est.mean.y;
     g.region_m2 = est.region_m2;
     true
+}
+
+/// Mission time between two maps in the log (`/cpt/map`): 10 s, about
+/// 180 maps in a 30-minute mission.
+pub const MAP_LOG_PERIOD_NS: u64 = 10_000_000_000;
+
+/// The source-likelihood map in compact form, refilled whenever the map
+/// has taken a reading (the executive publishes it on iceoryx2), and into
+/// the mission log every [`MAP_LOG_PERIOD_NS`]. The executive and the
+/// lockstep engine both feed through this. Allocates at start only.
+pub struct MapGridFeed {
+    grid: Box<cpt_protocol::wire::MapGridMsg>,
+    readings: Option<(u32, u32)>,
+    next_log_ns: u64,
+}
+
+impl Default for MapGridFeed {
+    fn default() -> Self {
+        MapGridFeed {
+            grid: Box::default(),
+            readings: None,
+            next_log_ns: 0,
+        }
+    }
+}
+
+impl MapGridFeed {
+    /// After the planner's deferred work of the tick at `t_ns`: the grid,
+    /// refilled, when the map has taken a reading since the last call
+    /// (logged into `log` when the period is due).
+    pub fn update(
+        &mut self,
+        planner: &cpt_planner::Planner,
+        t_ns: u64,
+        log: Option<&LogWriter>,
+    ) -> Option<&cpt_protocol::wire::MapGridMsg> {
+        let map = planner.source_map()?;
+        let readings = map.estimate().map(|e| (e.detections, e.non_detections));
+        if readings.is_none() || readings == self.readings {
+            return None;
+        }
+        self.readings = readings;
+        if !fill_map_grid(&mut self.grid, map) {
+            return None;
+        }
+        if let Some(l) = log {
+            if t_ns >= self.next_log_ns {
+                self.next_log_ns = t_ns.saturating_add(MAP_LOG_PERIOD_NS);
+                l.push_map(t_ns, &self.grid);
+            }
+        }
+        Some(&self.grid)
+    }
 }
 
 /// Whether `(x_m, y_m)` lies in a compact cell of the grid's 95 % region

@@ -252,13 +252,11 @@ fn parse(path: &Path, bytes: &[u8]) -> Result<MissionLog, LogReadError> {
                 };
                 *log.counts.entry(topic.name().to_string()).or_insert(0) += 1;
                 let t_ns = header.log_time.saturating_sub(origin);
-                decode(&mut log, topic, t_ns, &data).map_err(|why| {
-                    LogReadError::Record {
-                        path: path.to_path_buf(),
-                        topic: topic.name(),
-                        sequence: header.sequence,
-                        why,
-                    }
+                decode(&mut log, topic, t_ns, &data).map_err(|why| LogReadError::Record {
+                    path: path.to_path_buf(),
+                    topic: topic.name(),
+                    sequence: header.sequence,
+                    why,
                 })?;
             }
             Record::DataEnd(_) => break,
@@ -299,6 +297,8 @@ fn decode(log: &mut MissionLog, topic: Topic, t_ns: u64, data: &[u8]) -> Result<
         }
         // Geodetic copies of positions the log already has in metres.
         Topic::Location | Topic::DeclaredLocation | Topic::TrueSourceLocation => {}
+        // The map in compact form, for viewers.
+        Topic::Map => {}
     }
     Ok(())
 }

@@ -381,3 +381,75 @@ fn log_times_are_dates_and_publish_times_wall_clock_when_the_clocks_are_known() 
     assert_eq!(c.publish_time(1), Some(0));
     assert_eq!(c.publish_time(0), None);
 }
+
+/// The map goes into the log as Foxglove's `foxglove.Grid`: its cells, two
+/// bytes each (posterior level, region), base64 in the JSON, from the
+/// grid's south-west corner in the local frame. A lockstep writer loses
+/// none.
+#[test]
+fn maps_are_logged_as_foxglove_grids_cell_for_cell() {
+    use base64::Engine;
+    let path = temp_path("map");
+    let w = LogWriter::create(&path, &meta(), Overflow::Wait).unwrap();
+    let mut g = Box::<cpt_protocol::wire::MapGridMsg>::default();
+    g.nx = 7;
+    g.ny = 3;
+    g.cell_m = 12.5;
+    g.origin_x_m = -100.0;
+    g.origin_y_m = 40.0;
+    for k in 0..5u8 {
+        for i in 0..21 {
+            g.levels[i] = (i as u8).wrapping_mul(11).wrapping_add(k);
+            g.region[i] = u8::from(i % 4 == usize::from(k % 4));
+        }
+        w.push_map(u64::from(k) * 1_000_000_000, &g);
+    }
+    assert_eq!(w.finish().unwrap().dropped, 0);
+    let bytes = std::fs::read(&path).unwrap();
+    let mut k = 0u8;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic != "/cpt/map" {
+            continue;
+        }
+        let schema = m.channel.schema.as_ref().unwrap();
+        assert_eq!(
+            (schema.name.as_str(), schema.encoding.as_str()),
+            ("foxglove.Grid", "jsonschema")
+        );
+        assert_eq!(m.log_time, u64::from(k) * 1_000_000_000);
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        assert_eq!(v["column_count"], 7);
+        assert_eq!(
+            (v["row_stride"].as_u64(), v["cell_stride"].as_u64()),
+            (Some(14), Some(2))
+        );
+        assert_eq!(v["cell_size"]["x"], 12.5);
+        assert_eq!(v["pose"]["position"]["x"], -100.0);
+        assert_eq!(v["pose"]["position"]["y"], 40.0);
+        assert_eq!(v["pose"]["orientation"]["w"], 1.0);
+        assert_eq!(v["fields"][0]["name"], "posterior_level");
+        assert_eq!(v["fields"][1]["offset"], 1);
+        let data = base64::engine::general_purpose::STANDARD
+            .decode(v["data"].as_str().unwrap())
+            .unwrap();
+        assert_eq!(data.len(), 42);
+        for i in 0..21 {
+            assert_eq!(
+                data[2 * i],
+                (i as u8).wrapping_mul(11).wrapping_add(k),
+                "cell {i}"
+            );
+            assert_eq!(
+                data[2 * i + 1],
+                u8::from(i % 4 == usize::from(k % 4)),
+                "cell {i}"
+            );
+        }
+        k += 1;
+    }
+    assert_eq!(k, 5, "one grid per map pushed");
+    // The reader passes over them.
+    assert!(read(&path).unwrap().closed);
+    let _ = std::fs::remove_dir_all(path.parent().unwrap());
+}

@@ -18,7 +18,7 @@ use cpt_planner::Behavior;
 use cpt_planner::Event;
 use cpt_protocol::codes::AbortCode;
 use cpt_protocol::geo::{LatLon, LocalFrame};
-use cpt_protocol::wire::{LoopWindow, Process, StatusMsg};
+use cpt_protocol::wire::{LoopWindow, MapGridMsg, Process, StatusMsg};
 
 /// Entries the queue holds: 10 s of a 10 Hz mission's samples, commands,
 /// statuses and events, so a writer held up by a slow disk for seconds
@@ -146,6 +146,15 @@ struct Shared {
     queue: ArrayQueue<Entry>,
     dropped: AtomicU64,
     stop: AtomicBool,
+    /// The newest map not yet written (16 kB: beside the queue, not in
+    /// it), allocated at start.
+    map: std::sync::Mutex<MapSlot>,
+}
+
+struct MapSlot {
+    fresh: bool,
+    t_ns: u64,
+    grid: Box<MapGridMsg>,
 }
 
 /// Handle of a mission log being written. Dropping it without
@@ -177,6 +186,11 @@ impl LogWriter {
             queue: ArrayQueue::new(QUEUE_CAPACITY),
             dropped: AtomicU64::new(0),
             stop: AtomicBool::new(false),
+            map: std::sync::Mutex::new(MapSlot {
+                fresh: false,
+                t_ns: 0,
+                grid: Box::default(),
+            }),
         });
         let s = Arc::clone(&shared);
         let periodic = overflow == Overflow::Drop;
@@ -212,6 +226,38 @@ impl LogWriter {
         }
         if key {
             self.wake();
+        }
+    }
+
+    /// Log the source-likelihood map (compact form) at mission time
+    /// `t_ns`, as `foxglove.Grid` on `/cpt/map`. One map waits beside the
+    /// queue: with [`Overflow::Drop`] a map the writer has not taken yet
+    /// is replaced and counted as dropped (never blocks, never
+    /// allocates); with [`Overflow::Wait`] this waits for the writer.
+    pub fn push_map(&self, t_ns: u64, grid: &MapGridMsg) {
+        loop {
+            let slot = match self.overflow {
+                Overflow::Drop => self.shared.map.try_lock().ok(),
+                Overflow::Wait => Some(self.shared.map.lock().unwrap_or_else(|p| p.into_inner())),
+            };
+            let Some(mut slot) = slot else {
+                // The writer is copying the last one out: this one is lost.
+                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                return;
+            };
+            if slot.fresh && self.overflow == Overflow::Wait {
+                drop(slot);
+                self.wake();
+                std::thread::yield_now();
+                continue;
+            }
+            if slot.fresh {
+                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            slot.fresh = true;
+            slot.t_ns = t_ns;
+            *slot.grid = *grid;
+            return;
         }
     }
 
@@ -273,6 +319,8 @@ struct Sink {
     /// The mission's local frame, for the LocationFix channels.
     frame: Option<LocalFrame>,
     clock: Option<LogClock>,
+    /// The map being written, copied out of [`Shared::map`].
+    map: Box<MapGridMsg>,
 }
 
 impl Sink {
@@ -329,6 +377,7 @@ impl Sink {
             failed: None,
             frame,
             clock: meta.clock,
+            map: Box::default(),
         };
         if let Some([x, y]) = meta.true_source_m {
             sink.write_location(Topic::TrueSourceLocation, 0, x, y);
@@ -366,6 +415,7 @@ impl Sink {
             let stopping = shared.stop.load(Ordering::Acquire);
             let mut key = false;
             let mut n = 0;
+            n += usize::from(self.take_map(shared));
             while let Some(e) = shared.queue.pop() {
                 n += 1;
                 key |= e.is_key();
@@ -386,6 +436,7 @@ impl Sink {
                 last_flush = Instant::now();
             }
             if stopping && shared.queue.is_empty() {
+                self.take_map(shared);
                 break;
             }
             if n == 0 && !stopping {
@@ -421,6 +472,59 @@ impl Sink {
                 }
             }
         }
+    }
+
+    /// Write the waiting map, if any; whether there was one.
+    fn take_map(&mut self, shared: &Shared) -> bool {
+        let t_ns = {
+            let mut slot = shared.map.lock().unwrap_or_else(|p| p.into_inner());
+            if !slot.fresh {
+                return false;
+            }
+            slot.fresh = false;
+            *self.map = *slot.grid;
+            slot.t_ns
+        };
+        self.write_map(t_ns);
+        true
+    }
+
+    /// `foxglove.Grid` of the compact map: in the local frame (x east, y
+    /// north) from the grid's south-west corner, two bytes a cell, the
+    /// posterior level (255 at the peak, 0 at e^-12 of it) and whether the
+    /// cell is in the 95 % region.
+    fn write_map(&mut self, t_ns: u64) {
+        use base64::Engine;
+        let g = &*self.map;
+        let n = usize::from(g.nx) * usize::from(g.ny);
+        if n == 0 || n > g.levels.len() {
+            return;
+        }
+        let mut data = Vec::with_capacity(2 * n);
+        for (level, region) in g.levels[..n].iter().zip(&g.region[..n]) {
+            data.push(*level);
+            data.push(*region);
+        }
+        let at = self.clock.map_or(t_ns, |c| c.log_time(t_ns));
+        let v = json!({
+            "timestamp": {"sec": at / 1_000_000_000, "nsec": at % 1_000_000_000},
+            "frame_id": "local",
+            "pose": {
+                "position": {"x": g.origin_x_m, "y": g.origin_y_m, "z": 0.0},
+                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+            },
+            "column_count": g.nx,
+            "cell_size": {"x": g.cell_m, "y": g.cell_m},
+            "row_stride": 2 * u32::from(g.nx),
+            "cell_stride": 2,
+            // NumericType UINT8 = 1.
+            "fields": [
+                {"name": "posterior_level", "offset": 0, "type": 1},
+                {"name": "region", "offset": 1, "type": 1},
+            ],
+            "data": base64::engine::general_purpose::STANDARD.encode(&data),
+        });
+        self.write_ser(Topic::Map, t_ns, 0, &v);
     }
 
     fn fail(&mut self, why: String) {
@@ -791,6 +895,27 @@ fn schema(t: Topic) -> Value {
             ])
         }
         Topic::Log => obj(&[("dropped", &int), ("messages", &int), ("final", &boolean)]),
+        // Foxglove's foxglove.Grid, as its JSON schema has it.
+        Topic::Map => {
+            let time = obj(&[("sec", &int), ("nsec", &int)]);
+            let v3 = obj(&[("x", &num), ("y", &num), ("z", &num)]);
+            let q = obj(&[("x", &num), ("y", &num), ("z", &num), ("w", &num)]);
+            let field = obj(&[("name", &string), ("offset", &int), ("type", &int)]);
+            json!({
+                "type": "object",
+                "properties": {
+                    "timestamp": time,
+                    "frame_id": string,
+                    "pose": obj(&[("position", &v3), ("orientation", &q)]),
+                    "column_count": int,
+                    "cell_size": obj(&[("x", &num), ("y", &num)]),
+                    "row_stride": int,
+                    "cell_stride": int,
+                    "fields": {"type": "array", "items": field},
+                    "data": {"type": "string", "contentEncoding": "base64"},
+                },
+            })
+        }
         // Foxglove's foxglove.LocationFix, as its JSON schema has it.
         Topic::Location | Topic::DeclaredLocation | Topic::TrueSourceLocation => {
             let time = obj(&[("sec", &int), ("nsec", &int)]);

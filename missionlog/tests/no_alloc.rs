@@ -25,6 +25,8 @@ fn logging_a_tick_from_a_control_loop_allocates_nothing() {
     std::fs::create_dir_all(&dir).unwrap();
     let log = LogWriter::create(&dir.join("m.mcap"), &LogMeta::default(), Overflow::Drop).unwrap();
     let mut status = StatusMsg::default();
+    let mut map_feed = cpt_missionlog::MapGridFeed::default();
+    let mut maps = 0;
     let ((), allocations) = cpt_testkit::allocations_during(|| {
         for _ in 0..10_000 {
             let tick = mission.step();
@@ -50,8 +52,15 @@ fn logging_a_tick_from_a_control_loop_allocates_nothing() {
             cpt_missionlog::push_events(&log, t_ns, &tick.output, &mission.planner);
             cpt_missionlog::update_status(&mut status, &mission.planner, &tick.output);
             log.push(Entry::Status(status));
+            mission.planner.post_step();
+            maps += usize::from(
+                map_feed
+                    .update(&mission.planner, t_ns, Some(&log))
+                    .is_some(),
+            );
         }
     });
+    assert!(maps > 0, "the scripted mission's map took no reading");
 
     assert_eq!(
         allocations, 0,
