@@ -1057,7 +1057,14 @@ fn a_parallel_soak_flies_every_mission_in_its_own_domain_and_leaves_nothing() {
         assert!(d.out.join(format!("runs/{seed}/mission.mcap")).exists());
         let name = format!("s{}-{seed}", pid % 10_000);
         let domain = Domain::new(&name, DomainKind::Sim, &default_ipc_root()).unwrap();
-        assert!(domain.leftovers().is_empty(), "{name}: {:?}", domain.leftovers());
-        assert!(!domain.root().exists() && !domain.salt_path().exists(), "{name}");
+        assert!(
+            domain.leftovers().is_empty(),
+            "{name}: {:?}",
+            domain.leftovers()
+        );
+        assert!(
+            !domain.root().exists() && !domain.salt_path().exists(),
+            "{name}"
+        );
     }
 }

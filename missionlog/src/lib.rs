@@ -332,20 +332,11 @@ pub const MAP_LOG_PERIOD_NS: u64 = 10_000_000_000;
 /// has taken a reading (the executive publishes it on iceoryx2), and into
 /// the mission log every [`MAP_LOG_PERIOD_NS`]. The executive and the
 /// lockstep engine both feed through this. Allocates at start only.
+#[derive(Default)]
 pub struct MapGridFeed {
     grid: Box<cpt_protocol::wire::MapGridMsg>,
     readings: Option<(u32, u32)>,
     next_log_ns: u64,
-}
-
-impl Default for MapGridFeed {
-    fn default() -> Self {
-        MapGridFeed {
-            grid: Box::default(),
-            readings: None,
-            next_log_ns: 0,
-        }
-    }
 }
 
 impl MapGridFeed {
