@@ -151,7 +151,9 @@ fn run(args: &Args) -> Result<(), String> {
         Some(path) => {
             let text = std::fs::read(&c.config)
                 .map_err(|e| format!("{}: cannot read: {e}", c.config.display()))?;
-            let meta = log_meta(args, text)?.origin(mission.origin.lat_deg, mission.origin.lon_deg);
+            let meta = log_meta(args, text)?
+                .origin(mission.origin.lat_deg, mission.origin.lon_deg)
+                .area(&mission.oparea, mission.cage.abort_outside_m);
             Some(
                 LogWriter::create(
                     path,

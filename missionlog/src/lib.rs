@@ -80,10 +80,16 @@ pub enum Topic {
     /// `foxglove.Grid` of the source-likelihood map, every
     /// [`MAP_LOG_PERIOD_NS`] of mission time.
     Map,
+    /// `foxglove.PoseInFrame` of the vehicle in the local frame (position
+    /// and heading), every sample with a valid position.
+    Pose,
+    /// `foxglove.SceneUpdate`: the OpArea and the cage abort line at the
+    /// start (and the true source in simulation), the declared source.
+    Scene,
 }
 
 impl Topic {
-    pub const ALL: [Topic; 16] = [
+    pub const ALL: [Topic; 18] = [
         Topic::Sample,
         Topic::Command,
         Topic::Status,
@@ -100,6 +106,8 @@ impl Topic {
         Topic::DeclaredLocation,
         Topic::TrueSourceLocation,
         Topic::Map,
+        Topic::Pose,
+        Topic::Scene,
     ];
 
     pub fn name(self) -> &'static str {
@@ -120,6 +128,8 @@ impl Topic {
             Topic::DeclaredLocation => "/cpt/declared_location",
             Topic::TrueSourceLocation => "/cpt/true_source_location",
             Topic::Map => "/cpt/map",
+            Topic::Pose => "/cpt/pose",
+            Topic::Scene => "/cpt/scene",
         }
     }
 
@@ -131,6 +141,8 @@ impl Topic {
                 "foxglove.LocationFix"
             }
             Topic::Map => "foxglove.Grid",
+            Topic::Pose => "foxglove.PoseInFrame",
+            Topic::Scene => "foxglove.SceneUpdate",
             t => t.name(),
         }
     }

@@ -297,8 +297,8 @@ fn decode(log: &mut MissionLog, topic: Topic, t_ns: u64, data: &[u8]) -> Result<
         }
         // Geodetic copies of positions the log already has in metres.
         Topic::Location | Topic::DeclaredLocation | Topic::TrueSourceLocation => {}
-        // The map in compact form, for viewers.
-        Topic::Map => {}
+        // The map in compact form, the pose and the scene: for viewers.
+        Topic::Map | Topic::Pose | Topic::Scene => {}
     }
     Ok(())
 }

@@ -453,3 +453,129 @@ fn maps_are_logged_as_foxglove_grids_cell_for_cell() {
     assert!(read(&path).unwrap().closed);
     let _ = std::fs::remove_dir_all(path.parent().unwrap());
 }
+
+/// Foxglove's 3D panel gets the vehicle as `foxglove.PoseInFrame` (its
+/// position and heading in the local frame) and the scene as
+/// `foxglove.SceneUpdate`: the OpArea and the cage abort line at the
+/// start, the true source (simulation) and the declared source.
+#[test]
+fn the_pose_and_the_scene_are_foxglove_messages_in_the_local_frame() {
+    let path = temp_path("scene");
+    let area = cpt_protocol::config::OpArea {
+        x_min_m: -150.0,
+        x_max_m: 150.0,
+        y_min_m: -50.0,
+        y_max_m: 50.0,
+    };
+    let w = LogWriter::create(
+        &path,
+        &meta().area(&area, 30.0).true_source(-90.0, 30.0),
+        Overflow::Wait,
+    )
+    .unwrap();
+    for seq in 1..=10 {
+        let mut s = sample(seq);
+        s.heading_deg.value = [0.0, 90.0, 180.0, 270.0, 45.0][seq as usize % 5];
+        // No heading on sample 7 (unturned), no position on sample 9.
+        s.heading_deg.valid = seq != 7;
+        s.position_m.valid = seq != 9;
+        w.push(Entry::Sample(SampleRecord {
+            stamp_ns: 0,
+            sample: s,
+        }));
+    }
+    w.push(Entry::Event {
+        t_ns: 2_000_000_000,
+        event: Event::SourceDeclared {
+            at: V2::new(-84.0, 26.0),
+            low_confidence: false,
+        },
+    });
+    w.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let (mut poses, mut scenes) = (Vec::new(), Vec::new());
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
+        let schema = m.channel.schema.as_ref().map(|s| s.name.clone());
+        match m.channel.topic.as_str() {
+            "/cpt/pose" => {
+                assert_eq!(schema.as_deref(), Some("foxglove.PoseInFrame"));
+                poses.push((m.log_time, v));
+            }
+            "/cpt/scene" => {
+                assert_eq!(schema.as_deref(), Some("foxglove.SceneUpdate"));
+                scenes.push((m.log_time, v));
+            }
+            _ => {}
+        }
+    }
+    assert_eq!(poses.len(), 9, "one pose per sample with a position");
+    for (t, v) in &poses {
+        let seq = t / 100_000_000;
+        let want = sample(seq);
+        assert_eq!(v["frame_id"], "local");
+        assert_eq!(v["pose"]["position"]["x"].as_f64(), Some(want.position_m.x));
+        assert_eq!(v["pose"]["position"]["y"].as_f64(), Some(want.position_m.y));
+        let (z, w) = (
+            v["pose"]["orientation"]["z"].as_f64().unwrap(),
+            v["pose"]["orientation"]["w"].as_f64().unwrap(),
+        );
+        let yaw_deg = (2.0 * z.atan2(w)).to_degrees();
+        let heading = [0.0, 90.0, 180.0, 270.0, 45.0][seq as usize % 5];
+        let want_yaw: f64 = if seq == 7 { 0.0 } else { 90.0 - heading };
+        // North (0) is +y: yaw 90; east (90) is +x: yaw 0.
+        let d = (yaw_deg - want_yaw).rem_euclid(360.0);
+        assert!(
+            d.min(360.0 - d) < 1e-9,
+            "sample {seq}: yaw {yaw_deg}, want {want_yaw}"
+        );
+    }
+    assert_eq!(scenes.len(), 2, "the start's scene and the declaration");
+    let ids = |v: &serde_json::Value| -> Vec<String> {
+        v["entities"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| e["id"].as_str().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(ids(&scenes[0].1), ["oparea", "cage_abort", "true_source"]);
+    let start = &scenes[0].1["entities"];
+    let corners = |e: &serde_json::Value| -> Vec<(f64, f64)> {
+        e["lines"][0]["points"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| (p["x"].as_f64().unwrap(), p["y"].as_f64().unwrap()))
+            .collect()
+    };
+    assert_eq!(start[0]["lines"][0]["type"], 1, "a line loop");
+    assert_eq!(
+        corners(&start[0]),
+        [
+            (-150.0, -50.0),
+            (150.0, -50.0),
+            (150.0, 50.0),
+            (-150.0, 50.0)
+        ]
+    );
+    assert_eq!(
+        corners(&start[1]),
+        [
+            (-180.0, -80.0),
+            (180.0, -80.0),
+            (180.0, 80.0),
+            (-180.0, 80.0)
+        ]
+    );
+    assert_eq!(start[2]["spheres"][0]["pose"]["position"]["x"], -90.0);
+    assert_eq!(scenes[1].0, 2_000_000_000);
+    assert_eq!(ids(&scenes[1].1), ["declared_source"]);
+    assert_eq!(
+        scenes[1].1["entities"][0]["spheres"][0]["pose"]["position"]["y"],
+        26.0
+    );
+    assert_eq!(read(&path).unwrap().samples.len(), 10);
+    let _ = std::fs::remove_dir_all(path.parent().unwrap());
+}

@@ -55,6 +55,9 @@ pub struct LogMeta {
     /// published; without it (`cpt sim`, deterministic) log times are
     /// mission time from 0 and publish times equal them.
     pub clock: Option<LogClock>,
+    /// The OpArea `[x_min, x_max, y_min, y_max]` (m) and the cage abort
+    /// distance outside it, drawn on `/cpt/scene` at the start.
+    pub area: Option<([f64; 4], f64)>,
 }
 
 /// The log's start on the Unix clock and on the stamps' clock
@@ -100,6 +103,12 @@ impl LogMeta {
 
     pub fn origin(mut self, lat_deg: f64, lon_deg: f64) -> Self {
         self.origin = Some(LatLon { lat_deg, lon_deg });
+        self
+    }
+
+    /// The OpArea and the cage abort distance, for `/cpt/scene`.
+    pub fn area(mut self, a: &cpt_protocol::config::OpArea, cage_m: f64) -> Self {
+        self.area = Some(([a.x_min_m, a.x_max_m, a.y_min_m, a.y_max_m], cage_m));
         self
     }
 
@@ -382,6 +391,29 @@ impl Sink {
         if let Some([x, y]) = meta.true_source_m {
             sink.write_location(Topic::TrueSourceLocation, 0, x, y);
         }
+        let mut entities = Vec::new();
+        if let Some(([x0, x1, y0, y1], cage)) = meta.area {
+            let white = [0.9, 0.9, 0.9, 1.0];
+            let red = [0.9, 0.1, 0.1, 1.0];
+            let rect = |m: f64| {
+                [
+                    (x0 - m, y0 - m),
+                    (x1 + m, y0 - m),
+                    (x1 + m, y1 + m),
+                    (x0 - m, y1 + m),
+                ]
+            };
+            entities.push(sink.line_loop("oparea", &rect(0.0), white));
+            if cage.is_finite() {
+                entities.push(sink.line_loop("cage_abort", &rect(cage), red));
+            }
+        }
+        if let Some([x, y]) = meta.true_source_m {
+            entities.push(sink.sphere("true_source", 0, x, y, [0.1, 0.8, 0.2, 1.0]));
+        }
+        if !entities.is_empty() {
+            sink.write_scene(0, entities);
+        }
         Ok(sink)
     }
 
@@ -406,6 +438,77 @@ impl Sink {
             "position_covariance_type": 0,
         });
         self.write_ser(topic, t_ns, 0, &v);
+    }
+
+    /// The time of a Foxglove message at mission time `t_ns`.
+    fn stamp(&self, t_ns: u64) -> Value {
+        let at = self.clock.map_or(t_ns, |c| c.log_time(t_ns));
+        json!({"sec": at / 1_000_000_000, "nsec": at % 1_000_000_000})
+    }
+
+    /// A `foxglove.PoseInFrame` of the vehicle: at `(x, y)` in the local
+    /// frame (x east, y north), turned to its compass heading (yaw from
+    /// east, counter-clockwise), or unturned without one.
+    fn write_pose(&mut self, t_ns: u64, x_m: f64, y_m: f64, heading_deg: Option<f64>) {
+        let yaw = heading_deg.map_or(0.0, |h| (90.0 - h).to_radians());
+        let v = json!({
+            "timestamp": self.stamp(t_ns),
+            "frame_id": "local",
+            "pose": {
+                "position": {"x": x_m, "y": y_m, "z": 0.0},
+                "orientation": {"x": 0.0, "y": 0.0, "z": (yaw / 2.0).sin(), "w": (yaw / 2.0).cos()},
+            },
+        });
+        self.write_ser(Topic::Pose, t_ns, 0, &v);
+    }
+
+    /// A scene entity with every primitive list Foxglove's schema has.
+    fn entity(&self, id: &str, t_ns: u64) -> Value {
+        json!({
+            "timestamp": self.stamp(t_ns),
+            "frame_id": "local",
+            "id": id,
+            "lifetime": {"sec": 0, "nsec": 0},
+            "frame_locked": false,
+            "metadata": [],
+            "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
+            "lines": [], "triangles": [], "texts": [], "models": [],
+        })
+    }
+
+    /// A closed line through `points` (LineType LINE_LOOP = 1).
+    fn line_loop(&self, id: &str, points: &[(f64, f64)], rgba: [f64; 4]) -> Value {
+        let mut e = self.entity(id, 0);
+        let pts: Vec<Value> = points
+            .iter()
+            .map(|(x, y)| json!({"x": x, "y": y, "z": 0.0}))
+            .collect();
+        e["lines"] = json!([{
+            "type": 1,
+            "pose": identity_pose(),
+            "thickness": 1.0,
+            "scale_invariant": false,
+            "points": pts,
+            "color": color(rgba),
+            "colors": [],
+            "indices": [],
+        }]);
+        e
+    }
+
+    /// A 4 m sphere at `(x, y)`.
+    fn sphere(&self, id: &str, t_ns: u64, x_m: f64, y_m: f64, rgba: [f64; 4]) -> Value {
+        let mut e = self.entity(id, t_ns);
+        let mut pose = identity_pose();
+        pose["position"] = json!({"x": x_m, "y": y_m, "z": 0.0});
+        e["spheres"] =
+            json!([{"pose": pose, "size": {"x": 4.0, "y": 4.0, "z": 4.0}, "color": color(rgba)}]);
+        e
+    }
+
+    fn write_scene(&mut self, t_ns: u64, entities: Vec<Value>) {
+        let v = json!({"deletions": [], "entities": entities});
+        self.write_ser(Topic::Scene, t_ns, 0, &v);
     }
 
     fn run(&mut self, shared: &Shared, periodic: bool) -> Result<Written, LogWriteError> {
@@ -547,8 +650,11 @@ impl Sink {
             Entry::Sample(s) => {
                 self.write_ser(Topic::Sample, s.sample.t_ns, s.stamp_ns, s);
                 let p = &s.sample.position_m;
-                if p.valid {
+                if p.valid && p.x.is_finite() && p.y.is_finite() {
                     self.write_location(Topic::Location, s.sample.t_ns, p.x, p.y);
+                    let h = &s.sample.heading_deg;
+                    let heading = (h.valid && h.value.is_finite()).then_some(h.value);
+                    self.write_pose(s.sample.t_ns, p.x, p.y, heading);
                 }
             }
             Entry::Command(c) => self.write_ser(Topic::Command, c.t_ns, c.stamp_ns, c),
@@ -561,6 +667,11 @@ impl Sink {
                 self.write_ser(topic, *t_ns, 0, &v);
                 if let Event::SourceDeclared { at, .. } = event {
                     self.write_location(Topic::DeclaredLocation, *t_ns, at.x, at.y);
+                    if at.x.is_finite() && at.y.is_finite() {
+                        let e =
+                            self.sphere("declared_source", *t_ns, at.x, at.y, [1.0, 0.6, 0.0, 1.0]);
+                        self.write_scene(*t_ns, vec![e]);
+                    }
                 }
             }
             Entry::ListPoint {
@@ -656,6 +767,17 @@ impl Sink {
             Err(e) => self.fail(e.to_string()),
         }
     }
+}
+
+fn identity_pose() -> Value {
+    json!({
+        "position": {"x": 0.0, "y": 0.0, "z": 0.0},
+        "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+    })
+}
+
+fn color([r, g, b, a]: [f64; 4]) -> Value {
+    json!({"r": r, "g": g, "b": b, "a": a})
 }
 
 fn window_json(w: &LoopWindow) -> Value {
@@ -895,6 +1017,56 @@ fn schema(t: Topic) -> Value {
             ])
         }
         Topic::Log => obj(&[("dropped", &int), ("messages", &int), ("final", &boolean)]),
+        // Foxglove's foxglove.PoseInFrame.
+        Topic::Pose => {
+            let time = obj(&[("sec", &int), ("nsec", &int)]);
+            let v3 = obj(&[("x", &num), ("y", &num), ("z", &num)]);
+            let q = obj(&[("x", &num), ("y", &num), ("z", &num), ("w", &num)]);
+            obj(&[
+                ("timestamp", &time),
+                ("frame_id", &string),
+                ("pose", &obj(&[("position", &v3), ("orientation", &q)])),
+            ])
+        }
+        // Foxglove's foxglove.SceneUpdate, as far as it is used here (line
+        // loops and spheres; the other primitive lists are empty).
+        Topic::Scene => {
+            let time = obj(&[("sec", &int), ("nsec", &int)]);
+            let v3 = obj(&[("x", &num), ("y", &num), ("z", &num)]);
+            let q = obj(&[("x", &num), ("y", &num), ("z", &num), ("w", &num)]);
+            let pose = obj(&[("position", &v3), ("orientation", &q)]);
+            let rgba = obj(&[("r", &num), ("g", &num), ("b", &num), ("a", &num)]);
+            let array = |items: &Value| json!({"type": "array", "items": items});
+            let line = obj(&[
+                ("type", &int),
+                ("pose", &pose),
+                ("thickness", &num),
+                ("scale_invariant", &boolean),
+                ("points", &array(&v3)),
+                ("color", &rgba),
+                ("colors", &array(&rgba)),
+                ("indices", &array(&int)),
+            ]);
+            let sphere = obj(&[("pose", &pose), ("size", &v3), ("color", &rgba)]);
+            let any = json!({"type": "object"});
+            let entity = obj(&[
+                ("timestamp", &time),
+                ("frame_id", &string),
+                ("id", &string),
+                ("lifetime", &time),
+                ("frame_locked", &boolean),
+                ("metadata", &array(&any)),
+                ("arrows", &array(&any)),
+                ("cubes", &array(&any)),
+                ("spheres", &array(&sphere)),
+                ("cylinders", &array(&any)),
+                ("lines", &array(&line)),
+                ("triangles", &array(&any)),
+                ("texts", &array(&any)),
+                ("models", &array(&any)),
+            ]);
+            obj(&[("deletions", &array(&any)), ("entities", &array(&entity))])
+        }
         // Foxglove's foxglove.Grid, as its JSON schema has it.
         Topic::Map => {
             let time = obj(&[("sec", &int), ("nsec", &int)]);

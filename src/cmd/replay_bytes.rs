@@ -203,6 +203,7 @@ pub fn run(a: &Args) -> CmdResult {
     let log_path = a.out.join("mission.mcap");
     let mut meta = LogMeta::default()
         .origin(cfg.origin.lat_deg, cfg.origin.lon_deg)
+        .area(&cfg.oparea, cfg.cage.abort_outside_m)
         .fact("mode", "replay-bytes")
         .fact("launcher", "cpt replay-bytes")
         .fact("recording_clock", &clock)
