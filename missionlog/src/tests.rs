@@ -579,3 +579,37 @@ fn the_pose_and_the_scene_are_foxglove_messages_in_the_local_frame() {
     assert_eq!(read(&path).unwrap().samples.len(), 10);
     let _ = std::fs::remove_dir_all(path.parent().unwrap());
 }
+
+/// The shipped Foxglove layout (config/foxglove/cpt-mission.json) names
+/// only channels the log has, and its message paths are fields of their
+/// channels' schemas: a renamed field fails here, not in a viewer.
+#[test]
+fn the_foxglove_layout_names_only_channels_and_fields_the_log_has() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../config/foxglove/cpt-mission.json");
+    let layout: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    fn strings(v: &serde_json::Value, out: &mut Vec<String>) {
+        match v {
+            serde_json::Value::String(s) => out.push(s.clone()),
+            serde_json::Value::Array(a) => a.iter().for_each(|v| strings(v, out)),
+            serde_json::Value::Object(o) => o.iter().for_each(|(k, v)| {
+                out.push(k.clone());
+                strings(v, out)
+            }),
+            _ => {}
+        }
+    }
+    let mut all = Vec::new();
+    strings(&layout["configById"], &mut all);
+    let refs: Vec<&String> = all.iter().filter(|s| s.starts_with("/cpt/")).collect();
+    assert!(refs.len() >= 6, "{refs:?}");
+    for r in refs {
+        let (topic, fields) = r.split_once('.').map_or((r.as_str(), ""), |(t, f)| (t, f));
+        let t = Topic::from_name(topic).unwrap_or_else(|| panic!("{r}: no channel {topic}"));
+        let mut s = super::writer::schema(t);
+        for f in fields.split('.').filter(|f| !f.is_empty()) {
+            s = s["properties"][f].clone();
+            assert!(!s.is_null(), "{r}: {f} is not a field of {topic}");
+        }
+    }
+}

@@ -884,7 +884,7 @@ fn event_json(e: &Event) -> (Topic, Value) {
 }
 
 /// The JSON schema of a channel (what Foxglove shows as the message type).
-fn schema(t: Topic) -> Value {
+pub(crate) fn schema(t: Topic) -> Value {
     let num = json!({"type": "number"});
     let int = json!({"type": "integer"});
     let boolean = json!({"type": "boolean"});
