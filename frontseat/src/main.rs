@@ -55,8 +55,11 @@ pub struct Args {
     pub record: Option<std::path::PathBuf>,
 }
 
-/// The loop's longest sleep: commands are forwarded within this (wall).
-const POLL: Nanos = Nanos::from_millis(1);
+/// The loop's longest sleep (wall). A command ends the sleep at once (the
+/// executive's notification wakes the `poll(2)` beside the front seat's
+/// socket), as do the front seat's bytes; this only paces the timers
+/// (heartbeat, silences). It was a 1 ms poll for commands.
+const POLL: Nanos = Nanos::from_millis(10);
 
 fn main() -> ExitCode {
     let args = Args::parse();
@@ -123,6 +126,8 @@ fn run(args: &Args) -> Result<(), String> {
     };
     let mut commands: Sub<wire::CommandMsg> =
         Sub::new(&node, &services::COMMAND, me, e).map_err(err)?;
+    // The executive notifies after each command: its socket wakes the loop.
+    let command_ev = ipc::Wake::listener_creating(&node, &services::COMMAND).map_err(err)?;
     let mut aborts: Sub<wire::AbortMsg> = Sub::creating(&node, &services::ABORT, e).map_err(err)?;
 
     let port = ByteStream::new("frontseat", &fs_cfg.port).map_err(|e| e.to_string())?;
@@ -151,6 +156,7 @@ fn run(args: &Args) -> Result<(), String> {
     // The cycle's raw bytes from the front seat, kept for the recorder.
     let mut raw_rx: Vec<u8> = Vec::with_capacity(if recorder.is_some() { 1 << 16 } else { 0 });
     let mut ports = PortSet::new(vec![port]);
+    ports.wake_on(ipc::Wake::fd(&command_ev));
     let mut framer = LineFramer::<MAX_LINE_BYTES>::default();
     let mut driver = Bluefin::new(
         Nanos::from_secs_f64(fs_cfg.heartbeat_s),
@@ -228,6 +234,8 @@ fn run(args: &Args) -> Result<(), String> {
                 Err(_) => lines_rejected += 1,
             });
         });
+        // What woke the poll, if it was a command: taken below.
+        ipc::Wake::drain(&command_ev);
         let now = daemon::monotonic_ns();
         match sim_clock.as_mut() {
             Some(clock) => {

@@ -749,6 +749,31 @@ impl Wake {
             .map_err(|e| svc_err(spec.name, e))
     }
 
+    /// A listener of an event service that may not exist yet (made here
+    /// if so, with the settings the notifier would make it with).
+    pub fn listener_creating(
+        node: &Node<Svc>,
+        spec: &ServiceSpec,
+    ) -> Result<Listener<Svc>, IpcError> {
+        let name = ServiceName::new(&event_name(spec)).map_err(|e| svc_err(spec.name, e))?;
+        node.service_builder(&name)
+            .event()
+            .open_or_create()
+            .map_err(|e| svc_err(spec.name, e))?
+            .listener_builder()
+            .create()
+            .map_err(|e| svc_err(spec.name, e))
+    }
+
+    /// The listener's socket: readable while a notification is pending,
+    /// for a `poll(2)` beside other descriptors ([`crate::port::PortSet::wake_on`]).
+    pub fn fd(listener: &Listener<Svc>) -> i32 {
+        use iceoryx2::prelude::FileDescriptorBased;
+        // SAFETY: the descriptor is only polled, never closed or read
+        // here; it lives as long as the listener.
+        unsafe { listener.file_descriptor().native_handle() }
+    }
+
     /// Consume pending notifications without sleeping.
     pub fn drain(listener: &Listener<Svc>) {
         let _ = listener.try_wait(|_| {});

@@ -400,6 +400,9 @@ pub struct PortSet {
     pub ports: Vec<ByteStream>,
     fds: Vec<libc::pollfd>,
     which: Vec<usize>,
+    /// Another descriptor that ends the wait when readable (an iceoryx2
+    /// listener's socket: [`crate::ipc::Wake::fd`]); never read here.
+    wake_fd: Option<libc::c_int>,
 }
 
 impl PortSet {
@@ -407,9 +410,16 @@ impl PortSet {
         let n = ports.len();
         PortSet {
             ports,
-            fds: Vec::with_capacity(n),
+            fds: Vec::with_capacity(n + 1),
             which: Vec::with_capacity(n),
+            wake_fd: None,
         }
+    }
+
+    /// Also end [`PortSet::poll_until`]'s wait when `fd` is readable; the
+    /// caller consumes what made it so.
+    pub fn wake_on(&mut self, fd: libc::c_int) {
+        self.wake_fd = Some(fd);
     }
 
     /// Wait until `deadline_ns` (monotonic) or until some port has bytes
@@ -431,10 +441,17 @@ impl PortSet {
                 self.which.push(i);
             }
         }
+        if let Some(fd) = self.wake_fd {
+            self.fds.push(libc::pollfd {
+                fd,
+                events: libc::POLLIN,
+                revents: 0,
+            });
+        }
         // Closed ports are retried at least every 100 ms.
         let wait = deadline_ns
             .saturating_sub(now)
-            .min(if self.fds.len() < self.ports.len() {
+            .min(if self.which.len() < self.ports.len() {
                 100_000_000
             } else {
                 u64::MAX
@@ -455,7 +472,8 @@ impl PortSet {
         if n <= 0 {
             return;
         }
-        for k in 0..self.fds.len() {
+        // The wake descriptor is last and has no port.
+        for k in 0..self.which.len() {
             let re = self.fds[k].revents;
             if re == 0 {
                 continue;
@@ -1057,6 +1075,42 @@ mod tests {
         let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
         tx.send_to(b":BE,+00100,-00050,+00000,A\r\n", addr).unwrap();
         assert_eq!(read_all(&mut p, 28), b":BE,+00100,-00050,+00000,A\r\n");
+    }
+
+    /// A readable wake descriptor ends the wait long before the deadline,
+    /// and is neither read nor taken for a port's bytes; an unreadable one
+    /// lets the wait run to the deadline.
+    #[test]
+    fn a_wake_descriptor_ends_the_ports_wait() {
+        let probe = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let addr = probe.local_addr().unwrap();
+        drop(probe);
+        let port = ByteStream::new(
+            "flow",
+            &Port::Udp {
+                bind: addr.to_string(),
+            },
+        )
+        .unwrap();
+        let mut set = PortSet::new(vec![port]);
+        let wake = UdpSocket::bind("127.0.0.1:0").unwrap();
+        set.wake_on(std::os::fd::AsRawFd::as_raw_fd(&wake));
+        // Nothing pending: the wait lasts to its deadline (50 ms).
+        let t0 = monotonic_ns();
+        set.poll_until(t0 + 50_000_000, |_, _, _| panic!("no port has bytes"));
+        assert!(monotonic_ns() - t0 >= 50_000_000);
+        // Pending on the wake socket: back at once, however far the deadline.
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        tx.send_to(b"x", wake.local_addr().unwrap()).unwrap();
+        let t0 = monotonic_ns();
+        set.poll_until(t0 + 60_000_000_000, |_, _, _| panic!("no port has bytes"));
+        assert!(
+            monotonic_ns() - t0 < 30_000_000_000,
+            "the wake did not end the wait"
+        );
+        // Left for its owner to read.
+        let mut b = [0u8; 4];
+        assert_eq!(wake.recv(&mut b).unwrap(), 1);
     }
 
     #[test]
