@@ -137,6 +137,9 @@ fn run(args: &Args) -> Result<(), String> {
             Some(clock) => {
                 while let Some(m) = clock.take() {
                     wd.on_stream_clock(Nanos(m.header.t_ns));
+                    if m.finished {
+                        wd.on_stream_end();
+                    }
                 }
             }
             None => wd.on_stream_clock(Nanos(now)),

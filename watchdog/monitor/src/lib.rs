@@ -194,6 +194,9 @@ pub struct Watchdog {
     armed: bool,
     outside_m: f64,
     latched: Option<AbortCause>,
+    /// The simulated world has ended (its clock says so): its streams
+    /// stop by design.
+    stream_ended: bool,
 }
 
 impl Watchdog {
@@ -216,6 +219,7 @@ impl Watchdog {
             armed: false,
             outside_m: 0.0,
             latched: None,
+            stream_ended: false,
         }
     }
 
@@ -261,6 +265,16 @@ impl Watchdog {
     pub fn on_stream_clock(&mut self, t: Nanos) {
         self.stream_start.get_or_insert(t);
         self.stream_now = Some(self.stream_now.map_or(t, |s| s.max(t)));
+    }
+
+    /// The simulated world has ended (the simulator's clock message says
+    /// its time limit is reached): navigation, samples and the payload
+    /// instruments stop now by design, until the launcher stops the stack,
+    /// and their silence is no longer a fault. Everything else is still
+    /// judged (a silent executive, a dead peer, a latched abort). Never on
+    /// a vehicle: its streams have no end.
+    pub fn on_stream_end(&mut self) {
+        self.stream_ended = true;
     }
 
     /// A navigation fix of stream time `t` arrived at wall time `now`.
@@ -367,10 +381,11 @@ impl Watchdog {
         let nav_wall = now.saturating_sub(self.last_nav.unwrap_or(started));
         let cmd = now.saturating_sub(self.last_command.unwrap_or(started));
         let samples = now.saturating_sub(self.last_sample.unwrap_or(started));
+        let streams = !self.stream_ended;
         let (nav_judged, cmd_judged, samples_judged) = (
-            judged(self.last_nav.is_some()),
+            streams && judged(self.last_nav.is_some()),
             judged(self.last_command.is_some()),
-            judged(self.last_sample.is_some()),
+            streams && judged(self.last_sample.is_some()),
         );
         if nav_judged && (nav_age > self.budgets.nav || nav_wall > self.budgets.nav_wall) {
             return Verdict::Abort(self.latch(AbortCause::NavStale));
@@ -384,7 +399,7 @@ impl Watchdog {
         if cmd_judged && cmd > self.budgets.commands {
             return Verdict::Abort(self.latch(AbortCause::ExecutiveSilent));
         }
-        if let Some(i) = self.stale_instrument() {
+        if let Some(i) = self.stale_instrument().filter(|_| streams) {
             if self.budgets.stale_instrument_abort {
                 return Verdict::Abort(self.latch(AbortCause::InstrumentStale(i)));
             }
@@ -788,6 +803,38 @@ mod tests {
         assert_eq!(verdict, Verdict::Abort(AbortCause::NavStale));
         assert!(ms(t_wall * 30) > budget && ms((t_wall - 1) * 30) <= budget);
         assert!(ms(t_wall) < w.budgets().nav_wall);
+    }
+
+    /// At the simulated world's end its streams stop by design (the
+    /// launcher is about to stop the stack): no stale abort however long
+    /// that takes, but a silent executive is still one. (A loaded machine
+    /// took over a second to stop a finished mission: 3 nav_stale aborts in
+    /// a 1000-mission soak.)
+    #[test]
+    fn the_end_of_the_simulated_world_is_no_stale_stream_but_a_silent_executive_still_aborts() {
+        let mut w = warped();
+        w.on_nav(ms(0), ms(0), 0.0, 0.0);
+        w.on_sample(ms(0));
+        w.on_stream_clock(ms(100));
+        w.on_stream_end();
+        let budgets = w.budgets();
+        let long = [budgets.nav_wall, budgets.samples, budgets.instrument]
+            .into_iter()
+            .max()
+            .unwrap()
+            .0
+            / 1_000_000
+            * 10;
+        for t in (0..=long).step_by(10) {
+            w.on_command(ms(t));
+            w.on_stream_clock(ms(100));
+            assert!(!matches!(w.check(ms(t)), Verdict::Abort(_)), "{t} ms");
+        }
+        let silent = long + budgets.commands.0 / 1_000_000 + 10;
+        assert_eq!(
+            w.check(ms(silent)),
+            Verdict::Abort(AbortCause::ExecutiveSilent)
+        );
     }
 
     #[test]
