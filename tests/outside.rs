@@ -166,7 +166,8 @@ fn stop_stack(run: &mut std::process::Child) {
 
 /// `cpt top` on a running stack prints a table a second for every
 /// process it hears from, the executive's reaction among them, and ends
-/// by itself after `--seconds`. (It indexed its table by the four
+/// by itself after `--seconds` (10: the stack is still coming up when it
+/// starts, once the first daemon made the domain). (It indexed its table by the four
 /// processes of the simulated stack and panicked on the fifth,
 /// cpt-frontseat, at its first table.)
 #[test]
@@ -174,7 +175,7 @@ fn cpt_top_prints_every_process_of_a_running_stack() {
     let name = format!("top{}", std::process::id() % 100_000);
     let (domain, out, mut run) = start_stack(&name);
     let top = Command::new(env!("CARGO_BIN_EXE_cpt"))
-        .args(["top", "--domain", &name, "--seconds", "3.5"])
+        .args(["top", "--domain", &name, "--seconds", "10"])
         .output()
         .unwrap();
     stop_stack(&mut run);
