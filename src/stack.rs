@@ -204,24 +204,34 @@ impl Drop for Stack {
 mod priority_tests {
     use super::*;
 
-    /// The shipped units run each daemon at `service_priority(p, 50)`.
+    /// The shipped units run each daemon at `service_priority(p, 50)`, by
+    /// default: `--rt-priority ${CPT_<DAEMON>_RT_PRIORITY}`, set by the unit
+    /// and overridable from /etc/cpt/cpt.env.
     #[test]
     fn the_units_layer_priorities_as_service_priority_says() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/systemd");
         for p in Process::ALL {
             let unit = dir.join(format!("{}.service", p.name()));
             let text = std::fs::read_to_string(&unit).unwrap();
+            let var = format!(
+                "CPT_{}_RT_PRIORITY",
+                p.name().trim_start_matches("cpt-").to_uppercase()
+            );
             let exec = text
                 .lines()
                 .find(|l| l.starts_with("ExecStart="))
                 .unwrap_or_else(|| panic!("{}: no ExecStart", unit.display()));
-            let prio = exec
-                .split_whitespace()
-                .skip_while(|w| *w != "--rt-priority")
-                .nth(1)
-                .unwrap_or_else(|| panic!("{}: no --rt-priority", unit.display()));
+            assert!(
+                exec.contains(&format!("--rt-priority ${{{var}}}")),
+                "{}: {exec}",
+                unit.display()
+            );
+            let default = text
+                .lines()
+                .find_map(|l| l.strip_prefix(&format!("Environment={var}=")))
+                .unwrap_or_else(|| panic!("{}: no default for {var}", unit.display()));
             assert_eq!(
-                prio.parse::<u8>().unwrap(),
+                default.parse::<u8>().unwrap(),
                 service_priority(p, 50),
                 "{}",
                 unit.display()
