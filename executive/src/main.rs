@@ -138,8 +138,8 @@ fn run(args: &Args) -> Result<(), String> {
         Pub::new(&node, &services::STATUS, me, e).map_err(err)?;
     let mut map_grid: Pub<wire::MapGridMsg> =
         Pub::new(&node, &services::MAP, me, e).map_err(err)?;
-    // Filled in place each time the map's estimate is recomputed (16 KiB:
-    // on the heap, once).
+    // The map in compact form, refilled in place at each new reading (16
+    // KiB: on the heap, once), published and logged from there.
     let mut map_feed = missionlog::MapGridFeed::default();
     let mut samples: Sub<wire::SampleMsg> =
         Sub::new(&node, &services::SAMPLE, me, e).map_err(err)?;
