@@ -418,6 +418,11 @@ fn run(args: &Args) -> Result<(), String> {
                 dropped = w.dropped,
                 "mission log closed; entries were dropped (queue full)"
             ),
+            Ok(w) if w.maps_dropped > 0 => tracing::warn!(
+                messages = w.messages,
+                maps_dropped = w.maps_dropped,
+                "mission log closed; some maps were replaced before they were written"
+            ),
             Ok(w) => tracing::info!(messages = w.messages, "mission log closed"),
             Err(e) => tracing::error!(dropped = dropped_so_far, "{e}"),
         }

@@ -149,11 +149,15 @@ pub struct Written {
     pub messages: u64,
     /// Entries lost to a full queue (or after a write error).
     pub dropped: u64,
+    /// Maps replaced before the writer took them (real time only). Not
+    /// entries: a log without some maps still replays.
+    pub maps_dropped: u64,
 }
 
 struct Shared {
     queue: ArrayQueue<Entry>,
     dropped: AtomicU64,
+    maps_dropped: AtomicU64,
     stop: AtomicBool,
     /// The newest map not yet written (16 kB: beside the queue, not in
     /// it), allocated at start.
@@ -194,6 +198,7 @@ impl LogWriter {
         let shared = Arc::new(Shared {
             queue: ArrayQueue::new(QUEUE_CAPACITY),
             dropped: AtomicU64::new(0),
+            maps_dropped: AtomicU64::new(0),
             stop: AtomicBool::new(false),
             map: std::sync::Mutex::new(MapSlot {
                 fresh: false,
@@ -241,8 +246,9 @@ impl LogWriter {
     /// Log the source-likelihood map (compact form) at mission time
     /// `t_ns`, as `foxglove.Grid` on `/cpt/map`. One map waits beside the
     /// queue: with [`Overflow::Drop`] a map the writer has not taken yet
-    /// is replaced and counted as dropped (never blocks, never
-    /// allocates); with [`Overflow::Wait`] this waits for the writer.
+    /// is replaced and counted (never blocks, never
+    /// allocates; counted apart from the entries, [`Written::maps_dropped`]);
+    /// with [`Overflow::Wait`] this waits for the writer.
     pub fn push_map(&self, t_ns: u64, grid: &MapGridMsg) {
         loop {
             let slot = match self.overflow {
@@ -251,7 +257,7 @@ impl LogWriter {
             };
             let Some(mut slot) = slot else {
                 // The writer is copying the last one out: this one is lost.
-                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                self.shared.maps_dropped.fetch_add(1, Ordering::Relaxed);
                 return;
             };
             if slot.fresh && self.overflow == Overflow::Wait {
@@ -261,7 +267,7 @@ impl LogWriter {
                 continue;
             }
             if slot.fresh {
-                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                self.shared.maps_dropped.fetch_add(1, Ordering::Relaxed);
             }
             slot.fresh = true;
             slot.t_ns = t_ns;
@@ -548,6 +554,7 @@ impl Sink {
         }
         let dropped = shared.dropped.load(Ordering::Relaxed);
         self.written.dropped = dropped;
+        self.written.maps_dropped = shared.maps_dropped.load(Ordering::Relaxed);
         self.write_log_record(dropped, true);
         let finished = self.mcap.take().map(|mut m| m.finish());
         if let Some(Err(e)) = finished {
@@ -639,6 +646,7 @@ impl Sink {
     fn write_log_record(&mut self, dropped: u64, last: bool) {
         let v = json!({
             "dropped": dropped,
+            "maps_dropped": self.written.maps_dropped,
             "messages": self.written.messages,
             "final": last,
         });
@@ -1016,7 +1024,12 @@ pub(crate) fn schema(t: Topic) -> Value {
                 ("seq_gaps", &int),
             ])
         }
-        Topic::Log => obj(&[("dropped", &int), ("messages", &int), ("final", &boolean)]),
+        Topic::Log => obj(&[
+            ("dropped", &int),
+            ("maps_dropped", &int),
+            ("messages", &int),
+            ("final", &boolean),
+        ]),
         // Foxglove's foxglove.PoseInFrame.
         Topic::Pose => {
             let time = obj(&[("sec", &int), ("nsec", &int)]);
