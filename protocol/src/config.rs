@@ -238,6 +238,8 @@ pub struct Find {
     /// stays inside the area instead of being flown under the Cage.
     /// 0 = the paper: reverse at the edge.
     pub boundary_margin_m: f64,
+    /// Which bound reverses which sense of the zigzag.
+    pub bounds: FindBounds,
 }
 
 impl Default for Find {
@@ -246,8 +248,29 @@ impl Default for Find {
             upflow_offset_deg: 125.0,
             downflow_offset_deg: 60.0,
             boundary_margin_m: 20.0,
+            bounds: FindBounds::Area,
         }
     }
+}
+
+/// How Find-Plume's bounds reverse the zigzag (the paper's `X_min..X_max`,
+/// `Y_min..Y_max` of Table 1).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum FindBounds {
+    /// The paper as written: the march along the flow reverses beyond the
+    /// area's edge on the along-flow line through the vehicle, the sweep
+    /// across it beyond the edge on the cross-flow line. For an OpArea
+    /// oblique to the flow (the along-shore flows of the paper's water
+    /// cross the OpArea at 40-70 deg) both lines end at a long edge, both
+    /// senses reverse there, and the zigzag bounces between the long
+    /// edges without ever reaching the ends of the area.
+    Chord,
+    /// The march along the flow reverses as the paper's; the sweep across
+    /// the flow only where the whole area ends across the flow (its last
+    /// corner, less one turn radius). The paper's rule for an area aligned
+    /// with the flow but for that slack; the whole area for an oblique one.
+    Area,
 }
 
 /// Track-In / Track-Out (paper Table 3).

@@ -7,7 +7,7 @@
 use super::declaration::DeclarationList;
 use super::geometry::{FlowFrame, Rect, Route, V2};
 use super::{Behavior, Event, Events, SwitchReason};
-use cpt_protocol::config::{FlyByPattern, MissionConfig};
+use cpt_protocol::config::{FindBounds, FlyByPattern, MissionConfig};
 use cpt_protocol::Nanos;
 
 /// What one tick of a behavior asks for.
@@ -87,6 +87,10 @@ pub struct FindPlume {
     upflow_search: bool,
     /// eta: +1 toward +cross, -1 toward -cross.
     eta: f64,
+    bounds_rule: FindBounds,
+    /// With [`FindBounds::Area`], the sweep across the flow turns back this
+    /// far short of the area's last corner (one turn radius).
+    sweep_end_slack_m: f64,
 }
 
 /// The paper's sign(): +1 for x >= 0.
@@ -106,6 +110,8 @@ impl FindPlume {
             downflow_offset_rad: cfg.find.downflow_offset_deg.to_radians(),
             upflow_search: true,
             eta: 1.0,
+            bounds_rule: cfg.find.bounds,
+            sweep_end_slack_m: cfg.vehicle.turn_radius_m(),
         }
     }
 
@@ -113,12 +119,21 @@ impl FindPlume {
         self.upflow_search
     }
 
+    /// The sweep's sense across the flow (the paper's eta): +1 toward
+    /// `+cross`, -1 toward `-cross`.
+    pub fn sweep_sense(&self) -> f64 {
+        self.eta
+    }
+
     /// Start toward the side with more room: upflow when more of the area
     /// lies upflow, and across toward the farther cross-flow bound.
     pub fn activate(&mut self, p: V2, flow: &FlowFrame) {
         let (a0, a1) = self.bounds.chord(p, flow.down);
         self.upflow_search = -a0 >= a1;
-        let (c0, c1) = self.bounds.chord(p, flow.cross);
+        let (c0, c1) = match self.bounds_rule {
+            FindBounds::Chord => self.bounds.chord(p, flow.cross),
+            FindBounds::Area => self.bounds.shadow(p, flow.cross),
+        };
         self.eta = if -c0 > c1 { -1.0 } else { 1.0 };
     }
 
@@ -134,16 +149,39 @@ impl FindPlume {
         if a0 > 0.0 {
             self.upflow_search = false; // x_c < X_min
         }
-        let (c0, c1) = self.bounds.chord(ctx.p, flow.cross);
-        if c1 < 0.0 || c0 > 0.0 {
-            self.eta = sign(0.5 * (c0 + c1)); // sign((Y_max + Y_min)/2 - y_c)
+        match self.bounds_rule {
+            FindBounds::Chord => {
+                let (c0, c1) = self.bounds.chord(ctx.p, flow.cross);
+                if c1 < 0.0 || c0 > 0.0 {
+                    self.eta = sign(0.5 * (c0 + c1)); // sign((Y_max + Y_min)/2 - y_c)
+                }
+            }
+            FindBounds::Area => {
+                // The sweep across the flow ends where the whole area
+                // does: at its last corner across the flow, less up to one
+                // turn radius (none for an area aligned with the flow,
+                // whose last "corner" is an edge; all of it at 45 deg).
+                // Measured against also turning it where the paper's chord
+                // would, or at edges facing across the flow: README
+                // "Find-Plume's bounds".
+                let (c0, c1) = self.bounds.shadow(ctx.p, flow.cross);
+                let oblique = 2.0 * (flow.down.x * flow.down.y).abs();
+                let slack = (self.sweep_end_slack_m * oblique).min(0.25 * (c1 - c0));
+                if c1 < slack || c0 > -slack {
+                    self.eta = sign(0.5 * (c0 + c1));
+                }
+            }
         }
+        Proposal::Steer(self.heading(&flow))
+    }
+
+    fn heading(&self, flow: &FlowFrame) -> V2 {
         let offset = if self.upflow_search {
             self.upflow_offset_rad
         } else {
             self.downflow_offset_rad
         };
-        Proposal::Steer(flow.at_offset_from_down(offset, self.eta))
+        flow.at_offset_from_down(offset, self.eta)
     }
 }
 

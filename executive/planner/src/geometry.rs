@@ -188,6 +188,13 @@ impl Rect {
         if hit && lo <= hi {
             return (lo, hi);
         }
+        self.shadow(p, dir)
+    }
+
+    /// The interval `[t0, t1]` of the rectangle's shadow on the line
+    /// `p + t * dir` (unit `dir`): its corners projected, relative to `p`.
+    /// The whole area's extent along `dir`, wherever `p` is.
+    pub fn shadow(&self, p: V2, dir: V2) -> (f64, f64) {
         let corners = [
             self.min,
             self.max,

@@ -21,6 +21,12 @@ fn default_config() -> MissionConfig {
     // vehicle in an east current ends 30.1 m outside at a corner: README
     // "Which way the Cage turns").
     cfg.find.boundary_margin_m = 20.0;
+    // The paper's bounds, which these tables were written for (the
+    // shipped `area` has a test of its own; in this uniform, steady flow
+    // the chord covers the area as well as it does: the difference was
+    // measured in the simulated, meandering water, README "Find-Plume's
+    // bounds").
+    cfg.find.bounds = cpt_protocol::config::FindBounds::Chord;
     cfg.declaration.max_heading_off_upflow_deg = Some(45.0);
     cfg.declaration.point_after_loss_s = None;
     // The paper's rule, which these tables test (the map has tests of its
@@ -546,6 +552,90 @@ fn find_plume_covers_the_oparea_when_nothing_is_detected() {
             "flow {flow:?}: {max_outside}"
         );
     }
+}
+
+/// Find-Plume with nothing detected for `time_s` in a uniform flow: where
+/// the sweep across the flow reversed, as the distance (m) of the vehicle
+/// from the nearer end of the OpArea's extent across the flow, the
+/// farthest it went outside, and the commands.
+fn find_plume_reversals(
+    cfg: &MissionConfig,
+    flow: V2,
+    time_s: f64,
+) -> (Vec<f64>, f64, Vec<Command>) {
+    let down = flow / flow.norm();
+    let cross = V2::new(-down.y, down.x);
+    let a = &cfg.oparea;
+    let across = [
+        V2::new(a.x_min_m, a.y_min_m),
+        V2::new(a.x_min_m, a.y_max_m),
+        V2::new(a.x_max_m, a.y_min_m),
+        V2::new(a.x_max_m, a.y_max_m),
+    ]
+    .map(|c| c.dot(&cross));
+    let lo = across.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = across.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let mut reversals = Vec::new();
+    let mut commands = Vec::new();
+    let mut max_outside: f64 = 0.0;
+    let mut sense = None;
+    let mut m = ScriptedMission::new(cfg, None, flow);
+    let limit = Nanos::from_secs_f64(time_s);
+    loop {
+        let t = m.step();
+        if t.t >= limit {
+            break;
+        }
+        max_outside = max_outside.max(t.output.outside_m);
+        commands.push(t.output.command);
+        if t.output.behavior == Behavior::FindPlume {
+            let eta = m.planner.find_state().sweep_sense();
+            if sense.is_some_and(|s| s != eta) {
+                let c = t.p.dot(&cross);
+                reversals.push((c - lo).min(hi - c));
+            }
+            sense = Some(eta);
+        }
+    }
+    (reversals, max_outside, commands)
+}
+
+#[test]
+fn the_sweep_across_an_oparea_oblique_to_the_flow_turns_only_at_its_ends() {
+    use cpt_protocol::config::FindBounds;
+    let mut cfg = default_config();
+    cfg.find.boundary_margin_m = 10.0;
+    // The paper's water: along-shore flows 40-70 deg off the OpArea's long
+    // axis (toward 320-340 and 129-150 deg). The ends of the area across
+    // the flow are its corners: the sweep turns within the margin, one
+    // turn radius and the turn (17 m) of them.
+    let near_end_m = cfg.find.boundary_margin_m + 2.0 * cfg.vehicle.turn_radius_m();
+    for toward_deg in [325.0f64, 333.0, 140.0] {
+        let (e, n) = cpt_protocol::angle::unit_of_compass_deg(toward_deg);
+        let flow = V2::new(e, n) * 0.06;
+        cfg.find.bounds = FindBounds::Area;
+        let (area, outside, _) = find_plume_reversals(&cfg, flow, 1800.0);
+        cfg.find.bounds = FindBounds::Chord;
+        let (chord, _, _) = find_plume_reversals(&cfg, flow, 1800.0);
+        assert!(
+            !area.is_empty() && area.iter().all(|d| *d < near_end_m),
+            "toward {toward_deg} deg: reversals {area:.0?} m from the ends"
+        );
+        // The paper's chord ends at every long edge.
+        assert!(
+            chord.iter().any(|d| *d > near_end_m),
+            "toward {toward_deg} deg: the chord's reversals {chord:.0?} m from the ends"
+        );
+        assert!(outside < cfg.cage.abort_outside_m, "{outside:.1} m outside");
+    }
+    // For an area aligned with the flow both rules are the paper's,
+    // command for command.
+    let east = V2::new(0.06, 0.0);
+    cfg.find.bounds = FindBounds::Area;
+    let (_, _, area) = find_plume_reversals(&cfg, east, 1200.0);
+    cfg.find.bounds = FindBounds::Chord;
+    let (_, _, chord) = find_plume_reversals(&cfg, east, 1200.0);
+    assert_eq!(area, chord);
 }
 
 #[test]
