@@ -240,6 +240,10 @@ pub struct Find {
     pub boundary_margin_m: f64,
     /// Which bound reverses which sense of the zigzag.
     pub bounds: FindBounds,
+    /// The transit to the search start listens: a detection on the way
+    /// starts Track-In there (and the map takes the transit's readings).
+    /// false = the paper: Go-To ignores the fluorometer.
+    pub listen_in_transit: bool,
 }
 
 impl Default for Find {
@@ -249,6 +253,7 @@ impl Default for Find {
             downflow_offset_deg: 60.0,
             boundary_margin_m: 20.0,
             bounds: FindBounds::Area,
+            listen_in_transit: false,
         }
     }
 }

@@ -498,13 +498,14 @@ impl Planner {
         }
 
         let flow = self.flow.frame(obs.t);
-        if detecting && self.behavior.listens() {
+        let listening = self.listening();
+        if detecting && listening {
             events.push(Event::Detection {
                 at: p,
                 concentration: concentration.unwrap_or(0.0),
             });
         }
-        if self.behavior.listens() {
+        if listening {
             self.update_map(obs.t, p, events);
             // This tick's reading, for the deferred map work.
             // The flow estimate goes with it: the deferred work may run
@@ -538,6 +539,9 @@ impl Planner {
                 declaration: &mut self.declaration,
             };
             let proposal = match self.behavior {
+                Behavior::GoToStart if detecting && flow.is_some() && listening => {
+                    Proposal::Switch(Behavior::TrackIn, SwitchReason::Detection)
+                }
                 Behavior::GoToStart => match self.goto.step(p) {
                     Some(d) => Proposal::Steer(d),
                     None => Proposal::Switch(Behavior::FindPlume, SwitchReason::ReachedStart),
@@ -659,6 +663,14 @@ impl Planner {
             .filter(|f| f.x.is_finite() && f.y.is_finite())
             .unwrap_or_else(V2::zeros);
         p - (V2::new(e, n) * self.cfg.vehicle.speed_mps + current) * lag
+    }
+
+    /// Whether this tick's reading counts: in the behaviors that listen,
+    /// and in the transit to the search start with
+    /// `find.listen_in_transit`.
+    fn listening(&self) -> bool {
+        self.behavior.listens()
+            || (self.behavior == Behavior::GoToStart && self.cfg.find.listen_in_transit)
     }
 
     /// The altitude the vehicle is asked to hold: the verification

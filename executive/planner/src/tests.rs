@@ -27,6 +27,7 @@ fn default_config() -> MissionConfig {
     // measured in the simulated, meandering water, README "Find-Plume's
     // bounds").
     cfg.find.bounds = cpt_protocol::config::FindBounds::Chord;
+    cfg.find.listen_in_transit = false;
     cfg.declaration.max_heading_off_upflow_deg = Some(45.0);
     cfg.declaration.point_after_loss_s = None;
     // The paper's rule, which these tables test (the map has tests of its
@@ -636,6 +637,35 @@ fn the_sweep_across_an_oparea_oblique_to_the_flow_turns_only_at_its_ends() {
     cfg.find.bounds = FindBounds::Chord;
     let (_, _, chord) = find_plume_reversals(&cfg, east, 1200.0);
     assert_eq!(area, chord);
+}
+
+#[test]
+fn a_plume_crossed_on_the_way_to_the_start_is_tracked_with_listen_in_transit_and_ignored_without() {
+    for listen in [false, true] {
+        let mut cfg = default_config();
+        cfg.find.listen_in_transit = listen;
+        let mut pl = Planner::new(&cfg).unwrap();
+        let east = V2::new(0.05, 0.0);
+        let p = V2::new(-100.0, -30.0);
+        assert_eq!(
+            pl.step(&obs(0.0, p, east, 0.0)).behavior,
+            Behavior::GoToStart
+        );
+        let out = pl.step(&obs(0.1, p, east, 5.0));
+        let detected = out
+            .events
+            .as_slice()
+            .iter()
+            .any(|e| matches!(e, Event::Detection { .. }));
+        if listen {
+            assert_eq!(out.behavior, Behavior::TrackIn);
+            assert!(detected);
+            assert_eq!(heading_of(-east), out.command.heading_deg, "upflow");
+        } else {
+            assert_eq!(out.behavior, Behavior::GoToStart, "the paper's Go-To");
+            assert!(!detected);
+        }
+    }
 }
 
 #[test]
