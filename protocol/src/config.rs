@@ -456,6 +456,14 @@ pub struct SourceMap {
     /// an untempered region is too small to hold the source 95 % of the
     /// time.
     pub region_tempering: f64,
+    /// The navigation's error (1 sigma per axis, metres) the reported
+    /// region allows for: the map is built in the navigation frame, and a
+    /// source it places exactly lies, in the true frame where a diver
+    /// would look, off by the navigation's error at the time (for LBL the
+    /// transponder survey's bias). The region is drawn from the tempered
+    /// posterior blurred by this Gaussian (at most `MAX_NAV_SIGMA_CELLS`
+    /// cells). 0 = the navigation frame's region.
+    pub navigation_sigma_m: f64,
     /// The `map` rule declares once the 95 % region is at most this...
     pub declare_region_m2: f64,
     /// ... and the estimate has moved less than `stable_m` ...
@@ -490,6 +498,7 @@ impl Default for SourceMap {
             detection_weight: 0.25,
             non_detection_weight: 0.25,
             region_tempering: 0.5,
+            navigation_sigma_m: 0.0,
             declare_region_m2: 300.0,
             stable_m: 3.0,
             stable_s: 100.0,
@@ -525,6 +534,9 @@ fn default_verify_region_m2() -> f64 {
 
 /// Highest on-axis detection share the map assumes, whatever the flow.
 pub const MAX_P_DETECT: f64 = 0.95;
+
+/// Largest `map.navigation_sigma_m` in cells (the blur's cost bound).
+pub const MAX_NAV_SIGMA_CELLS: f64 = 10.0;
 
 /// Most cells a source-likelihood map may have (memory and cost bound).
 pub const MAX_MAP_CELLS: usize = 1_000_000;
@@ -1178,7 +1190,15 @@ impl MissionConfig {
         }
         v.within("map.detection_weight", m.detection_weight, 0.0, 1.0);
         v.within("map.non_detection_weight", m.non_detection_weight, 0.0, 1.0);
-        v.in_open_closed("map.region_tempering", m.region_tempering, 0.0, 1.0);
+        v.in_open_closed("map.region_tempering", m.region_tempering, 0.0, 4.0);
+        if m.cell_m.is_finite() && m.cell_m > 0.0 {
+            v.within(
+                "map.navigation_sigma_m",
+                m.navigation_sigma_m,
+                0.0,
+                MAX_NAV_SIGMA_CELLS * m.cell_m,
+            );
+        }
         v.within("map.declare_region_m2", m.declare_region_m2, 0.0, 1.0e7);
         v.within("map.stable_m", m.stable_m, 0.0, MAX_DISTANCE_M);
         v.within("map.stable_s", m.stable_s, 0.0, MAX_DURATION_S);

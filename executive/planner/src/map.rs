@@ -115,6 +115,13 @@ pub struct SourceMap {
     /// The estimate was last more than `stable_m` from here, at this time.
     anchor: Option<(V2, Nanos)>,
     hist: [f64; REGION_BINS],
+    /// Log of the density the region is drawn from (the tempered
+    /// posterior, blurred by the navigation error), relative to its peak,
+    /// as of the last estimate; and a scratch row for the blur.
+    region_logp: Vec<f64>,
+    scratch: Vec<f64>,
+    /// The navigation error's Gaussian, one side, in cells (empty: none).
+    kernel: Vec<f64>,
 }
 
 impl SourceMap {
@@ -152,6 +159,9 @@ impl SourceMap {
             estimate: None,
             anchor: None,
             hist: [0.0; REGION_BINS],
+            region_logp: vec![f64::NEG_INFINITY; nx * ny],
+            scratch: vec![0.0; nx * ny],
+            kernel: navigation_kernel(m.navigation_sigma_m / m.cell_m),
         })
     }
 
@@ -317,13 +327,13 @@ impl SourceMap {
             return None;
         }
         self.peak = peak;
-        let (mut z, mut sx, mut sy, mut zt) = (0.0, 0.0, 0.0, 0.0);
+        let (mut z, mut sx, mut sy) = (0.0, 0.0, 0.0);
         let kappa = self.cfg.region_tempering;
         let mut best = None;
-        self.hist = [0.0; REGION_BINS];
         for j in 0..self.ny {
             for i in 0..self.nx {
-                let l = self.logp[j * self.nx + i] - peak;
+                let k = j * self.nx + i;
+                let l = self.logp[k] - peak;
                 if l == 0.0 && best.is_none() {
                     best = Some((i, j));
                 }
@@ -332,13 +342,22 @@ impl SourceMap {
                 z += w;
                 sx += w * c.x;
                 sy += w * c.y;
-                // The region from the tempered posterior.
-                let lt = l * kappa;
-                let b = ((-lt / REGION_BIN_NATS) as usize).min(REGION_BINS - 1);
-                let wt = lt.exp();
-                zt += wt;
-                self.hist[b] += wt;
+                // The region's density: the tempered posterior ...
+                self.region_logp[k] = (l * kappa).exp();
             }
+        }
+        // ... blurred by the navigation error, then as logs relative to
+        // its peak.
+        self.blur_region_density();
+        let top = self.region_logp.iter().copied().fold(0.0, f64::max);
+        self.hist = [0.0; REGION_BINS];
+        let mut zt = 0.0;
+        for v in self.region_logp.iter_mut() {
+            let w = *v;
+            *v = (w / top).ln();
+            let b = ((-*v / REGION_BIN_NATS) as usize).min(REGION_BINS - 1);
+            zt += w;
+            self.hist[b] += w;
         }
         // Smallest set holding REGION_MASS: the top bins, whole.
         let mut mass = 0.0;
@@ -352,9 +371,9 @@ impl SourceMap {
         }
         let region_floor = -((floor_bin + 1) as f64) * REGION_BIN_NATS;
         let cells = self
-            .logp
+            .region_logp
             .iter()
-            .filter(|&&l| (l - peak) * kappa > region_floor)
+            .filter(|&&l| l > region_floor)
             .count();
         let cell = self.cfg.cell_m;
         let best = best.unwrap_or((0, 0));
@@ -374,6 +393,48 @@ impl SourceMap {
         self.estimate
     }
 
+    /// Blur `region_logp` (linear weights here) by the navigation kernel,
+    /// along x then y, truncated at the grid's edges.
+    fn blur_region_density(&mut self) {
+        let r = self.kernel.len();
+        if r == 0 {
+            return;
+        }
+        let (nx, ny) = (self.nx, self.ny);
+        let kernel = &self.kernel;
+        let tap = |d: usize| kernel[d];
+        for j in 0..ny {
+            let row = &self.region_logp[j * nx..(j + 1) * nx];
+            for i in 0..nx {
+                let mut acc = row[i] * tap(0);
+                for d in 1..r {
+                    if i >= d {
+                        acc += row[i - d] * tap(d);
+                    }
+                    if i + d < nx {
+                        acc += row[i + d] * tap(d);
+                    }
+                }
+                self.scratch[j * nx + i] = acc;
+            }
+        }
+        for j in 0..ny {
+            for i in 0..nx {
+                let at = |jj: usize| self.scratch[jj * nx + i];
+                let mut acc = at(j) * tap(0);
+                for d in 1..r {
+                    if j >= d {
+                        acc += at(j - d) * tap(d);
+                    }
+                    if j + d < ny {
+                        acc += at(j + d) * tap(d);
+                    }
+                }
+                self.region_logp[j * nx + i] = acc;
+            }
+        }
+    }
+
     /// The last estimate computed.
     pub fn estimate(&self) -> Option<MapEstimate> {
         self.estimate
@@ -385,7 +446,6 @@ impl SourceMap {
         // `in_region` are (readings taken since may have moved the cells).
         let peak = self.peak;
         let floor = self.estimate.map_or(f64::NEG_INFINITY, |e| e.region_floor);
-        let kappa = self.cfg.region_tempering;
         MapSnapshot {
             origin: V2::new(self.x0, self.y0),
             nx: self.nx,
@@ -393,9 +453,9 @@ impl SourceMap {
             cell_m: self.cfg.cell_m,
             relative: self.logp.iter().map(|l| (l - peak).exp()).collect(),
             in_region: self
-                .logp
+                .region_logp
                 .iter()
-                .map(|l| self.estimate.is_some() && (l - peak) * kappa > floor)
+                .map(|l| self.estimate.is_some() && *l > floor)
                 .collect(),
             estimate: self.estimate,
         }
@@ -425,7 +485,6 @@ impl SourceMap {
         if levels.len() < cx * cy || region.len() < cx * cy {
             return None;
         }
-        let kappa = self.cfg.region_tempering;
         for v in levels[..cx * cy]
             .iter_mut()
             .chain(region[..cx * cy].iter_mut())
@@ -438,7 +497,7 @@ impl SourceMap {
                 let level = (255.0 * (1.0 + l / 12.0)).round().clamp(0.0, 255.0) as u8;
                 let c = (j / k) * cx + i / k;
                 levels[c] = levels[c].max(level);
-                if l * kappa > e.region_floor {
+                if self.region_logp[j * self.nx + i] > e.region_floor {
                     region[c] = 1;
                 }
             }
@@ -458,7 +517,7 @@ impl SourceMap {
         if i >= self.nx || j >= self.ny {
             return false;
         }
-        (self.logp[j * self.nx + i] - self.peak) * self.cfg.region_tempering > e.region_floor
+        self.region_logp[j * self.nx + i] > e.region_floor
     }
 
     /// The `map` rule: enough detections, a small region, an estimate that
@@ -471,6 +530,23 @@ impl SourceMap {
             && e.region_m2 <= self.cfg.declare_region_m2
             && t.saturating_sub(since).as_secs_f64() >= self.cfg.stable_s
     }
+}
+
+/// One side of a normalised Gaussian of `sigma_cells` cells, out to 3
+/// sigma (tap 0 is the centre); empty for no blur.
+fn navigation_kernel(sigma_cells: f64) -> Vec<f64> {
+    if !(sigma_cells.is_finite() && sigma_cells > 0.0) {
+        return Vec::new();
+    }
+    let r = (3.0 * sigma_cells).ceil() as usize + 1;
+    let mut k: Vec<f64> = (0..r)
+        .map(|d| (-0.5 * (d as f64 / sigma_cells).powi(2)).exp())
+        .collect();
+    let sum = k[0] + 2.0 * k[1..].iter().sum::<f64>();
+    for v in k.iter_mut() {
+        *v /= sum;
+    }
+    k
 }
 
 #[cfg(test)]
@@ -566,6 +642,38 @@ mod tests {
         assert!(map.in_region(source), "source outside the 95 % region");
         assert!(!map.in_region(source + V2::new(7.0, 0.0) * 3.0));
         assert!(e.region_m2 < 300.0, "region {} m2", e.region_m2);
+    }
+
+    #[test]
+    fn the_region_allows_for_the_navigation_error_across_the_flow_too() {
+        // The map's own region is narrow across the flow; a navigation
+        // error of 3 m per axis moves the true source as far across it as
+        // along it.
+        let source = V2::new(-60.0, 10.0);
+        let across = source + V2::new(0.0, 7.0);
+        let mut own = SourceMap::new(&mission(MapCfg::default())).unwrap();
+        survey(&mut own, source, 7.0);
+        let with_nav = MapCfg {
+            navigation_sigma_m: 3.0,
+            ..MapCfg::default()
+        };
+        let mut nav = SourceMap::new(&mission(with_nav)).unwrap();
+        survey(&mut nav, source, 7.0);
+        let (e_own, e_nav) = (own.estimate().unwrap(), nav.estimate().unwrap());
+        assert!(!own.in_region(across), "7 m across in the map's own region");
+        assert!(nav.in_region(across) && nav.in_region(source));
+        assert!(!nav.in_region(source + V2::new(0.0, 25.0)));
+        assert!(
+            e_nav.region_m2 > e_own.region_m2,
+            "{} m2 with the navigation error, {} m2 without",
+            e_nav.region_m2,
+            e_own.region_m2
+        );
+        // The estimate itself is the map's: the blur is the region's only.
+        assert_eq!(e_nav.mean, e_own.mean);
+        let snap = nav.snapshot();
+        let cells = snap.in_region.iter().filter(|r| **r).count() as f64;
+        assert_eq!(cells * 4.0, e_nav.region_m2);
     }
 
     #[test]
