@@ -485,6 +485,17 @@ pub fn run(
     children.stop(Duration::from_secs(5));
     let _ = domain.clean_dead_nodes();
 
+    // The daemons' log lines as foxglove.Log, for Foxglove's Log panel
+    // beside the mission log.
+    let sources: Vec<(&str, PathBuf)> = Process::ALL
+        .iter()
+        .map(|p| (p.name(), opts.out.join(format!("{}.log", p.name()))))
+        .collect();
+    let daemon_log = opts.out.join(cpt_missionlog::daemonlog::DAEMON_LOG);
+    if let Err(e) = cpt_missionlog::daemonlog::write(&daemon_log, &sources) {
+        eprintln!("warning: {e}");
+    }
+
     // What the executive's log says of itself once it is closed.
     let (log_dropped, log_closed) = match cpt_missionlog::read(&log_path) {
         Ok(l) => (l.dropped, l.closed && l.truncated.is_none()),

@@ -259,6 +259,27 @@ fn a_current_that_pushes_the_vehicle_out_is_a_latched_cage_abort() {
         .commands
         .iter()
         .any(|c| c.kind == missionlog::CommandKind::Abort));
+    // Every daemon's log lines, as foxglove.Log in time order, the
+    // watchdog's abort among them at ERROR.
+    let bytes = std::fs::read(d.out.join(missionlog::daemonlog::DAEMON_LOG)).unwrap();
+    let (mut daemons, mut abort_line, mut last) = (std::collections::BTreeSet::new(), false, 0);
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        assert_eq!(m.channel.topic, missionlog::daemonlog::TOPIC);
+        assert_eq!(m.channel.schema.as_ref().unwrap().name, "foxglove.Log");
+        assert!(m.log_time >= last, "out of time order");
+        last = m.log_time;
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        let name = v["name"].as_str().unwrap();
+        daemons.insert(name.split('/').next().unwrap().to_string());
+        abort_line |= name.starts_with("cpt-watchdog")
+            && v["level"] == 4
+            && v["message"].as_str().unwrap().contains("ABORT latched");
+    }
+    assert!(abort_line, "no ERROR line of the watchdog's abort");
+    for p in ["cpt-sim", "cpt-sensors", "cpt-executive", "cpt-watchdog"] {
+        assert!(daemons.contains(p), "no line of {p}: {daemons:?}");
+    }
     // Commands under the abort replay too (as the planner's safe command).
     let replay = cpt()
         .arg("replay")

@@ -22,6 +22,7 @@
 //! [`reader::read`] reads a finished log or one cut short by a crash (up
 //! to the last complete chunk), and says which.
 
+pub mod daemonlog;
 pub mod reader;
 pub mod writer;
 
