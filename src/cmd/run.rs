@@ -102,7 +102,7 @@ pub fn run(a: &Args) -> CmdResult {
     )
     .map_err(failed)?;
     println!(
-        "  wrote {}/summary.json, trajectory.png, commands.csv, mission.mcap and the daemons' logs",
+        "  wrote {}/summary.json, trajectory.png, commands.csv, mission.mcap, daemons.mcap and the daemons' logs",
         a.out.display()
     );
     if res.daemon_exits > 0 {
