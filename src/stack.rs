@@ -159,38 +159,50 @@ impl Stack {
         Ok(d.restarts)
     }
 
-    /// SIGTERM all, wait up to `grace`, then SIGKILL what is left.
+    /// Stop the stack: the payload's daemons first, then the simulated
+    /// vehicle (`cpt-sim`), as on a vehicle, whose front seat outlives the
+    /// payload; so the front seat's link does not drop under
+    /// `cpt-frontseat` while it is still running (counted as a loss).
+    /// Each group: SIGTERM, wait up to `grace`, SIGKILL what is left.
     pub fn stop(&mut self, grace: Duration) {
-        for d in &self.daemons {
-            // SAFETY: kill(2) on our own child's pid (not yet reaped: a
-            // reaped child is marked exited and skipped).
-            if !d.exited {
-                unsafe {
-                    libc::kill(d.child.id() as libc::pid_t, libc::SIGTERM);
+        let (vehicle, payload): (Vec<Daemon>, Vec<Daemon>) = std::mem::take(&mut self.daemons)
+            .into_iter()
+            .partition(|d| d.process == Process::Sim);
+        for mut group in [payload, vehicle] {
+            stop_all(&mut group, grace);
+        }
+    }
+}
+
+fn stop_all(daemons: &mut [Daemon], grace: Duration) {
+    for d in daemons.iter() {
+        // SAFETY: kill(2) on our own child's pid (not yet reaped: a
+        // reaped child is marked exited and skipped).
+        if !d.exited {
+            unsafe {
+                libc::kill(d.child.id() as libc::pid_t, libc::SIGTERM);
+            }
+        }
+    }
+    let start = Instant::now();
+    for d in daemons.iter_mut() {
+        loop {
+            match d.child.try_wait() {
+                Ok(Some(_)) => break,
+                Ok(None) if start.elapsed() < grace => {
+                    std::thread::sleep(Duration::from_millis(10))
+                }
+                _ => {
+                    eprintln!(
+                        "warning: {} did not stop within {grace:?}: killed",
+                        d.process.name()
+                    );
+                    let _ = d.child.kill();
+                    let _ = d.child.wait();
+                    break;
                 }
             }
         }
-        let start = Instant::now();
-        for d in &mut self.daemons {
-            loop {
-                match d.child.try_wait() {
-                    Ok(Some(_)) => break,
-                    Ok(None) if start.elapsed() < grace => {
-                        std::thread::sleep(Duration::from_millis(10))
-                    }
-                    _ => {
-                        eprintln!(
-                            "warning: {} did not stop within {grace:?}: killed",
-                            d.process.name()
-                        );
-                        let _ = d.child.kill();
-                        let _ = d.child.wait();
-                        break;
-                    }
-                }
-            }
-        }
-        self.daemons.clear();
     }
 }
 
