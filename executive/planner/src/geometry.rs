@@ -106,13 +106,25 @@ impl Rect {
     /// the other edge, past the 30 m abort distance.
     pub fn cage_direction(&self, p: V2, heading: V2, turn_radius_m: f64) -> Option<V2> {
         let n = self.inward_normal(p)?;
-        if heading.dot(&n) >= 0.0 {
-            return Some(n);
+        Some(self.turn_toward(p, heading, n, turn_radius_m))
+    }
+
+    /// Steering toward `want` (unit) from `heading` (unit) with turn radius
+    /// `turn_radius_m`: `want` itself, which the autopilot reaches by
+    /// turning the short way, unless `want` lies more than 90 degrees off
+    /// and the other turn keeps the vehicle nearer the rectangle (its
+    /// turning circle's centre lies less far outside); then 90 degrees off
+    /// the current heading on that side, until `want` is within 90
+    /// degrees. Near an edge, the short way round can sweep a full turn
+    /// diameter (34 m for a REMUS at 1.5 m/s) outside.
+    pub fn turn_toward(&self, p: V2, heading: V2, want: V2, turn_radius_m: f64) -> V2 {
+        if heading.dot(&want) >= 0.0 {
+            return want;
         }
         let left = V2::new(-heading.y, heading.x);
-        let cross = heading.x * n.y - heading.y * n.x;
-        // The short way to n: left (counter-clockwise) when n lies to the
-        // left of the heading; straight behind counts as left.
+        let cross = heading.x * want.y - heading.y * want.x;
+        // The short way to `want`: left (counter-clockwise) when it lies
+        // to the left of the heading; straight behind counts as left.
         let short_is_left = cross >= 0.0;
         let out_left = self.distance_outside(p + left * turn_radius_m);
         let out_right = self.distance_outside(p - left * turn_radius_m);
@@ -122,9 +134,13 @@ impl Rect {
             (out_right, out_left)
         };
         if short_out <= other_out {
-            return Some(n);
+            return want;
         }
-        Some(if short_is_left { -left } else { left })
+        if short_is_left {
+            -left
+        } else {
+            left
+        }
     }
 
     pub fn contains(&self, p: V2) -> bool {

@@ -572,12 +572,21 @@ impl Planner {
             return (self.safe_command(), false, outside_m);
         };
 
+        let heading = obs
+            .heading_deg
+            .filter(|h| h.is_finite())
+            .map(|h| rotate(V2::new(0.0, 1.0), -h.to_radians()));
+        // A Go-To's first turn may be a reversal, at the start or after the
+        // Fly-By: turned the short way near an edge it can sweep a turn
+        // diameter outside, past the abort; it turns the way that stays
+        // nearer the OpArea.
+        if let (Behavior::GoToStart | Behavior::GoToHome, Some(h)) = (self.behavior, heading) {
+            dir = self
+                .area
+                .turn_toward(p, h, dir, self.cfg.vehicle.turn_radius_m());
+        }
         let override_heading = self.behavior.is_caged() && outside_m > 0.0;
         if override_heading {
-            let heading = obs
-                .heading_deg
-                .filter(|h| h.is_finite())
-                .map(|h| rotate(V2::new(0.0, 1.0), -h.to_radians()));
             let steer = match heading {
                 Some(h) => self
                     .area

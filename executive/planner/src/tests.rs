@@ -669,6 +669,40 @@ fn a_plume_crossed_on_the_way_to_the_start_is_tracked_with_listen_in_transit_and
 }
 
 #[test]
+fn a_go_to_that_starts_with_a_reversal_near_an_edge_turns_the_way_that_stays_inside() {
+    // Launched 6 m inside the south-west corner's west edge, heading west
+    // (265.5 deg), the start far east: the short way round (left, by the
+    // south) sweeps its 17 m turn radius outside both edges, 30 m from the
+    // corner; the other way keeps to the west edge.
+    let cfg = default_config();
+    let mut pl = Planner::new(&cfg).unwrap();
+    let p = V2::new(-144.0, -42.7);
+    let mut o = obs(0.0, p, V2::new(0.05, 0.0), 0.0);
+    o.heading_deg = Some(265.5);
+    let out = pl.step(&o);
+    assert_eq!(out.behavior, Behavior::GoToStart);
+    // 90 deg off the heading to the right (north), not the bearing (east).
+    assert!(
+        diff_deg(out.command.heading_deg, 355.5).abs() < 1e-9,
+        "{}",
+        out.command.heading_deg
+    );
+    // Once the start lies within 90 deg of the heading: straight at it.
+    o.t = Nanos::from_secs(10);
+    o.heading_deg = Some(20.0);
+    let out = pl.step(&o);
+    let bearing = compass_of(V2::new(cfg.start.x_m, cfg.start.y_m) - p);
+    assert!(diff_deg(out.command.heading_deg, bearing).abs() < 1e-9);
+    // In open water the short way, as before.
+    let mut pl = Planner::new(&cfg).unwrap();
+    let mut o = obs(0.0, V2::new(-60.0, 0.0), V2::new(0.05, 0.0), 0.0);
+    o.heading_deg = Some(265.5);
+    let out = pl.step(&o);
+    let bearing = compass_of(V2::new(cfg.start.x_m, cfg.start.y_m) - V2::new(-60.0, 0.0));
+    assert!(diff_deg(out.command.heading_deg, bearing).abs() < 1e-9);
+}
+
+#[test]
 fn cage_brings_the_vehicle_back_from_outside() {
     let cfg = default_config();
     let east = V2::new(0.05, 0.0);
