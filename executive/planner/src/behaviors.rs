@@ -75,10 +75,12 @@ impl GoTo {
 /// Find-Plume (III.B, Table 1): a zigzag across the flow, legs at the upflow
 /// or downflow offset from the downflow axis, reversing its along-flow sense
 /// at the upflow/downflow bounds and its cross-flow sense at the cross-flow
-/// bounds. Bounds are those of the OpArea shrunk by `find.boundary_margin_m`,
-/// measured along the flow and cross-flow lines through the vehicle (see
-/// [`Rect::chord`]), which for an area aligned with the flow is exactly the
-/// paper's `X_min..X_max`, `Y_min..Y_max`.
+/// bounds. Bounds are those of the OpArea shrunk by `find.boundary_margin_m`.
+/// The along-flow bounds are measured on the along-flow line through the
+/// vehicle (see [`Rect::chord`]); the cross-flow ones, by `find.bounds`, on
+/// the cross-flow line through it (`chord`, the paper as written) or over
+/// the whole area ([`Rect::shadow`], `area`). For an area aligned with the
+/// flow both are exactly the paper's `X_min..X_max`, `Y_min..Y_max`.
 #[derive(Clone, Debug)]
 pub struct FindPlume {
     bounds: Rect,

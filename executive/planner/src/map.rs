@@ -117,7 +117,7 @@ pub struct SourceMap {
     hist: [f64; REGION_BINS],
     /// Log of the density the region is drawn from (the tempered
     /// posterior, blurred by the navigation error), relative to its peak,
-    /// as of the last estimate; and a scratch row for the blur.
+    /// as of the last estimate; and a grid of scratch for the blur.
     region_logp: Vec<f64>,
     scratch: Vec<f64>,
     /// The navigation error's Gaussian, one side, in cells (empty: none).
@@ -396,43 +396,30 @@ impl SourceMap {
     /// Blur `region_logp` (linear weights here) by the navigation kernel,
     /// along x then y, truncated at the grid's edges.
     fn blur_region_density(&mut self) {
-        let r = self.kernel.len();
-        if r == 0 {
+        if self.kernel.is_empty() {
             return;
         }
         let (nx, ny) = (self.nx, self.ny);
-        let kernel = &self.kernel;
-        let tap = |d: usize| kernel[d];
-        for j in 0..ny {
-            let row = &self.region_logp[j * nx..(j + 1) * nx];
-            for i in 0..nx {
-                let mut acc = row[i] * tap(0);
-                for d in 1..r {
-                    if i >= d {
-                        acc += row[i - d] * tap(d);
-                    }
-                    if i + d < nx {
-                        acc += row[i + d] * tap(d);
-                    }
-                }
-                self.scratch[j * nx + i] = acc;
-            }
-        }
-        for j in 0..ny {
-            for i in 0..nx {
-                let at = |jj: usize| self.scratch[jj * nx + i];
-                let mut acc = at(j) * tap(0);
-                for d in 1..r {
-                    if j >= d {
-                        acc += at(j - d) * tap(d);
-                    }
-                    if j + d < ny {
-                        acc += at(j + d) * tap(d);
-                    }
-                }
-                self.region_logp[j * nx + i] = acc;
-            }
-        }
+        // Rows (x, stride 1) into the scratch, then columns (y, stride
+        // nx) back.
+        convolve(
+            &self.region_logp,
+            &mut self.scratch,
+            &self.kernel,
+            nx,
+            1,
+            ny,
+            nx,
+        );
+        convolve(
+            &self.scratch,
+            &mut self.region_logp,
+            &self.kernel,
+            ny,
+            nx,
+            nx,
+            1,
+        );
     }
 
     /// The last estimate computed.
@@ -529,6 +516,35 @@ impl SourceMap {
         e.detections >= self.cfg.min_detections
             && e.region_m2 <= self.cfg.declare_region_m2
             && t.saturating_sub(since).as_secs_f64() >= self.cfg.stable_s
+    }
+}
+
+/// Convolve `lines` lines of `len` samples (`stride` apart; line `l`
+/// starts at `l * line_stride`) of `src` with the symmetric `kernel` (one
+/// side, tap 0 the centre) into `dst`, truncated at the ends.
+fn convolve(
+    src: &[f64],
+    dst: &mut [f64],
+    kernel: &[f64],
+    len: usize,
+    stride: usize,
+    lines: usize,
+    line_stride: usize,
+) {
+    for l in 0..lines {
+        let at = |i: usize| l * line_stride + i * stride;
+        for i in 0..len {
+            let mut acc = src[at(i)] * kernel[0];
+            for (d, w) in kernel.iter().enumerate().skip(1) {
+                if i >= d {
+                    acc += src[at(i - d)] * w;
+                }
+                if i + d < len {
+                    acc += src[at(i + d)] * w;
+                }
+            }
+            dst[at(i)] = acc;
+        }
     }
 }
 
