@@ -23,6 +23,7 @@
 //! to the last complete chunk), and says which.
 
 pub mod daemonlog;
+pub mod encode;
 pub mod reader;
 pub mod writer;
 
@@ -33,8 +34,9 @@ use serde::{Deserialize, Serialize};
 use cpt_planner::{Behavior, Event, Output, Planner, V2};
 use cpt_protocol::wire::STATUS_LIST_HEAD;
 
+pub use encode::{Encoder, Output as EncoderOutput};
 pub use reader::{read, MissionLog};
-pub use writer::{LogClock, LogMeta, LogWriter, Overflow, Written};
+pub use writer::{schema, LogClock, LogMeta, LogWriter, Overflow, Written};
 
 /// MCAP profile string of cpt mission logs; bumped with the record layout.
 pub const PROFILE: &str = "cpt-mission-log.v1";

@@ -14,11 +14,9 @@ use crossbeam::queue::ArrayQueue;
 use serde_json::{json, Value};
 
 use super::{Entry, Topic, FLUSH_INTERVAL, LOG_TIME_ORIGIN_FACT, METADATA_NAME, PROFILE};
-use cpt_planner::Behavior;
-use cpt_planner::Event;
-use cpt_protocol::codes::AbortCode;
-use cpt_protocol::geo::{LatLon, LocalFrame};
-use cpt_protocol::wire::{LoopWindow, MapGridMsg, Process, StatusMsg};
+use crate::encode::{Encoder, Output};
+use cpt_protocol::geo::LatLon;
+use cpt_protocol::wire::MapGridMsg;
 
 /// Entries the queue holds: 10 s of a 10 Hz mission's samples, commands,
 /// statuses and events, so a writer held up by a slow disk for seconds
@@ -317,23 +315,49 @@ impl Drop for LogWriter {
     }
 }
 
-/// The writer thread's side: the MCAP writer, channel ids, buffers.
-struct Sink {
+/// The MCAP file, as the encoder's output: channel ids and sequence
+/// numbers; a write error ends the file's writing (later messages are
+/// dropped, the error is returned by [`LogWriter::finish`]).
+struct McapOut {
     path: PathBuf,
     mcap: Option<Mcap>,
-    sync_handle: File,
     channels: [u16; Topic::ALL.len()],
     sequence: [u32; Topic::ALL.len()],
-    buf: Vec<u8>,
-    /// Declaration-list points being gathered: (t_ns, len, points).
-    list: (u64, u32, Vec<[f64; 2]>),
-    /// Latest mission time written (the log time of `/cpt/log` records).
-    last_t: u64,
-    written: Written,
+    messages: u64,
     failed: Option<String>,
-    /// The mission's local frame, for the LocationFix channels.
-    frame: Option<LocalFrame>,
-    clock: Option<LogClock>,
+}
+
+impl Output for McapOut {
+    fn message(&mut self, topic: Topic, log_time: u64, publish_time: u64, json: &[u8]) {
+        let Some(m) = self.mcap.as_mut() else {
+            return;
+        };
+        let i = topic as usize;
+        self.sequence[i] = self.sequence[i].wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channels[i],
+            sequence: self.sequence[i],
+            log_time,
+            publish_time,
+        };
+        match m.write_to_known_channel(&header, json) {
+            Ok(()) => self.messages += 1,
+            Err(e) => self.failed(e.to_string()),
+        }
+    }
+
+    fn failed(&mut self, why: String) {
+        tracing::error!(path = %self.path.display(), "mission log: {why}; later records are dropped");
+        self.failed.get_or_insert(why);
+        self.mcap = None;
+    }
+}
+
+/// The writer thread's side: the encoder into the MCAP file.
+struct Sink {
+    enc: Encoder<McapOut>,
+    sync_handle: File,
+    written: Written,
     /// The map being written, copied out of [`Shared::map`].
     map: Box<MapGridMsg>,
 }
@@ -378,143 +402,20 @@ impl Sink {
             .map_err(|e| e.to_string())?;
         }
         mcap.flush().map_err(|e| e.to_string())?;
-        let frame = meta.origin.map(LocalFrame::new);
-        let mut sink = Sink {
+        let out = McapOut {
             path: path.to_path_buf(),
             mcap: Some(mcap),
-            sync_handle,
             channels,
             sequence: [0; Topic::ALL.len()],
-            buf: Vec::with_capacity(4096),
-            list: (0, 0, Vec::new()),
-            last_t: 0,
-            written: Written::default(),
+            messages: 0,
             failed: None,
-            frame,
-            clock: meta.clock,
+        };
+        Ok(Sink {
+            enc: Encoder::new(meta, out),
+            sync_handle,
+            written: Written::default(),
             map: Box::default(),
-        };
-        if let Some([x, y]) = meta.true_source_m {
-            sink.write_location(Topic::TrueSourceLocation, 0, x, y);
-        }
-        let mut entities = Vec::new();
-        if let Some(([x0, x1, y0, y1], cage)) = meta.area {
-            let white = [0.9, 0.9, 0.9, 1.0];
-            let red = [0.9, 0.1, 0.1, 1.0];
-            let rect = |m: f64| {
-                [
-                    (x0 - m, y0 - m),
-                    (x1 + m, y0 - m),
-                    (x1 + m, y1 + m),
-                    (x0 - m, y1 + m),
-                ]
-            };
-            entities.push(sink.line_loop("oparea", &rect(0.0), white));
-            if cage.is_finite() {
-                entities.push(sink.line_loop("cage_abort", &rect(cage), red));
-            }
-        }
-        if let Some([x, y]) = meta.true_source_m {
-            entities.push(sink.sphere("true_source", 0, x, y, [0.1, 0.8, 0.2, 1.0]));
-        }
-        if !entities.is_empty() {
-            sink.write_scene(0, entities);
-        }
-        Ok(sink)
-    }
-
-    /// A `foxglove.LocationFix` of local position `(x, y)` at mission time
-    /// `t_ns`, when the log knows its origin.
-    fn write_location(&mut self, topic: Topic, t_ns: u64, x_m: f64, y_m: f64) {
-        let Some(frame) = &self.frame else {
-            return;
-        };
-        if !(x_m.is_finite() && y_m.is_finite()) {
-            return;
-        }
-        let p = frame.to_geodetic(x_m, y_m);
-        let at = self.clock.map_or(t_ns, |c| c.log_time(t_ns));
-        let v = json!({
-            "timestamp": {"sec": at / 1_000_000_000, "nsec": at % 1_000_000_000},
-            "frame_id": "local",
-            "latitude": p.lat_deg,
-            "longitude": p.lon_deg,
-            "altitude": 0.0,
-            "position_covariance": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            "position_covariance_type": 0,
-        });
-        self.write_ser(topic, t_ns, 0, &v);
-    }
-
-    /// The time of a Foxglove message at mission time `t_ns`.
-    fn stamp(&self, t_ns: u64) -> Value {
-        let at = self.clock.map_or(t_ns, |c| c.log_time(t_ns));
-        json!({"sec": at / 1_000_000_000, "nsec": at % 1_000_000_000})
-    }
-
-    /// A `foxglove.PoseInFrame` of the vehicle: at `(x, y)` in the local
-    /// frame (x east, y north), turned to its compass heading (yaw from
-    /// east, counter-clockwise), or unturned without one.
-    fn write_pose(&mut self, t_ns: u64, x_m: f64, y_m: f64, heading_deg: Option<f64>) {
-        let yaw = heading_deg.map_or(0.0, |h| (90.0 - h).to_radians());
-        let v = json!({
-            "timestamp": self.stamp(t_ns),
-            "frame_id": "local",
-            "pose": {
-                "position": {"x": x_m, "y": y_m, "z": 0.0},
-                "orientation": {"x": 0.0, "y": 0.0, "z": (yaw / 2.0).sin(), "w": (yaw / 2.0).cos()},
-            },
-        });
-        self.write_ser(Topic::Pose, t_ns, 0, &v);
-    }
-
-    /// A scene entity with every primitive list Foxglove's schema has.
-    fn entity(&self, id: &str, t_ns: u64) -> Value {
-        json!({
-            "timestamp": self.stamp(t_ns),
-            "frame_id": "local",
-            "id": id,
-            "lifetime": {"sec": 0, "nsec": 0},
-            "frame_locked": false,
-            "metadata": [],
-            "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
-            "lines": [], "triangles": [], "texts": [], "models": [],
         })
-    }
-
-    /// A closed line through `points` (LineType LINE_LOOP = 1).
-    fn line_loop(&self, id: &str, points: &[(f64, f64)], rgba: [f64; 4]) -> Value {
-        let mut e = self.entity(id, 0);
-        let pts: Vec<Value> = points
-            .iter()
-            .map(|(x, y)| json!({"x": x, "y": y, "z": 0.0}))
-            .collect();
-        e["lines"] = json!([{
-            "type": 1,
-            "pose": identity_pose(),
-            "thickness": 1.0,
-            "scale_invariant": false,
-            "points": pts,
-            "color": color(rgba),
-            "colors": [],
-            "indices": [],
-        }]);
-        e
-    }
-
-    /// A 4 m sphere at `(x, y)`.
-    fn sphere(&self, id: &str, t_ns: u64, x_m: f64, y_m: f64, rgba: [f64; 4]) -> Value {
-        let mut e = self.entity(id, t_ns);
-        let mut pose = identity_pose();
-        pose["position"] = json!({"x": x_m, "y": y_m, "z": 0.0});
-        e["spheres"] =
-            json!([{"pose": pose, "size": {"x": 4.0, "y": 4.0, "z": 4.0}, "color": color(rgba)}]);
-        e
-    }
-
-    fn write_scene(&mut self, t_ns: u64, entities: Vec<Value>) {
-        let v = json!({"deletions": [], "entities": entities});
-        self.write_ser(Topic::Scene, t_ns, 0, &v);
     }
 
     fn run(&mut self, shared: &Shared, periodic: bool) -> Result<Written, LogWriteError> {
@@ -528,7 +429,7 @@ impl Sink {
             while let Some(e) = shared.queue.pop() {
                 n += 1;
                 key |= e.is_key();
-                self.write_entry(&e);
+                self.enc.entry(&e);
                 if key {
                     // On disk before anything else is taken.
                     break;
@@ -556,14 +457,16 @@ impl Sink {
         self.written.dropped = dropped;
         self.written.maps_dropped = shared.maps_dropped.load(Ordering::Relaxed);
         self.write_log_record(dropped, true);
-        let finished = self.mcap.take().map(|mut m| m.finish());
+        let out = &mut self.enc.out;
+        let finished = out.mcap.take().map(|mut m| m.finish());
         if let Some(Err(e)) = finished {
-            self.failed.get_or_insert(e.to_string());
+            out.failed.get_or_insert(e.to_string());
         }
         let _ = self.sync_handle.sync_data();
-        match self.failed.take() {
+        self.written.messages = out.messages;
+        match out.failed.take() {
             Some(why) => Err(LogWriteError::Write {
-                path: self.path.clone(),
+                path: out.path.clone(),
                 why,
             }),
             None => Ok(self.written),
@@ -571,14 +474,15 @@ impl Sink {
     }
 
     fn flush(&mut self, sync: bool) {
-        if let Some(m) = self.mcap.as_mut() {
+        let out = &mut self.enc.out;
+        if let Some(m) = out.mcap.as_mut() {
             if let Err(e) = m.flush() {
-                self.fail(e.to_string());
+                out.failed(e.to_string());
                 return;
             }
             if sync {
                 if let Err(e) = self.sync_handle.sync_data() {
-                    self.fail(e.to_string());
+                    out.failed(e.to_string());
                 }
             }
         }
@@ -595,304 +499,24 @@ impl Sink {
             *self.map = *slot.grid;
             slot.t_ns
         };
-        self.write_map(t_ns);
+        self.enc.map(t_ns, &self.map);
         true
-    }
-
-    /// `foxglove.Grid` of the compact map: in the local frame (x east, y
-    /// north) from the grid's south-west corner, two bytes a cell, the
-    /// posterior level (255 at the peak, 0 at e^-12 of it) and whether the
-    /// cell is in the 95 % region.
-    fn write_map(&mut self, t_ns: u64) {
-        use base64::Engine;
-        let g = &*self.map;
-        let n = usize::from(g.nx) * usize::from(g.ny);
-        if n == 0 || n > g.levels.len() {
-            return;
-        }
-        let mut data = Vec::with_capacity(2 * n);
-        for (level, region) in g.levels[..n].iter().zip(&g.region[..n]) {
-            data.push(*level);
-            data.push(*region);
-        }
-        let at = self.clock.map_or(t_ns, |c| c.log_time(t_ns));
-        let v = json!({
-            "timestamp": {"sec": at / 1_000_000_000, "nsec": at % 1_000_000_000},
-            "frame_id": "local",
-            "pose": {
-                "position": {"x": g.origin_x_m, "y": g.origin_y_m, "z": 0.0},
-                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
-            },
-            "column_count": g.nx,
-            "cell_size": {"x": g.cell_m, "y": g.cell_m},
-            "row_stride": 2 * u32::from(g.nx),
-            "cell_stride": 2,
-            // NumericType UINT8 = 1.
-            "fields": [
-                {"name": "posterior_level", "offset": 0, "type": 1},
-                {"name": "region", "offset": 1, "type": 1},
-            ],
-            "data": base64::engine::general_purpose::STANDARD.encode(&data),
-        });
-        self.write_ser(Topic::Map, t_ns, 0, &v);
-    }
-
-    fn fail(&mut self, why: String) {
-        tracing::error!(path = %self.path.display(), "mission log: {why}; later records are dropped");
-        self.failed.get_or_insert(why);
-        self.mcap = None;
     }
 
     fn write_log_record(&mut self, dropped: u64, last: bool) {
         let v = json!({
             "dropped": dropped,
             "maps_dropped": self.written.maps_dropped,
-            "messages": self.written.messages,
+            "messages": self.enc.out.messages,
             "final": last,
         });
-        self.write_ser(Topic::Log, self.last_t, 0, &v);
-    }
-
-    fn write_entry(&mut self, e: &Entry) {
-        match e {
-            Entry::Sample(s) => {
-                self.write_ser(Topic::Sample, s.sample.t_ns, s.stamp_ns, s);
-                let p = &s.sample.position_m;
-                if p.valid && p.x.is_finite() && p.y.is_finite() {
-                    self.write_location(Topic::Location, s.sample.t_ns, p.x, p.y);
-                    let h = &s.sample.heading_deg;
-                    let heading = (h.valid && h.value.is_finite()).then_some(h.value);
-                    self.write_pose(s.sample.t_ns, p.x, p.y, heading);
-                }
-            }
-            Entry::Command(c) => self.write_ser(Topic::Command, c.t_ns, c.stamp_ns, c),
-            Entry::Status(s) => {
-                let v = status_json(s);
-                self.write_ser(Topic::Status, s.header.t_ns, s.header.stamp_ns, &v);
-            }
-            Entry::Event { t_ns, event } => {
-                let (topic, v) = event_json(event);
-                self.write_ser(topic, *t_ns, 0, &v);
-                if let Event::SourceDeclared { at, .. } = event {
-                    self.write_location(Topic::DeclaredLocation, *t_ns, at.x, at.y);
-                    if at.x.is_finite() && at.y.is_finite() {
-                        let e =
-                            self.sphere("declared_source", *t_ns, at.x, at.y, [1.0, 0.6, 0.0, 1.0]);
-                        self.write_scene(*t_ns, vec![e]);
-                    }
-                }
-            }
-            Entry::ListPoint {
-                t_ns,
-                index,
-                len,
-                at,
-            } => {
-                if *index == 0 {
-                    self.list = (*t_ns, *len, Vec::with_capacity(*len as usize));
-                }
-                self.list.2.push([at.x, at.y]);
-                if index + 1 == *len && self.list.2.len() == *len as usize {
-                    let v = json!({
-                        "t_ns": t_ns,
-                        "len": len,
-                        "points": self.list.2.iter().map(|p| json!({"x_m": p[0], "y_m": p[1]})).collect::<Vec<_>>(),
-                    });
-                    self.write_ser(Topic::DeclarationList, *t_ns, 0, &v);
-                }
-            }
-            Entry::Abort(a) => {
-                let v = json!({
-                    "t_ns": a.header.t_ns,
-                    "source": if a.latched { "watchdog" } else { "operator reset" },
-                    "latched": a.latched,
-                    "resets": a.resets,
-                    "reset_reason": a.reset_reason(),
-                    "cause": match AbortCode::decode_cause(a.cause) {
-                        Ok(None) => "none",
-                        Ok(Some(c)) => c.name(),
-                        Err(_) => INVALID_CODE,
-                    },
-                    "cause_code": a.cause,
-                    "verdict": a.verdict,
-                    "outside_m": a.outside_m,
-                });
-                self.write_ser(Topic::Abort, a.header.t_ns, a.header.stamp_ns, &v);
-            }
-            Entry::LoopStats(m) => {
-                let v = json!({
-                    "process": Process::try_from(m.process).map_or(INVALID_CODE, Process::name),
-                    "period_ns": m.period_ns,
-                    "window": window_json(&m.window),
-                    "total": window_json(&m.total),
-                    "reaction_ns": {
-                        "p50": m.reaction_ns[0], "p90": m.reaction_ns[5], "p99": m.reaction_ns[1],
-                        "p999": m.reaction_ns[2], "max": m.reaction_ns[3], "count": m.reaction_ns[4],
-                    },
-                    "foreign_epoch": m.foreign_epoch,
-                    "seq_gaps": m.seq_gaps,
-                });
-                self.write_ser(Topic::LoopStats, m.header.t_ns, m.header.stamp_ns, &v);
-            }
-        }
-    }
-
-    fn write_ser<T: serde::Serialize>(&mut self, topic: Topic, t_ns: u64, stamp_ns: u64, v: &T) {
-        self.buf.clear();
-        if let Err(e) = serde_json::to_writer(&mut self.buf, v) {
-            self.fail(e.to_string());
-            return;
-        }
-        self.write_buf(topic, t_ns, stamp_ns);
-    }
-
-    fn write_buf(&mut self, topic: Topic, t_ns: u64, stamp_ns: u64) {
-        if topic != Topic::Log {
-            self.last_t = self.last_t.max(t_ns);
-        }
-        let Some(m) = self.mcap.as_mut() else {
-            return;
-        };
-        let i = topic as usize;
-        self.sequence[i] = self.sequence[i].wrapping_add(1);
-        // With the clocks, dates (log: mission time from the mission's
-        // start; publish: the wall-clock instant); without, mission time.
-        let (log_time, publish_time) = match &self.clock {
-            Some(c) => (
-                c.log_time(t_ns),
-                c.publish_time(stamp_ns).unwrap_or(c.log_time(t_ns)),
-            ),
-            None => (t_ns, t_ns),
-        };
-        let header = mcap::records::MessageHeader {
-            channel_id: self.channels[i],
-            sequence: self.sequence[i],
-            log_time,
-            publish_time,
-        };
-        match m.write_to_known_channel(&header, &self.buf) {
-            Ok(()) => self.written.messages += 1,
-            Err(e) => self.fail(e.to_string()),
-        }
-    }
-}
-
-fn identity_pose() -> Value {
-    json!({
-        "position": {"x": 0.0, "y": 0.0, "z": 0.0},
-        "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
-    })
-}
-
-fn color([r, g, b, a]: [f64; 4]) -> Value {
-    json!({"r": r, "g": g, "b": b, "a": a})
-}
-
-fn window_json(w: &LoopWindow) -> Value {
-    json!({
-        "cycles": w.cycles,
-        "late_p50_ns": w.late_p50_ns, "late_p99_ns": w.late_p99_ns,
-        "late_p999_ns": w.late_p999_ns, "late_max_ns": w.late_max_ns,
-        "compute_p50_ns": w.compute_p50_ns, "compute_p99_ns": w.compute_p99_ns,
-        "compute_max_ns": w.compute_max_ns,
-        "misses": w.misses, "skips": w.skips,
-    })
-}
-
-/// What the log says for a code that is in no table (the raw code is
-/// recorded beside it).
-const INVALID_CODE: &str = "invalid_code";
-
-fn behavior_name(code: u8) -> &'static str {
-    Behavior::try_from(code).map_or(INVALID_CODE, Behavior::name)
-}
-
-fn status_json(s: &StatusMsg) -> Value {
-    json!({
-        "t_ns": s.header.t_ns,
-        "behavior": behavior_name(s.behavior),
-        "cage_active": s.cage_active,
-        "outside_m": s.outside_m,
-        "detections": s.detections,
-        "declaration_points": s.declaration_points,
-        "list_len": s.list_len,
-        "declared": s.declared,
-        "declared_x_m": s.declared_x_m,
-        "declared_y_m": s.declared_y_m,
-        "faults": s.faults,
-        "track_outs": s.track_outs,
-        "reacquires": s.reacquires,
-        "find_entries": s.find_entries,
-        "cage_overrides": s.cage_overrides,
-        "declared_low_confidence": s.declared_low_confidence,
-        "map_valid": s.map_valid,
-        "map_mean_x_m": s.map_mean_x_m,
-        "map_mean_y_m": s.map_mean_y_m,
-        "map_peak_x_m": s.map_peak_x_m,
-        "map_peak_y_m": s.map_peak_y_m,
-        "map_region_m2": s.map_region_m2,
-        "map_detections": s.map_detections,
-    })
-}
-
-fn event_json(e: &Event) -> (Topic, Value) {
-    match *e {
-        Event::Switched { from, to, reason } => (
-            Topic::Behavior,
-            json!({"from": from.name(), "to": to.name(), "reason": reason.name()}),
-        ),
-        Event::Detection { at, concentration } => (
-            Topic::Detection,
-            json!({"x_m": at.x, "y_m": at.y, "concentration": concentration}),
-        ),
-        Event::DeclarationPoint {
-            at,
-            along_flow_m,
-            list_len,
-        } => (
-            Topic::DeclarationPoint,
-            json!({"x_m": at.x, "y_m": at.y, "along_flow_m": along_flow_m, "listed": true, "list_len": list_len}),
-        ),
-        Event::DeclarationPointSkipped { at, off_upflow_deg } => (
-            Topic::DeclarationPoint,
-            json!({"x_m": at.x, "y_m": at.y, "off_upflow_deg": off_upflow_deg, "listed": false}),
-        ),
-        Event::SourceDeclared { at, low_confidence } => (
-            Topic::Declaration,
-            json!({"x_m": at.x, "y_m": at.y, "low_confidence": low_confidence}),
-        ),
-        Event::MapEstimate {
-            mean,
-            map,
-            region_m2,
-        } => (
-            Topic::Event,
-            json!({"event": "map_estimate", "mean_x_m": mean.x, "mean_y_m": mean.y,
-                   "map_x_m": map.x, "map_y_m": map.y, "region95_m2": region_m2}),
-        ),
-        Event::CageAbort { outside_m } => (
-            Topic::Abort,
-            json!({"source": "planner", "latched": true, "cause": "cage", "outside_m": outside_m}),
-        ),
-        Event::CloverleafDone { n } => (Topic::Event, json!({"event": "cloverleaf_done", "n": n})),
-        Event::CageOverride { outside_m } => (
-            Topic::Event,
-            json!({"event": "cage_override", "outside_m": outside_m}),
-        ),
-        Event::CageCleared => (Topic::Event, json!({"event": "cage_cleared"})),
-        Event::FaultRaised(f) => (
-            Topic::Event,
-            json!({"event": "fault_raised", "fault": f.name()}),
-        ),
-        Event::FaultCleared(f) => (
-            Topic::Event,
-            json!({"event": "fault_cleared", "fault": f.name()}),
-        ),
+        let t = self.enc.last_t();
+        self.enc.write_ser(Topic::Log, t, 0, &v);
     }
 }
 
 /// The JSON schema of a channel (what Foxglove shows as the message type).
-pub(crate) fn schema(t: Topic) -> Value {
+pub fn schema(t: Topic) -> Value {
     let num = json!({"type": "number"});
     let int = json!({"type": "integer"});
     let boolean = json!({"type": "boolean"});

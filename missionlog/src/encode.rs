@@ -1,0 +1,454 @@
+//! Entries to Foxglove-ready JSON messages, one encoder for every output:
+//! the mission log's MCAP file ([`crate::writer`]) and the live view
+//! (`cpt view`, over the Foxglove WebSocket protocol) send the same bytes
+//! on the same channels.
+
+use serde_json::{json, Value};
+
+use super::{Entry, Topic};
+use crate::writer::{LogClock, LogMeta};
+use cpt_planner::Behavior;
+use cpt_planner::Event;
+use cpt_protocol::codes::AbortCode;
+use cpt_protocol::geo::LocalFrame;
+use cpt_protocol::wire::{LoopWindow, MapGridMsg, Process, StatusMsg};
+
+/// Where encoded messages go.
+pub trait Output {
+    /// One message on `topic`: its JSON, its log time and publish time
+    /// (ns; dates when the encoder has a [`LogClock`]).
+    fn message(&mut self, topic: Topic, log_time: u64, publish_time: u64, json: &[u8]);
+    /// A message could not be encoded.
+    fn failed(&mut self, why: String);
+}
+
+/// Encodes entries into JSON messages for an [`Output`]: the channel
+/// schemas are [`schema`]'s. Keeps what spans entries (the declaration
+/// list being gathered, the latest mission time).
+pub struct Encoder<O> {
+    pub out: O,
+    buf: Vec<u8>,
+    /// Declaration-list points being gathered: (t_ns, len, points).
+    list: (u64, u32, Vec<[f64; 2]>),
+    /// Latest mission time written (the log time of `/cpt/log` records).
+    last_t: u64,
+    /// The mission's local frame, for the LocationFix channels.
+    frame: Option<LocalFrame>,
+    clock: Option<LogClock>,
+}
+
+impl<O: Output> Encoder<O> {
+    /// An encoder for a log or view of `meta`; writes what `meta` says is
+    /// there from the start (the true source, the OpArea's scene).
+    pub fn new(meta: &LogMeta, out: O) -> Encoder<O> {
+        let mut enc = Encoder {
+            out,
+            buf: Vec::with_capacity(4096),
+            list: (0, 0, Vec::new()),
+            last_t: 0,
+            frame: meta.origin.map(LocalFrame::new),
+            clock: meta.clock,
+        };
+        enc.start(meta);
+        enc
+    }
+
+    /// Latest mission time written (ns).
+    pub fn last_t(&self) -> u64 {
+        self.last_t
+    }
+
+    fn start(&mut self, meta: &LogMeta) {
+        if let Some([x, y]) = meta.true_source_m {
+            self.write_location(Topic::TrueSourceLocation, 0, x, y);
+        }
+        let mut entities = Vec::new();
+        if let Some(([x0, x1, y0, y1], cage)) = meta.area {
+            let white = [0.9, 0.9, 0.9, 1.0];
+            let red = [0.9, 0.1, 0.1, 1.0];
+            let rect = |m: f64| {
+                [
+                    (x0 - m, y0 - m),
+                    (x1 + m, y0 - m),
+                    (x1 + m, y1 + m),
+                    (x0 - m, y1 + m),
+                ]
+            };
+            entities.push(self.line_loop("oparea", &rect(0.0), white));
+            if cage.is_finite() {
+                entities.push(self.line_loop("cage_abort", &rect(cage), red));
+            }
+        }
+        if let Some([x, y]) = meta.true_source_m {
+            entities.push(self.sphere("true_source", 0, x, y, [0.1, 0.8, 0.2, 1.0]));
+        }
+        if !entities.is_empty() {
+            self.write_scene(0, entities);
+        }
+    }
+
+    /// The declared source at `(x, y)`: its LocationFix and its sphere in
+    /// the scene.
+    pub fn declared_source(&mut self, t_ns: u64, x_m: f64, y_m: f64) {
+        self.write_location(Topic::DeclaredLocation, t_ns, x_m, y_m);
+        if x_m.is_finite() && y_m.is_finite() {
+            let e = self.sphere("declared_source", t_ns, x_m, y_m, [1.0, 0.6, 0.0, 1.0]);
+            self.write_scene(t_ns, vec![e]);
+        }
+    }
+
+    /// A `foxglove.LocationFix` of local position `(x, y)` at mission time
+    /// `t_ns`, when the log knows its origin.
+    fn write_location(&mut self, topic: Topic, t_ns: u64, x_m: f64, y_m: f64) {
+        let Some(frame) = &self.frame else {
+            return;
+        };
+        if !(x_m.is_finite() && y_m.is_finite()) {
+            return;
+        }
+        let p = frame.to_geodetic(x_m, y_m);
+        let v = json!({
+            "timestamp": self.stamp(t_ns),
+            "frame_id": "local",
+            "latitude": p.lat_deg,
+            "longitude": p.lon_deg,
+            "altitude": 0.0,
+            "position_covariance": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            "position_covariance_type": 0,
+        });
+        self.write_ser(topic, t_ns, 0, &v);
+    }
+
+    /// The time of a Foxglove message at mission time `t_ns`.
+    fn stamp(&self, t_ns: u64) -> Value {
+        let at = self.clock.map_or(t_ns, |c| c.log_time(t_ns));
+        json!({"sec": at / 1_000_000_000, "nsec": at % 1_000_000_000})
+    }
+
+    /// A `foxglove.PoseInFrame` of the vehicle: at `(x, y)` in the local
+    /// frame (x east, y north), turned to its compass heading (yaw from
+    /// east, counter-clockwise), or unturned without one.
+    fn write_pose(&mut self, t_ns: u64, x_m: f64, y_m: f64, heading_deg: Option<f64>) {
+        let yaw = heading_deg.map_or(0.0, |h| (90.0 - h).to_radians());
+        let v = json!({
+            "timestamp": self.stamp(t_ns),
+            "frame_id": "local",
+            "pose": {
+                "position": {"x": x_m, "y": y_m, "z": 0.0},
+                "orientation": {"x": 0.0, "y": 0.0, "z": (yaw / 2.0).sin(), "w": (yaw / 2.0).cos()},
+            },
+        });
+        self.write_ser(Topic::Pose, t_ns, 0, &v);
+    }
+
+    /// A scene entity with every primitive list Foxglove's schema has.
+    fn entity(&self, id: &str, t_ns: u64) -> Value {
+        json!({
+            "timestamp": self.stamp(t_ns),
+            "frame_id": "local",
+            "id": id,
+            "lifetime": {"sec": 0, "nsec": 0},
+            "frame_locked": false,
+            "metadata": [],
+            "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
+            "lines": [], "triangles": [], "texts": [], "models": [],
+        })
+    }
+
+    /// A closed line through `points` (LineType LINE_LOOP = 1).
+    fn line_loop(&self, id: &str, points: &[(f64, f64)], rgba: [f64; 4]) -> Value {
+        let mut e = self.entity(id, 0);
+        let pts: Vec<Value> = points
+            .iter()
+            .map(|(x, y)| json!({"x": x, "y": y, "z": 0.0}))
+            .collect();
+        e["lines"] = json!([{
+            "type": 1,
+            "pose": identity_pose(),
+            "thickness": 1.0,
+            "scale_invariant": false,
+            "points": pts,
+            "color": color(rgba),
+            "colors": [],
+            "indices": [],
+        }]);
+        e
+    }
+
+    /// A 4 m sphere at `(x, y)`.
+    fn sphere(&self, id: &str, t_ns: u64, x_m: f64, y_m: f64, rgba: [f64; 4]) -> Value {
+        let mut e = self.entity(id, t_ns);
+        let mut pose = identity_pose();
+        pose["position"] = json!({"x": x_m, "y": y_m, "z": 0.0});
+        e["spheres"] =
+            json!([{"pose": pose, "size": {"x": 4.0, "y": 4.0, "z": 4.0}, "color": color(rgba)}]);
+        e
+    }
+
+    fn write_scene(&mut self, t_ns: u64, entities: Vec<Value>) {
+        let v = json!({"deletions": [], "entities": entities});
+        self.write_ser(Topic::Scene, t_ns, 0, &v);
+    }
+
+    /// `foxglove.Grid` of the compact map: in the local frame (x east, y
+    /// north) from the grid's south-west corner, two bytes a cell, the
+    /// posterior level (255 at the peak, 0 at e^-12 of it) and whether the
+    /// cell is in the 95 % region.
+    pub fn map(&mut self, t_ns: u64, g: &MapGridMsg) {
+        use base64::Engine;
+        let n = usize::from(g.nx) * usize::from(g.ny);
+        if n == 0 || n > g.levels.len() {
+            return;
+        }
+        let mut data = Vec::with_capacity(2 * n);
+        for (level, region) in g.levels[..n].iter().zip(&g.region[..n]) {
+            data.push(*level);
+            data.push(*region);
+        }
+        let v = json!({
+            "timestamp": self.stamp(t_ns),
+            "frame_id": "local",
+            "pose": {
+                "position": {"x": g.origin_x_m, "y": g.origin_y_m, "z": 0.0},
+                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+            },
+            "column_count": g.nx,
+            "cell_size": {"x": g.cell_m, "y": g.cell_m},
+            "row_stride": 2 * u32::from(g.nx),
+            "cell_stride": 2,
+            // NumericType UINT8 = 1.
+            "fields": [
+                {"name": "posterior_level", "offset": 0, "type": 1},
+                {"name": "region", "offset": 1, "type": 1},
+            ],
+            "data": base64::engine::general_purpose::STANDARD.encode(&data),
+        });
+        self.write_ser(Topic::Map, t_ns, 0, &v);
+    }
+
+    /// Encode one entry (a sample also gives its LocationFix and pose, a
+    /// declaration its LocationFix and scene sphere).
+    pub fn entry(&mut self, e: &Entry) {
+        match e {
+            Entry::Sample(s) => {
+                self.write_ser(Topic::Sample, s.sample.t_ns, s.stamp_ns, s);
+                let p = &s.sample.position_m;
+                if p.valid && p.x.is_finite() && p.y.is_finite() {
+                    self.write_location(Topic::Location, s.sample.t_ns, p.x, p.y);
+                    let h = &s.sample.heading_deg;
+                    let heading = (h.valid && h.value.is_finite()).then_some(h.value);
+                    self.write_pose(s.sample.t_ns, p.x, p.y, heading);
+                }
+            }
+            Entry::Command(c) => self.write_ser(Topic::Command, c.t_ns, c.stamp_ns, c),
+            Entry::Status(s) => {
+                let v = status_json(s);
+                self.write_ser(Topic::Status, s.header.t_ns, s.header.stamp_ns, &v);
+            }
+            Entry::Event { t_ns, event } => {
+                let (topic, v) = event_json(event);
+                self.write_ser(topic, *t_ns, 0, &v);
+                if let Event::SourceDeclared { at, .. } = event {
+                    self.declared_source(*t_ns, at.x, at.y);
+                }
+            }
+            Entry::ListPoint {
+                t_ns,
+                index,
+                len,
+                at,
+            } => {
+                if *index == 0 {
+                    self.list = (*t_ns, *len, Vec::with_capacity(*len as usize));
+                }
+                self.list.2.push([at.x, at.y]);
+                if index + 1 == *len && self.list.2.len() == *len as usize {
+                    let v = json!({
+                        "t_ns": t_ns,
+                        "len": len,
+                        "points": self.list.2.iter().map(|p| json!({"x_m": p[0], "y_m": p[1]})).collect::<Vec<_>>(),
+                    });
+                    self.write_ser(Topic::DeclarationList, *t_ns, 0, &v);
+                }
+            }
+            Entry::Abort(a) => {
+                let v = json!({
+                    "t_ns": a.header.t_ns,
+                    "source": if a.latched { "watchdog" } else { "operator reset" },
+                    "latched": a.latched,
+                    "resets": a.resets,
+                    "reset_reason": a.reset_reason(),
+                    "cause": match AbortCode::decode_cause(a.cause) {
+                        Ok(None) => "none",
+                        Ok(Some(c)) => c.name(),
+                        Err(_) => INVALID_CODE,
+                    },
+                    "cause_code": a.cause,
+                    "verdict": a.verdict,
+                    "outside_m": a.outside_m,
+                });
+                self.write_ser(Topic::Abort, a.header.t_ns, a.header.stamp_ns, &v);
+            }
+            Entry::LoopStats(m) => {
+                let v = json!({
+                    "process": Process::try_from(m.process).map_or(INVALID_CODE, Process::name),
+                    "period_ns": m.period_ns,
+                    "window": window_json(&m.window),
+                    "total": window_json(&m.total),
+                    "reaction_ns": {
+                        "p50": m.reaction_ns[0], "p90": m.reaction_ns[5], "p99": m.reaction_ns[1],
+                        "p999": m.reaction_ns[2], "max": m.reaction_ns[3], "count": m.reaction_ns[4],
+                    },
+                    "foreign_epoch": m.foreign_epoch,
+                    "seq_gaps": m.seq_gaps,
+                });
+                self.write_ser(Topic::LoopStats, m.header.t_ns, m.header.stamp_ns, &v);
+            }
+        }
+    }
+
+    pub(crate) fn write_ser<T: serde::Serialize>(
+        &mut self,
+        topic: Topic,
+        t_ns: u64,
+        stamp_ns: u64,
+        v: &T,
+    ) {
+        self.buf.clear();
+        if let Err(e) = serde_json::to_writer(&mut self.buf, v) {
+            self.out.failed(e.to_string());
+            return;
+        }
+        self.write_buf(topic, t_ns, stamp_ns);
+    }
+
+    fn write_buf(&mut self, topic: Topic, t_ns: u64, stamp_ns: u64) {
+        if topic != Topic::Log {
+            self.last_t = self.last_t.max(t_ns);
+        }
+        // With the clocks, dates (log: mission time from the mission's
+        // start; publish: the wall-clock instant); without, mission time.
+        let (log_time, publish_time) = match &self.clock {
+            Some(c) => (
+                c.log_time(t_ns),
+                c.publish_time(stamp_ns).unwrap_or(c.log_time(t_ns)),
+            ),
+            None => (t_ns, t_ns),
+        };
+        self.out.message(topic, log_time, publish_time, &self.buf);
+    }
+}
+
+fn identity_pose() -> Value {
+    json!({
+        "position": {"x": 0.0, "y": 0.0, "z": 0.0},
+        "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+    })
+}
+
+fn color([r, g, b, a]: [f64; 4]) -> Value {
+    json!({"r": r, "g": g, "b": b, "a": a})
+}
+
+fn window_json(w: &LoopWindow) -> Value {
+    json!({
+        "cycles": w.cycles,
+        "late_p50_ns": w.late_p50_ns, "late_p99_ns": w.late_p99_ns,
+        "late_p999_ns": w.late_p999_ns, "late_max_ns": w.late_max_ns,
+        "compute_p50_ns": w.compute_p50_ns, "compute_p99_ns": w.compute_p99_ns,
+        "compute_max_ns": w.compute_max_ns,
+        "misses": w.misses, "skips": w.skips,
+    })
+}
+
+/// What the log says for a code that is in no table (the raw code is
+/// recorded beside it).
+const INVALID_CODE: &str = "invalid_code";
+
+fn behavior_name(code: u8) -> &'static str {
+    Behavior::try_from(code).map_or(INVALID_CODE, Behavior::name)
+}
+
+fn status_json(s: &StatusMsg) -> Value {
+    json!({
+        "t_ns": s.header.t_ns,
+        "behavior": behavior_name(s.behavior),
+        "cage_active": s.cage_active,
+        "outside_m": s.outside_m,
+        "detections": s.detections,
+        "declaration_points": s.declaration_points,
+        "list_len": s.list_len,
+        "declared": s.declared,
+        "declared_x_m": s.declared_x_m,
+        "declared_y_m": s.declared_y_m,
+        "faults": s.faults,
+        "track_outs": s.track_outs,
+        "reacquires": s.reacquires,
+        "find_entries": s.find_entries,
+        "cage_overrides": s.cage_overrides,
+        "declared_low_confidence": s.declared_low_confidence,
+        "map_valid": s.map_valid,
+        "map_mean_x_m": s.map_mean_x_m,
+        "map_mean_y_m": s.map_mean_y_m,
+        "map_peak_x_m": s.map_peak_x_m,
+        "map_peak_y_m": s.map_peak_y_m,
+        "map_region_m2": s.map_region_m2,
+        "map_detections": s.map_detections,
+    })
+}
+
+fn event_json(e: &Event) -> (Topic, Value) {
+    match *e {
+        Event::Switched { from, to, reason } => (
+            Topic::Behavior,
+            json!({"from": from.name(), "to": to.name(), "reason": reason.name()}),
+        ),
+        Event::Detection { at, concentration } => (
+            Topic::Detection,
+            json!({"x_m": at.x, "y_m": at.y, "concentration": concentration}),
+        ),
+        Event::DeclarationPoint {
+            at,
+            along_flow_m,
+            list_len,
+        } => (
+            Topic::DeclarationPoint,
+            json!({"x_m": at.x, "y_m": at.y, "along_flow_m": along_flow_m, "listed": true, "list_len": list_len}),
+        ),
+        Event::DeclarationPointSkipped { at, off_upflow_deg } => (
+            Topic::DeclarationPoint,
+            json!({"x_m": at.x, "y_m": at.y, "off_upflow_deg": off_upflow_deg, "listed": false}),
+        ),
+        Event::SourceDeclared { at, low_confidence } => (
+            Topic::Declaration,
+            json!({"x_m": at.x, "y_m": at.y, "low_confidence": low_confidence}),
+        ),
+        Event::MapEstimate {
+            mean,
+            map,
+            region_m2,
+        } => (
+            Topic::Event,
+            json!({"event": "map_estimate", "mean_x_m": mean.x, "mean_y_m": mean.y,
+                   "map_x_m": map.x, "map_y_m": map.y, "region95_m2": region_m2}),
+        ),
+        Event::CageAbort { outside_m } => (
+            Topic::Abort,
+            json!({"source": "planner", "latched": true, "cause": "cage", "outside_m": outside_m}),
+        ),
+        Event::CloverleafDone { n } => (Topic::Event, json!({"event": "cloverleaf_done", "n": n})),
+        Event::CageOverride { outside_m } => (
+            Topic::Event,
+            json!({"event": "cage_override", "outside_m": outside_m}),
+        ),
+        Event::CageCleared => (Topic::Event, json!({"event": "cage_cleared"})),
+        Event::FaultRaised(f) => (
+            Topic::Event,
+            json!({"event": "fault_raised", "fault": f.name()}),
+        ),
+        Event::FaultCleared(f) => (
+            Topic::Event,
+            json!({"event": "fault_cleared", "fault": f.name()}),
+        ),
+    }
+}
