@@ -9,7 +9,7 @@ use clap::{CommandFactory, Parser, Subcommand};
 
 use cmd::{
     abort, bench, check, demo, faults, fuzz, ipc_config, latency, log, record, replay_bytes, run,
-    sim, soak, sweep, top,
+    sim, soak, sweep, top, view,
 };
 
 #[derive(Parser)]
@@ -45,6 +45,10 @@ enum Cmd {
     /// Live view of a running stack: every process's loop statistics and
     /// the stream rates.
     Top(top::Args),
+    /// Serve a running stack's channels live over the Foxglove WebSocket
+    /// protocol (the mission log's channels and schemas), for the
+    /// Foxglove app; its own process, outside the real-time path.
+    View(view::Args),
     /// (internal) the consumer side of `cpt latency`.
     #[command(hide = true)]
     LatencyPeer(latency::PeerArgs),
@@ -124,6 +128,7 @@ fn main() -> ExitCode {
         Cmd::Abort(a) => abort::run(&a),
         Cmd::Latency(a) => latency::run(&a),
         Cmd::Top(a) => top::run(&a),
+        Cmd::View(a) => view::run(&a),
         Cmd::LatencyPeer(a) => latency::peer(&a),
         Cmd::Bench(a) => bench::run(&a),
         Cmd::Sweep(a) => sweep::run(&a),

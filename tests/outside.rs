@@ -200,3 +200,194 @@ fn cpt_top_prints_every_process_of_a_running_stack() {
     domain.purge();
     assert!(domain.leftovers().is_empty(), "{:?}", domain.leftovers());
 }
+
+/// `cpt view` on a running stack serves the mission log's live channels
+/// over the Foxglove WebSocket protocol: a client that speaks it as the
+/// Foxglove app does (subprotocol `foxglove.sdk.v1`, `advertise`,
+/// `subscribe`, binary message frames) receives every one of them, with
+/// the log's schemas, dated log times and the stack's data.
+#[test]
+fn cpt_view_serves_the_stacks_channels_over_the_foxglove_websocket() {
+    use std::io::BufRead;
+    use tungstenite::client::IntoClientRequest;
+    use tungstenite::stream::MaybeTlsStream;
+    use tungstenite::Message;
+
+    let name = format!("vw{}", std::process::id() % 100_000);
+    let (domain, out, mut run) = start_stack(&name);
+    let mut view = Reaped(
+        Command::new(env!("CARGO_BIN_EXE_cpt"))
+            .args(["view", "--domain", &name, "--port", "0", "--seconds", "120"])
+            .current_dir(root())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let mut lines = std::io::BufReader::new(view.0.stdout.take().unwrap()).lines();
+    let first = lines.next().expect("a first line").unwrap();
+    let url = first
+        .split_whitespace()
+        .find(|w| w.starts_with("ws://"))
+        .unwrap_or_else(|| panic!("no ws:// address in {first:?}"))
+        .to_string();
+
+    let mut req = url.as_str().into_client_request().unwrap();
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+    let (mut ws, resp) = tungstenite::connect(req).expect("connect to cpt view");
+    assert_eq!(resp.headers()["Sec-WebSocket-Protocol"], "foxglove.sdk.v1");
+    if let MaybeTlsStream::Plain(s) = ws.get_mut() {
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    }
+
+    let wanted = [
+        "/cpt/sample",
+        "/cpt/command",
+        "/cpt/status",
+        "/cpt/loop_stats",
+        "/cpt/location",
+        "/cpt/pose",
+        "/cpt/map",
+        "/cpt/scene",
+    ];
+    let mut topics: std::collections::HashMap<u64, String> = Default::default();
+    let mut got: std::collections::HashMap<String, Vec<(u64, serde_json::Value)>> =
+        Default::default();
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(90)
+        && !wanted
+            .iter()
+            .all(|t| got.get(*t).is_some_and(|v| v.len() >= 3))
+    {
+        let msg = match ws.read() {
+            Ok(m) => m,
+            Err(tungstenite::Error::Io(e))
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                continue
+            }
+            Err(e) => panic!("reading from cpt view: {e}"),
+        };
+        match msg {
+            Message::Text(t) => {
+                let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                if v["op"] == "advertise" {
+                    let mut subs = Vec::new();
+                    for c in v["channels"].as_array().unwrap() {
+                        let id = c["id"].as_u64().unwrap();
+                        let topic = c["topic"].as_str().unwrap().to_string();
+                        let t = cpt_missionlog::Topic::from_name(&topic)
+                            .unwrap_or_else(|| panic!("unknown channel {topic}"));
+                        // The log's schema, name and encoding.
+                        assert_eq!(c["encoding"], "json", "{topic}");
+                        assert_eq!(c["schemaName"], t.schema_name(), "{topic}");
+                        assert_eq!(c["schemaEncoding"], "jsonschema", "{topic}");
+                        let schema: serde_json::Value =
+                            serde_json::from_str(c["schema"].as_str().unwrap()).unwrap();
+                        assert_eq!(schema, cpt_missionlog::schema(t), "{topic}");
+                        subs.push(serde_json::json!({"id": id, "channelId": id}));
+                        topics.insert(id, topic);
+                    }
+                    let s = serde_json::json!({"op": "subscribe", "subscriptions": subs});
+                    ws.send(Message::Text(s.to_string().into())).unwrap();
+                }
+            }
+            Message::Binary(b) => {
+                // opcode 1, subscription id (u32 LE), log time (u64 LE),
+                // payload.
+                assert_eq!(b[0], 1, "a message data frame");
+                let sub = u64::from(u32::from_le_bytes(b[1..5].try_into().unwrap()));
+                let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                let v: serde_json::Value = serde_json::from_slice(&b[13..]).unwrap();
+                let topic = topics[&sub].clone();
+                got.entry(topic).or_default().push((t, v));
+            }
+            _ => {}
+        }
+    }
+    let _ = ws.close(None);
+    // SAFETY: kill(2) on our child.
+    unsafe {
+        libc::kill(view.0.id() as libc::pid_t, libc::SIGINT);
+    }
+    let status = view.0.wait().unwrap();
+    let rest: Vec<String> = lines.map_while(Result::ok).collect();
+    stop_stack(&mut run);
+    let counts: Vec<(String, usize)> = got.iter().map(|(k, v)| (k.clone(), v.len())).collect();
+    for t in wanted {
+        assert!(
+            got.get(t).is_some_and(|v| v.len() >= 3),
+            "{t}: received {counts:?}"
+        );
+    }
+    let mut advertised: Vec<&str> = topics.values().map(String::as_str).collect();
+    advertised.sort();
+    let mut live: Vec<&str> = cpt_view::LIVE_TOPICS.iter().map(|t| t.name()).collect();
+    live.sort();
+    assert_eq!(advertised, live);
+
+    // Dated: log times within a day of now, not 1970.
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64;
+    for (topic, msgs) in &got {
+        for (t, _) in msgs {
+            assert!(
+                now.abs_diff(*t) < 86_400_000_000_000,
+                "{topic}: log time {t}"
+            );
+        }
+    }
+    // The stack's data: samples in mission-time order, positions on the
+    // mission's map, the OpArea in the scene, a map grid of whole rows.
+    let ts: Vec<u64> = got["/cpt/sample"]
+        .iter()
+        .map(|(_, v)| v["sample"]["t_ns"].as_u64().unwrap())
+        .collect();
+    assert!(ts.windows(2).all(|w| w[0] <= w[1]), "{ts:?}");
+    let mission = cpt_protocol::MissionConfig::load(&root().join("config/mission.toml")).unwrap();
+    for (_, v) in &got["/cpt/location"] {
+        let lat = v["latitude"].as_f64().unwrap();
+        assert!((lat - mission.origin.lat_deg).abs() < 0.05, "{v}");
+    }
+    assert!(
+        got["/cpt/scene"].iter().any(|(_, v)| v["entities"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["id"] == "oparea")),
+        "no OpArea in the scene"
+    );
+    for (_, v) in &got["/cpt/map"] {
+        use base64::Engine;
+        let data = base64::engine::general_purpose::STANDARD
+            .decode(v["data"].as_str().unwrap())
+            .unwrap();
+        let stride = v["row_stride"].as_u64().unwrap() as usize;
+        assert!(!data.is_empty() && data.len() % stride == 0, "{v}");
+    }
+    assert!(status.success(), "cpt view: {status:?}");
+    assert!(
+        rest.iter()
+            .any(|l| l.contains("stopped") && l.contains("/cpt/pose")),
+        "{rest:?}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+    domain.purge();
+    assert!(domain.leftovers().is_empty(), "{:?}", domain.leftovers());
+}
+
+/// A child killed and reaped when the test ends, also by a panic.
+struct Reaped(std::process::Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}

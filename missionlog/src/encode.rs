@@ -13,6 +13,9 @@ use cpt_protocol::codes::AbortCode;
 use cpt_protocol::geo::LocalFrame;
 use cpt_protocol::wire::{LoopWindow, MapGridMsg, Process, StatusMsg};
 
+const TRUE_SOURCE_RGBA: [f64; 4] = [0.1, 0.8, 0.2, 1.0];
+const DECLARED_RGBA: [f64; 4] = [1.0, 0.6, 0.0, 1.0];
+
 /// Where encoded messages go.
 pub trait Output {
     /// One message on `topic`: its JSON, its log time and publish time
@@ -53,6 +56,16 @@ impl<O: Output> Encoder<O> {
         enc
     }
 
+    /// Start afresh for another log or run of `meta` (its clock, its
+    /// start), on the same output.
+    pub fn restart(&mut self, meta: &LogMeta) {
+        self.list = (0, 0, Vec::new());
+        self.last_t = 0;
+        self.frame = meta.origin.map(LocalFrame::new);
+        self.clock = meta.clock;
+        self.start(meta);
+    }
+
     /// Latest mission time written (ns).
     pub fn last_t(&self) -> u64 {
         self.last_t
@@ -62,6 +75,14 @@ impl<O: Output> Encoder<O> {
         if let Some([x, y]) = meta.true_source_m {
             self.write_location(Topic::TrueSourceLocation, 0, x, y);
         }
+        self.scene(0, meta, None);
+    }
+
+    /// The whole scene at mission time `t_ns`: the OpArea and the cage
+    /// abort line (`meta.area`), the true source, the declared source. A
+    /// log has it once at the start (and the declared source when it
+    /// comes); a live view sends it again for clients that join late.
+    pub fn scene(&mut self, t_ns: u64, meta: &LogMeta, declared: Option<[f64; 2]>) {
         let mut entities = Vec::new();
         if let Some(([x0, x1, y0, y1], cage)) = meta.area {
             let white = [0.9, 0.9, 0.9, 1.0];
@@ -80,10 +101,13 @@ impl<O: Output> Encoder<O> {
             }
         }
         if let Some([x, y]) = meta.true_source_m {
-            entities.push(self.sphere("true_source", 0, x, y, [0.1, 0.8, 0.2, 1.0]));
+            entities.push(self.sphere("true_source", 0, x, y, TRUE_SOURCE_RGBA));
+        }
+        if let Some([x, y]) = declared.filter(|[x, y]| x.is_finite() && y.is_finite()) {
+            entities.push(self.sphere("declared_source", t_ns, x, y, DECLARED_RGBA));
         }
         if !entities.is_empty() {
-            self.write_scene(0, entities);
+            self.write_scene(t_ns, entities);
         }
     }
 
@@ -92,7 +116,7 @@ impl<O: Output> Encoder<O> {
     pub fn declared_source(&mut self, t_ns: u64, x_m: f64, y_m: f64) {
         self.write_location(Topic::DeclaredLocation, t_ns, x_m, y_m);
         if x_m.is_finite() && y_m.is_finite() {
-            let e = self.sphere("declared_source", t_ns, x_m, y_m, [1.0, 0.6, 0.0, 1.0]);
+            let e = self.sphere("declared_source", t_ns, x_m, y_m, DECLARED_RGBA);
             self.write_scene(t_ns, vec![e]);
         }
     }

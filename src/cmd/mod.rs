@@ -18,6 +18,7 @@ pub mod sim;
 pub mod soak;
 pub mod sweep;
 pub mod top;
+pub mod view;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
