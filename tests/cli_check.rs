@@ -402,6 +402,7 @@ fn completions_and_man_pages_cover_every_subcommand() {
         "abort",
         "latency",
         "top",
+        "view",
         "bench",
         "soak",
         "faults",
@@ -448,6 +449,7 @@ fn tools_refuse_a_domain_that_does_not_exist_and_leave_nothing() {
     let name = format!("nosuch{}", std::process::id() % 100_000);
     for args in [
         vec!["top", "--domain", &name],
+        vec!["view", "--domain", &name],
         vec!["ipc-config", "--domain", &name],
     ] {
         let out = cpt(&args);
