@@ -101,7 +101,7 @@ impl Row {
 }
 
 /// p50 / p90 / max of a sample (absent values left out).
-#[derive(Clone, Debug, Serialize, serde::Deserialize, Default)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize, Default, schemars::JsonSchema)]
 pub struct Spread {
     pub n: usize,
     pub p50: Option<f64>,
@@ -145,7 +145,7 @@ pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
 }
 
 /// The statistics of a set of missions.
-#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Stats {
     pub runs: usize,
     pub declared: usize,
@@ -395,7 +395,7 @@ mod tests {
 
 /// `bench.json`. Fields in alphabetical order (the order the file has
 /// always had).
-#[derive(Serialize)]
+#[derive(Serialize, schemars::JsonSchema)]
 pub struct BenchReport<'a> {
     pub config: String,
     pub false_declaration_m: f64,
@@ -413,7 +413,7 @@ pub struct BenchReport<'a> {
 }
 
 /// How a HIL campaign ran the stack.
-#[derive(Clone, Copy, Debug, Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct HilMode {
     pub speed: f64,
     pub sync: bool,

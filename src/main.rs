@@ -9,7 +9,7 @@ use clap::{CommandFactory, Parser, Subcommand};
 
 use cmd::{
     abort, bench, check, demo, faults, fuzz, ipc_config, latency, log, record, replay_bytes, run,
-    sim, soak, sweep, top, view,
+    schema, sim, soak, sweep, top, view,
 };
 
 #[derive(Parser)]
@@ -91,6 +91,9 @@ enum Cmd {
     /// Print (or write) the iceoryx2.toml of a domain, for outside tools
     /// (iox2, the Python and C++ bindings): root path and salted prefix.
     IpcConfig(ipc_config::Args),
+    /// Print the JSON schema of bench.json or of the mission log's
+    /// channels, derived from the types cpt writes them from.
+    Schema(schema::Args),
     /// Print a shell completion script (bash, zsh, fish, elvish,
     /// powershell) to standard output.
     Completions {
@@ -129,6 +132,7 @@ fn main() -> ExitCode {
         Cmd::Latency(a) => latency::run(&a),
         Cmd::Top(a) => top::run(&a),
         Cmd::View(a) => view::run(&a),
+        Cmd::Schema(a) => schema::run(&a),
         Cmd::LatencyPeer(a) => latency::peer(&a),
         Cmd::Bench(a) => bench::run(&a),
         Cmd::Sweep(a) => sweep::run(&a),

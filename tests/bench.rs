@@ -332,3 +332,24 @@ fn a_sweep_point_is_the_bench_of_its_mission_and_shards_merge_to_the_whole() {
     assert!(!o.status.success() && err.contains("margin_m"), "{err}");
     let _ = std::fs::remove_dir_all(&base);
 }
+
+/// bench.json fits the schema `cpt schema bench` publishes (derived from
+/// the type it is written from): every field written is in it, with its
+/// type, and every required field is there.
+#[test]
+fn bench_json_fits_the_schema_cpt_publishes() {
+    let out = std::env::temp_dir().join(format!("cpt-bench-schema-{}", std::process::id()));
+    let v = bench("2", &out);
+    let o = Command::new(env!("CARGO_BIN_EXE_cpt"))
+        .args(["schema", "bench"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let schema: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    cpt_testkit::json_schema::validate(&schema, &v).unwrap();
+    // It would catch a field the type does not have.
+    let mut extra = v.clone();
+    extra["overall"]["not_a_field"] = serde_json::json!(1);
+    assert!(cpt_testkit::json_schema::validate(&schema, &extra).is_err());
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -403,6 +403,7 @@ fn completions_and_man_pages_cover_every_subcommand() {
         "latency",
         "top",
         "view",
+        "schema",
         "bench",
         "soak",
         "faults",

@@ -259,6 +259,23 @@ fn a_current_that_pushes_the_vehicle_out_is_a_latched_cage_abort() {
         .commands
         .iter()
         .any(|c| c.kind == missionlog::CommandKind::Abort));
+    // Every message of the HIL log fits its channel's schema, the
+    // watchdog's abort and the daemons' loop statistics among them.
+    let checked = cpt_testkit::json_schema::validate_mcap(
+        &std::fs::read(d.out.join("mission.mcap")).unwrap(),
+    )
+    .unwrap();
+    for t in [
+        "/cpt/abort",
+        "/cpt/loop_stats",
+        "/cpt/command",
+        "/cpt/scene",
+    ] {
+        assert!(
+            checked.get(t).is_some_and(|n| *n > 0),
+            "no {t}: {checked:?}"
+        );
+    }
     // Every daemon's log lines, as foxglove.Log in time order, the
     // watchdog's abort among them at ERROR.
     let bytes = std::fs::read(d.out.join(missionlog::daemonlog::DAEMON_LOG)).unwrap();

@@ -228,3 +228,44 @@ fn the_official_python_mcap_reader_opens_a_sim_log() {
     );
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// Every message of a `cpt sim` log fits the JSON schema its channel
+/// carries (derived from the message's type), and those schemas are the
+/// ones `cpt schema log` publishes.
+#[test]
+fn every_message_of_a_sim_log_fits_its_channels_schema() {
+    let out = out_dir("schema");
+    let _ = sim_log(&out);
+    let bytes = std::fs::read(out.join("mission.mcap")).unwrap();
+    let o = cpt(&["schema", "log"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let published: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for t in missionlog::Topic::ALL {
+        assert_eq!(missionlog::schema(t), published[t.name()], "{}", t.name());
+    }
+    let checked = cpt_testkit::json_schema::validate_mcap(&bytes).unwrap();
+    for t in [
+        "/cpt/sample",
+        "/cpt/command",
+        "/cpt/status",
+        "/cpt/behavior",
+        "/cpt/detection",
+        "/cpt/declaration_point",
+        "/cpt/declaration_list",
+        "/cpt/declaration",
+        "/cpt/event",
+        "/cpt/log",
+        "/cpt/location",
+        "/cpt/declared_location",
+        "/cpt/true_source_location",
+        "/cpt/pose",
+        "/cpt/map",
+        "/cpt/scene",
+    ] {
+        assert!(
+            checked.get(t).is_some_and(|n| *n > 0),
+            "no {t}: {checked:?}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}

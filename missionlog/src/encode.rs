@@ -3,15 +3,14 @@
 //! (`cpt view`, over the Foxglove WebSocket protocol) send the same bytes
 //! on the same channels.
 
-use serde_json::{json, Value};
-
 use super::{Entry, Topic};
+use crate::messages as m;
 use crate::writer::{LogClock, LogMeta};
 use cpt_planner::Behavior;
 use cpt_planner::Event;
 use cpt_protocol::codes::AbortCode;
 use cpt_protocol::geo::LocalFrame;
-use cpt_protocol::wire::{LoopWindow, MapGridMsg, Process, StatusMsg};
+use cpt_protocol::wire::{MapGridMsg, Process, StatusMsg};
 
 const TRUE_SOURCE_RGBA: [f64; 4] = [0.1, 0.8, 0.2, 1.0];
 const DECLARED_RGBA: [f64; 4] = [1.0, 0.6, 0.0, 1.0];
@@ -131,22 +130,21 @@ impl<O: Output> Encoder<O> {
             return;
         }
         let p = frame.to_geodetic(x_m, y_m);
-        let v = json!({
-            "timestamp": self.stamp(t_ns),
-            "frame_id": "local",
-            "latitude": p.lat_deg,
-            "longitude": p.lon_deg,
-            "altitude": 0.0,
-            "position_covariance": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            "position_covariance_type": 0,
-        });
+        let v = m::LocationFix {
+            timestamp: self.stamp(t_ns),
+            frame_id: FRAME,
+            latitude: p.lat_deg,
+            longitude: p.lon_deg,
+            altitude: 0.0,
+            position_covariance: [0.0; 9],
+            position_covariance_type: 0,
+        };
         self.write_ser(topic, t_ns, 0, &v);
     }
 
     /// The time of a Foxglove message at mission time `t_ns`.
-    fn stamp(&self, t_ns: u64) -> Value {
-        let at = self.clock.map_or(t_ns, |c| c.log_time(t_ns));
-        json!({"sec": at / 1_000_000_000, "nsec": at % 1_000_000_000})
+    fn stamp(&self, t_ns: u64) -> m::Time {
+        m::Time::of_ns(self.clock.map_or(t_ns, |c| c.log_time(t_ns)))
     }
 
     /// A `foxglove.PoseInFrame` of the vehicle: at `(x, y)` in the local
@@ -154,63 +152,80 @@ impl<O: Output> Encoder<O> {
     /// east, counter-clockwise), or unturned without one.
     fn write_pose(&mut self, t_ns: u64, x_m: f64, y_m: f64, heading_deg: Option<f64>) {
         let yaw = heading_deg.map_or(0.0, |h| (90.0 - h).to_radians());
-        let v = json!({
-            "timestamp": self.stamp(t_ns),
-            "frame_id": "local",
-            "pose": {
-                "position": {"x": x_m, "y": y_m, "z": 0.0},
-                "orientation": {"x": 0.0, "y": 0.0, "z": (yaw / 2.0).sin(), "w": (yaw / 2.0).cos()},
-            },
-        });
+        let v = m::PoseInFrame {
+            timestamp: self.stamp(t_ns),
+            frame_id: FRAME,
+            pose: m::Pose::at(x_m, y_m, yaw),
+        };
         self.write_ser(Topic::Pose, t_ns, 0, &v);
     }
 
     /// A scene entity with every primitive list Foxglove's schema has.
-    fn entity(&self, id: &str, t_ns: u64) -> Value {
-        json!({
-            "timestamp": self.stamp(t_ns),
-            "frame_id": "local",
-            "id": id,
-            "lifetime": {"sec": 0, "nsec": 0},
-            "frame_locked": false,
-            "metadata": [],
-            "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
-            "lines": [], "triangles": [], "texts": [], "models": [],
-        })
+    fn entity(&self, id: &'static str, t_ns: u64) -> m::SceneEntity {
+        m::SceneEntity {
+            timestamp: self.stamp(t_ns),
+            frame_id: FRAME,
+            id,
+            lifetime: m::Time { sec: 0, nsec: 0 },
+            frame_locked: false,
+            metadata: Vec::new(),
+            arrows: Vec::new(),
+            cubes: Vec::new(),
+            spheres: Vec::new(),
+            cylinders: Vec::new(),
+            lines: Vec::new(),
+            triangles: Vec::new(),
+            texts: Vec::new(),
+            models: Vec::new(),
+        }
     }
 
     /// A closed line through `points` (LineType LINE_LOOP = 1).
-    fn line_loop(&self, id: &str, points: &[(f64, f64)], rgba: [f64; 4]) -> Value {
+    fn line_loop(&self, id: &'static str, points: &[(f64, f64)], rgba: [f64; 4]) -> m::SceneEntity {
         let mut e = self.entity(id, 0);
-        let pts: Vec<Value> = points
-            .iter()
-            .map(|(x, y)| json!({"x": x, "y": y, "z": 0.0}))
-            .collect();
-        e["lines"] = json!([{
-            "type": 1,
-            "pose": identity_pose(),
-            "thickness": 1.0,
-            "scale_invariant": false,
-            "points": pts,
-            "color": color(rgba),
-            "colors": [],
-            "indices": [],
-        }]);
+        e.lines.push(m::LinePrimitive {
+            line_type: 1,
+            pose: m::Pose::at(0.0, 0.0, 0.0),
+            thickness: 1.0,
+            scale_invariant: false,
+            points: points
+                .iter()
+                .map(|&(x, y)| m::Vector3 { x, y, z: 0.0 })
+                .collect(),
+            color: m::Color::of(rgba),
+            colors: Vec::new(),
+            indices: Vec::new(),
+        });
         e
     }
 
     /// A 4 m sphere at `(x, y)`.
-    fn sphere(&self, id: &str, t_ns: u64, x_m: f64, y_m: f64, rgba: [f64; 4]) -> Value {
+    fn sphere(
+        &self,
+        id: &'static str,
+        t_ns: u64,
+        x_m: f64,
+        y_m: f64,
+        rgba: [f64; 4],
+    ) -> m::SceneEntity {
         let mut e = self.entity(id, t_ns);
-        let mut pose = identity_pose();
-        pose["position"] = json!({"x": x_m, "y": y_m, "z": 0.0});
-        e["spheres"] =
-            json!([{"pose": pose, "size": {"x": 4.0, "y": 4.0, "z": 4.0}, "color": color(rgba)}]);
+        e.spheres.push(m::SpherePrimitive {
+            pose: m::Pose::at(x_m, y_m, 0.0),
+            size: m::Vector3 {
+                x: 4.0,
+                y: 4.0,
+                z: 4.0,
+            },
+            color: m::Color::of(rgba),
+        });
         e
     }
 
-    fn write_scene(&mut self, t_ns: u64, entities: Vec<Value>) {
-        let v = json!({"deletions": [], "entities": entities});
+    fn write_scene(&mut self, t_ns: u64, entities: Vec<m::SceneEntity>) {
+        let v = m::SceneUpdate {
+            deletions: Vec::new(),
+            entities,
+        };
         self.write_ser(Topic::Scene, t_ns, 0, &v);
     }
 
@@ -229,24 +244,26 @@ impl<O: Output> Encoder<O> {
             data.push(*level);
             data.push(*region);
         }
-        let v = json!({
-            "timestamp": self.stamp(t_ns),
-            "frame_id": "local",
-            "pose": {
-                "position": {"x": g.origin_x_m, "y": g.origin_y_m, "z": 0.0},
-                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+        // NumericType UINT8 = 1.
+        let field = |name, offset| m::PackedElementField {
+            name,
+            offset,
+            numeric_type: 1,
+        };
+        let v = m::Grid {
+            timestamp: self.stamp(t_ns),
+            frame_id: FRAME,
+            pose: m::Pose::at(g.origin_x_m, g.origin_y_m, 0.0),
+            column_count: u32::from(g.nx),
+            cell_size: m::Vector2 {
+                x: g.cell_m,
+                y: g.cell_m,
             },
-            "column_count": g.nx,
-            "cell_size": {"x": g.cell_m, "y": g.cell_m},
-            "row_stride": 2 * u32::from(g.nx),
-            "cell_stride": 2,
-            // NumericType UINT8 = 1.
-            "fields": [
-                {"name": "posterior_level", "offset": 0, "type": 1},
-                {"name": "region", "offset": 1, "type": 1},
-            ],
-            "data": base64::engine::general_purpose::STANDARD.encode(&data),
-        });
+            row_stride: 2 * u32::from(g.nx),
+            cell_stride: 2,
+            fields: vec![field("posterior_level", 0), field("region", 1)],
+            data: base64::engine::general_purpose::STANDARD.encode(&data),
+        };
         self.write_ser(Topic::Map, t_ns, 0, &v);
     }
 
@@ -266,12 +283,11 @@ impl<O: Output> Encoder<O> {
             }
             Entry::Command(c) => self.write_ser(Topic::Command, c.t_ns, c.stamp_ns, c),
             Entry::Status(s) => {
-                let v = status_json(s);
+                let v = status(s);
                 self.write_ser(Topic::Status, s.header.t_ns, s.header.stamp_ns, &v);
             }
             Entry::Event { t_ns, event } => {
-                let (topic, v) = event_json(event);
-                self.write_ser(topic, *t_ns, 0, &v);
+                self.write_event(*t_ns, event);
                 if let Event::SourceDeclared { at, .. } = event {
                     self.declared_source(*t_ns, at.x, at.y);
                 }
@@ -287,48 +303,163 @@ impl<O: Output> Encoder<O> {
                 }
                 self.list.2.push([at.x, at.y]);
                 if index + 1 == *len && self.list.2.len() == *len as usize {
-                    let v = json!({
-                        "t_ns": t_ns,
-                        "len": len,
-                        "points": self.list.2.iter().map(|p| json!({"x_m": p[0], "y_m": p[1]})).collect::<Vec<_>>(),
-                    });
+                    let v = m::DeclarationList {
+                        t_ns: *t_ns,
+                        len: *len,
+                        points: self
+                            .list
+                            .2
+                            .iter()
+                            .map(|&[x_m, y_m]| m::Point { x_m, y_m })
+                            .collect(),
+                    };
                     self.write_ser(Topic::DeclarationList, *t_ns, 0, &v);
                 }
             }
             Entry::Abort(a) => {
-                let v = json!({
-                    "t_ns": a.header.t_ns,
-                    "source": if a.latched { "watchdog" } else { "operator reset" },
-                    "latched": a.latched,
-                    "resets": a.resets,
-                    "reset_reason": a.reset_reason(),
-                    "cause": match AbortCode::decode_cause(a.cause) {
+                let v = m::Abort {
+                    t_ns: Some(a.header.t_ns),
+                    source: if a.latched {
+                        "watchdog"
+                    } else {
+                        "operator reset"
+                    },
+                    latched: a.latched,
+                    resets: Some(a.resets),
+                    reset_reason: Some(a.reset_reason()),
+                    cause: match AbortCode::decode_cause(a.cause) {
                         Ok(None) => "none",
                         Ok(Some(c)) => c.name(),
                         Err(_) => INVALID_CODE,
                     },
-                    "cause_code": a.cause,
-                    "verdict": a.verdict,
-                    "outside_m": a.outside_m,
-                });
+                    cause_code: Some(a.cause),
+                    verdict: Some(a.verdict),
+                    outside_m: a.outside_m,
+                };
                 self.write_ser(Topic::Abort, a.header.t_ns, a.header.stamp_ns, &v);
             }
-            Entry::LoopStats(m) => {
-                let v = json!({
-                    "process": Process::try_from(m.process).map_or(INVALID_CODE, Process::name),
-                    "period_ns": m.period_ns,
-                    "window": window_json(&m.window),
-                    "total": window_json(&m.total),
-                    "reaction_ns": {
-                        "p50": m.reaction_ns[0], "p90": m.reaction_ns[5], "p99": m.reaction_ns[1],
-                        "p999": m.reaction_ns[2], "max": m.reaction_ns[3], "count": m.reaction_ns[4],
+            Entry::LoopStats(s) => {
+                let r = &s.reaction_ns;
+                let v = m::LoopStats {
+                    process: Process::try_from(s.process).map_or(INVALID_CODE, Process::name),
+                    period_ns: s.period_ns,
+                    window: (&s.window).into(),
+                    total: (&s.total).into(),
+                    reaction_ns: m::Reaction {
+                        p50: r[0],
+                        p90: r[5],
+                        p99: r[1],
+                        p999: r[2],
+                        max: r[3],
+                        count: r[4],
                     },
-                    "foreign_epoch": m.foreign_epoch,
-                    "seq_gaps": m.seq_gaps,
-                });
-                self.write_ser(Topic::LoopStats, m.header.t_ns, m.header.stamp_ns, &v);
+                    foreign_epoch: s.foreign_epoch,
+                    seq_gaps: s.seq_gaps,
+                };
+                self.write_ser(Topic::LoopStats, s.header.t_ns, s.header.stamp_ns, &v);
             }
         }
+    }
+
+    /// A planner event on its channel.
+    fn write_event(&mut self, t_ns: u64, e: &Event) {
+        match *e {
+            Event::Switched { from, to, reason } => {
+                let v = m::Switch {
+                    from: from.name(),
+                    to: to.name(),
+                    reason: reason.name(),
+                };
+                self.write_ser(Topic::Behavior, t_ns, 0, &v);
+            }
+            Event::Detection { at, concentration } => {
+                let v = m::Detection {
+                    x_m: at.x,
+                    y_m: at.y,
+                    concentration,
+                };
+                self.write_ser(Topic::Detection, t_ns, 0, &v);
+            }
+            Event::DeclarationPoint {
+                at,
+                along_flow_m,
+                list_len,
+            } => {
+                let v = m::DeclarationPoint {
+                    x_m: at.x,
+                    y_m: at.y,
+                    listed: true,
+                    along_flow_m: Some(along_flow_m),
+                    list_len: Some(list_len),
+                    off_upflow_deg: None,
+                };
+                self.write_ser(Topic::DeclarationPoint, t_ns, 0, &v);
+            }
+            Event::DeclarationPointSkipped { at, off_upflow_deg } => {
+                let v = m::DeclarationPoint {
+                    x_m: at.x,
+                    y_m: at.y,
+                    listed: false,
+                    along_flow_m: None,
+                    list_len: None,
+                    off_upflow_deg: Some(off_upflow_deg),
+                };
+                self.write_ser(Topic::DeclarationPoint, t_ns, 0, &v);
+            }
+            Event::SourceDeclared { at, low_confidence } => {
+                let v = m::Declaration {
+                    x_m: at.x,
+                    y_m: at.y,
+                    low_confidence,
+                };
+                self.write_ser(Topic::Declaration, t_ns, 0, &v);
+            }
+            Event::CageAbort { outside_m } => {
+                let v = m::Abort {
+                    t_ns: None,
+                    source: "planner",
+                    latched: true,
+                    resets: None,
+                    reset_reason: None,
+                    cause: "cage",
+                    cause_code: None,
+                    verdict: None,
+                    outside_m,
+                };
+                self.write_ser(Topic::Abort, t_ns, 0, &v);
+            }
+            Event::MapEstimate {
+                mean,
+                map,
+                region_m2,
+            } => self.write_planner_event(
+                t_ns,
+                m::PlannerEvent::MapEstimate {
+                    mean_x_m: mean.x,
+                    mean_y_m: mean.y,
+                    map_x_m: map.x,
+                    map_y_m: map.y,
+                    region95_m2: region_m2,
+                },
+            ),
+            Event::CloverleafDone { n } => {
+                self.write_planner_event(t_ns, m::PlannerEvent::CloverleafDone { n })
+            }
+            Event::CageOverride { outside_m } => {
+                self.write_planner_event(t_ns, m::PlannerEvent::CageOverride { outside_m })
+            }
+            Event::CageCleared => self.write_planner_event(t_ns, m::PlannerEvent::CageCleared),
+            Event::FaultRaised(f) => {
+                self.write_planner_event(t_ns, m::PlannerEvent::FaultRaised { fault: f.name() })
+            }
+            Event::FaultCleared(f) => {
+                self.write_planner_event(t_ns, m::PlannerEvent::FaultCleared { fault: f.name() })
+            }
+        }
+    }
+
+    fn write_planner_event(&mut self, t_ns: u64, v: m::PlannerEvent) {
+        self.write_ser(Topic::Event, t_ns, 0, &v);
     }
 
     pub(crate) fn write_ser<T: serde::Serialize>(
@@ -363,116 +494,38 @@ impl<O: Output> Encoder<O> {
     }
 }
 
-fn identity_pose() -> Value {
-    json!({
-        "position": {"x": 0.0, "y": 0.0, "z": 0.0},
-        "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
-    })
-}
-
-fn color([r, g, b, a]: [f64; 4]) -> Value {
-    json!({"r": r, "g": g, "b": b, "a": a})
-}
-
-fn window_json(w: &LoopWindow) -> Value {
-    json!({
-        "cycles": w.cycles,
-        "late_p50_ns": w.late_p50_ns, "late_p99_ns": w.late_p99_ns,
-        "late_p999_ns": w.late_p999_ns, "late_max_ns": w.late_max_ns,
-        "compute_p50_ns": w.compute_p50_ns, "compute_p99_ns": w.compute_p99_ns,
-        "compute_max_ns": w.compute_max_ns,
-        "misses": w.misses, "skips": w.skips,
-    })
-}
-
 /// What the log says for a code that is in no table (the raw code is
 /// recorded beside it).
 const INVALID_CODE: &str = "invalid_code";
 
-fn behavior_name(code: u8) -> &'static str {
-    Behavior::try_from(code).map_or(INVALID_CODE, Behavior::name)
-}
+/// The frame every Foxglove message of the log is in: the mission's
+/// local frame, x east, y north.
+const FRAME: &str = "local";
 
-fn status_json(s: &StatusMsg) -> Value {
-    json!({
-        "t_ns": s.header.t_ns,
-        "behavior": behavior_name(s.behavior),
-        "cage_active": s.cage_active,
-        "outside_m": s.outside_m,
-        "detections": s.detections,
-        "declaration_points": s.declaration_points,
-        "list_len": s.list_len,
-        "declared": s.declared,
-        "declared_x_m": s.declared_x_m,
-        "declared_y_m": s.declared_y_m,
-        "faults": s.faults,
-        "track_outs": s.track_outs,
-        "reacquires": s.reacquires,
-        "find_entries": s.find_entries,
-        "cage_overrides": s.cage_overrides,
-        "declared_low_confidence": s.declared_low_confidence,
-        "map_valid": s.map_valid,
-        "map_mean_x_m": s.map_mean_x_m,
-        "map_mean_y_m": s.map_mean_y_m,
-        "map_peak_x_m": s.map_peak_x_m,
-        "map_peak_y_m": s.map_peak_y_m,
-        "map_region_m2": s.map_region_m2,
-        "map_detections": s.map_detections,
-    })
-}
-
-fn event_json(e: &Event) -> (Topic, Value) {
-    match *e {
-        Event::Switched { from, to, reason } => (
-            Topic::Behavior,
-            json!({"from": from.name(), "to": to.name(), "reason": reason.name()}),
-        ),
-        Event::Detection { at, concentration } => (
-            Topic::Detection,
-            json!({"x_m": at.x, "y_m": at.y, "concentration": concentration}),
-        ),
-        Event::DeclarationPoint {
-            at,
-            along_flow_m,
-            list_len,
-        } => (
-            Topic::DeclarationPoint,
-            json!({"x_m": at.x, "y_m": at.y, "along_flow_m": along_flow_m, "listed": true, "list_len": list_len}),
-        ),
-        Event::DeclarationPointSkipped { at, off_upflow_deg } => (
-            Topic::DeclarationPoint,
-            json!({"x_m": at.x, "y_m": at.y, "off_upflow_deg": off_upflow_deg, "listed": false}),
-        ),
-        Event::SourceDeclared { at, low_confidence } => (
-            Topic::Declaration,
-            json!({"x_m": at.x, "y_m": at.y, "low_confidence": low_confidence}),
-        ),
-        Event::MapEstimate {
-            mean,
-            map,
-            region_m2,
-        } => (
-            Topic::Event,
-            json!({"event": "map_estimate", "mean_x_m": mean.x, "mean_y_m": mean.y,
-                   "map_x_m": map.x, "map_y_m": map.y, "region95_m2": region_m2}),
-        ),
-        Event::CageAbort { outside_m } => (
-            Topic::Abort,
-            json!({"source": "planner", "latched": true, "cause": "cage", "outside_m": outside_m}),
-        ),
-        Event::CloverleafDone { n } => (Topic::Event, json!({"event": "cloverleaf_done", "n": n})),
-        Event::CageOverride { outside_m } => (
-            Topic::Event,
-            json!({"event": "cage_override", "outside_m": outside_m}),
-        ),
-        Event::CageCleared => (Topic::Event, json!({"event": "cage_cleared"})),
-        Event::FaultRaised(f) => (
-            Topic::Event,
-            json!({"event": "fault_raised", "fault": f.name()}),
-        ),
-        Event::FaultCleared(f) => (
-            Topic::Event,
-            json!({"event": "fault_cleared", "fault": f.name()}),
-        ),
+fn status(s: &StatusMsg) -> m::Status {
+    m::Status {
+        t_ns: s.header.t_ns,
+        behavior: Behavior::try_from(s.behavior).map_or(INVALID_CODE, Behavior::name),
+        cage_active: s.cage_active,
+        outside_m: s.outside_m,
+        detections: s.detections,
+        declaration_points: s.declaration_points,
+        list_len: s.list_len,
+        declared: s.declared,
+        declared_x_m: s.declared_x_m,
+        declared_y_m: s.declared_y_m,
+        faults: s.faults,
+        track_outs: s.track_outs,
+        reacquires: s.reacquires,
+        find_entries: s.find_entries,
+        cage_overrides: s.cage_overrides,
+        declared_low_confidence: s.declared_low_confidence,
+        map_valid: s.map_valid,
+        map_mean_x_m: s.map_mean_x_m,
+        map_mean_y_m: s.map_mean_y_m,
+        map_peak_x_m: s.map_peak_x_m,
+        map_peak_y_m: s.map_peak_y_m,
+        map_region_m2: s.map_region_m2,
+        map_detections: s.map_detections,
     }
 }

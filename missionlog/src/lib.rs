@@ -24,6 +24,7 @@
 
 pub mod daemonlog;
 pub mod encode;
+pub mod messages;
 pub mod reader;
 pub mod writer;
 
@@ -35,8 +36,9 @@ use cpt_planner::{Behavior, Event, Output, Planner, V2};
 use cpt_protocol::wire::STATUS_LIST_HEAD;
 
 pub use encode::{Encoder, Output as EncoderOutput};
+pub use messages::schema;
 pub use reader::{read, MissionLog};
-pub use writer::{schema, LogClock, LogMeta, LogWriter, Overflow, Written};
+pub use writer::{LogClock, LogMeta, LogWriter, Overflow, Written};
 
 /// MCAP profile string of cpt mission logs; bumped with the record layout.
 pub const PROFILE: &str = "cpt-mission-log.v1";
@@ -156,7 +158,7 @@ impl Topic {
 }
 
 /// Where a command came from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum CommandKind {
     /// The planner's answer to the sample `sample_seq`.
@@ -170,7 +172,7 @@ pub enum CommandKind {
 }
 
 /// A command as it left the executive.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct CommandRecord {
     pub t_ns: u64,
     pub stamp_ns: u64,
@@ -184,7 +186,7 @@ pub struct CommandRecord {
 }
 
 /// A sample as the planner received it, with its publication stamp.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SampleRecord {
     pub stamp_ns: u64,
     pub sample: SensorSample,

@@ -606,9 +606,18 @@ fn the_foxglove_layout_names_only_channels_and_fields_the_log_has() {
     for r in refs {
         let (topic, fields) = r.split_once('.').map_or((r.as_str(), ""), |(t, f)| (t, f));
         let t = Topic::from_name(topic).unwrap_or_else(|| panic!("{r}: no channel {topic}"));
-        let mut s = super::writer::schema(t);
+        let root = super::schema(t);
+        // A field's schema, through the schema's local `$ref`s.
+        let resolve = |s: serde_json::Value| match s["$ref"].as_str() {
+            Some(r) => root
+                .pointer(r.trim_start_matches('#'))
+                .cloned()
+                .unwrap_or(serde_json::Value::Null),
+            None => s,
+        };
+        let mut s = root.clone();
         for f in fields.split('.').filter(|f| !f.is_empty()) {
-            s = s["properties"][f].clone();
+            s = resolve(resolve(s)["properties"][f].clone());
             assert!(!s.is_null(), "{r}: {f} is not a field of {topic}");
         }
     }

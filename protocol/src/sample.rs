@@ -15,9 +15,12 @@ use crate::Nanos;
 
 /// A scalar field of a sample.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[cfg_attr(feature = "wire", derive(ZeroCopySend), type_name("cpt::Scalar.v1"))]
 #[repr(C)]
 pub struct Scalar {
+    /// `null` when not a number.
+    #[cfg_attr(feature = "schema", schemars(with = "Option<f64>"))]
     pub value: f64,
     /// Sample time minus reading time, ns (0 when never valid).
     pub age_ns: u64,
@@ -26,10 +29,14 @@ pub struct Scalar {
 
 /// A 2-vector field of a sample (x east, y north).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[cfg_attr(feature = "wire", derive(ZeroCopySend), type_name("cpt::Vector2.v1"))]
 #[repr(C)]
 pub struct Vector2 {
+    /// `null` when not a number (also `y`).
+    #[cfg_attr(feature = "schema", schemars(with = "Option<f64>"))]
     pub x: f64,
+    #[cfg_attr(feature = "schema", schemars(with = "Option<f64>"))]
     pub y: f64,
     pub age_ns: u64,
     pub valid: bool,
@@ -37,6 +44,7 @@ pub struct Vector2 {
 
 /// One fixed-rate sample of everything the planner sees.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[cfg_attr(
     feature = "wire",
     derive(ZeroCopySend),

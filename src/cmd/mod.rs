@@ -14,6 +14,7 @@ pub mod log;
 pub mod record;
 pub mod replay_bytes;
 pub mod run;
+pub mod schema;
 pub mod sim;
 pub mod soak;
 pub mod sweep;

@@ -8,6 +8,10 @@
 //!   scenario files).
 //! * [`daemon_refuses_unreadable_mission`]: the start-up check every daemon
 //!   binary's test runs.
+//! * [`json_schema::validate`]: what cpt writes checked against the JSON
+//!   schema it publishes for it.
+
+pub mod json_schema;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
