@@ -408,7 +408,10 @@ pub struct SourceMap {
     /// The samples of each such period make one reading (a detection if
     /// any detected).
     pub update_period_s: f64,
-    /// Longest distance upflow of a reading that a source is considered.
+    /// Longest distance upflow of a reading that a source is considered
+    /// (the map takes at most its grid's diagonal). The default reaches
+    /// every cell: a shorter reach never credits a far source with the
+    /// detections beyond it, and the map then declares downflow of it.
     pub max_range_m: f64,
     /// Cross-flow variance of the plume at the reading per metre of travel
     /// from the source (sigma_c^2 = near_width_m^2 + this x distance).
@@ -482,7 +485,7 @@ impl Default for SourceMap {
             cell_m: 2.0,
             margin_m: 10.0,
             update_period_s: 1.0,
-            max_range_m: 150.0,
+            max_range_m: MAX_DISTANCE_M,
             cross_spread_m2_per_m: 1.5,
             near_width_m: 1.0,
             direction_sigma_deg: 8.0,

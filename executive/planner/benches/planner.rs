@@ -43,6 +43,13 @@ fn main() {
     ticks(&with_map);
     split(&with_map);
     map_costs(&with_map);
+    // The baseline: the map's reach before it covered the OpArea.
+    let mut short = with_map.clone();
+    if let Some(m) = short.map.as_mut() {
+        m.max_range_m = 150.0;
+    }
+    println!("the same map with a 150 m reach (the baseline, before 400 m):");
+    map_costs(&short);
 }
 
 /// With the map: the command path (`step`) and the deferred work

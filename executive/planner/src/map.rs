@@ -10,7 +10,8 @@
 //! * The model of one reading at `p`, for a source in cell `s`, with `a`
 //!   the distance from `s` to `p` along the flow estimate (downflow
 //!   positive) and `c` the distance across it:
-//!   - `a <= 0` or `a > max_range_m`: the source cannot have reached `p`;
+//!   - `a <= 0` or `a > max_range_m` (at most the grid's diagonal): the
+//!     source cannot have reached `p`;
 //!     a detection there is a false alarm (`p_false`);
 //!   - else `P(detect) = p_false + p_d · rise(a) · (σ_i / σ_t) ·
 //!     exp(-c² / 2σ_t²)`, with the instantaneous plume width
@@ -92,6 +93,9 @@ pub struct MapSnapshot {
 #[derive(Clone, Debug)]
 pub struct SourceMap {
     cfg: MapConfig,
+    /// How far upflow a reading implicates cells: `max_range_m`, at most
+    /// the grid's diagonal.
+    range_m: f64,
     x0: f64,
     y0: f64,
     nx: usize,
@@ -133,14 +137,20 @@ impl SourceMap {
         let y0 = a.y_min_m - m.margin_m;
         let nx = ((a.x_max_m + m.margin_m - x0) / m.cell_m).ceil().max(1.0) as usize;
         let ny = ((a.y_max_m + m.margin_m - y0) / m.cell_m).ceil().max(1.0) as usize;
-        let n_table = ((m.max_range_m / TABLE_STEP_M).ceil() as usize + 2).min(MAX_TABLE);
+        // No cell of the grid is farther from a reading than its diagonal:
+        // a longer reach changes nothing but the cost.
+        let range_m = m
+            .max_range_m
+            .min((nx as f64 * m.cell_m).hypot(ny as f64 * m.cell_m));
+        let n_table = ((range_m / TABLE_STEP_M).ceil() as usize + 2).min(MAX_TABLE);
         let theta = m.direction_sigma_deg.to_radians();
-        let far = m.max_range_m;
+        let far = range_m;
         let far_var = m.near_width_m * m.near_width_m
             + m.cross_spread_m2_per_m * far
             + (far * theta) * (far * theta);
         Some(SourceMap {
             cfg: m,
+            range_m,
             x0,
             y0,
             nx,
@@ -279,7 +289,7 @@ impl SourceMap {
             self.non_detections += 1;
         }
         let cross = V2::new(-down.y, down.x);
-        let up_end = p - down * self.cfg.max_range_m;
+        let up_end = p - down * self.range_m;
         let w = self.max_half_width_m;
         let (lo_x, hi_x) = (p.x.min(up_end.x) - w, p.x.max(up_end.x) + w);
         let (lo_y, hi_y) = (p.y.min(up_end.y) - w, p.y.max(up_end.y) + w);
@@ -298,7 +308,7 @@ impl SourceMap {
             for i in i0..i1 {
                 let d = p - self.centre(i, j);
                 let a = d.dot(&down);
-                if a <= 0.0 || a > self.cfg.max_range_m {
+                if a <= 0.0 || a > self.range_m {
                     continue;
                 }
                 let c = d.dot(&cross);
@@ -644,6 +654,84 @@ mod tests {
             along_unknown > along_known + 2.0,
             "{along_known:.1} m downflow with the altitude, {along_unknown:.1} m without"
         );
+    }
+
+    /// Readings on the axis of a plume from `source` flowing west at
+    /// 5 cm/s, drawn from the map's prior as in [`survey_at`], by a vehicle
+    /// tracking it upflow at 1.5 m/s from `from_x` to `to_x`, with a
+    /// cross-flow sweep out of the plume each 30 m (the contact lost,
+    /// found again).
+    fn track_up(map: &mut SourceMap, source: V2, from_x: f64, to_x: f64) {
+        let flow = V2::new(-0.05, 0.0);
+        let mut t = Nanos::ZERO;
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        let mut x = from_x;
+        let mut next_sweep = from_x + 30.0;
+        while x < to_x {
+            let mut at = vec![V2::new(x, source.y)];
+            if x >= next_sweep {
+                next_sweep += 30.0;
+                at.extend((1..12).map(|k| V2::new(x, source.y + 2.0 * k as f64)));
+                at.extend((1..12).rev().map(|k| V2::new(x, source.y + 2.0 * k as f64)));
+            }
+            for p in at {
+                let (a, c) = (source.x - p.x, p.y - source.y);
+                let prob = if a > 0.0 {
+                    let var = 1.0 + 1.5 * a;
+                    0.67 * (1.0 - (-(a / 7.0) * (a / 7.0)).exp()) * (-c * c / (2.0 * var)).exp()
+                } else {
+                    0.0
+                };
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                let hit = ((rng >> 11) as f64 / (1u64 << 53) as f64) < prob;
+                t = t.saturating_add(Nanos::from_secs(1));
+                map.observe(t, p, None, hit, flow);
+            }
+            x += 1.5;
+        }
+        map.update_estimate(t);
+    }
+
+    #[test]
+    fn a_source_far_upflow_of_the_first_detections_is_credited_with_them() {
+        // The vehicle meets the plume 260 m downflow of its source and
+        // tracks it up to 30 m short of it. With a reach of 150 m the
+        // cells near the source were never credited with the first
+        // detections, and the map settles on a small region downflow
+        // of it (seen in the simulated water: declarations 100 m
+        // downflow); reaching the whole grid, the source stays inside
+        // the region.
+        let source = V2::new(120.0, 0.0);
+        let short = MapCfg {
+            max_range_m: 150.0,
+            ..MapCfg::default()
+        };
+        let mut near = SourceMap::new(&mission(short)).unwrap();
+        track_up(&mut near, source, -140.0, 90.0);
+        let mut whole = SourceMap::new(&mission(MapCfg::default())).unwrap();
+        track_up(&mut whole, source, -140.0, 90.0);
+        let (en, ew) = (near.estimate().unwrap(), whole.estimate().unwrap());
+        // Measured: 150 m, mean 94 m downflow, 816 m2 without the source;
+        // the whole grid, mean 8 m downflow, the source inside.
+        assert!(whole.in_region(source), "whole reach: mean {:?}", ew.mean);
+        assert!(
+            (ew.mean - source).norm() < 15.0,
+            "whole reach: {:?}",
+            ew.mean
+        );
+        assert!(!near.in_region(source), "150 m: mean {:?}", en.mean);
+        assert!(en.mean.x < source.x - 50.0, "150 m: mean {:?}", en.mean);
+        // A reach past the grid's diagonal is the diagonal: the same map,
+        // bit for bit.
+        let far = MapCfg {
+            max_range_m: 400.0,
+            ..MapCfg::default()
+        };
+        let mut four = SourceMap::new(&mission(far)).unwrap();
+        track_up(&mut four, source, -140.0, 90.0);
+        assert_eq!(four.log_posterior(), whole.log_posterior());
     }
 
     #[test]
