@@ -609,15 +609,20 @@ mod tests {
                 } else {
                     0.0
                 };
-                rng ^= rng << 13;
-                rng ^= rng >> 7;
-                rng ^= rng << 17;
-                let hit = ((rng >> 11) as f64 / (1u64 << 53) as f64) < p;
+                let hit = chance(&mut rng, p);
                 t = t.saturating_add(Nanos::from_secs(1));
                 map.observe(t, V2::new(x, y), altitude_m, hit, flow);
             }
         }
         map.update_estimate(t);
+    }
+
+    /// True with probability `p` (xorshift64 on `rng`).
+    fn chance(rng: &mut u64, p: f64) -> bool {
+        *rng ^= *rng << 13;
+        *rng ^= *rng >> 7;
+        *rng ^= *rng << 17;
+        ((*rng >> 11) as f64 / (1u64 << 53) as f64) < p
     }
 
     fn survey(map: &mut SourceMap, source: V2, rise_m: f64) {
@@ -682,10 +687,7 @@ mod tests {
                 } else {
                     0.0
                 };
-                rng ^= rng << 13;
-                rng ^= rng >> 7;
-                rng ^= rng << 17;
-                let hit = ((rng >> 11) as f64 / (1u64 << 53) as f64) < prob;
+                let hit = chance(&mut rng, prob);
                 t = t.saturating_add(Nanos::from_secs(1));
                 map.observe(t, p, None, hit, flow);
             }
