@@ -389,6 +389,62 @@ port = {{ kind = "udp", bind = "{flow}" }}
             "{row}"
         );
     }
+    // The same recording as the ports themselves (kind = "replay"): the
+    // drivers of `cpt check --ports`, as the daemons', read it at its pace
+    // and decode every frame.
+    let replayed = mission
+        .replace(
+            &format!(
+                "{{ kind = \"tcp\", connect = \"{}\", reconnect_s = 0.1 }}",
+                front.local_addr().unwrap()
+            ),
+            &format!(
+                "{{ kind = \"replay\", file = \"{}\", stream = \"frontseat\" }}",
+                rec.display()
+            ),
+        )
+        .replace(
+            &format!(
+                "{{ kind = \"serial\", path = \"{}\", baud = 19200 }}",
+                pty.slave_path.display()
+            ),
+            &format!(
+                "{{ kind = \"replay\", file = \"{}\", stream = \"fluorometer\" }}",
+                rec.display()
+            ),
+        )
+        .replace(
+            &format!("{{ kind = \"udp\", bind = \"{flow}\" }}"),
+            &format!(
+                "{{ kind = \"replay\", file = \"{}\", stream = \"flow\" }}",
+                rec.display()
+            ),
+        );
+    assert_eq!(
+        replayed.matches("kind = \"replay\"").count(),
+        3,
+        "{replayed}"
+    );
+    let file = scratch("replayed.toml", replayed.as_bytes());
+    let o = cpt(&["check", "--ports", "--seconds", "4", file.to_str().unwrap()]);
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{said}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for stream in ["fluorometer", "flow", "frontseat"] {
+        let row = said
+            .lines()
+            .find(|l| l.trim_start().starts_with(stream))
+            .unwrap_or_else(|| panic!("no {stream} row:\n{said}"));
+        assert!(
+            row.contains("replay ")
+                && row.contains(" 0 rejected")
+                && !row.contains(" 0 frames accepted"),
+            "{row}"
+        );
+    }
 }
 
 /// Completions and man pages come from the same clap definitions as the

@@ -50,6 +50,10 @@ pub enum Port {
     Udp { bind: String },
     /// A TCP client; it reconnects after this long when the peer goes.
     Tcp { connect: String, reconnect_s: f64 },
+    /// A recorded byte file (`cpt record`, `--record-bytes`): the bytes
+    /// received on the recording's stream `stream`, played back at the
+    /// pace they were received; what is written to it is discarded.
+    Replay { file: PathBuf, stream: String },
 }
 
 /// `kind` of a port.
@@ -59,6 +63,7 @@ pub enum PortKind {
     Serial,
     Udp,
     Tcp,
+    Replay,
 }
 
 /// A port table as written: `kind` and the keys of every kind.
@@ -75,6 +80,8 @@ pub struct PortKeys {
     bind: Option<String>,
     connect: Option<String>,
     reconnect_s: Option<f64>,
+    file: Option<PathBuf>,
+    stream: Option<String>,
 }
 
 impl TryFrom<PortKeys> for Port {
@@ -85,6 +92,7 @@ impl TryFrom<PortKeys> for Port {
             PortKind::Serial => "serial",
             PortKind::Udp => "udp",
             PortKind::Tcp => "tcp",
+            PortKind::Replay => "replay",
         };
         // Keys of another kind are an error, named.
         let present = [
@@ -97,6 +105,8 @@ impl TryFrom<PortKeys> for Port {
             ("bind", k.bind.is_some(), PortKind::Udp),
             ("connect", k.connect.is_some(), PortKind::Tcp),
             ("reconnect_s", k.reconnect_s.is_some(), PortKind::Tcp),
+            ("file", k.file.is_some(), PortKind::Replay),
+            ("stream", k.stream.is_some(), PortKind::Replay),
         ];
         if let Some((key, _, _)) = present.iter().find(|(_, set, of)| *set && *of != k.kind) {
             return Err(format!(
@@ -119,6 +129,10 @@ impl TryFrom<PortKeys> for Port {
             PortKind::Tcp => Port::Tcp {
                 connect: k.connect.ok_or_else(|| need("connect"))?,
                 reconnect_s: k.reconnect_s.unwrap_or_else(default_reconnect_s),
+            },
+            PortKind::Replay => Port::Replay {
+                file: k.file.ok_or_else(|| need("file"))?,
+                stream: k.stream.ok_or_else(|| need("stream"))?,
             },
         })
     }
@@ -176,6 +190,7 @@ impl Port {
             ),
             Port::Udp { bind } => format!("udp {bind}"),
             Port::Tcp { connect, .. } => format!("tcp {connect}"),
+            Port::Replay { file, stream } => format!("replay {} {stream}", file.display()),
         }
     }
 
@@ -232,6 +247,20 @@ impl Port {
                     "must be host:port, e.g. \"192.168.1.10:29500\"",
                 );
                 v.within(&format!("{field}.reconnect_s"), *reconnect_s, 0.05, 60.0);
+            }
+            Port::Replay { file, stream } => {
+                v.require(
+                    !file.as_os_str().is_empty(),
+                    &format!("{field}.file"),
+                    "\"\"",
+                    "must name a byte recording (cpt record, --record-bytes)",
+                );
+                v.require(
+                    !stream.is_empty(),
+                    &format!("{field}.stream"),
+                    "\"\"",
+                    "must name one of the recording's streams (fluorometer, flow, nav, frontseat)",
+                );
             }
         }
     }
@@ -476,10 +505,10 @@ impl Interface {
             Some(f) => {
                 f.port.check("interface.frontseat.port", v);
                 v.require(
-                    matches!(f.port, Port::Tcp { .. }),
+                    matches!(f.port, Port::Tcp { .. } | Port::Replay { .. }),
                     "interface.frontseat.port.kind",
                     f.port.describe(),
-                    "must be tcp (the Bluefin SPI runs over TCP)",
+                    "must be tcp (the Bluefin SPI runs over TCP), or replay (a recording of it)",
                 );
                 v.within("interface.frontseat.heartbeat_s", f.heartbeat_s, 0.1, 10.0);
                 v.within(

@@ -1,5 +1,6 @@
-//! Byte ports: serial ttys, UDP, TCP clients. Non-blocking, polled
-//! together to an absolute deadline, never a panic on what the peer does.
+//! Byte ports: serial ttys, UDP, TCP clients, and byte recordings played
+//! back. Non-blocking, polled together to an absolute deadline, never a
+//! panic on what the peer does.
 //!
 //! Contract:
 //! * [`ByteStream::open`] never blocks: a serial device that is not there
@@ -19,6 +20,14 @@
 //!   was not scheduled for a while still knows when each datagram came; a
 //!   tty or TCP read is stamped when it is made (no kernel stamp exists
 //!   for them).
+//! * A replay port (`kind = "replay"`) plays a recording's received
+//!   stream at the pace it was received: a feeder thread writes each
+//!   recorded read, when it falls due, into one end of a Unix
+//!   `SOCK_SEQPACKET` pair (read boundaries kept, as a datagram's), and
+//!   the port reads the other end like any descriptor, so the daemon's
+//!   loop, framing, time alignment and stamps are those of the real port.
+//!   What the daemon writes to it is read and discarded. At the
+//!   recording's end the port closes for good (never replayed twice).
 
 use std::io;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
@@ -66,6 +75,15 @@ enum Transport {
     Serial(SerialSpec),
     Udp(SocketAddr),
     Tcp { host: String, port: u16 },
+    Replay(ReplaySpec),
+}
+
+/// A recorded stream to play back.
+struct ReplaySpec {
+    /// (reception ns on the recording's clock, bytes), in reception order.
+    reads: std::sync::Arc<Vec<(u64, Vec<u8>)>>,
+    /// Played to its end: never reopened.
+    played: bool,
 }
 
 #[derive(Clone, Debug)]
@@ -163,6 +181,39 @@ impl ByteStream {
                     (reconnect_s * 1e9) as u64,
                 )
             }
+            Port::Replay { file, stream } => {
+                let rec = crate::record::read(file).map_err(cfg_err)?;
+                let rx = |s: &crate::record::RecordedPort| s.direction == "rx";
+                let i = rec
+                    .streams
+                    .iter()
+                    .position(|s| rx(s) && s.name == *stream)
+                    .ok_or_else(|| {
+                        let have: Vec<&str> = rec
+                            .streams
+                            .iter()
+                            .filter(|s| rx(s))
+                            .map(|s| s.name.as_str())
+                            .collect();
+                        cfg_err(format!(
+                            "{}: no received stream {stream:?} (it has {have:?})",
+                            file.display()
+                        ))
+                    })?;
+                let reads = rec
+                    .reads
+                    .into_iter()
+                    .filter(|(k, _, _)| *k == i)
+                    .map(|(_, t, b)| (t, b))
+                    .collect();
+                (
+                    Transport::Replay(ReplaySpec {
+                        reads: std::sync::Arc::new(reads),
+                        played: false,
+                    }),
+                    u64::MAX,
+                )
+            }
         };
         let mut s = ByteStream {
             name: name.to_string(),
@@ -211,6 +262,8 @@ impl ByteStream {
                     Transport::Serial(spec) => open_serial(&self.name, spec).map(State::Open),
                     Transport::Udp(addr) => open_udp(&self.name, *addr).map(State::Open),
                     Transport::Tcp { host, port } => start_connect(&self.name, host, *port),
+                    Transport::Replay(spec) if spec.played => return,
+                    Transport::Replay(spec) => open_replay(&self.name, spec).map(State::Open),
                 };
                 match r {
                     Ok(st) => {
@@ -223,7 +276,7 @@ impl ByteStream {
                     Err(e) => {
                         self.note_err(e.to_string());
                         self.state = State::Closed {
-                            retry_at: now + self.reconnect_ns,
+                            retry_at: now.saturating_add(self.reconnect_ns),
                         };
                     }
                 }
@@ -243,7 +296,7 @@ impl ByteStream {
                 Err(e) => {
                     self.note_err(format!("{}: connect: {e}", self.name));
                     self.state = State::Closed {
-                        retry_at: now + self.reconnect_ns,
+                        retry_at: now.saturating_add(self.reconnect_ns),
                     };
                 }
             },
@@ -300,6 +353,13 @@ impl ByteStream {
             return Read::Bytes(n as usize);
         }
         let err = io::Error::last_os_error();
+        if let (0, Transport::Replay(spec)) = (n, &mut self.transport) {
+            // The feeder closed its end: the recording has been played.
+            spec.played = true;
+            tracing::info!(port = %self.name, reads = self.counters.reads, "recording played to its end");
+            self.state = State::Closed { retry_at: u64::MAX };
+            return Read::Closed;
+        }
         if n == 0 && matches!(self.transport, Transport::Serial(_)) {
             // A raw tty with VMIN = VTIME = 0 reads 0 when it has nothing;
             // a hung-up one (adapter unplugged, pty master closed) says so
@@ -389,7 +449,7 @@ impl ByteStream {
             tracing::warn!(port = %self.name, "port lost: {why}");
         }
         self.state = State::Closed {
-            retry_at: now + self.reconnect_ns,
+            retry_at: now.saturating_add(self.reconnect_ns),
         };
     }
 }
@@ -491,6 +551,85 @@ impl PortSet {
                     Read::Idle | Read::Closed => break,
                 }
             }
+        }
+    }
+}
+
+/// A replay port's descriptor: one end of a Unix `SOCK_SEQPACKET` pair
+/// (non-blocking); a feeder thread writes the recorded reads into the
+/// other at their times, relative to now, and discards what comes back.
+fn open_replay(name: &str, spec: &ReplaySpec) -> Result<OwnedFd, PortError> {
+    let mut fds = [0 as libc::c_int; 2];
+    // SAFETY: socketpair(2) writes two descriptors into `fds`.
+    let r = unsafe {
+        libc::socketpair(
+            libc::AF_UNIX,
+            libc::SOCK_SEQPACKET | libc::SOCK_CLOEXEC,
+            0,
+            fds.as_mut_ptr(),
+        )
+    };
+    if r != 0 {
+        return Err(io_err(name, "socketpair")(io::Error::last_os_error()));
+    }
+    // SAFETY: both descriptors were just made and are owned here alone.
+    let (ours, theirs) = unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
+    // SAFETY: fcntl(2) on a descriptor owned here.
+    let set = unsafe {
+        let fl = libc::fcntl(ours.as_raw_fd(), libc::F_GETFL);
+        fl >= 0 && libc::fcntl(ours.as_raw_fd(), libc::F_SETFL, fl | libc::O_NONBLOCK) == 0
+    };
+    if !set {
+        return Err(io_err(name, "O_NONBLOCK")(io::Error::last_os_error()));
+    }
+    let reads = std::sync::Arc::clone(&spec.reads);
+    std::thread::Builder::new()
+        .name(format!("cpt-replay-{name}"))
+        .spawn(move || feed_replay(&theirs, &reads, monotonic_ns()))
+        .map_err(io_err(name, "replay thread"))?;
+    Ok(ours)
+}
+
+/// Write each recorded read into `fd` when it falls due (`start` plus its
+/// distance from the first read), reading and discarding what the port's
+/// owner writes meanwhile; returns at the end (dropping `fd` is the
+/// reader's end of file) or when the reader has gone.
+fn feed_replay(fd: &OwnedFd, reads: &[(u64, Vec<u8>)], start: u64) {
+    let raw = fd.as_raw_fd();
+    let first = reads.first().map_or(0, |r| r.0);
+    let mut sink = [0u8; 4096];
+    for (rx, bytes) in reads {
+        let due = start.saturating_add(rx.saturating_sub(first));
+        loop {
+            let now = monotonic_ns();
+            if now >= due {
+                break;
+            }
+            let wait = (due - now).min(100_000_000);
+            let ts = libc::timespec {
+                tv_sec: (wait / 1_000_000_000) as libc::time_t,
+                tv_nsec: (wait % 1_000_000_000) as libc::c_long,
+            };
+            let mut p = libc::pollfd {
+                fd: raw,
+                events: libc::POLLIN,
+                revents: 0,
+            };
+            // SAFETY: one valid pollfd.
+            let n = unsafe { libc::ppoll(&mut p, 1, &ts, std::ptr::null()) };
+            if n > 0 {
+                if p.revents & (libc::POLLHUP | libc::POLLERR) != 0 {
+                    return;
+                }
+                // SAFETY: reading into a valid local buffer from our fd.
+                let _ = unsafe { libc::read(raw, sink.as_mut_ptr().cast(), sink.len()) };
+            }
+        }
+        // SAFETY: writing a valid slice to our fd; a reader that has gone
+        // gives EPIPE (SIGPIPE is ignored by the daemons) and ends the feed.
+        let n = unsafe { libc::send(raw, bytes.as_ptr().cast(), bytes.len(), libc::MSG_NOSIGNAL) };
+        if n < 0 {
+            return;
         }
     }
 }
@@ -1199,5 +1338,92 @@ mod tests {
         assert_eq!(p.counters.opens, 2);
         peer.write_all(b"again\n").unwrap();
         assert_eq!(read_all(&mut p, 6), b"again\n");
+    }
+
+    /// A replay port gives the recorded stream's reads, each whole, in
+    /// order and never before its time; discards what is written to it;
+    /// closes for good at the end; and a stream the recording does not
+    /// have is a configuration error naming the file and what it has.
+    #[test]
+    fn a_replay_port_plays_the_recorded_stream_at_its_pace_once() {
+        use crate::record::{ByteRecorder, RecordClock, RecordedPort};
+        let path = std::env::temp_dir().join(format!("cpt-replay-{}.mcap", std::process::id()));
+        let streams = [
+            RecordedPort {
+                name: "flow".into(),
+                port: "udp 0.0.0.0:5001".into(),
+                direction: "rx".into(),
+            },
+            RecordedPort {
+                name: "frontseat".into(),
+                port: "tcp 10.0.0.1:29500".into(),
+                direction: "tx".into(),
+            },
+        ];
+        let rec = ByteRecorder::create(&path, RecordClock::Monotonic, 0, &streams, &[]).unwrap();
+        rec.record(0, 1_000_000_000, b"first datagram");
+        rec.record(1, 1_010_000_000, b"$BPRMB,sent,not replayed\r\n");
+        rec.record(0, 1_060_000_000, b"second");
+        rec.record(0, 1_120_000_000, b"third");
+        rec.finish().unwrap();
+
+        let port = Port::Replay {
+            file: path.clone(),
+            stream: "flow".into(),
+        };
+        let mut set = PortSet::new(vec![ByteStream::new("flow", &port).unwrap()]);
+        let mut got: Vec<(Vec<u8>, u64)> = Vec::new();
+        let end = monotonic_ns() + 10_000_000_000;
+        while got.len() < 3 && monotonic_ns() < end {
+            set.poll_until(monotonic_ns() + 50_000_000, |_, b, t| {
+                got.push((b.to_vec(), t))
+            });
+            // Written bytes go nowhere and cost nothing.
+            assert!(set.ports[0].write(b"$BPLOG,ALL,ON*00\r\n", monotonic_ns()) || got.is_empty());
+        }
+        let bytes: Vec<&[u8]> = got.iter().map(|(b, _)| b.as_slice()).collect();
+        assert_eq!(bytes, [&b"first datagram"[..], b"second", b"third"]);
+        // Never early: 60 ms and 120 ms after the first, as recorded.
+        assert!(
+            got[1].1 - got[0].1 >= 55_000_000,
+            "{:?}",
+            got[1].1 - got[0].1
+        );
+        assert!(
+            got[2].1 - got[0].1 >= 115_000_000,
+            "{:?}",
+            got[2].1 - got[0].1
+        );
+        // The end: closed, and not played again.
+        let end = monotonic_ns() + 5_000_000_000;
+        while set.ports[0].is_open() && monotonic_ns() < end {
+            set.poll_until(monotonic_ns() + 50_000_000, |_, b, _| {
+                panic!("played again: {b:?}")
+            });
+        }
+        assert!(!set.ports[0].is_open());
+        set.poll_until(monotonic_ns() + 300_000_000, |_, b, _| {
+            panic!("played again: {b:?}")
+        });
+        assert_eq!(set.ports[0].counters.opens, 1);
+        assert_eq!(set.ports[0].counters.reads, 3);
+
+        let missing = Port::Replay {
+            file: path.clone(),
+            stream: "fluorometer".into(),
+        };
+        let e = ByteStream::new("fluorometer", &missing)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains(&path.display().to_string())
+                && e.contains("\"fluorometer\"")
+                && e.contains("flow"),
+            "{e}"
+        );
+        let _ = std::fs::remove_file(&path);
+        let e = ByteStream::new("flow", &port).err().unwrap().to_string();
+        assert!(e.contains(&path.display().to_string()), "{e}");
     }
 }
