@@ -581,6 +581,123 @@ fn a_mission_over_the_byte_interface_declares_through_the_real_drivers_and_front
         std::fs::read(out.join("replay-b/mission.mcap")).unwrap(),
         "two replays of the same bytes differ"
     );
+    replay_with_the_daemons(&out);
+}
+
+/// The recordings of a byte-level run re-flown by the vehicle profile's
+/// own daemons (no simulator): `cpt replay-bytes --daemons-mission` turns
+/// every port into a replay port of its recorded stream; cpt-watchdog,
+/// cpt-executive, cpt-sensors and cpt-frontseat run on it in a vehicle
+/// domain for some seconds of the recording. Every frame decodes, nothing
+/// aborts, and every navigated position the executive receives is one the
+/// original run's executive received, bit for bit (the same bytes through
+/// the same drivers).
+fn replay_with_the_daemons(out: &Path) {
+    let mission = out.join("replay-daemons.toml");
+    let o = cpt()
+        .arg("replay-bytes")
+        .arg(out.join("bytes-sensors.mcap"))
+        .arg(out.join("bytes-frontseat.mcap"))
+        .arg("--config")
+        .arg(out.join("hil-bytes/mission.toml"))
+        .arg("--daemons-mission")
+        .arg(&mission)
+        .output()
+        .unwrap();
+    let (o_out, o_err) = check(&o);
+    assert!(o.status.success(), "{o_out}\n{o_err}");
+    let name = format!("rpd{}", std::process::id() % 100_000);
+    let domain = Domain::new(&name, DomainKind::Vehicle, &default_ipc_root()).unwrap();
+    domain.purge();
+    let dir = out.join("replay-daemons");
+    std::fs::create_dir_all(&dir).unwrap();
+    let bin = |d: &str| Path::new(env!("CARGO_BIN_EXE_cpt")).with_file_name(d);
+    let spawn = |d: &str, extra: &[&std::ffi::OsStr]| {
+        let log = std::fs::File::create(dir.join(format!("{d}.log"))).unwrap();
+        Command::new(bin(d))
+            .args(["--domain", &name, "--vehicle", "--config"])
+            .arg(&mission)
+            .args(extra)
+            .current_dir(root())
+            .stdout(log.try_clone().unwrap())
+            .stderr(log)
+            .spawn()
+            .unwrap()
+    };
+    let latch = dir.join("abort.latch");
+    let log = dir.join("mission.mcap");
+    let mut daemons = [
+        spawn(
+            "cpt-watchdog",
+            &["--latch-file".as_ref(), latch.as_os_str()],
+        ),
+        spawn("cpt-executive", &["--log".as_ref(), log.as_os_str()]),
+        spawn("cpt-sensors", &[]),
+        spawn("cpt-frontseat", &[]),
+    ];
+    // Some seconds of the recording (it plays at the pace it was made).
+    let ticks = dir.join("cpt-executive.log");
+    assert!(
+        wait_for_log(&ticks, "find_plume", Duration::from_secs(30)),
+        "the replayed mission did not start its search"
+    );
+    std::thread::sleep(Duration::from_secs(8));
+    for d in daemons.iter_mut().rev() {
+        stop(d);
+    }
+    let text = |d: &str| std::fs::read_to_string(dir.join(format!("{d}.log"))).unwrap();
+    assert!(
+        !text("cpt-watchdog").contains("ABORT"),
+        "{}",
+        text("cpt-watchdog")
+    );
+    let sensors = text("cpt-sensors");
+    for port in ["fluorometer", "flow"] {
+        let line = sensors
+            .lines()
+            .find(|l| l.contains(&format!("port=\"{port}\"")))
+            .unwrap_or_else(|| panic!("no report of port {port}:\n{sensors}"));
+        assert!(
+            line.contains("rejected=0") && !line.contains("frames=0 "),
+            "{line}"
+        );
+    }
+    let fs = text("cpt-frontseat");
+    let stop_line = fs
+        .lines()
+        .find(|l| l.contains("cpt-frontseat stopping"))
+        .unwrap();
+    assert!(
+        stop_line.contains("nav_rejected=0") && !stop_line.contains("nav_sent=0 "),
+        "{stop_line}"
+    );
+    let original = missionlog::read(&out.join("mission.mcap")).unwrap();
+    let seen: std::collections::HashSet<(u64, u64)> = original
+        .samples
+        .iter()
+        .map(|s| {
+            (
+                s.sample.position_m.x.to_bits(),
+                s.sample.position_m.y.to_bits(),
+            )
+        })
+        .collect();
+    let replayed = missionlog::read(&log).unwrap();
+    let valid: Vec<_> = replayed
+        .samples
+        .iter()
+        .filter(|s| s.sample.position_m.valid)
+        .collect();
+    assert!(valid.len() >= 50, "{} samples with a position", valid.len());
+    for s in &valid {
+        let p = &s.sample.position_m;
+        assert!(
+            seen.contains(&(p.x.to_bits(), p.y.to_bits())),
+            "a position the original run never had: {p:?}"
+        );
+    }
+    domain.purge();
+    assert!(domain.leftovers().is_empty(), "{:?}", domain.leftovers());
 }
 
 /// The last lines of every daemon's log in `out` (for a failure message).

@@ -38,6 +38,64 @@ pub struct Args {
     /// Output directory: mission.mcap (the replayed mission's log).
     #[arg(long, default_value = "out/replay-bytes")]
     pub out: PathBuf,
+    /// Instead of flying the planner here: write FILE, the mission file
+    /// with each `[interface]` port replaced by a replay port
+    /// (`kind = "replay"`) of its recorded stream, for the vehicle
+    /// profile's daemons to re-fly the recording in real time.
+    #[arg(long, value_name = "FILE")]
+    pub daemons_mission: Option<PathBuf>,
+}
+
+/// The `[interface]` sections with a port, and the recorded stream each
+/// reads.
+const PORT_SECTIONS: [&str; 4] = ["frontseat", "fluorometer", "flow", "nav"];
+
+/// `--daemons-mission`: the mission file with its ports replayed from the
+/// recordings; checked by loading it as the daemons will.
+fn write_daemons_mission(a: &Args, recs: &[Recording], to: &std::path::Path) -> CmdResult {
+    let text = std::fs::read_to_string(&a.config)
+        .map_err(|e| failed(format!("{}: {e}", a.config.display())))?;
+    let mut doc: toml::Table =
+        toml::from_str(&text).map_err(|e| invalid(format!("{}: {e}", a.config.display())))?;
+    let iface = doc
+        .get_mut("interface")
+        .and_then(toml::Value::as_table_mut)
+        .ok_or_else(|| invalid(format!("{}: no [interface] section", a.config.display())))?;
+    let mut replaced = Vec::new();
+    for name in PORT_SECTIONS {
+        let Some(section) = iface.get_mut(name).and_then(toml::Value::as_table_mut) else {
+            continue;
+        };
+        let rec = recs
+            .iter()
+            .find(|r| {
+                r.streams
+                    .iter()
+                    .any(|s| s.name == name && s.direction == "rx")
+            })
+            .ok_or_else(|| {
+                invalid(format!(
+                    "interface.{name}: none of the recordings has its received stream {name:?}"
+                ))
+            })?;
+        let file = std::fs::canonicalize(&rec.path).unwrap_or_else(|_| rec.path.clone());
+        let mut port = toml::Table::new();
+        port.insert("kind".into(), "replay".into());
+        port.insert("file".into(), file.display().to_string().into());
+        port.insert("stream".into(), name.into());
+        section.insert("port".into(), toml::Value::Table(port));
+        replaced.push(format!("{name} <- {}", file.display()));
+    }
+    let body = toml::to_string(&doc).map_err(failed)?;
+    let header = format!(
+        "# Written by cpt replay-bytes --daemons-mission from {}: every port\n# replays its recorded stream at the pace it was received. Run the\n# vehicle profile's daemons on it (cpt-vehicle.target, or by hand) to\n# re-fly the recording in real time.\n\n",
+        a.config.display()
+    );
+    std::fs::write(to, header + &body)
+        .map_err(|e| failed(format!("{}: cannot write: {e}", to.display())))?;
+    load_mission(to)?;
+    println!("wrote {} ({})", to.display(), replaced.join(", "));
+    Ok(ExitCode::SUCCESS)
 }
 
 /// One recorded stream's decoder.
@@ -126,6 +184,9 @@ pub fn run(a: &Args) -> CmdResult {
         .iter()
         .map(|p| record::read(p).map_err(invalid))
         .collect::<Result<_, _>>()?;
+    if let Some(to) = &a.daemons_mission {
+        return write_daemons_mission(a, &recs, to);
+    }
     let clock = recs.first().map(|r| r.clock.clone()).unwrap_or_default();
     if let Some(r) = recs.iter().find(|r| r.clock != clock) {
         return Err(invalid(format!(
