@@ -592,20 +592,23 @@ fn open_replay(name: &str, spec: &ReplaySpec) -> Result<OwnedFd, PortError> {
 
 /// Write each recorded read into `fd` when it falls due (`start` plus its
 /// distance from the first read), reading and discarding what the port's
-/// owner writes meanwhile; returns at the end (dropping `fd` is the
-/// reader's end of file) or when the reader has gone.
+/// owner writes meanwhile. At the end, shut the writing side (the reader
+/// gets its end of file after the last read) and go on discarding until
+/// the reader closes, so a write never meets a closed peer while the port
+/// is still open. Returns early when the reader has gone.
 fn feed_replay(fd: &OwnedFd, reads: &[(u64, Vec<u8>)], start: u64) {
     let raw = fd.as_raw_fd();
     let first = reads.first().map_or(0, |r| r.0);
     let mut sink = [0u8; 4096];
-    for (rx, bytes) in reads {
-        let due = start.saturating_add(rx.saturating_sub(first));
+    // Discard what arrives until `until` (monotonic ns); false when the
+    // reader has gone.
+    let mut drain_until = |until: u64| -> bool {
         loop {
             let now = monotonic_ns();
-            if now >= due {
-                break;
+            if now >= until {
+                return true;
             }
-            let wait = (due - now).min(100_000_000);
+            let wait = (until - now).min(100_000_000);
             let ts = libc::timespec {
                 tv_sec: (wait / 1_000_000_000) as libc::time_t,
                 tv_nsec: (wait % 1_000_000_000) as libc::c_long,
@@ -619,11 +622,20 @@ fn feed_replay(fd: &OwnedFd, reads: &[(u64, Vec<u8>)], start: u64) {
             let n = unsafe { libc::ppoll(&mut p, 1, &ts, std::ptr::null()) };
             if n > 0 {
                 if p.revents & (libc::POLLHUP | libc::POLLERR) != 0 {
-                    return;
+                    return false;
                 }
                 // SAFETY: reading into a valid local buffer from our fd.
-                let _ = unsafe { libc::read(raw, sink.as_mut_ptr().cast(), sink.len()) };
+                let got = unsafe { libc::read(raw, sink.as_mut_ptr().cast(), sink.len()) };
+                if got == 0 {
+                    return false;
+                }
             }
+        }
+    };
+    for (rx, bytes) in reads {
+        let due = start.saturating_add(rx.saturating_sub(first));
+        if !drain_until(due) {
+            return;
         }
         // SAFETY: writing a valid slice to our fd; a reader that has gone
         // gives EPIPE (SIGPIPE is ignored by the daemons) and ends the feed.
@@ -632,6 +644,11 @@ fn feed_replay(fd: &OwnedFd, reads: &[(u64, Vec<u8>)], start: u64) {
             return;
         }
     }
+    // SAFETY: shutdown(2) of our own socket's sending side.
+    unsafe {
+        libc::shutdown(raw, libc::SHUT_WR);
+    }
+    while drain_until(monotonic_ns().saturating_add(1_000_000_000)) {}
 }
 
 fn io_err<'a>(port: &'a str, what: &'static str) -> impl FnOnce(io::Error) -> PortError + 'a {
@@ -1378,8 +1395,11 @@ mod tests {
             set.poll_until(monotonic_ns() + 50_000_000, |_, b, t| {
                 got.push((b.to_vec(), t))
             });
-            // Written bytes go nowhere and cost nothing.
-            assert!(set.ports[0].write(b"$BPLOG,ALL,ON*00\r\n", monotonic_ns()) || got.is_empty());
+            // Written bytes go nowhere and cost nothing, while the port is
+            // open (its end included: the last reads are not lost to it).
+            if set.ports[0].is_open() {
+                assert!(set.ports[0].write(b"$BPLOG,ALL,ON*00\r\n", monotonic_ns()));
+            }
         }
         let bytes: Vec<&[u8]> = got.iter().map(|(b, _)| b.as_slice()).collect();
         assert_eq!(bytes, [&b"first datagram"[..], b"second", b"third"]);
