@@ -379,16 +379,7 @@ port = {{ kind = "udp", bind = "{flow}" }}
         "{said}\n{}",
         String::from_utf8_lossy(&o.stderr)
     );
-    for stream in ["fluorometer", "flow", "frontseat"] {
-        let row = said
-            .lines()
-            .find(|l| l.trim_start().starts_with(stream))
-            .unwrap_or_else(|| panic!("no {stream} row:\n{said}"));
-        assert!(
-            row.contains(" 0 rejected") && !row.contains(" 0 frames accepted"),
-            "{row}"
-        );
-    }
+    assert_every_stream_decoded(&said, "");
     // The same recording as the ports themselves (kind = "replay"): the
     // drivers of `cpt check --ports`, as the daemons', read it at its pace
     // and decode every frame.
@@ -433,13 +424,19 @@ port = {{ kind = "udp", bind = "{flow}" }}
         "{said}\n{}",
         String::from_utf8_lossy(&o.stderr)
     );
+    assert_every_stream_decoded(&said, "replay ");
+}
+
+/// Each stream's row in what `cpt replay-bytes` or `cpt check --ports`
+/// said: frames accepted, none rejected, and `also` in it.
+fn assert_every_stream_decoded(said: &str, also: &str) {
     for stream in ["fluorometer", "flow", "frontseat"] {
         let row = said
             .lines()
             .find(|l| l.trim_start().starts_with(stream))
             .unwrap_or_else(|| panic!("no {stream} row:\n{said}"));
         assert!(
-            row.contains("replay ")
+            row.contains(also)
                 && row.contains(" 0 rejected")
                 && !row.contains(" 0 frames accepted"),
             "{row}"

@@ -490,18 +490,10 @@ fn a_mission_over_the_byte_interface_declares_through_the_real_drivers_and_front
     assert_eq!(s["outcome"], "declared", "{s}\n{}", logs());
     let err = s["error_m"].as_f64().unwrap();
     assert!(err < 10.0, "declared {err} m from the source");
-    let sensors = std::fs::read_to_string(out.join("cpt-sensors.log")).unwrap();
-    for port in ["fluorometer", "flow"] {
-        let line = sensors
-            .lines()
-            .find(|l| l.contains(&format!("port=\"{port}\"")))
-            .unwrap_or_else(|| panic!("no report of port {port}:\n{sensors}"));
-        assert!(
-            line.contains("rejected=0") && line.contains("losses=0"),
-            "{line}"
-        );
-        assert!(!line.contains("frames=0 "), "nothing decoded: {line}");
-    }
+    assert_ports_decoded(
+        &std::fs::read_to_string(out.join("cpt-sensors.log")).unwrap(),
+        true,
+    );
     let fs = std::fs::read_to_string(out.join("cpt-frontseat.log")).unwrap();
     let stop = fs
         .lines()
@@ -530,12 +522,7 @@ fn a_mission_over_the_byte_interface_declares_through_the_real_drivers_and_front
         assert!(line.contains("dropped=0"), "{line}");
     }
     let replay = |dir: &str| {
-        let o = cpt()
-            .arg("replay-bytes")
-            .arg(out.join("bytes-sensors.mcap"))
-            .arg(out.join("bytes-frontseat.mcap"))
-            .arg("--config")
-            .arg(out.join("hil-bytes/mission.toml"))
+        let o = replay_bytes(&out)
             .arg("--out")
             .arg(out.join(dir))
             .output()
@@ -584,6 +571,34 @@ fn a_mission_over_the_byte_interface_declares_through_the_real_drivers_and_front
     replay_with_the_daemons(&out);
 }
 
+/// `cpt replay-bytes` of a byte-level run's recordings in `out`.
+fn replay_bytes(out: &Path) -> Command {
+    let mut c = cpt();
+    c.arg("replay-bytes")
+        .arg(out.join("bytes-sensors.mcap"))
+        .arg(out.join("bytes-frontseat.mcap"))
+        .arg("--config")
+        .arg(out.join("hil-bytes/mission.toml"));
+    c
+}
+
+/// cpt-sensors' report of each of its ports in its log: every frame
+/// decoded (some, none rejected), and, with `no_losses`, the port never
+/// lost.
+fn assert_ports_decoded(sensors_log: &str, no_losses: bool) {
+    for port in ["fluorometer", "flow"] {
+        let line = sensors_log
+            .lines()
+            .find(|l| l.contains(&format!("port=\"{port}\"")))
+            .unwrap_or_else(|| panic!("no report of port {port}:\n{sensors_log}"));
+        assert!(
+            line.contains("rejected=0") && (!no_losses || line.contains("losses=0")),
+            "{line}"
+        );
+        assert!(!line.contains("frames=0 "), "nothing decoded: {line}");
+    }
+}
+
 /// The recordings of a byte-level run re-flown by the vehicle profile's
 /// own daemons (no simulator): `cpt replay-bytes --daemons-mission` turns
 /// every port into a replay port of its recorded stream; cpt-watchdog,
@@ -594,12 +609,7 @@ fn a_mission_over_the_byte_interface_declares_through_the_real_drivers_and_front
 /// the same drivers).
 fn replay_with_the_daemons(out: &Path) {
     let mission = out.join("replay-daemons.toml");
-    let o = cpt()
-        .arg("replay-bytes")
-        .arg(out.join("bytes-sensors.mcap"))
-        .arg(out.join("bytes-frontseat.mcap"))
-        .arg("--config")
-        .arg(out.join("hil-bytes/mission.toml"))
+    let o = replay_bytes(out)
         .arg("--daemons-mission")
         .arg(&mission)
         .output()
@@ -651,17 +661,9 @@ fn replay_with_the_daemons(out: &Path) {
         "{}",
         text("cpt-watchdog")
     );
-    let sensors = text("cpt-sensors");
-    for port in ["fluorometer", "flow"] {
-        let line = sensors
-            .lines()
-            .find(|l| l.contains(&format!("port=\"{port}\"")))
-            .unwrap_or_else(|| panic!("no report of port {port}:\n{sensors}"));
-        assert!(
-            line.contains("rejected=0") && !line.contains("frames=0 "),
-            "{line}"
-        );
-    }
+    // (The replay port closes at the recording's end: not a loss here,
+    // since the daemons stop first; not asserted either way.)
+    assert_ports_decoded(&text("cpt-sensors"), false);
     let fs = text("cpt-frontseat");
     let stop_line = fs
         .lines()
