@@ -277,8 +277,9 @@ fn a_current_that_pushes_the_vehicle_out_is_a_latched_cage_abort() {
         );
     }
     // Every daemon's log lines, as foxglove.Log in time order, the
-    // watchdog's abort among them at ERROR.
+    // watchdog's abort among them at ERROR, each fitting its schema.
     let bytes = std::fs::read(d.out.join(missionlog::daemonlog::DAEMON_LOG)).unwrap();
+    cpt_testkit::json_schema::validate_mcap(&bytes).unwrap();
     let (mut daemons, mut abort_line, mut last) = (std::collections::BTreeSet::new(), false, 0);
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();

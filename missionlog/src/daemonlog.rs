@@ -19,7 +19,7 @@ use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter};
 use std::path::{Path, PathBuf};
 
-use serde_json::json;
+use crate::messages::{LogLine, Time};
 
 use crate::writer::LogWriteError;
 
@@ -161,7 +161,8 @@ pub fn write(path: &Path, sources: &[(&str, PathBuf)]) -> Result<usize, LogWrite
         .library(concat!("cpt ", env!("CARGO_PKG_VERSION")))
         .create(BufWriter::new(file))
         .map_err(|e| failed(e.to_string()))?;
-    let schema = serde_json::to_vec(&schema()).map_err(|e| failed(e.to_string()))?;
+    let schema = serde_json::to_vec(&schemars::schema_for!(LogLine).to_value())
+        .map_err(|e| failed(e.to_string()))?;
     let sid = mcap
         .add_schema("foxglove.Log", "jsonschema", &schema)
         .map_err(|e| failed(e.to_string()))?;
@@ -169,17 +170,14 @@ pub fn write(path: &Path, sources: &[(&str, PathBuf)]) -> Result<usize, LogWrite
         .add_channel(sid, TOPIC, "json", &BTreeMap::new())
         .map_err(|e| failed(e.to_string()))?;
     for (seq, (l, _)) in lines.iter().enumerate() {
-        let msg = json!({
-            "timestamp": {
-                "sec": l.unix_ns / 1_000_000_000,
-                "nsec": l.unix_ns % 1_000_000_000,
-            },
-            "level": l.level as u8,
-            "message": l.message,
-            "name": l.name,
-            "file": "",
-            "line": 0,
-        });
+        let msg = LogLine {
+            timestamp: Time::of_ns(l.unix_ns),
+            level: l.level as u8,
+            message: &l.message,
+            name: &l.name,
+            file: "",
+            line: 0,
+        };
         let bytes = serde_json::to_vec(&msg).map_err(|e| failed(e.to_string()))?;
         let header = mcap::records::MessageHeader {
             channel_id: channel,
@@ -192,26 +190,6 @@ pub fn write(path: &Path, sources: &[(&str, PathBuf)]) -> Result<usize, LogWrite
     }
     mcap.finish().map_err(|e| failed(e.to_string()))?;
     Ok(lines.len())
-}
-
-/// Foxglove's `foxglove.Log`, as its JSON schema has it.
-fn schema() -> serde_json::Value {
-    let int = json!({"type": "integer", "minimum": 0});
-    json!({
-        "title": "foxglove.Log",
-        "type": "object",
-        "properties": {
-            "timestamp": {
-                "type": "object",
-                "properties": {"sec": int, "nsec": int},
-            },
-            "level": {"type": "integer", "enum": [0, 1, 2, 3, 4, 5]},
-            "message": {"type": "string"},
-            "name": {"type": "string"},
-            "file": {"type": "string"},
-            "line": int,
-        },
-    })
 }
 
 #[cfg(test)]

@@ -218,6 +218,21 @@ pub struct Grid {
     pub data: String,
 }
 
+/// `foxglove.Log`: one of the daemons' log lines (`daemons.mcap`).
+#[derive(Debug, Serialize, JsonSchema)]
+#[schemars(title = "foxglove.Log")]
+pub struct LogLine<'a> {
+    pub timestamp: Time,
+    /// 0 unknown, 1 debug, 2 info, 3 warning, 4 error, 5 fatal.
+    #[schemars(range(max = 5))]
+    pub level: u8,
+    pub message: &'a str,
+    /// `<daemon>/<target>`.
+    pub name: &'a str,
+    pub file: &'a str,
+    pub line: u32,
+}
+
 /// `/cpt/status`: the executive's status after a tick.
 #[derive(Debug, Serialize, JsonSchema)]
 pub struct Status {
