@@ -421,6 +421,13 @@ pub struct SourceMap {
     /// Uncertainty of the flow direction over the travel time (meander),
     /// one std: adds (distance x this)^2 to the cross-flow variance.
     pub direction_sigma_deg: f64,
+    /// The path a reading's dye came along: with a value, back through the
+    /// measured flow's history (the water's displacement since each
+    /// earlier time, as straight pieces about this long), so a plume the
+    /// meander has bent is followed round its bends; the flow before the
+    /// history begins is taken as its oldest. `None`: straight upflow along
+    /// the current flow estimate.
+    pub history_segment_m: Option<f64>,
     /// The rise of a bottom source's dye to the vehicle's altitude: the
     /// share of on-axis readings that see it grows as
     /// `1 - exp(-(a / L)^2)` with the distance `a` downflow, where
@@ -489,6 +496,7 @@ impl Default for SourceMap {
             cross_spread_m2_per_m: 1.5,
             near_width_m: 1.0,
             direction_sigma_deg: 8.0,
+            history_segment_m: None,
             rise_length_m: 7.0,
             rise_length_spread: 1.0,
             reference_speed_mps: 0.05,
@@ -1159,6 +1167,9 @@ impl MissionConfig {
         );
         v.within("map.near_width_m", m.near_width_m, 0.01, 1000.0);
         v.within("map.direction_sigma_deg", m.direction_sigma_deg, 0.0, 60.0);
+        if let Some(s) = m.history_segment_m {
+            v.within("map.history_segment_m", s, 0.5, 1000.0);
+        }
         v.within("map.rise_length_m", m.rise_length_m, 0.0, MAX_DISTANCE_M);
         v.within("map.rise_length_spread", m.rise_length_spread, 1.0, 10.0);
         v.within("map.reference_speed_mps", m.reference_speed_mps, 1e-4, 5.0);

@@ -43,13 +43,14 @@ fn main() {
     ticks(&with_map);
     split(&with_map);
     map_costs(&with_map);
-    // The baseline: the map's reach before it covered the OpArea.
-    let mut short = with_map.clone();
-    if let Some(m) = short.map.as_mut() {
-        m.max_range_m = 150.0;
+    // The baseline: the map's paths straight up the current flow, before
+    // they followed the flow's history.
+    let mut straight = with_map.clone();
+    if let Some(m) = straight.map.as_mut() {
+        m.history_segment_m = None;
     }
-    println!("the same map with a 150 m reach (the baseline, before 400 m):");
-    map_costs(&short);
+    println!("the same map with straight paths (the baseline, before the flow history):");
+    map_costs(&straight);
 }
 
 /// With the map: the command path (`step`) and the deferred work
@@ -128,6 +129,7 @@ fn map_costs(cfg: &MissionConfig) {
                     .concentration
                     .is_some_and(|c| c >= cfg.detection.threshold);
                 let t0 = Instant::now();
+                map.record_flow(o.t, flow);
                 let changed = map.observe(o.t, p, o.altitude_m, hit, flow);
                 let dt = t0.elapsed().as_nanos() as f64;
                 if changed {

@@ -293,6 +293,8 @@ pub struct Planner {
     /// The last tick's reading, not yet taken by the map (see
     /// [`Planner::post_step`]).
     map_input: Option<MapInput>,
+    /// The last tick's fresh flow estimate, not yet in the map's history.
+    flow_record: Option<(Nanos, V2)>,
     /// An estimate computed by the deferred work, not yet reported.
     new_estimate: Option<map::MapEstimate>,
     /// The `map` rule agreed at the last estimate.
@@ -340,6 +342,7 @@ impl Planner {
             map: SourceMap::new(cfg),
             next_estimate: Nanos::ZERO,
             map_input: None,
+            flow_record: None,
             new_estimate: None,
             map_ready: false,
             low_confidence: false,
@@ -455,6 +458,8 @@ impl Planner {
     }
 
     fn tick(&mut self, obs: &Observation, events: &mut Events) -> (Command, bool, f64) {
+        // The last tick's map work, if its caller left it.
+        self.post_step();
         let forward = self.last_t.is_none_or(|prev| obs.t > prev);
         self.set_fault(Fault::TimeNotIncreasing, !forward, events);
         if !forward {
@@ -498,6 +503,7 @@ impl Planner {
         }
 
         let flow = self.flow.frame(obs.t);
+        self.flow_record = flow.and(self.flow.est).map(|v| (obs.t, v));
         let listening = self.listening();
         if detecting && listening {
             events.push(Event::Detection {
@@ -629,6 +635,9 @@ impl Planner {
     /// at the start of the next [`Planner::step`], before anything reads
     /// the map, so the results are the same bit for bit either way.
     pub fn post_step(&mut self) {
+        if let (Some(map), Some((t, v))) = (self.map.as_mut(), self.flow_record.take()) {
+            map.record_flow(t, v);
+        }
         let Some(MapInput {
             t,
             at,

@@ -4,12 +4,21 @@
 //!
 //! Contract:
 //! * A fixed grid over the OpArea plus `map.margin_m`, allocated in
-//!   [`SourceMap::new`]; [`SourceMap::observe`] and
+//!   [`SourceMap::new`] (the flow history too: a fixed ring);
+//!   [`SourceMap::observe`], [`SourceMap::record_flow`] and
 //!   [`SourceMap::estimate`] allocate nothing, read no clock and do no I/O.
 //!   Same readings, same map, bit for bit.
+//! * The path a reading's dye came along: with `history_segment_m`, back
+//!   from `p` through the water's displacement since each earlier time
+//!   (the flow estimate of every tick, [`SourceMap::record_flow`], taken
+//!   as the same everywhere), as straight pieces of at least that length,
+//!   on along the oldest piece past the history's start; without it,
+//!   straight upflow along the current flow estimate. A cell belongs to
+//!   the piece between the bisectors it meets its neighbours at; a cell
+//!   two pieces claim (inside a bend) takes the likelier.
 //! * The model of one reading at `p`, for a source in cell `s`, with `a`
-//!   the distance from `s` to `p` along the flow estimate (downflow
-//!   positive) and `c` the distance across it:
+//!   the distance along that path from `p` to `s` and `c` the distance
+//!   across it:
 //!   - `a <= 0` or `a > max_range_m` (at most the grid's diagonal): the
 //!     source cannot have reached `p`;
 //!     a detection there is a false alarm (`p_false`);
@@ -55,6 +64,82 @@ const REGION_BINS: usize = 120;
 const REGION_BIN_NATS: f64 = 0.25;
 /// Probability mass of the reported region.
 pub const REGION_MASS: f64 = 0.95;
+/// Entries of the flow history (one per `update_period_s`): at 1 s, over
+/// two hours of water, longer than any mission's plume is old.
+const HISTORY_LEN: usize = 8192;
+/// Most straight pieces of a reading's back-trajectory; past them it goes
+/// on straight.
+const MAX_PIECES: usize = 256;
+/// Two successive pieces turning by more than this (cosine below it) meet
+/// at the later piece's normal rather than their bisector, which would
+/// fold over itself.
+const MIN_MITRE_COS: f64 = -0.5;
+
+/// The water's displacement since the first record, one entry per period:
+/// the back-trajectory of a reading at `t` to an earlier time `t'` is the
+/// difference of their entries (the flow taken as the same everywhere, as
+/// the vehicle measures it). Fixed capacity; the oldest entries are
+/// overwritten.
+#[derive(Clone, Debug)]
+struct FlowHistory {
+    displacement: Vec<V2>,
+    /// Next entry to write, and entries held.
+    head: usize,
+    len: usize,
+    total: V2,
+    last: Option<Nanos>,
+    next: Nanos,
+    period: Nanos,
+}
+
+impl FlowHistory {
+    fn new(period_s: f64) -> FlowHistory {
+        FlowHistory {
+            displacement: vec![V2::zeros(); HISTORY_LEN],
+            head: 0,
+            len: 0,
+            total: V2::zeros(),
+            last: None,
+            next: Nanos::ZERO,
+            period: Nanos::from_secs_f64(period_s),
+        }
+    }
+
+    /// The flow `flow` (m/s) measured at `t`: it has carried the water
+    /// since the last entry.
+    fn record(&mut self, t: Nanos, flow: V2) {
+        if !(flow.x.is_finite() && flow.y.is_finite()) || t < self.next {
+            return;
+        }
+        if let Some(last) = self.last {
+            self.total += flow * t.saturating_sub(last).as_secs_f64();
+        }
+        self.last = Some(t);
+        self.next = t.saturating_add(self.period);
+        self.displacement[self.head] = self.total;
+        self.head = (self.head + 1) % HISTORY_LEN;
+        self.len = (self.len + 1).min(HISTORY_LEN);
+    }
+
+    /// The entries from the newest back.
+    fn newest_first(&self) -> impl Iterator<Item = V2> + '_ {
+        (1..=self.len).map(move |k| self.displacement[(self.head + HISTORY_LEN - k) % HISTORY_LEN])
+    }
+}
+
+/// One straight piece of a reading's back-trajectory: from `from` (at
+/// `a0` metres along the path from the reading) a `length` upflow along
+/// `dir`; `start` and `end` are the normals of the lines that bound its
+/// cells (the bisectors with its neighbours).
+#[derive(Clone, Copy, Debug)]
+struct Piece {
+    from: V2,
+    dir: V2,
+    a0: f64,
+    length: f64,
+    start: V2,
+    end: V2,
+}
 
 /// The map's estimate of the source.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -126,6 +211,11 @@ pub struct SourceMap {
     scratch: Vec<f64>,
     /// The navigation error's Gaussian, one side, in cells (empty: none).
     kernel: Vec<f64>,
+    history: FlowHistory,
+    /// The pieces of the reading being applied, and the most likely
+    /// detection probability each cell is given by them (0: untouched).
+    pieces: Vec<Piece>,
+    implied: Vec<f64>,
 }
 
 impl SourceMap {
@@ -172,6 +262,9 @@ impl SourceMap {
             region_logp: vec![f64::NEG_INFINITY; nx * ny],
             scratch: vec![0.0; nx * ny],
             kernel: navigation_kernel(m.navigation_sigma_m / m.cell_m),
+            history: FlowHistory::new(m.update_period_s),
+            pieces: Vec::with_capacity(MAX_PIECES),
+            implied: vec![0.0; nx * ny],
         })
     }
 
@@ -274,6 +367,63 @@ impl SourceMap {
         }
     }
 
+    /// Record the flow estimate of a tick, listening or not: the history a
+    /// reading's back-trajectory follows (with `history_segment_m`). Call
+    /// it before the tick's [`SourceMap::observe`].
+    pub fn record_flow(&mut self, t: Nanos, flow: V2) {
+        if self.cfg.history_segment_m.is_some() {
+            self.history.record(t, flow);
+        }
+    }
+
+    /// The back-trajectory of a reading at `p` into `self.pieces`, out to
+    /// `range_m`: straight upflow along `down` without a history; else
+    /// back through the recorded displacement of the water in pieces of
+    /// at least `history_segment_m`, then on along the oldest piece.
+    fn trace_back(&mut self, p: V2, down: V2) {
+        self.pieces.clear();
+        let range = self.range_m;
+        let (mut from, mut a, mut dir) = (p, 0.0, -down);
+        let push = |pieces: &mut Vec<Piece>, from: V2, dir: V2, a0: f64, length: f64| {
+            pieces.push(Piece {
+                from,
+                dir,
+                a0,
+                length,
+                start: dir,
+                end: dir,
+            })
+        };
+        if let Some(segment_m) = self.cfg.history_segment_m {
+            let newest = self.history.total;
+            for d in self.history.newest_first() {
+                if a >= range || self.pieces.len() + 1 >= MAX_PIECES {
+                    break;
+                }
+                // Where the water at the reading was at that entry's time.
+                let step = p - (newest - d) - from;
+                let chord = step.norm();
+                if chord < segment_m {
+                    continue;
+                }
+                let u = step / chord;
+                let length = chord.min(range - a);
+                push(&mut self.pieces, from, u, a, length);
+                from += u * length;
+                a += length;
+                dir = u;
+            }
+        }
+        if a < range {
+            push(&mut self.pieces, from, dir, a, range - a);
+        }
+        for k in 1..self.pieces.len() {
+            let n = mitre(self.pieces[k - 1].dir, self.pieces[k].dir);
+            self.pieces[k - 1].end = n;
+            self.pieces[k].start = n;
+        }
+    }
+
     fn apply(&mut self, p: V2, altitude_m: Option<f64>, detected: bool, flow: V2) {
         let speed = flow.norm();
         // A vehicle on the bed sees the source's dye at once; keep the
@@ -288,37 +438,112 @@ impl SourceMap {
         } else {
             self.non_detections += 1;
         }
-        let cross = V2::new(-down.y, down.x);
-        let up_end = p - down * self.range_m;
-        let w = self.max_half_width_m;
-        let (lo_x, hi_x) = (p.x.min(up_end.x) - w, p.x.max(up_end.x) + w);
-        let (lo_y, hi_y) = (p.y.min(up_end.y) - w, p.y.max(up_end.y) + w);
+        self.trace_back(p, down);
         let cell = self.cfg.cell_m;
-        let clamp_i = |x: f64, n: usize| ((x / cell).floor().max(0.0) as usize).min(n);
-        let i0 = clamp_i(lo_x - self.x0, self.nx);
-        let i1 = clamp_i(hi_x - self.x0 + cell, self.nx);
-        let j0 = clamp_i(lo_y - self.y0, self.ny);
-        let j1 = clamp_i(hi_y - self.y0 + cell, self.ny);
         let pf = self.cfg.p_false;
+        let last = self.gain.len() - 1;
+        let theta = self.cfg.direction_sigma_deg.to_radians();
+        let (near, spread) = (self.cfg.near_width_m, self.cfg.cross_spread_m2_per_m);
+        let half_width =
+            |a: f64| CONE_SIGMAS * (near * near + spread * a + (a * theta) * (a * theta)).sqrt();
+        // Cells touched, as [i0, i1) x [j0, j1).
+        let (mut ti0, mut ti1, mut tj0, mut tj1) = (self.nx, 0, self.ny, 0);
+        let n = self.pieces.len();
+        for k in 0..n {
+            let pc = self.pieces[k];
+            let (first, fin) = (k == 0, k + 1 == n);
+            let to = pc.from + pc.dir * pc.length;
+            let perp = V2::new(-pc.dir.y, pc.dir.x);
+            // No cell the piece explains lies farther across than the cone
+            // at its far end, nor (the bisectors turn by at most 120
+            // degrees) farther along than twice that beyond its ends.
+            let w = if fin {
+                self.max_half_width_m
+            } else {
+                half_width(pc.a0 + pc.length)
+            };
+            let reach = [pc.from, to].map(|q| {
+                [
+                    q + (perp + pc.dir * 2.0) * w,
+                    q - (perp + pc.dir * 2.0) * w,
+                    q + (perp - pc.dir * 2.0) * w,
+                    q - (perp - pc.dir * 2.0) * w,
+                ]
+            });
+            let (lo_y, hi_y) = reach
+                .iter()
+                .flatten()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| {
+                    (lo.min(q.y), hi.max(q.y))
+                });
+            let row = |y: f64| ((y - self.y0) / cell).floor().clamp(0.0, self.ny as f64) as usize;
+            let (j0, j1) = (row(lo_y), (row(hi_y) + 1).min(self.ny));
+            for j in j0..j1 {
+                let y = self.y0 + (j as f64 + 0.5) * cell;
+                // The row's cells inside the four lines, as x bounds.
+                let Some((lo_x, hi_x)) = [
+                    (pc.start, pc.from, 0.0),
+                    (-pc.end, to, 0.0),
+                    (perp, pc.from, -w),
+                    (-perp, pc.from, -w),
+                ]
+                .iter()
+                .try_fold((f64::NEG_INFINITY, f64::INFINITY), |b, &(nrm, at, off)| {
+                    row_bound(b, nrm, at, off, y)
+                }) else {
+                    continue;
+                };
+                let col = |x: f64| ((x - self.x0) / cell - 0.5).clamp(-1.0, self.nx as f64);
+                let i0 = (col(lo_x).floor() as i64).max(0) as usize;
+                let i1 = ((col(hi_x).ceil() as i64 + 1).max(0) as usize).min(self.nx);
+                for i in i0..i1 {
+                    let s = self.centre(i, j);
+                    let d = s - pc.from;
+                    let along = d.dot(&pc.dir);
+                    if first {
+                        if along <= 0.0 {
+                            continue;
+                        }
+                    } else if d.dot(&pc.start) < 0.0 {
+                        continue;
+                    }
+                    let a = pc.a0 + along;
+                    if fin {
+                        if a > self.range_m {
+                            continue;
+                        }
+                    } else if (s - to).dot(&pc.end) > 0.0 {
+                        continue;
+                    }
+                    let c = d.dot(&perp);
+                    let t = ((a / TABLE_STEP_M) as usize).min(last);
+                    let q = c * c * self.inv_two_var[t];
+                    if q > 0.5 * CONE_SIGMAS * CONE_SIGMAS {
+                        continue;
+                    }
+                    let prob = (pf + self.gain[t] * (-q).exp()).min(0.999);
+                    let best = &mut self.implied[j * self.nx + i];
+                    if prob > *best {
+                        *best = prob;
+                    }
+                    ti0 = ti0.min(i);
+                    ti1 = ti1.max(i + 1);
+                    tj0 = tj0.min(j);
+                    tj1 = tj1.max(j + 1);
+                }
+            }
+        }
         let (wd, wnd) = (self.cfg.detection_weight, self.cfg.non_detection_weight);
         let ln_pf = pf.ln();
         let ln_1pf = (1.0 - pf).ln();
-        let last = self.gain.len() - 1;
-        for j in j0..j1 {
-            for i in i0..i1 {
-                let d = p - self.centre(i, j);
-                let a = d.dot(&down);
-                if a <= 0.0 || a > self.range_m {
+        for j in tj0..tj1 {
+            for i in ti0..ti1 {
+                let at = j * self.nx + i;
+                let prob = std::mem::take(&mut self.implied[at]);
+                if prob <= 0.0 {
                     continue;
                 }
-                let c = d.dot(&cross);
-                let k = ((a / TABLE_STEP_M) as usize).min(last);
-                let q = c * c * self.inv_two_var[k];
-                if q > 0.5 * CONE_SIGMAS * CONE_SIGMAS {
-                    continue;
-                }
-                let prob = (pf + self.gain[k] * (-q).exp()).min(0.999);
-                let cell_logp = &mut self.logp[j * self.nx + i];
+                let cell_logp = &mut self.logp[at];
                 if detected {
                     *cell_logp += wd * (prob.ln() - ln_pf);
                 } else {
@@ -529,6 +754,35 @@ impl SourceMap {
     }
 }
 
+/// The normal of the line between two successive pieces going `a` then
+/// `b`: their bisector, or `b`'s own where they turn back on themselves.
+fn mitre(a: V2, b: V2) -> V2 {
+    let m = a + b;
+    if a.dot(&b) < MIN_MITRE_COS || m.norm() == 0.0 {
+        b
+    } else {
+        m / m.norm()
+    }
+}
+
+/// Narrow the x bounds `(lo, hi)` of a row at `y` to the half-plane
+/// `(s - at) · nrm >= off`; `None` when nothing of the row is left.
+fn row_bound(b: (f64, f64), nrm: V2, at: V2, off: f64, y: f64) -> Option<(f64, f64)> {
+    // nrm.x · x >= off + nrm · at - nrm.y · y
+    let rhs = off + nrm.dot(&at) - nrm.y * y;
+    let (lo, hi) = if nrm.x.abs() < 1e-12 {
+        if rhs > 0.0 {
+            return None;
+        }
+        b
+    } else if nrm.x > 0.0 {
+        (b.0.max(rhs / nrm.x), b.1)
+    } else {
+        (b.0, b.1.min(rhs / nrm.x))
+    };
+    (lo <= hi).then_some((lo, hi))
+}
+
 /// Convolve `lines` lines of `len` samples (`stride` apart; line `l`
 /// starts at `l * line_stride`) of `src` with the symmetric `kernel` (one
 /// side, tap 0 the centre) into `dst`, truncated at the ends.
@@ -734,6 +988,92 @@ mod tests {
         let mut four = SourceMap::new(&mission(far)).unwrap();
         track_up(&mut four, source, -140.0, 90.0);
         assert_eq!(four.log_posterior(), whole.log_posterior());
+    }
+
+    /// Flow east at 5 cm/s for 2000 s, then north: the plume from `source`
+    /// runs north from it, then east along a line the turn has carried
+    /// north. Readings across that eastern line, 30-90 m east of the
+    /// source, drawn from the map's prior along the water's path.
+    fn bent_plume(map: &mut SourceMap, source: V2) {
+        let u = 0.05;
+        let turn_s = 2000.0;
+        let flow_at = |t: f64| {
+            if t < turn_s {
+                V2::new(u, 0.0)
+            } else {
+                V2::new(0.0, u)
+            }
+        };
+        let mut rng = 0x0123_4567_89ab_cdefu64;
+        for k in 0..2000u64 {
+            map.record_flow(Nanos::from_secs(k), flow_at(k as f64));
+        }
+        let mut t = turn_s;
+        for leg in 0..7 {
+            let x = source.x + 30.0 + 10.0 * leg as f64;
+            for step in 0..30 {
+                let north = u * (t - turn_s);
+                let y = source.y + north - 30.0 + 2.0 * step as f64;
+                // Along the path: north, then east; across: off the line.
+                let (a, c) = (north + (x - source.x), y - (source.y + north));
+                let var = 1.0 + 1.5 * a;
+                let prob =
+                    0.67 * (1.0 - (-(a / 7.0) * (a / 7.0)).exp()) * (-c * c / (2.0 * var)).exp();
+                let hit = chance(&mut rng, prob);
+                let now = Nanos::from_secs_f64(t);
+                map.record_flow(now, flow_at(t));
+                map.observe(now, V2::new(x, y), None, hit, flow_at(t));
+                t += 1.0;
+            }
+        }
+        map.update_estimate(Nanos::from_secs_f64(t));
+    }
+
+    #[test]
+    fn a_plume_the_meander_has_bent_is_traced_back_round_the_bend() {
+        let source = V2::new(-100.0, -30.0);
+        let history = MapCfg {
+            history_segment_m: Some(2.0),
+            ..MapCfg::default()
+        };
+        let mut bent = SourceMap::new(&mission(history)).unwrap();
+        bent_plume(&mut bent, source);
+        let mut straight = SourceMap::new(&mission(MapCfg::default())).unwrap();
+        bent_plume(&mut straight, source);
+        let (eb, es) = (bent.estimate().unwrap(), straight.estimate().unwrap());
+        // Through the history: near the source, and inside the region.
+        assert!((eb.mean - source).norm() < 10.0, "history: {:?}", eb.mean);
+        assert!(bent.in_region(source), "history: mean {:?}", eb.mean);
+        // Straight up the current (northward) flow: south of the
+        // readings, tens of metres east of the source.
+        assert!(es.mean.x > source.x + 20.0, "straight: {:?}", es.mean);
+        assert!(!straight.in_region(source), "straight: mean {:?}", es.mean);
+    }
+
+    #[test]
+    fn without_a_turn_the_history_gives_the_straight_line_map() {
+        // A steady flow: the pieces through the history lie on the line
+        // the current flow gives; the cells they credit are the same.
+        let source = V2::new(-60.0, 10.0);
+        let history = MapCfg {
+            history_segment_m: Some(2.0),
+            ..MapCfg::default()
+        };
+        let mut with = SourceMap::new(&mission(history)).unwrap();
+        let mut without = SourceMap::new(&mission(MapCfg::default())).unwrap();
+        for k in 0..4000u64 {
+            with.record_flow(Nanos::from_secs(k), V2::new(0.05, 0.0));
+        }
+        survey(&mut with, source, 7.0);
+        survey(&mut without, source, 7.0);
+        let (a, b) = (with.estimate().unwrap(), without.estimate().unwrap());
+        assert!(
+            (a.mean - b.mean).norm() < 0.5,
+            "{:?} vs {:?}",
+            a.mean,
+            b.mean
+        );
+        assert!((a.region_m2 - b.region_m2).abs() <= 16.0);
     }
 
     #[test]
