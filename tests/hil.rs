@@ -573,6 +573,104 @@ fn a_mission_over_the_byte_interface_declares_through_the_real_drivers_and_front
 }
 
 /// `cpt replay-bytes` of a byte-level run's recordings in `out`.
+/// A synchronous byte-level run (`--interface bytes --sync`) of the default
+/// mission, recording its bytes with `record`, in `d`'s domain.
+fn sync_byte_run(d: &TestDomain, out: &Path, record: bool) -> serde_json::Value {
+    let mut c = cpt();
+    c.args([
+        "run",
+        "--interface",
+        "bytes",
+        "--sync",
+        "--domain",
+        d.name(),
+    ]);
+    if record {
+        c.arg("--record-bytes");
+    }
+    let run = c.arg("--out").arg(out).output().unwrap();
+    let (stdout, stderr) = check(&run);
+    assert!(
+        run.status.success(),
+        "cpt run failed:\n{stdout}\n{stderr}\n{}",
+        log_tails(out)
+    );
+    let s = summary(out);
+    assert_eq!(s["outcome"], "declared", "{s}");
+    // No sample went without its command and its front-seat request, and
+    // none without the bytes written before it (the stop may leave the
+    // simulator waiting once).
+    let misses = logged(out, "cpt-sim", "cpt-sim stopping", "sync_misses");
+    assert!(misses <= 1, "{misses} sync misses\n{}", log_tails(out));
+    // The launcher stops cpt-frontseat before cpt-sensors: a sample in
+    // flight then waits for navigation that no longer comes. Any earlier
+    // wait that ran out is a defect.
+    let t_s = |line: &str| -> f64 {
+        let at = line.find(" t_s=").expect("t_s") + 5;
+        line[at..].split(' ').next().unwrap().parse().unwrap()
+    };
+    let read = |log: &str| std::fs::read_to_string(out.join(format!("{log}.log"))).unwrap();
+    let (sim, sensors) = (read("cpt-sim"), read("cpt-sensors"));
+    let end = t_s(sim
+        .lines()
+        .find(|l| l.contains("cpt-sim stopping"))
+        .unwrap());
+    for l in sensors.lines().filter(|l| l.contains("taken as lost")) {
+        assert!(t_s(l) > end - 2.0, "a sample waited in mid-mission: {l}");
+    }
+    s
+}
+
+#[test]
+fn a_synchronous_byte_level_mission_is_deterministic_and_its_recording_replays_it_bit_for_bit() {
+    // Five processes over the byte interface, the simulator waiting at
+    // each sample for the front seat's request of its command and the
+    // readers placing each byte on the step that wrote it: twice the same
+    // mission, command for command, and the planner flown offline on the
+    // first run's recorded bytes commands exactly what the stack did.
+    let d = TestDomain::new("bsync");
+    let (a_out, b_out) = (d.out.join("a"), d.out.join("b"));
+    let a = sync_byte_run(&d, &a_out, true);
+    let b = sync_byte_run(&d, &b_out, false);
+    assert_eq!(a["declared"], b["declared"]);
+    let (ca, cb) = (commands(&a_out), commands(&b_out));
+    assert!(ca.len() > 1000, "only {} commands", ca.len());
+    // The runs end when the launcher stops them: compare what both have.
+    let n = ca.len().min(cb.len());
+    if let Some(i) = (0..n).find(|&i| ca[i] != cb[i]) {
+        panic!("first divergence at command {i}: {} vs {}", ca[i], cb[i]);
+    }
+    let replayed = a_out.join("replay");
+    let o = replay_bytes(&a_out)
+        .arg("--out")
+        .arg(&replayed)
+        .output()
+        .unwrap();
+    let (o_out, o_err) = check(&o);
+    assert!(o.status.success(), "{o_out}\n{o_err}");
+    let live = missionlog::read(&a_out.join("mission.mcap")).unwrap();
+    let offline = missionlog::read(&replayed.join("mission.mcap")).unwrap();
+    let by_t = |log: &missionlog::MissionLog| -> std::collections::BTreeMap<u64, (u64, u64)> {
+        log.commands
+            .iter()
+            .map(|c| (c.t_ns, (c.heading_deg.to_bits(), c.speed_mps.to_bits())))
+            .collect()
+    };
+    let (l, r) = (by_t(&live), by_t(&offline));
+    let common: Vec<u64> = l.keys().filter(|t| r.contains_key(t)).copied().collect();
+    assert!(common.len() > 1000, "{} common commands", common.len());
+    for t in &common {
+        assert_eq!(l[t], r[t], "live and replayed commands differ at {t} ns");
+    }
+    assert_eq!(
+        live.declaration.map(|x| (x.x_m.to_bits(), x.y_m.to_bits())),
+        offline
+            .declaration
+            .map(|x| (x.x_m.to_bits(), x.y_m.to_bits()))
+    );
+    d.assert_clean();
+}
+
 fn replay_bytes(out: &Path) -> Command {
     let mut c = cpt();
     c.arg("replay-bytes")

@@ -154,7 +154,11 @@ fn run(args: &Args) -> Result<(), String> {
         None => None,
     };
     // The cycle's raw bytes from the front seat, kept for the recorder.
-    let mut raw_rx: Vec<u8> = Vec::with_capacity(if recorder.is_some() { 1 << 16 } else { 0 });
+    let mut raw_rx: Vec<u8> = Vec::with_capacity(1 << 16);
+    // A synchronous byte-level run (the simulator's ticks say so): each
+    // byte's reception is the step that wrote it, by count.
+    let mut byte_clock = Box::<cpt_drivers::byteclock::ByteClock>::default();
+    let mut sync_bytes = false;
     let mut ports = PortSet::new(vec![port]);
     ports.wake_on(ipc::Wake::fd(&command_ev));
     let mut framer = LineFramer::<MAX_LINE_BYTES>::default();
@@ -215,25 +219,13 @@ fn run(args: &Args) -> Result<(), String> {
     // This cycle's lines, end to end, and where each ends: buffers made
     // once, reused every cycle.
     let mut line_bytes: Vec<u8> = Vec::with_capacity(64 * MAX_LINE_BYTES);
-    let mut line_ends: Vec<usize> = Vec::with_capacity(64);
+    let mut line_ends: Vec<(usize, Nanos)> = Vec::with_capacity(64);
     while !signals.stop_requested() {
         line_bytes.clear();
         line_ends.clear();
         let deadline = daemon::monotonic_ns() + POLL.0;
         raw_rx.clear();
-        let keep_raw = recorder.is_some();
-        ports.poll_until(deadline, |_, bytes, _| {
-            if keep_raw {
-                raw_rx.extend_from_slice(bytes);
-            }
-            framer.push(bytes, |l| match l {
-                Ok(l) => {
-                    line_bytes.extend_from_slice(l);
-                    line_ends.push(line_bytes.len());
-                }
-                Err(_) => lines_rejected += 1,
-            });
-        });
+        ports.poll_until(deadline, |_, bytes, _| raw_rx.extend_from_slice(bytes));
         // What woke the poll, if it was a command: taken below.
         ipc::Wake::drain(&command_ev);
         let now = daemon::monotonic_ns();
@@ -241,6 +233,11 @@ fn run(args: &Args) -> Result<(), String> {
             Some(clock) => {
                 while let Some(m) = clock.take() {
                     stream_now = Nanos(m.header.t_ns);
+                    sync_bytes = m.sync_bytes;
+                    byte_clock.tick(
+                        m.bytes_written[wire::SimStream::FrontSeat as usize],
+                        m.header.t_ns,
+                    );
                     if ticks.len() == ticks.capacity() {
                         ticks.pop_front();
                     }
@@ -249,8 +246,26 @@ fn run(args: &Args) -> Result<(), String> {
             }
             None => stream_now = Nanos(now),
         }
-        if let (Some(r), false) = (&recorder, raw_rx.is_empty()) {
-            r.record(0, stream_now.0, &raw_rx);
+        // Frame this cycle's bytes, each line with its reception: the step
+        // that wrote it in a synchronous run, else the newest tick.
+        let mut frame_lines = |bytes: &[u8], t: Nanos| {
+            if let Some(r) = &recorder {
+                if !bytes.is_empty() {
+                    r.record(0, t.0, bytes);
+                }
+            }
+            framer.push(bytes, |l| match l {
+                Ok(l) => {
+                    line_bytes.extend_from_slice(l);
+                    line_ends.push((line_bytes.len(), t));
+                }
+                Err(_) => lines_rejected += 1,
+            });
+        };
+        if sync_bytes {
+            byte_clock.split(&raw_rx, |b, t| frame_lines(b, Nanos(t)));
+        } else {
+            frame_lines(&raw_rx, stream_now);
         }
         let tod = if c.vehicle {
             utc_tod()
@@ -269,15 +284,14 @@ fn run(args: &Args) -> Result<(), String> {
         was_open = open;
 
         let mut begin = 0;
-        for &end in &line_ends {
+        for &(end, received) in &line_ends {
             let l = &line_bytes[begin..end];
             begin = end;
-            match driver.on_line(l, stream_now) {
+            match driver.on_line(l, received) {
                 Ok(Event::Nav(n)) => {
-                    let t = match aligner.align(
-                        stream_now,
-                        cpt_drivers::timing::Stamp::TimeOfDay(n.nav_time),
-                    ) {
+                    let t = match aligner
+                        .align(received, cpt_drivers::timing::Stamp::TimeOfDay(n.nav_time))
+                    {
                         Ok(t) => t,
                         Err(_) => {
                             nav_rejected += 1;

@@ -72,12 +72,38 @@ pub struct FlowMsg {
 /// Simulated deployments only; on a vehicle sample time is the clock.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cpt::SimClock.v1")]
+#[type_name("cpt::SimClock.v2")]
 pub struct SimClock {
     pub header: Header,
     /// The simulated mission is over (time limit); the stack should stop.
     pub finished: bool,
+    /// A synchronous byte-level run (`cpt-sim --interface bytes --sync`):
+    /// the readers of the byte streams place each byte on the step that
+    /// wrote it by `bytes_written`, not by when they read it, and a sample
+    /// waits for every byte and navigation sentence written up to its
+    /// tick, so the run is deterministic.
+    pub sync_bytes: bool,
+    /// Bytes written to each byte stream up to this tick, cumulative
+    /// (indices [`SimStream`]).
+    pub bytes_written: [u64; SIM_STREAMS],
+    /// `$BFNVG` sentences written to the front seat's stream up to this
+    /// tick (each is one `cpt/raw/nav` reading from cpt-frontseat).
+    pub nav_sentences: u64,
 }
+
+/// The simulator's byte streams (indices of `SimClock::bytes_written`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(usize)]
+pub enum SimStream {
+    /// The emulated front seat to the payload (TCP).
+    FrontSeat = 0,
+    /// ECO lines on the fluorometer's pty.
+    Fluorometer = 1,
+    /// PD0 ensembles over UDP.
+    Flow = 2,
+}
+
+pub const SIM_STREAMS: usize = 3;
 
 /// Simulator truth, for the evaluator (`cpt run`) only; never an input of
 /// the planner.

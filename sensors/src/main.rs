@@ -18,6 +18,7 @@ use cpt_runtime::daemon::{self, DaemonArgs, Ticker};
 use cpt_runtime::ipc::{self, Message, Pub, Sub, Wake};
 use cpt_runtime::loopstats::Heartbeat;
 
+use cpt_drivers::byteclock::ByteClock;
 use cpt_ingest::clockmap::ClockMap;
 use cpt_ingest::decode::{FlowDecoder, FluorometerDecoder, NavDecoder, Raw};
 use cpt_ingest::Ingestor;
@@ -45,12 +46,21 @@ fn main() -> ExitCode {
     daemon::main_with(args.common.log_format, || run(&args))
 }
 
-/// A raw stream with one message held back: the first one stamped after
-/// the sample being built.
+/// A raw stream with its messages taken but not yet due held back (in
+/// order, at most [`HELD_MESSAGES`]), and a count of every message taken.
 struct Stream<T: Message> {
     sub: Sub<T>,
-    held: Option<T>,
+    held: std::collections::VecDeque<T>,
+    taken: u64,
 }
+
+/// Messages a stream holds back; more stay in the subscriber's queue.
+const HELD_MESSAGES: usize = 64;
+
+/// Wall time a sample of a synchronous byte-level run waits for the bytes
+/// and navigation its tick reports written (a miss is logged, and the
+/// shortfall taken as lost so the next sample does not wait for it).
+const SYNC_WAIT: Duration = Duration::from_secs(2);
 
 impl<T: Message> Stream<T> {
     fn open(
@@ -60,22 +70,66 @@ impl<T: Message> Stream<T> {
     ) -> Result<Stream<T>, String> {
         Ok(Stream {
             sub: Sub::new(node, spec, Process::Sensors, epoch).map_err(|e| e.to_string())?,
-            held: None,
+            held: std::collections::VecDeque::with_capacity(HELD_MESSAGES),
+            taken: 0,
         })
+    }
+
+    /// Take what has arrived, as far as there is room to hold it.
+    fn pull(&mut self) {
+        while self.held.len() < HELD_MESSAGES {
+            let Some(m) = self.sub.take() else { return };
+            self.held.push_back(m);
+            self.taken += 1;
+        }
     }
 
     /// Hand every reading stamped at or before `t` to `offer`.
     fn feed(&mut self, t: u64, mut offer: impl FnMut(&T)) {
         loop {
-            let Some(m) = self.held.take().or_else(|| self.sub.take()) else {
-                return;
-            };
+            self.pull();
+            let Some(m) = self.held.front() else { return };
             if m.header().t_ns > t {
-                self.held = Some(m);
                 return;
             }
-            offer(&m);
+            offer(m);
+            self.held.pop_front();
         }
+    }
+}
+
+/// What a sample of a synchronous byte-level run (`cpt-sim --interface
+/// bytes --sync`) waits for: every byte its tick reports written to each
+/// port, placed on the step that wrote it ([`ByteClock`]), and every
+/// navigation sentence, as cpt-frontseat's readings.
+struct SyncBytes {
+    on: bool,
+    /// Each port's clock and its stream's index in the tick (none: a port
+    /// the simulator does not write).
+    clocks: Vec<(Box<ByteClock>, Option<usize>)>,
+    nav_sentences: u64,
+    /// Bytes and sentences given up for lost after a wait ran out.
+    lost: Vec<u64>,
+    nav_lost: u64,
+    misses: u64,
+}
+
+impl SyncBytes {
+    fn complete(&self, nav_taken: u64) -> bool {
+        self.clocks
+            .iter()
+            .zip(&self.lost)
+            .all(|((c, _), lost)| c.consumed() + lost >= c.written())
+            && nav_taken + self.nav_lost >= self.nav_sentences
+    }
+
+    /// After a wait ran out: what is missing is lost.
+    fn give_up(&mut self, nav_taken: u64) {
+        for ((c, _), lost) in self.clocks.iter().zip(self.lost.iter_mut()) {
+            *lost = c.written().saturating_sub(c.consumed());
+        }
+        self.nav_lost = self.nav_sentences.saturating_sub(nav_taken);
+        self.misses += 1;
     }
 }
 
@@ -190,6 +244,25 @@ fn run(args: &Args) -> Result<(), String> {
         .map(|_| (Vec::with_capacity(1 << 16), Vec::with_capacity(1024)))
         .collect();
     let mut clock_map = Box::<ClockMap>::default();
+    let mut sync = SyncBytes {
+        on: false,
+        clocks: ports
+            .ports
+            .iter()
+            .map(|p| {
+                let stream = match p.name() {
+                    "fluorometer" => Some(wire::SimStream::Fluorometer as usize),
+                    "flow" => Some(wire::SimStream::Flow as usize),
+                    _ => None,
+                };
+                (Box::<ByteClock>::default(), stream)
+            })
+            .collect(),
+        nav_sentences: 0,
+        lost: vec![0; ports.ports.len()],
+        nav_lost: 0,
+        misses: 0,
+    };
     let mut readings: Vec<Raw> = Vec::with_capacity(256);
     let mut stats: Pub<wire::LoopStatsMsg> =
         Pub::new(&node, &services::LOOPSTATS, me, e).map_err(err)?;
@@ -232,6 +305,13 @@ fn run(args: &Args) -> Result<(), String> {
                 while let Some(tick) = clock.take() {
                     last_tick_stamp = tick.header.stamp_ns;
                     clock_map.tick(tick.header.stamp_ns, tick.header.t_ns);
+                    sync.on = tick.sync_bytes;
+                    sync.nav_sentences = tick.nav_sentences;
+                    for (c, stream) in sync.clocks.iter_mut() {
+                        if let Some(k) = *stream {
+                            c.tick(tick.bytes_written[k], tick.header.t_ns);
+                        }
+                    }
                     let t = Nanos(tick.header.t_ns);
                     if t >= next_sample && n_due < due.len() {
                         due[n_due] = t.0;
@@ -265,7 +345,70 @@ fn run(args: &Args) -> Result<(), String> {
         // stamp (a tty read's own time) before the first tick published
         // after it. Readings newer than a sample wait for the next one. On
         // a vehicle the reception is the monotonic clock (poll_until).
-        if clock_sub.is_some() {
+        // In a synchronous byte-level run each byte's reception is the step
+        // that wrote it, by count, and a sample waits for its tick's bytes.
+        if clock_sub.is_some() && sync.on {
+            for (i, (buf, reads)) in port_bytes.iter().enumerate() {
+                let mut start = 0;
+                for &(end, rx) in reads {
+                    let read = (i, &buf[start..end], rx);
+                    take_counted(
+                        &mut sync.clocks[i],
+                        &clock_map,
+                        read,
+                        &mut decoders[i],
+                        &mut readings,
+                        recorder.as_ref(),
+                    );
+                    start = end;
+                }
+            }
+            if n_due > 0 {
+                // The front seat's navigation: one nav and one heading
+                // reading per sentence, from cpt-frontseat.
+                let wanted = sync.nav_sentences;
+                let nav_taken =
+                    |n: &mut Option<Stream<wire::NavMsg>>,
+                     h: &mut Option<Stream<wire::HeadingMsg>>| {
+                        let mut got = wanted;
+                        if let Some(s) = n.as_mut() {
+                            s.pull();
+                            got = got.min(s.taken);
+                        }
+                        if let Some(s) = h.as_mut() {
+                            s.pull();
+                            got = got.min(s.taken);
+                        }
+                        got
+                    };
+                let deadline = daemon::monotonic_ns() + SYNC_WAIT.as_nanos() as u64;
+                while !sync.complete(nav_taken(&mut nav, &mut heading)) {
+                    let now = daemon::monotonic_ns();
+                    if now >= deadline || signals.stop_requested() {
+                        sync.give_up(nav_taken(&mut nav, &mut heading));
+                        tracing::warn!(
+                            t_s = due[0] as f64 / 1e9,
+                            misses = sync.misses,
+                            "bytes or navigation written up to this sample had not arrived within {SYNC_WAIT:?}: taken as lost"
+                        );
+                        break;
+                    }
+                    let (ds, rs, rec, clocks) =
+                        (&mut decoders, &mut readings, &recorder, &mut sync.clocks);
+                    let map = &clock_map;
+                    ports.poll_until(now + 1_000_000, |i, bytes, rx| {
+                        take_counted(
+                            &mut clocks[i],
+                            map,
+                            (i, bytes, rx),
+                            &mut ds[i],
+                            rs,
+                            rec.as_ref(),
+                        );
+                    });
+                }
+            }
+        } else if clock_sub.is_some() {
             for (i, (d, (buf, reads))) in decoders.iter_mut().zip(&port_bytes).enumerate() {
                 let mut start = 0;
                 for &(end, rx) in reads {
@@ -381,6 +524,30 @@ fn run(args: &Args) -> Result<(), String> {
     let k = ingest.counters();
     tracing::info!(published, accepted = ?k.accepted, rejected = k.total_rejected(), "cpt-sensors stopping");
     Ok(())
+}
+
+/// Decode (and record) one read `(port, bytes, rx)` of a synchronous
+/// byte-level run: the bytes of a stream the simulator writes with the
+/// times of the steps that wrote them (`clock`), a port it does not write
+/// by when the read was made (`map`).
+fn take_counted(
+    clock: &mut (Box<ByteClock>, Option<usize>),
+    map: &ClockMap,
+    (i, bytes, rx): (usize, &[u8], u64),
+    d: &mut Decoder,
+    readings: &mut Vec<Raw>,
+    rec: Option<&ByteRecorder>,
+) {
+    let mut take = |b: &[u8], t: u64| {
+        if let Some(r) = rec {
+            r.record(i, t, b);
+        }
+        d.push(b, Nanos(t), readings);
+    };
+    match clock.1 {
+        Some(_) => clock.0.split(bytes, take),
+        None => take(bytes, map.reception(rx)),
+    }
 }
 
 /// Where one read's bytes end in a port's buffer, and their reception

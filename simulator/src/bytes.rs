@@ -20,6 +20,7 @@ use cpt_drivers::pd0;
 use cpt_drivers::text::LineBuf;
 use cpt_protocol::geo::LocalFrame;
 use cpt_protocol::interface::{ByteFault, ByteFaultKind, Interface, MAX_LINE_BYTES};
+use cpt_protocol::wire::SimStream;
 use cpt_protocol::{Command, Nanos};
 use cpt_runtime::port::Pty;
 use cpt_simulator::instruments::{FlowReading, FluorometerReading, HeadingReading, NavFix};
@@ -54,6 +55,10 @@ pub struct ByteHil {
     ensemble_no: u32,
     heading_deg: f64,
     pub bytes_dropped: u64,
+    /// Bytes written to each stream (`wire::SimStream`), and the `$BFNVG`
+    /// sentences among the front seat's: what each clock tick reports.
+    pub written: [u64; cpt_protocol::wire::SIM_STREAMS],
+    pub nav_sentences: u64,
     pub connections: u64,
     /// What was emitted: ECO lines, junk lines (a fault), PD0 ensembles.
     pub eco_lines: u64,
@@ -125,6 +130,8 @@ impl ByteHil {
             ensemble_no: 0,
             heading_deg: 0.0,
             bytes_dropped: 0,
+            written: [0; cpt_protocol::wire::SIM_STREAMS],
+            nav_sentences: 0,
             connections: 0,
             eco_lines: 0,
             junk_lines: 0,
@@ -232,6 +239,11 @@ impl ByteHil {
             for l in self.out.lines() {
                 if s.write_all(l).is_err() {
                     self.bytes_dropped += l.len() as u64;
+                } else {
+                    self.written[SimStream::FrontSeat as usize] += l.len() as u64;
+                    if l.starts_with(b"$BFNVG") {
+                        self.nav_sentences += 1;
+                    }
                 }
             }
         }
@@ -278,6 +290,7 @@ impl ByteHil {
             let n = self.junk_line(&mut junk);
             let w = self.fluoro_pty.write(&junk[..n]);
             self.bytes_dropped += (n - w) as u64;
+            self.written[SimStream::Fluorometer as usize] += w as u64;
             self.junk_lines += 1;
         }
         let counts = (f.concentration / self.scale_factor + self.dark_counts)
@@ -295,6 +308,7 @@ impl ByteHil {
             let b = line.as_bytes();
             let n = self.fluoro_pty.write(b);
             self.bytes_dropped += (b.len() - n) as u64;
+            self.written[SimStream::Fluorometer as usize] += n as u64;
             self.eco_lines += 1;
         }
     }
@@ -316,6 +330,7 @@ impl ByteHil {
             if self.adcp.send_to(&buf[..n], self.adcp_to).is_err() {
                 self.bytes_dropped += n as u64;
             } else {
+                self.written[SimStream::Flow as usize] += n as u64;
                 self.ensembles += 1;
             }
         }

@@ -162,15 +162,26 @@ fn run(args: &Args) -> Result<(), String> {
     // service it opened, has its clock subscription), so no sample of the
     // mission is lost to start-up order.
     let barrier_end = daemon::monotonic_ns() + ipc::OPEN_DEADLINE.as_nanos() as u64;
+    // A synchronous byte-level run also waits for the executive, so the
+    // mission starts with every daemon reading.
+    let sync_bytes = args.sync && hil.is_some();
+    let mut executive_up = false;
     loop {
-        clock.send(wire::SimClock::default(), 0, daemon::monotonic_ns());
+        clock.send(
+            tick(false, sync_bytes, hil.as_ref()),
+            0,
+            daemon::monotonic_ns(),
+        );
         let _ = clock_ev.notify();
+        executive_up |= commands.take().is_some();
         if let Some(h) = hil.as_mut() {
             h.service(Nanos::ZERO);
-            if matches!(h.helm(), cpt_backseat::huxley::Helm::Payload { .. }) {
+            if matches!(h.helm(), cpt_backseat::huxley::Helm::Payload { .. })
+                && (executive_up || !sync_bytes)
+            {
                 break;
             }
-        } else if commands.take().is_some() {
+        } else if executive_up {
             break;
         }
         if daemon::monotonic_ns() > barrier_end || signals.stop_requested() {
@@ -195,6 +206,8 @@ fn run(args: &Args) -> Result<(), String> {
     let mut abort_latched = false;
     let mut safe_action = false;
     let mut sync_misses = 0u64;
+    let mut await_requests = true;
+    let mut requests_seen = hil.as_ref().map_or(0, |h| h.huxley.requests_taken);
     let mut ticker = Ticker::new(period);
     let mut heartbeat = Heartbeat::new(start);
     while !signals.stop_requested() {
@@ -373,10 +386,7 @@ fn run(args: &Args) -> Result<(), String> {
         }
         let t = world.time();
         clock.send(
-            wire::SimClock {
-                finished: t >= limit,
-                ..Default::default()
-            },
+            tick(t >= limit, sync_bytes, hil.as_ref()),
             t.0,
             daemon::monotonic_ns(),
         );
@@ -392,6 +402,23 @@ fn run(args: &Args) -> Result<(), String> {
                     sync_misses,
                     "no command for this sample within {SYNC_WAIT:?}"
                 );
+            } else if let Some(h) = hil.as_mut() {
+                // The vehicle obeys its front seat: wait for the request
+                // cpt-frontseat makes of that command (one `$BPRMB` per
+                // command while the payload steers), so the next step
+                // flies it, as the iceoryx2 path's does.
+                if await_requests && !wait_for_request(h, requests_seen, t, &signals) {
+                    sync_misses += 1;
+                    await_requests = false;
+                    tracing::warn!(
+                        t_s = t.as_secs_f64(),
+                        sync_misses,
+                        "no front-seat request for this sample's command within {SYNC_WAIT:?}: \
+                         not waiting for one until the next arrives"
+                    );
+                }
+                await_requests |= h.huxley.requests_taken > requests_seen;
+                requests_seen = h.huxley.requests_taken;
             }
             last_cmd_wall = daemon::monotonic_ns();
         }
@@ -435,6 +462,36 @@ fn run(args: &Args) -> Result<(), String> {
 }
 
 /// Wait for the command whose sample time is `t`; true when it came.
+/// The clock tick: with the byte streams' counts on the byte interface.
+fn tick(finished: bool, sync_bytes: bool, hil: Option<&bytes::ByteHil>) -> wire::SimClock {
+    wire::SimClock {
+        finished,
+        sync_bytes,
+        bytes_written: hil.map_or([0; wire::SIM_STREAMS], |h| h.written),
+        nav_sentences: hil.map_or(0, |h| h.nav_sentences),
+        ..Default::default()
+    }
+}
+
+/// Serve the front seat until it has taken a request after the
+/// `seen`-th, the payload no longer steers, or [`SYNC_WAIT`] has passed
+/// (false).
+fn wait_for_request(h: &mut bytes::ByteHil, seen: u64, t: Nanos, signals: &Signals) -> bool {
+    use cpt_backseat::huxley::Helm;
+    let deadline = daemon::monotonic_ns() + SYNC_WAIT.as_nanos() as u64;
+    loop {
+        h.service(t);
+        if h.huxley.requests_taken > seen || !matches!(h.helm(), Helm::Payload { .. } | Helm::Stop)
+        {
+            return true;
+        }
+        if daemon::monotonic_ns() >= deadline || signals.stop_requested() {
+            return false;
+        }
+        std::thread::sleep(Duration::from_micros(50));
+    }
+}
+
 fn wait_for_command(
     commands: &mut Sub<wire::CommandMsg>,
     ev: &ipc::EventListener,

@@ -54,6 +54,8 @@ pub struct Huxley {
     aborted: bool,
     last_ok_heartbeat: Option<Nanos>,
     rmb: Option<Rmb>,
+    /// `$BPRMB` requests taken while the payload had control.
+    pub requests_taken: u64,
     pub lines_rejected: u64,
     pub revocations: u64,
 }
@@ -68,6 +70,7 @@ impl Huxley {
             aborted: false,
             last_ok_heartbeat: None,
             rmb: None,
+            requests_taken: 0,
             lines_rejected: 0,
             revocations: 0,
         }
@@ -121,6 +124,7 @@ impl Huxley {
             Bp::Rmb(r) => {
                 if self.granted {
                     self.rmb = Some(r);
+                    self.requests_taken += 1;
                 }
                 (*b"RMB", Some(r.time))
             }

@@ -18,7 +18,8 @@
 //!   velocity) is rejected as [`Reject::NotValid`], never passed on as a
 //!   reading.
 //!
-//! Modules: [`framing`] (bytes to frames), [`nmea`] (GGA, RMC, HDT, HDG),
+//! Modules: [`byteclock`] (reception by byte count in a synchronous
+//! simulated run), [`framing`] (bytes to frames), [`nmea`] (GGA, RMC, HDT, HDG),
 //! [`eco`] (ECO-series fluorometer lines), [`pd6`] and [`pd0`] (RDI ADCP
 //! ASCII and binary output), [`timing`] (instrument time to receiver
 //! time), [`fuzz`] (the deterministic fuzz harness), [`text`] (the
@@ -28,6 +29,7 @@ use std::fmt;
 
 pub use cpt_protocol::Nanos;
 
+pub mod byteclock;
 pub mod eco;
 pub mod framing;
 pub mod fuzz;
