@@ -481,6 +481,11 @@ pub struct SourceMap {
     /// ... over this long, after at least `min_detections` detections.
     pub stable_s: f64,
     pub min_detections: u32,
+    /// A wider region, up to this, also declares once the estimate has
+    /// stayed within `stable_m` for `wide_stable_s` (long stability is
+    /// evidence too); `None`: only the region above.
+    pub wide_region_m2: Option<f64>,
+    pub wide_stable_s: f64,
     /// Reacquire circles the map's estimate instead of the last detection
     /// once the 95 % region is at most this.
     pub reacquire_region_m2: f64,
@@ -514,6 +519,8 @@ impl Default for SourceMap {
             stable_m: 3.0,
             stable_s: 100.0,
             min_detections: 10,
+            wide_region_m2: None,
+            wide_stable_s: 300.0,
             reacquire_region_m2: 2000.0,
         }
     }
@@ -1216,6 +1223,10 @@ impl MissionConfig {
         v.within("map.declare_region_m2", m.declare_region_m2, 0.0, 1.0e7);
         v.within("map.stable_m", m.stable_m, 0.0, MAX_DISTANCE_M);
         v.within("map.stable_s", m.stable_s, 0.0, MAX_DURATION_S);
+        if let Some(r) = m.wide_region_m2 {
+            v.within("map.wide_region_m2", r, m.declare_region_m2, 1.0e7);
+        }
+        v.within("map.wide_stable_s", m.wide_stable_s, 0.0, MAX_DURATION_S);
         v.within("map.reacquire_region_m2", m.reacquire_region_m2, 0.0, 1.0e7);
         v.require(
             m.min_detections <= 1_000_000,

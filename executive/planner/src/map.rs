@@ -748,9 +748,13 @@ impl SourceMap {
         let (Some(e), Some((_, since))) = (self.estimate, self.anchor) else {
             return false;
         };
+        let stable_s = t.saturating_sub(since).as_secs_f64();
         e.detections >= self.cfg.min_detections
-            && e.region_m2 <= self.cfg.declare_region_m2
-            && t.saturating_sub(since).as_secs_f64() >= self.cfg.stable_s
+            && ((e.region_m2 <= self.cfg.declare_region_m2 && stable_s >= self.cfg.stable_s)
+                || self
+                    .cfg
+                    .wide_region_m2
+                    .is_some_and(|r| e.region_m2 <= r && stable_s >= self.cfg.wide_stable_s))
     }
 }
 
@@ -1074,6 +1078,40 @@ mod tests {
             b.mean
         );
         assert!((a.region_m2 - b.region_m2).abs() <= 16.0);
+    }
+
+    #[test]
+    fn a_wider_region_declares_only_after_the_longer_stability() {
+        // The survey's region is some hundreds of m2: above a 50 m2 limit,
+        // within a 5000 m2 wide one that asks for 300 s of stability.
+        let cfg = MapCfg {
+            declare_region_m2: 50.0,
+            wide_region_m2: Some(5000.0),
+            wide_stable_s: 300.0,
+            ..MapCfg::default()
+        };
+        let mut map = SourceMap::new(&mission(cfg)).unwrap();
+        survey(&mut map, V2::new(-60.0, 10.0), 7.0);
+        let e = map.estimate().unwrap();
+        assert!(
+            e.region_m2 > 50.0 && e.region_m2 < 5000.0,
+            "{} m2",
+            e.region_m2
+        );
+        let since = map.anchor.unwrap().1;
+        let at = |s: u64| since.saturating_add(Nanos::from_secs(s));
+        assert!(
+            !map.ready_to_declare(at(200)),
+            "the 100 s rule's region is too wide"
+        );
+        assert!(map.ready_to_declare(at(300)));
+        let narrow = MapCfg {
+            wide_region_m2: None,
+            ..cfg
+        };
+        let mut map = SourceMap::new(&mission(narrow)).unwrap();
+        survey(&mut map, V2::new(-60.0, 10.0), 7.0);
+        assert!(!map.ready_to_declare(at(10_000)), "no wide tier");
     }
 
     #[test]
