@@ -920,6 +920,19 @@ fn start_connect(name: &str, host: &str, port: u16) -> Result<State, PortError> 
     }
 }
 
+/// Wait until `fd` is readable (or hung up), at most `timeout_ms`
+/// milliseconds; whether it is.
+pub fn wait_readable(fd: RawFd, timeout_ms: i32) -> bool {
+    let mut p = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    // SAFETY: one valid pollfd.
+    let n = unsafe { libc::poll(&mut p, 1, timeout_ms.max(0)) };
+    n > 0
+}
+
 /// A descriptor that polls as hung up or in error.
 fn hung_up(fd: RawFd) -> bool {
     let mut p = libc::pollfd {

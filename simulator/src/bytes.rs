@@ -340,6 +340,17 @@ impl ByteHil {
         self.huxley.helm()
     }
 
+    /// Sleep until the payload has sent something (or connects), at most
+    /// `timeout_ms`.
+    pub fn wait_for_payload(&self, timeout_ms: i32) {
+        use std::os::fd::AsRawFd;
+        let fd = match &self.client {
+            Some(s) => s.as_raw_fd(),
+            None => self.listener.as_raw_fd(),
+        };
+        cpt_runtime::port::wait_readable(fd, timeout_ms);
+    }
+
     /// What the vehicle does: the payload's request, its stop, or (the
     /// front seat in control, or aborted) hold heading at the safe speed.
     pub fn steer(&self, hold_heading_deg: f64, safe_speed_mps: f64) -> Steer {

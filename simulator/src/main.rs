@@ -485,10 +485,13 @@ fn wait_for_request(h: &mut bytes::ByteHil, seen: u64, t: Nanos, signals: &Signa
         {
             return true;
         }
-        if daemon::monotonic_ns() >= deadline || signals.stop_requested() {
+        let now = daemon::monotonic_ns();
+        if now >= deadline || signals.stop_requested() {
             return false;
         }
-        std::thread::sleep(Duration::from_micros(50));
+        // Until the front seat's socket has bytes: at most 5 ms, so a
+        // stop request is seen.
+        h.wait_for_payload(((deadline - now) / 1_000_000).clamp(1, 5) as i32);
     }
 }
 
