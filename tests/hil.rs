@@ -572,7 +572,6 @@ fn a_mission_over_the_byte_interface_declares_through_the_real_drivers_and_front
     replay_with_the_daemons(&out);
 }
 
-/// `cpt replay-bytes` of a byte-level run's recordings in `out`.
 /// A synchronous byte-level run (`--interface bytes --sync`) of the default
 /// mission, recording its bytes with `record`, in `d`'s domain.
 fn sync_byte_run(d: &TestDomain, out: &Path, record: bool) -> serde_json::Value {
@@ -671,6 +670,7 @@ fn a_synchronous_byte_level_mission_is_deterministic_and_its_recording_replays_i
     d.assert_clean();
 }
 
+/// `cpt replay-bytes` of a byte-level run's recordings in `out`.
 fn replay_bytes(out: &Path) -> Command {
     let mut c = cpt();
     c.arg("replay-bytes")

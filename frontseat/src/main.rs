@@ -161,6 +161,16 @@ fn run(args: &Args) -> Result<(), String> {
     let mut sync_bytes = false;
     let mut ports = PortSet::new(vec![port]);
     ports.wake_on(ipc::Wake::fd(&command_ev));
+    // In a simulated domain each clock tick wakes the loop too: a
+    // synchronous run's bytes read before their tick are held until it
+    // comes (cpt-sensors waits for the navigation they carry).
+    let clock_ev = match &sim_clock {
+        Some(_) => Some(ipc::Wake::listener(&node, &services::SIM_CLOCK).map_err(err)?),
+        None => None,
+    };
+    if let Some(ev) = &clock_ev {
+        ports.wake_on(ipc::Wake::fd(ev));
+    }
     let mut framer = LineFramer::<MAX_LINE_BYTES>::default();
     let mut driver = Bluefin::new(
         Nanos::from_secs_f64(fs_cfg.heartbeat_s),
@@ -228,6 +238,9 @@ fn run(args: &Args) -> Result<(), String> {
         ports.poll_until(deadline, |_, bytes, _| raw_rx.extend_from_slice(bytes));
         // What woke the poll, if it was a command: taken below.
         ipc::Wake::drain(&command_ev);
+        if let Some(ev) = &clock_ev {
+            ipc::Wake::drain(ev);
+        }
         let now = daemon::monotonic_ns();
         match sim_clock.as_mut() {
             Some(clock) => {

@@ -1225,8 +1225,13 @@ impl MissionConfig {
         v.within("map.stable_s", m.stable_s, 0.0, MAX_DURATION_S);
         if let Some(r) = m.wide_region_m2 {
             v.within("map.wide_region_m2", r, m.declare_region_m2, 1.0e7);
+            v.within(
+                "map.wide_stable_s",
+                m.wide_stable_s,
+                m.stable_s,
+                MAX_DURATION_S,
+            );
         }
-        v.within("map.wide_stable_s", m.wide_stable_s, 0.0, MAX_DURATION_S);
         v.within("map.reacquire_region_m2", m.reacquire_region_m2, 0.0, 1.0e7);
         v.require(
             m.min_detections <= 1_000_000,

@@ -455,14 +455,17 @@ impl ByteStream {
 }
 
 /// Several ports polled together.
+/// Wake descriptors a [`PortSet`] takes.
+pub const MAX_WAKE_FDS: usize = 4;
+
 #[derive(Default)]
 pub struct PortSet {
     pub ports: Vec<ByteStream>,
     fds: Vec<libc::pollfd>,
     which: Vec<usize>,
-    /// Another descriptor that ends the wait when readable (an iceoryx2
-    /// listener's socket: [`crate::ipc::Wake::fd`]); never read here.
-    wake_fd: Option<libc::c_int>,
+    /// Other descriptors that end the wait when readable (iceoryx2
+    /// listeners' sockets: [`crate::ipc::Wake::fd`]); never read here.
+    wake_fds: Vec<libc::c_int>,
 }
 
 impl PortSet {
@@ -470,16 +473,21 @@ impl PortSet {
         let n = ports.len();
         PortSet {
             ports,
-            fds: Vec::with_capacity(n + 1),
+            fds: Vec::with_capacity(n + MAX_WAKE_FDS),
             which: Vec::with_capacity(n),
-            wake_fd: None,
+            wake_fds: Vec::with_capacity(MAX_WAKE_FDS),
         }
     }
 
     /// Also end [`PortSet::poll_until`]'s wait when `fd` is readable; the
-    /// caller consumes what made it so.
-    pub fn wake_on(&mut self, fd: libc::c_int) {
-        self.wake_fd = Some(fd);
+    /// caller consumes what made it so. At most [`MAX_WAKE_FDS`]; more are
+    /// ignored (false).
+    pub fn wake_on(&mut self, fd: libc::c_int) -> bool {
+        if self.wake_fds.len() == MAX_WAKE_FDS {
+            return false;
+        }
+        self.wake_fds.push(fd);
+        true
     }
 
     /// Wait until `deadline_ns` (monotonic) or until some port has bytes
@@ -501,7 +509,7 @@ impl PortSet {
                 self.which.push(i);
             }
         }
-        if let Some(fd) = self.wake_fd {
+        for &fd in &self.wake_fds {
             self.fds.push(libc::pollfd {
                 fd,
                 events: libc::POLLIN,
@@ -532,7 +540,7 @@ impl PortSet {
         if n <= 0 {
             return;
         }
-        // The wake descriptor is last and has no port.
+        // The wake descriptors are last and have no port.
         for k in 0..self.which.len() {
             let re = self.fds[k].revents;
             if re == 0 {

@@ -349,6 +349,16 @@ fn run(args: &Args) -> Result<(), String> {
         // that wrote it, by count, and a sample waits for its tick's bytes.
         if clock_sub.is_some() && sync.on {
             for (i, (buf, reads)) in port_bytes.iter().enumerate() {
+                // Bytes held from an earlier wake-up whose tick came in
+                // this one go out first.
+                take_counted(
+                    &mut sync.clocks[i],
+                    &clock_map,
+                    (i, &[], 0),
+                    &mut decoders[i],
+                    &mut readings,
+                    recorder.as_ref(),
+                );
                 let mut start = 0;
                 for &(end, rx) in reads {
                     let read = (i, &buf[start..end], rx);
@@ -546,7 +556,8 @@ fn take_counted(
     };
     match clock.1 {
         Some(_) => clock.0.split(bytes, take),
-        None => take(bytes, map.reception(rx)),
+        None if !bytes.is_empty() => take(bytes, map.reception(rx)),
+        None => {}
     }
 }
 

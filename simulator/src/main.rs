@@ -461,7 +461,6 @@ fn run(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
-/// Wait for the command whose sample time is `t`; true when it came.
 /// The clock tick: with the byte streams' counts on the byte interface.
 fn tick(finished: bool, sync_bytes: bool, hil: Option<&bytes::ByteHil>) -> wire::SimClock {
     wire::SimClock {
@@ -495,6 +494,7 @@ fn wait_for_request(h: &mut bytes::ByteHil, seen: u64, t: Nanos, signals: &Signa
     }
 }
 
+/// Wait for the command whose sample time is `t`; true when it came.
 fn wait_for_command(
     commands: &mut Sub<wire::CommandMsg>,
     ev: &ipc::EventListener,

@@ -418,9 +418,18 @@ impl SourceMap {
             push(&mut self.pieces, from, dir, a, range - a);
         }
         for k in 1..self.pieces.len() {
-            let n = mitre(self.pieces[k - 1].dir, self.pieces[k].dir);
-            self.pieces[k - 1].end = n;
-            self.pieces[k].start = n;
+            let (a, b) = (self.pieces[k - 1].dir, self.pieces[k].dir);
+            if a.dot(&b) < MIN_MITRE_COS {
+                // The water turned back on itself: each piece keeps its
+                // own square ends (the cells both claim take the likelier,
+                // those neither does lie outside the turn).
+                self.pieces[k - 1].end = a;
+                self.pieces[k].start = b;
+            } else {
+                let n = mitre(a, b);
+                self.pieces[k - 1].end = n;
+                self.pieces[k].start = n;
+            }
         }
     }
 
@@ -454,13 +463,21 @@ impl SourceMap {
             let (first, fin) = (k == 0, k + 1 == n);
             let to = pc.from + pc.dir * pc.length;
             let perp = V2::new(-pc.dir.y, pc.dir.x);
-            // No cell the piece explains lies farther across than the cone
-            // at its far end, nor (the bisectors turn by at most 120
-            // degrees) farther along than twice that beyond its ends.
+            // On the outside of a bend the piece's cells reach past its end
+            // by up to the width times tan(half the turn), where the cone
+            // is wider (the bisectors turn by at most 120 degrees: twice
+            // the width at most).
             let w = if fin {
                 self.max_half_width_m
             } else {
-                half_width(pc.a0 + pc.length)
+                let turn_cos = pc.dir.dot(&self.pieces[k + 1].dir).clamp(-1.0, 1.0);
+                let tan_half = if turn_cos < MIN_MITRE_COS {
+                    0.0
+                } else {
+                    ((1.0 - turn_cos) / (1.0 + turn_cos)).sqrt()
+                };
+                let at_end = half_width(pc.a0 + pc.length);
+                half_width(pc.a0 + pc.length + tan_half * at_end)
             };
             let reach = [pc.from, to].map(|q| {
                 [
@@ -508,11 +525,10 @@ impl SourceMap {
                         continue;
                     }
                     let a = pc.a0 + along;
-                    if fin {
-                        if a > self.range_m {
-                            continue;
-                        }
-                    } else if (s - to).dot(&pc.end) > 0.0 {
+                    if a <= 0.0 || a > self.range_m {
+                        continue;
+                    }
+                    if !fin && (s - to).dot(&pc.end) > 0.0 {
                         continue;
                     }
                     let c = d.dot(&perp);
@@ -1052,6 +1068,35 @@ mod tests {
         // readings, tens of metres east of the source.
         assert!(es.mean.x > source.x + 20.0, "straight: {:?}", es.mean);
         assert!(!straight.in_region(source), "straight: mean {:?}", es.mean);
+    }
+
+    #[test]
+    fn water_that_turned_back_credits_its_path_and_nothing_past_the_turn() {
+        // East at 5 cm/s for 1000 s, then west for 600 s: the water at
+        // the reading came 30 m from the east, and before that from the
+        // west. One detection at the origin credits cells along that
+        // path, none east of where the water turned.
+        let history = MapCfg {
+            history_segment_m: Some(2.0),
+            ..MapCfg::default()
+        };
+        let mut map = SourceMap::new(&mission(history)).unwrap();
+        let flow_at = |k: u64| V2::new(if k < 1000 { 0.05 } else { -0.05 }, 0.0);
+        for k in 0..=1600u64 {
+            map.record_flow(Nanos::from_secs(k), flow_at(k));
+        }
+        let t = Nanos::from_secs(1600);
+        assert!(map.observe(t, V2::zeros(), None, true, flow_at(1600)));
+        let cell = |x: f64, y: f64| {
+            let (nx, _, c) = map.shape();
+            let o = map.origin();
+            map.log_posterior()[((y - o.y) / c) as usize * nx + ((x - o.x) / c) as usize]
+        };
+        assert!(cell(15.0, 0.0) > 0.0, "on the way east");
+        assert!(cell(-40.0, 0.0) > 0.0, "on the way back west");
+        for x in [40.0, 60.0, 100.0] {
+            assert_eq!(cell(x, 0.0), 0.0, "{x} m east, past the turn");
+        }
     }
 
     #[test]

@@ -32,6 +32,11 @@ pub struct ByteClock {
     /// Bytes passed on with the newest tick's time because they did not fit
     /// the held buffer (a reader far behind; counted, never silent).
     pub overflow: u64,
+    /// Ticks forgotten unused because the ring was full (their bytes then
+    /// take a later tick's time), and bytes held when the writer started
+    /// over (dropped with the old stream).
+    pub ticks_forgotten: u64,
+    pub bytes_discarded: u64,
     /// The newest tick's count and time.
     newest: Option<(u64, u64)>,
 }
@@ -47,6 +52,8 @@ impl Default for ByteClock {
             held: [0; HELD],
             n_held: 0,
             overflow: 0,
+            ticks_forgotten: 0,
+            bytes_discarded: 0,
             newest: None,
         }
     }
@@ -58,6 +65,7 @@ impl ByteClock {
     pub fn tick(&mut self, count: u64, t_ns: u64) {
         if self.newest.is_some_and(|(c, _)| count < c) {
             // The writer started over: so does the stream.
+            self.bytes_discarded += self.n_held as u64;
             self.len = 0;
             self.consumed = 0;
             self.n_held = 0;
@@ -70,6 +78,7 @@ impl ByteClock {
         if self.len == TICKS {
             self.head = (self.head + 1) % TICKS;
             self.len -= 1;
+            self.ticks_forgotten += 1;
         }
         let at = (self.head + self.len) % TICKS;
         self.count[at] = count;
