@@ -698,14 +698,45 @@ fn assert_ports_decoded(sensors_log: &str, no_losses: bool) {
     }
 }
 
+/// Every position the front seat sent in the byte-level run in `out` (the
+/// `$BFNVG` fixes of its recording), placed on the mission's frame as
+/// cpt-frontseat places them: as bits.
+fn recorded_fixes(out: &Path) -> std::collections::HashSet<(u64, u64)> {
+    use cpt_backseat::spi::{parse_bf, Bf};
+    let cfg =
+        cpt_protocol::config::MissionConfig::load(&out.join("hil-bytes/mission.toml")).unwrap();
+    let frame = cfg.frame();
+    let rec = cpt_runtime::record::read(&out.join("bytes-frontseat.mcap")).unwrap();
+    let rx = rec
+        .streams
+        .iter()
+        .position(|s| s.name == "frontseat" && s.direction != "tx")
+        .expect("the front seat's received stream");
+    let mut framer =
+        cpt_drivers::framing::LineFramer::<{ cpt_protocol::interface::MAX_LINE_BYTES }>::default();
+    let mut fixes = std::collections::HashSet::new();
+    for (_, _, bytes) in rec.reads.iter().filter(|r| r.0 == rx) {
+        framer.push(bytes, |l| {
+            if let Ok(Bf::Nvg(n)) = l.map_err(|_| ()).and_then(|l| parse_bf(l).map_err(|_| ())) {
+                let (x, y) = frame.to_local(cpt_protocol::geo::LatLon {
+                    lat_deg: n.lat_deg,
+                    lon_deg: n.lon_deg,
+                });
+                fixes.insert((x.to_bits(), y.to_bits()));
+            }
+        });
+    }
+    fixes
+}
+
 /// The recordings of a byte-level run re-flown by the vehicle profile's
 /// own daemons (no simulator): `cpt replay-bytes --daemons-mission` turns
 /// every port into a replay port of its recorded stream; cpt-watchdog,
 /// cpt-executive, cpt-sensors and cpt-frontseat run on it in a vehicle
 /// domain for some seconds of the recording. Every frame decodes, nothing
 /// aborts, and every navigated position the executive receives is one the
-/// original run's executive received, bit for bit (the same bytes through
-/// the same drivers).
+/// front seat sent in the original run, bit for bit (the same bytes
+/// through the same drivers).
 fn replay_with_the_daemons(out: &Path) {
     let mission = out.join("replay-daemons.toml");
     let o = replay_bytes(out)
@@ -772,17 +803,12 @@ fn replay_with_the_daemons(out: &Path) {
         stop_line.contains("nav_rejected=0") && !stop_line.contains("nav_sent=0 "),
         "{stop_line}"
     );
-    let original = missionlog::read(&out.join("mission.mcap")).unwrap();
-    let seen: std::collections::HashSet<(u64, u64)> = original
-        .samples
-        .iter()
-        .map(|s| {
-            (
-                s.sample.position_m.x.to_bits(),
-                s.sample.position_m.y.to_bits(),
-            )
-        })
-        .collect();
+    // Against every fix the front seat sent in the original run, not the
+    // fixes its samples happened to hold: a sample holds the newest fix,
+    // and which fix is newest when a sample is made depends on the
+    // scheduling of both runs (seen once beside two busy loops).
+    let seen = recorded_fixes(out);
+    assert!(seen.len() >= 50, "{} recorded fixes", seen.len());
     let replayed = missionlog::read(&log).unwrap();
     let valid: Vec<_> = replayed
         .samples
