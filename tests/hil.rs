@@ -749,6 +749,12 @@ fn replay_with_the_daemons(out: &Path) {
     let name = format!("rpd{}", std::process::id() % 100_000);
     let domain = Domain::new(&name, DomainKind::Vehicle, &default_ipc_root()).unwrap();
     domain.purge();
+    // Whatever happens below, the daemons are stopped and the domain
+    // purged (a failed assertion must not leave them behind).
+    let mut stack = VehicleStack {
+        domain,
+        daemons: Vec::new(),
+    };
     let dir = out.join("replay-daemons");
     std::fs::create_dir_all(&dir).unwrap();
     let bin = |d: &str| Path::new(env!("CARGO_BIN_EXE_cpt")).with_file_name(d);
@@ -766,7 +772,7 @@ fn replay_with_the_daemons(out: &Path) {
     };
     let latch = dir.join("abort.latch");
     let log = dir.join("mission.mcap");
-    let mut daemons = [
+    stack.daemons = vec![
         spawn(
             "cpt-watchdog",
             &["--latch-file".as_ref(), latch.as_os_str()],
@@ -782,7 +788,7 @@ fn replay_with_the_daemons(out: &Path) {
         "the replayed mission did not start its search"
     );
     std::thread::sleep(Duration::from_secs(8));
-    for d in daemons.iter_mut().rev() {
+    for d in stack.daemons.iter_mut().rev() {
         stop(d);
     }
     let text = |d: &str| std::fs::read_to_string(dir.join(format!("{d}.log"))).unwrap();
@@ -823,8 +829,31 @@ fn replay_with_the_daemons(out: &Path) {
             "a position the original run never had: {p:?}"
         );
     }
-    domain.purge();
-    assert!(domain.leftovers().is_empty(), "{:?}", domain.leftovers());
+    stack.domain.purge();
+    assert!(
+        stack.domain.leftovers().is_empty(),
+        "{:?}",
+        stack.domain.leftovers()
+    );
+}
+
+/// Daemons of a vehicle domain, killed (if still running) and the domain
+/// purged when dropped.
+struct VehicleStack {
+    domain: Domain,
+    daemons: Vec<Child>,
+}
+
+impl Drop for VehicleStack {
+    fn drop(&mut self) {
+        for d in self.daemons.iter_mut() {
+            if d.try_wait().ok().flatten().is_none() {
+                let _ = d.kill();
+                let _ = d.wait();
+            }
+        }
+        self.domain.purge();
+    }
 }
 
 /// The last lines of every daemon's log in `out` (for a failure message).
