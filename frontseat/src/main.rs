@@ -161,16 +161,12 @@ fn run(args: &Args) -> Result<(), String> {
     let mut sync_bytes = false;
     let mut ports = PortSet::new(vec![port]);
     ports.wake_on(ipc::Wake::fd(&command_ev));
-    // In a simulated domain each clock tick wakes the loop too: a
-    // synchronous run's bytes read before their tick are held until it
-    // comes (cpt-sensors waits for the navigation they carry).
-    let clock_ev = match &sim_clock {
-        Some(_) => Some(ipc::Wake::listener(&node, &services::SIM_CLOCK).map_err(err)?),
-        None => None,
-    };
-    if let Some(ev) = &clock_ev {
-        ports.wake_on(ipc::Wake::fd(ev));
-    }
+    // In a synchronous byte-level run each clock tick wakes the loop too
+    // (listened to from the first tick that says so): bytes read before
+    // their tick are held until it comes, and cpt-sensors waits for the
+    // navigation they carry. Only then: a free-running run's ticks (300 a
+    // second at 30x) would only cost CPU here.
+    let mut clock_ev = None;
     let mut framer = LineFramer::<MAX_LINE_BYTES>::default();
     let mut driver = Bluefin::new(
         Nanos::from_secs_f64(fs_cfg.heartbeat_s),
@@ -275,6 +271,11 @@ fn run(args: &Args) -> Result<(), String> {
                 Err(_) => lines_rejected += 1,
             });
         };
+        if sync_bytes && clock_ev.is_none() {
+            let ev = ipc::Wake::listener(&node, &services::SIM_CLOCK).map_err(err)?;
+            ports.wake_on(ipc::Wake::fd(&ev));
+            clock_ev = Some(ev);
+        }
         if sync_bytes {
             byte_clock.split(&raw_rx, |b, t| frame_lines(b, Nanos(t)));
         } else {
