@@ -422,11 +422,8 @@ fn run(args: &Args) -> Result<(), String> {
             for (i, (d, (buf, reads))) in decoders.iter_mut().zip(&port_bytes).enumerate() {
                 let mut start = 0;
                 for &(end, rx) in reads {
-                    let reception = Nanos(clock_map.reception(rx));
-                    if let Some(r) = &recorder {
-                        r.record(i, reception.0, &buf[start..end]);
-                    }
-                    d.push(&buf[start..end], reception, &mut readings);
+                    let read = (i, &buf[start..end], rx);
+                    take_by_read(&clock_map, read, d, &mut readings, recorder.as_ref());
                     start = end;
                 }
             }
@@ -548,17 +545,41 @@ fn take_counted(
     readings: &mut Vec<Raw>,
     rec: Option<&ByteRecorder>,
 ) {
-    let mut take = |b: &[u8], t: u64| {
-        if let Some(r) = rec {
-            r.record(i, t, b);
-        }
-        d.push(b, Nanos(t), readings);
-    };
     match clock.1 {
-        Some(_) => clock.0.split(bytes, take),
-        None if !bytes.is_empty() => take(bytes, map.reception(rx)),
-        None => {}
+        Some(_) => clock.0.split(bytes, |b, t| take(i, b, t, d, readings, rec)),
+        None => take_by_read(map, (i, bytes, rx), d, readings, rec),
     }
+}
+
+/// Decode (and record) one read `(port, bytes, rx)` of a simulated domain
+/// at the simulated time of the step that wrote it, by when it was read
+/// (`map`).
+fn take_by_read(
+    map: &ClockMap,
+    (i, bytes, rx): (usize, &[u8], u64),
+    d: &mut Decoder,
+    readings: &mut Vec<Raw>,
+    rec: Option<&ByteRecorder>,
+) {
+    if !bytes.is_empty() {
+        take(i, bytes, map.reception(rx), d, readings, rec);
+    }
+}
+
+/// Record port `i`'s `bytes`, received at simulated time `t`, and decode
+/// them.
+fn take(
+    i: usize,
+    bytes: &[u8],
+    t: u64,
+    d: &mut Decoder,
+    readings: &mut Vec<Raw>,
+    rec: Option<&ByteRecorder>,
+) {
+    if let Some(r) = rec {
+        r.record(i, t, bytes);
+    }
+    d.push(bytes, Nanos(t), readings);
 }
 
 /// Where one read's bytes end in a port's buffer, and their reception

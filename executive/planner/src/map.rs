@@ -775,14 +775,11 @@ impl SourceMap {
 }
 
 /// The normal of the line between two successive pieces going `a` then
-/// `b`: their bisector, or `b`'s own where they turn back on themselves.
+/// `b` (turning by at most 120 degrees: sharper turns keep square ends):
+/// their bisector.
 fn mitre(a: V2, b: V2) -> V2 {
     let m = a + b;
-    if a.dot(&b) < MIN_MITRE_COS || m.norm() == 0.0 {
-        b
-    } else {
-        m / m.norm()
-    }
+    m / m.norm()
 }
 
 /// Narrow the x bounds `(lo, hi)` of a row at `y` to the half-plane
