@@ -137,6 +137,7 @@ fn run(args: &Args) -> Result<(), String> {
             Some(clock) => {
                 while let Some(m) = clock.take() {
                     wd.on_stream_clock(Nanos(m.header.t_ns));
+                    wd.on_nav_written(Nanos(m.header.t_ns), m.nav_sentences);
                     if m.finished {
                         wd.on_stream_end();
                     }

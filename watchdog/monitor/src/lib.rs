@@ -13,6 +13,15 @@
 //!   never taken for stale navigation. Liveness is judged on the wall clock
 //!   with [`cpt_protocol::time::liveness_budget`]: a producer silent that
 //!   long is dead or hung, however fast the world runs.
+//! * Navigation relayed by another process (cpt-frontseat, on the
+//!   byte-level HIL) is judged on the relay's clock, not the simulator's:
+//!   the simulator's ticks say how many `$BFNVG` sentences it has written
+//!   ([`Watchdog::on_nav_written`]), and while a written fix has not come
+//!   through, its writing time is the clock the relayed stream's age is
+//!   taken on. A relay that falls behind the world in wall time (at 30x,
+//!   33 ms is a second of navigation) is then judged by its liveness, on
+//!   the wall clock; a front seat that stops writing is stale on the
+//!   simulator's clock, as before.
 //! * The executive's commands and cpt-sensors' samples are liveness
 //!   streams: wall budgets with the same floor. A stream late by more than
 //!   half its budget is `Degraded` first. Budgets start counting after a
@@ -197,6 +206,55 @@ pub struct Watchdog {
     /// The simulated world has ended (its clock says so): its streams
     /// stop by design.
     stream_ended: bool,
+    /// Relayed navigation: the sentences the simulator has written, and
+    /// the writing times of those not yet come through (oldest first).
+    nav_written: u64,
+    relay: RelayQueue,
+}
+
+/// Writing times of relayed fixes not yet delivered (a fixed ring).
+#[derive(Clone, Debug)]
+struct RelayQueue {
+    t: [Nanos; RELAY_QUEUE],
+    head: usize,
+    len: usize,
+}
+
+/// Relayed fixes in flight that the watchdog keeps track of: at 5 Hz, 51 s
+/// of navigation (a relay that far behind is long dead by its liveness).
+const RELAY_QUEUE: usize = 256;
+
+/// A relayed fix's time may be this much earlier than the simulator step
+/// that wrote it (the sentence's 1 ms time stamp).
+const RELAY_TOLERANCE: Nanos = Nanos::from_millis(2);
+
+impl RelayQueue {
+    fn push(&mut self, t: Nanos) {
+        if self.len == RELAY_QUEUE {
+            // Full: the oldest is given up (the next one is later, so the
+            // relay's clock only moves on: never a later abort).
+            self.head = (self.head + 1) % RELAY_QUEUE;
+            self.len -= 1;
+        }
+        self.t[(self.head + self.len) % RELAY_QUEUE] = t;
+        self.len += 1;
+    }
+
+    /// Fixes written up to `delivered` (plus the tolerance) have come.
+    fn delivered(&mut self, delivered: Nanos) {
+        while self.len > 0 && self.t[self.head] <= delivered.saturating_add(RELAY_TOLERANCE) {
+            self.head = (self.head + 1) % RELAY_QUEUE;
+            self.len -= 1;
+        }
+    }
+
+    fn oldest(&self) -> Option<Nanos> {
+        (self.len > 0).then(|| self.t[self.head])
+    }
+
+    fn clear(&mut self) {
+        self.len = 0;
+    }
 }
 
 impl Watchdog {
@@ -220,6 +278,12 @@ impl Watchdog {
             outside_m: 0.0,
             latched: None,
             stream_ended: false,
+            nav_written: 0,
+            relay: RelayQueue {
+                t: [Nanos::ZERO; RELAY_QUEUE],
+                head: 0,
+                len: 0,
+            },
         }
     }
 
@@ -258,6 +322,7 @@ impl Watchdog {
         self.first_sample_t = None;
         self.instrument_valid_t = [None; Instrument::ALL.len()];
         self.window_misses = [0; Peer::ALL.len()];
+        self.relay.clear();
     }
 
     /// The stream clock shows `t` (the simulator's clock message, or on a
@@ -265,6 +330,21 @@ impl Watchdog {
     pub fn on_stream_clock(&mut self, t: Nanos) {
         self.stream_start.get_or_insert(t);
         self.stream_now = Some(self.stream_now.map_or(t, |s| s.max(t)));
+    }
+
+    /// The simulator's tick at `t` says it has written `written` navigation
+    /// sentences so far (on the byte-level HIL; cpt-frontseat relays them).
+    /// Until those written after the newest fix come through, the relayed
+    /// stream's age is taken at the writing time of the oldest of them.
+    pub fn on_nav_written(&mut self, t: Nanos, written: u64) {
+        let new = written.saturating_sub(self.nav_written);
+        self.nav_written = self.nav_written.max(written);
+        for _ in 0..new.min(RELAY_QUEUE as u64) {
+            self.relay.push(t);
+        }
+        if let Some(last) = self.last_nav_t {
+            self.relay.delivered(last);
+        }
     }
 
     /// The simulated world has ended (the simulator's clock message says
@@ -293,7 +373,9 @@ impl Watchdog {
             return Verdict::Healthy;
         }
         self.last_nav = Some(now);
-        self.last_nav_t = Some(self.last_nav_t.map_or(t, |l| l.max(t)));
+        let newest = self.last_nav_t.map_or(t, |l| l.max(t));
+        self.last_nav_t = Some(newest);
+        self.relay.delivered(newest);
         self.outside_m = self.area.distance_outside_m(x_m, y_m);
         self.armed |= self.outside_m == 0.0;
         if self.armed && self.outside_m > self.abort_outside_m {
@@ -374,7 +456,12 @@ impl Watchdog {
         // Silence is measured from the last arrival, or from the start:
         // navigation's age on the stream clock, every producer's silence
         // on the wall clock.
-        let nav_age = match (self.stream_now, self.last_nav_t.or(self.stream_start)) {
+        // A relayed fix still on its way: the relay's clock is its writing.
+        let nav_now = match (self.stream_now, self.relay.oldest()) {
+            (Some(s), Some(w)) => Some(s.min(w)),
+            (s, _) => s,
+        };
+        let nav_age = match (nav_now, self.last_nav_t.or(self.stream_start)) {
             (Some(now_t), Some(last_t)) => now_t.saturating_sub(last_t),
             _ => Nanos::ZERO,
         };
@@ -803,6 +890,67 @@ mod tests {
         assert_eq!(verdict, Verdict::Abort(AbortCause::NavStale));
         assert!(ms(t_wall * 30) > budget && ms((t_wall - 1) * 30) <= budget);
         assert!(ms(t_wall) < w.budgets().nav_wall);
+    }
+
+    /// Relayed navigation (the byte-level HIL at 30x): the simulator
+    /// ticks every 10 ms of its time and writes a fix every 200 ms.
+    /// `relay_delay_ms` of wall time after a fix is written, the relay
+    /// delivers it (none is written from `front_seat_stops_ms` of stream
+    /// time on). The wall time (ms) of the first abort, if any, within
+    /// `wall_ms`.
+    fn relayed(relay_delay_ms: u64, front_seat_stops_ms: u64, wall_ms: u64) -> Option<u64> {
+        let mut w = warped();
+        let (mut written, mut queue) = (0u64, std::collections::VecDeque::new());
+        let wall_of = |t_ms: u64| Nanos(ms(t_ms).0 / 30);
+        for t in (0..=wall_ms * 30).step_by(10) {
+            let wall = wall_of(t);
+            w.on_command(wall);
+            w.on_sample(wall);
+            if t % 200 == 0 && t < front_seat_stops_ms {
+                written += 1;
+                queue.push_back((wall.saturating_add(ms(relay_delay_ms)), t));
+            }
+            w.on_stream_clock(ms(t));
+            w.on_nav_written(ms(t), written);
+            while queue.front().is_some_and(|&(due, _)| due <= wall) {
+                let (_, fix_t) = queue.pop_front().unwrap();
+                w.on_nav(wall, ms(fix_t), 0.0, 0.0);
+            }
+            if let Verdict::Abort(c) = w.check(wall) {
+                assert_eq!(c, AbortCause::NavStale);
+                return Some(wall.0 / 1_000_000);
+            }
+        }
+        None
+    }
+
+    #[test]
+    fn a_relay_behind_the_warped_world_is_judged_by_its_liveness_not_the_simulators_clock() {
+        // 100 ms of wall behind at 30x is 3 s of navigation on the
+        // simulator's clock (three times the budget), but the relay
+        // delivers every fix: no abort.
+        assert_eq!(relayed(100, u64::MAX, 5_000), None);
+        // A relay stalled beyond the wall floor is dead.
+        let floor = warped().budgets().nav_wall.0 / 1_000_000;
+        let at = relayed(floor + 100, u64::MAX, 5_000).expect("a dead relay aborts");
+        assert!(at >= floor && at <= floor + 5, "{at} ms");
+    }
+
+    #[test]
+    fn a_front_seat_that_stops_writing_is_stale_on_the_simulators_clock_through_a_slow_relay() {
+        let budget_ms = warped().budgets().nav.0 / 1_000_000;
+        // The front seat's last fix at 60 s of stream time (2 s of wall):
+        // stale once the budget of stream time has passed after it, the
+        // relay's delay (its last delivery) added, far sooner than the
+        // wall floor.
+        for delay in [0, 10, 30] {
+            let at = relayed(delay, 60_000, 10_000).expect("stale navigation aborts");
+            let stale_after_ms = (at * 30).saturating_sub(60_000 - 200);
+            assert!(
+                stale_after_ms + 30 > budget_ms && stale_after_ms <= budget_ms + 30 * (delay + 1),
+                "delay {delay} ms: aborted {stale_after_ms} ms of stream time after the last fix"
+            );
+        }
     }
 
     /// At the simulated world's end its streams stop by design (the
