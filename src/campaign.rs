@@ -245,6 +245,8 @@ pub struct Plan<'a> {
     /// `i` of the ordered (scenario, seed) list belongs to slice
     /// `i % N + 1`.
     pub shard: Option<(u64, u64)>,
+    /// How the simulated vehicle reaches the planner.
+    pub link: crate::lockstep::Link,
 }
 
 impl Plan<'_> {
@@ -271,6 +273,7 @@ pub fn run(
 ) -> Result<Vec<Row>, SetupError> {
     let record = Record {
         kernels: Some(kernels),
+        link: plan.link,
         ..Record::default()
     };
     let tasks: Vec<(usize, u64)> = (0..plan.entries.len())
@@ -331,7 +334,7 @@ pub fn run_hil(
                 seed: s,
                 warp,
                 sync,
-                bytes: false,
+                bytes: plan.link == crate::lockstep::Link::Bytes,
                 byte_faults: Vec::new(),
                 record_bytes: false,
                 out: out.join("hil").join(format!("{}-{s}", entry.name)),
@@ -402,6 +405,8 @@ pub struct BenchReport<'a> {
     pub first_seed: u64,
     /// HIL campaigns: the stack's time warp, or synchronous.
     pub hil: Option<HilMode>,
+    /// Raw readings (`ipc`) or the vehicle's byte formats (`bytes`).
+    pub interface: crate::lockstep::Link,
     pub missions_per_second: f64,
     pub overall: &'a Stats,
     pub runs_per_scenario: u64,

@@ -1,6 +1,7 @@
 //! The `cpt` operator tool's library: the lockstep mission engine shared by
 //! `cpt sim` and the campaigns, the mission summary and the charts.
 
+pub mod bytelink;
 pub mod campaign;
 pub mod charts;
 pub mod faults;

@@ -9,6 +9,7 @@
 //! and everything it reports depend only on the mission, scenario, seed and
 //! commands, so a run is reproducible bit for bit.
 
+use crate::bytelink::ByteLink;
 use cpt_ingest::Ingestor;
 use cpt_missionlog::{self, CommandKind, CommandRecord, LogWriter, SampleRecord};
 use cpt_planner::{Behavior, Event, Observation, Planner, V2};
@@ -65,6 +66,60 @@ pub struct Record {
     /// The simulator's kernel variant (default: the best this CPU runs);
     /// changes speed only, never a result.
     pub kernels: Option<Isa>,
+    /// How readings and commands reach the planner.
+    pub link: Link,
+}
+
+/// How the simulated vehicle reaches the planner (`--interface`).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    clap::ValueEnum,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Link {
+    /// The readings as numbers, the command as numbers (the raw iceoryx2
+    /// path's values).
+    #[default]
+    Ipc,
+    /// Through the vehicle's byte formats and the daemons' drivers
+    /// ([`crate::bytelink`]): the instruments' quantisation, the front
+    /// seat's sentences.
+    Bytes,
+}
+
+/// The `[interface]` the byte link decodes with: the one `cpt run
+/// --interface bytes` writes for this scenario and seed (its ports unused).
+pub fn byte_interface(
+    mission: &MissionConfig,
+    scenario: &Scenario,
+    seed: u64,
+) -> Result<cpt_protocol::interface::Interface, SetupError> {
+    if mission.interface.is_some() {
+        return Err(SetupError::Link(crate::bytelink::LinkError(
+            "the mission file has its own [interface]; the simulated vehicle's is written for it \
+             (as by cpt run --interface bytes): remove the file's"
+                .into(),
+        )));
+    }
+    let any: std::net::SocketAddr = ([127, 0, 0, 1], 9).into();
+    let altitude_m = scenario.for_seed(seed, &mission.oparea).vehicle.altitude_m;
+    let text =
+        crate::run::byte_hil_interface(any, any, std::path::Path::new("/dev/null"), altitude_m);
+    #[derive(serde::Deserialize)]
+    struct Doc {
+        interface: cpt_protocol::interface::Interface,
+    }
+    toml::from_str::<Doc>(&text)
+        .map(|d| d.interface)
+        .map_err(|e| SetupError::Link(crate::bytelink::LinkError(e.to_string())))
 }
 
 /// Interval of the plume fingerprints, mission seconds.
@@ -222,6 +277,8 @@ pub enum SetupError {
     World(#[from] cpt_simulator::SetupError),
     #[error("mission invalid: {}", .0.iter().map(|v| v.to_string()).collect::<Vec<_>>().join("; "))]
     Mission(Vec<cpt_protocol::Violation>),
+    #[error(transparent)]
+    Link(#[from] crate::bytelink::LinkError),
 }
 
 fn offer(ing: &mut Ingestor, r: &Readings) {
@@ -280,6 +337,18 @@ pub fn run_logged(
     let isa = record.kernels.unwrap_or_else(Isa::detect);
     let mut world = World::with_kernels(mission, scenario, seed, isa)?;
     let mut ingest = Ingestor::new(mission);
+    let mut link = match record.link {
+        Link::Ipc => None,
+        Link::Bytes => {
+            let iface = byte_interface(mission, scenario, seed)?;
+            let mut l = Box::new(ByteLink::new(mission, &iface)?);
+            // The payload connects before mission time starts, as cpt-sim's
+            // start barrier waits for (the executive sends its safe
+            // command while it has no sample).
+            l.connect(Nanos::ZERO, planner.safe_command());
+            Some(l)
+        }
+    };
 
     let period = Nanos::from_secs_f64(1.0 / mission.rates.sample_hz);
     let limit = Nanos::from_secs_f64(mission.mission.time_limit_s);
@@ -308,6 +377,11 @@ pub fn run_logged(
     let mut last_pos = V2::new(truth.x_m, truth.y_m);
 
     while world.time() < limit {
+        if let Some(l) = link.as_mut() {
+            // The vehicle obeys its front seat.
+            l.service(world.time());
+            cmd = l.steer(world.vehicle().heading_deg).command;
+        }
         let readings = world.step(&cmd);
         let t = world.time();
         let v = world.vehicle();
@@ -318,10 +392,21 @@ pub fn run_logged(
             next_checkpoint = next_checkpoint.saturating_add(checkpoint);
             out.plume_checkpoints.push(fingerprint(&world));
         }
-        ingest.set_now(t);
-        offer(&mut ingest, &readings);
+        match link.as_mut() {
+            Some(l) => {
+                l.readings(t, &readings, v.ground.east_mps, v.ground.north_mps);
+                l.payload_cycle(t, None);
+            }
+            None => {
+                ingest.set_now(t);
+                offer(&mut ingest, &readings);
+            }
+        }
         if t < next_sample {
             continue;
+        }
+        if let Some(l) = link.as_mut() {
+            l.offer(&mut ingest, t);
         }
         next_sample = next_sample.saturating_add(period);
         out.live_filaments(world.plume().live());
@@ -362,6 +447,12 @@ pub fn run_logged(
         last_sample_t = t;
         behavior = step.behavior;
         cmd = step.command;
+        if let Some(l) = link.as_mut() {
+            // cpt-frontseat's request of the command, taken by the front
+            // seat before the next step (as cpt-sim --sync waits for).
+            l.payload_cycle(t, Some(cmd));
+            l.service(t);
+        }
         out.samples += 1;
         if record.stream {
             out.stream.push((sample, cmd));
@@ -434,7 +525,8 @@ pub fn run_logged(
         out.flow_axis = unit(world.mean_flow_unit());
     }
     out.declaration_list = planner.declaration_list().iter().map(|p| p.at).collect();
-    out.rejected_readings = ingest.counters().total_rejected();
+    out.rejected_readings =
+        ingest.counters().total_rejected() + link.as_ref().map_or(0, |l| l.rejected());
     out.filaments_capped = world.plume().counts().capped;
     if record.trajectory {
         out.map_snapshot = planner.source_map().map(|m| m.snapshot());

@@ -6,7 +6,7 @@
 //! `trajectory.png` as `cpt sim`, plus `commands.csv`.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use cpt_planner::{Behavior, V2};
@@ -551,6 +551,45 @@ fn command_row(m: &wire::CommandMsg) -> CommandRow {
     }
 }
 
+/// The `[interface]` section of the byte-level HIL: the simulator's
+/// emulated front seat (listening on `tcp`), fluorometer (a pty linked at
+/// `tty`) and ADCP (datagrams to `udp`); the front seat holds `altitude_m`
+/// when the planner asks for no altitude. The lockstep byte-level
+/// simulation decodes with the same section.
+pub fn byte_hil_interface(
+    tcp: std::net::SocketAddr,
+    udp: std::net::SocketAddr,
+    tty: &Path,
+    altitude_m: f64,
+) -> String {
+    format!(
+        r#"
+
+# Written by `cpt run --interface bytes`: the simulator's emulated front
+# seat and instruments.
+[interface.frontseat]
+protocol = "bluefin"
+port = {{ kind = "tcp", connect = "{tcp}", reconnect_s = 0.2 }}
+heartbeat_s = 1.0
+vertical = {{ mode = "altitude", altitude_m = {altitude_m:?} }}
+
+[interface.fluorometer]
+format = "eco"
+port = {{ kind = "serial", path = "{}", baud = 19200 }}
+channel = 1
+scale_factor = 0.001
+dark_counts = 50.0
+
+[interface.flow]
+format = "pd0"
+port = {{ kind = "udp", bind = "{udp}" }}
+first_cell = 1
+last_cell = 3
+"#,
+        tty.display()
+    )
+}
+
 /// The byte-level HIL's ports and the mission file that names them.
 struct ByteHil {
     /// The mission file with the [interface] section.
@@ -589,32 +628,7 @@ impl ByteHil {
             });
         let text = std::fs::read_to_string(&opts.config)
             .map_err(|e| format!("{}: {e}", opts.config.display()))?;
-        let section = format!(
-            r#"
-
-# Written by `cpt run --interface bytes`: the simulator's emulated front
-# seat and instruments.
-[interface.frontseat]
-protocol = "bluefin"
-port = {{ kind = "tcp", connect = "{tcp}", reconnect_s = 0.2 }}
-heartbeat_s = 1.0
-vertical = {{ mode = "altitude", altitude_m = {altitude_m:?} }}
-
-[interface.fluorometer]
-format = "eco"
-port = {{ kind = "serial", path = "{}", baud = 19200 }}
-channel = 1
-scale_factor = 0.001
-dark_counts = 50.0
-
-[interface.flow]
-format = "pd0"
-port = {{ kind = "udp", bind = "{udp}" }}
-first_cell = 1
-last_cell = 3
-"#,
-            tty.display()
-        );
+        let section = byte_hil_interface(tcp, udp, &tty, altitude_m);
         let path = dir.join("mission.toml");
         std::fs::write(&path, text + &section).map_err(|e| format!("{}: {e}", path.display()))?;
         MissionConfig::load(&path).map_err(|e| format!("the byte-HIL mission file: {e}"))?;

@@ -621,11 +621,13 @@ fn sync_byte_run(d: &TestDomain, out: &Path, record: bool) -> serde_json::Value 
 }
 
 #[test]
-fn a_synchronous_byte_level_mission_is_deterministic_and_its_recording_replays_it_bit_for_bit() {
+fn a_synchronous_byte_level_mission_is_deterministic_matches_cpt_sim_through_the_bytes_and_replays_bit_for_bit(
+) {
     // Five processes over the byte interface, the simulator waiting at
     // each sample for the front seat's request of its command and the
     // readers placing each byte on the step that wrote it: twice the same
-    // mission, command for command, and the planner flown offline on the
+    // mission, command for command, the same as the lockstep simulation
+    // through the same formats, and the planner flown offline on the
     // first run's recorded bytes commands exactly what the stack did.
     let d = TestDomain::new("bsync");
     let (a_out, b_out) = (d.out.join("a"), d.out.join("b"));
@@ -639,6 +641,31 @@ fn a_synchronous_byte_level_mission_is_deterministic_and_its_recording_replays_i
     if let Some(i) = (0..n).find(|&i| ca[i] != cb[i]) {
         panic!("first divergence at command {i}: {} vs {}", ca[i], cb[i]);
     }
+    // The same mission in lockstep through the same formats and the same
+    // drivers (`cpt sim --interface bytes`): the same commands, bit for
+    // bit, and the same declared source.
+    let sim_out = d.out.join("sim");
+    let sim = cpt()
+        .args(["sim", "--interface", "bytes", "--out"])
+        .arg(&sim_out)
+        .output()
+        .unwrap();
+    let (s_out, s_err) = check(&sim);
+    assert!(sim.status.success(), "{s_out}\n{s_err}");
+    let cs = commands(&sim_out);
+    assert!(
+        cs.len() > 1000 && ca.len() >= cs.len(),
+        "{} {}",
+        cs.len(),
+        ca.len()
+    );
+    if let Some(i) = (0..cs.len()).find(|&i| cs[i] != ca[i]) {
+        panic!(
+            "first divergence from cpt sim --interface bytes at command {i}: {} vs {}",
+            cs[i], ca[i]
+        );
+    }
+    assert_eq!(summary(&sim_out)["declared"], a["declared"]);
     let replayed = a_out.join("replay");
     let o = replay_bytes(&a_out)
         .arg("--out")

@@ -191,3 +191,57 @@ fn the_default_mission_declares_within_10_m_and_a_40_seed_campaign_keeps_its_qua
         "only {within} of 40 seeds declared within 10 m"
     );
 }
+
+/// The lockstep byte link (`cpt sim --interface bytes`) really goes
+/// through the formats: every flow sample is a whole number of mm/s (the
+/// ADCP's PD0 resolution) and every concentration a whole number of the
+/// calibration's units per count, which the raw path's values are not; it
+/// is deterministic; and it still finds the default source.
+#[test]
+fn the_byte_link_carries_the_formats_quantisation_and_declares_the_default_source() {
+    let cfg = mission();
+    let sc = scenario(&cfg);
+    let seed = sc.seed.unwrap_or(1);
+    let record = |link| Record {
+        stream: true,
+        link,
+        ..Record::default()
+    };
+    let bytes = lockstep::run(&cfg, &sc, seed, record(lockstep::Link::Bytes)).unwrap();
+    let again = lockstep::run(&cfg, &sc, seed, record(lockstep::Link::Bytes)).unwrap();
+    let raw = lockstep::run(&cfg, &sc, seed, record(lockstep::Link::Ipc)).unwrap();
+    let bits = |r: &lockstep::MissionRun| -> Vec<(u64, u64, u64)> {
+        r.stream
+            .iter()
+            .map(|(s, c)| (s.t_ns, c.heading_deg.to_bits(), c.speed_mps.to_bits()))
+            .collect()
+    };
+    assert_eq!(
+        bits(&bytes),
+        bits(&again),
+        "the byte link is not deterministic"
+    );
+    assert!(bytes.stream.len() > 1000);
+    // Whole mm/s, whole counts (scale_factor 0.001 in the byte HIL's
+    // interface), within float rounding.
+    let whole = |v: f64, unit: f64| ((v / unit) - (v / unit).round()).abs() < 1e-6;
+    let quantised = |r: &lockstep::MissionRun| {
+        let (mut flow, mut conc, mut n) = (true, true, 0);
+        for (s, _) in &r.stream {
+            if s.flow_mps.valid && s.concentration.valid {
+                n += 1;
+                flow &= whole(s.flow_mps.x, 1e-3) && whole(s.flow_mps.y, 1e-3);
+                conc &= whole(s.concentration.value, 1e-3);
+            }
+        }
+        assert!(n > 1000, "{n} samples with flow and concentration");
+        (flow, conc)
+    };
+    assert_eq!(quantised(&bytes), (true, true));
+    assert_eq!(quantised(&raw), (false, false));
+    assert_ne!(bits(&bytes), bits(&raw));
+    assert_eq!(bytes.outcome, lockstep::Outcome::Declared);
+    let (err, _, _) = bytes.errors().unwrap();
+    assert!(err < 10.0, "declared {err:.1} m from the source");
+    assert_eq!(bytes.rejected_readings, 0);
+}

@@ -29,7 +29,6 @@ use cpt_drivers::framing::LineFramer;
 use cpt_drivers::timing::TimeAligner;
 use cpt_drivers::TimeOfDay;
 use cpt_protocol::interface::{FrontSeatProtocol, MAX_LINE_BYTES};
-use cpt_protocol::sample::{RawHeading, RawNav};
 use cpt_protocol::time::{liveness_budget, WATCHDOG_SILENCE};
 use cpt_protocol::wire::{self, services, Process};
 use cpt_protocol::{Command, Nanos};
@@ -303,50 +302,34 @@ fn run(args: &Args) -> Result<(), String> {
             begin = end;
             match driver.on_line(l, received) {
                 Ok(Event::Nav(n)) => {
-                    let t = match aligner
-                        .align(received, cpt_drivers::timing::Stamp::TimeOfDay(n.nav_time))
-                    {
-                        Ok(t) => t,
-                        Err(_) => {
-                            nav_rejected += 1;
-                            continue;
-                        }
+                    let Ok((nav_reading, heading_reading)) =
+                        n.readings(received, &mut aligner, frame)
+                    else {
+                        nav_rejected += 1;
+                        continue;
                     };
-                    let (x_m, y_m) = frame.to_local(cpt_protocol::geo::LatLon {
-                        lat_deg: n.lat_deg,
-                        lon_deg: n.lon_deg,
-                    });
                     last_nav_stream = Some(stream_now);
                     nav_lost_reported = false;
                     heading_hold = n.heading_deg;
                     let stamp = daemon::monotonic_ns();
+                    let t = nav_reading.t_ns;
                     if let Some(p) = nav_pub.as_mut() {
-                        let reading = RawNav {
-                            t_ns: t.0,
-                            x_m,
-                            y_m,
-                            altitude_m: n.altitude_m.unwrap_or(f64::NAN),
-                        };
                         p.send(
                             wire::NavMsg {
-                                reading,
+                                reading: nav_reading,
                                 ..Default::default()
                             },
-                            t.0,
+                            t,
                             stamp,
                         );
                     }
                     if let Some(p) = heading_pub.as_mut() {
-                        let reading = RawHeading {
-                            t_ns: t.0,
-                            heading_deg: n.heading_deg,
-                        };
                         p.send(
                             wire::HeadingMsg {
-                                reading,
+                                reading: heading_reading,
                                 ..Default::default()
                             },
-                            t.0,
+                            t,
                             stamp,
                         );
                     }

@@ -1,59 +1,36 @@
 //! `cpt-sim --interface bytes`: the simulator as the vehicle's byte
-//! interfaces. An emulated Bluefin Huxley front seat on a TCP listener
-//! ([`Huxley`]: `$BFNVG`/`$BFNVR` navigation at the nav rate, control
-//! granted after the payload's first good heartbeat, `$BPRMB` obeyed,
-//! `$BPABT` latched), the fluorometer as ECO lines on a pty (a serial
-//! line), and the ADCP as PD0 ensembles over UDP. The formats'
-//! quantisation is the instruments': 1 ms time stamps and 1e-6 minutes of
-//! arc in `$BFNVG`, whole counts from the fluorometer, mm/s from the ADCP.
+//! interfaces. The emulated Bluefin Huxley front seat on a TCP listener,
+//! the fluorometer as ECO lines on a pty (a serial line), and the ADCP as
+//! PD0 ensembles over UDP: the bytes of [`cpt_simulator::emulate`] (also
+//! what the lockstep `cpt sim --interface bytes` decodes), with the
+//! injected byte-level faults.
 
 use std::io::{ErrorKind, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream, UdpSocket};
 use std::path::{Path, PathBuf};
 
-use cpt_backseat::huxley::{sim_tod, Helm, Huxley};
-use cpt_backseat::spi::{Nvg, Nvr};
-use cpt_backseat::Outbox;
-use cpt_drivers::eco::EcoLine;
+use cpt_backseat::huxley::Helm;
 use cpt_drivers::framing::LineFramer;
-use cpt_drivers::pd0;
 use cpt_drivers::text::LineBuf;
 use cpt_protocol::geo::LocalFrame;
 use cpt_protocol::interface::{ByteFault, ByteFaultKind, Interface, MAX_LINE_BYTES};
 use cpt_protocol::wire::SimStream;
-use cpt_protocol::{Command, Nanos};
+use cpt_protocol::Nanos;
 use cpt_runtime::port::Pty;
+use cpt_simulator::emulate::{Emulator, Steer};
 use cpt_simulator::instruments::{FlowReading, FluorometerReading, HeadingReading, NavFix};
-
-/// The emulated front seat takes control back after this much silence of
-/// the payload's heartbeat (simulated time).
-pub const PAYLOAD_TIMEOUT: Nanos = Nanos::from_secs(5);
-
-/// Wavelength the emulated fluorometer prints for its dye channel, nm
-/// (a Rhodamine WT emission band).
-const DYE_WAVELENGTH_NM: u16 = 580;
-/// The thermistor column of the emulated ECO line (raw counts).
-const THERMISTOR_COUNTS: u32 = 540;
-/// Saturation of an ECO channel, counts.
-const ECO_MAX_COUNTS: u32 = 4130;
 
 pub struct ByteHil {
     listener: TcpListener,
     client: Option<TcpStream>,
     framer: LineFramer<MAX_LINE_BYTES>,
-    pub huxley: Huxley,
-    out: Outbox,
-    frame: LocalFrame,
+    /// The front seat and the instruments' formats (the same code the
+    /// lockstep simulation runs).
+    pub emu: Emulator,
     fluoro_pty: Pty,
     fluoro_link: PathBuf,
-    scale_factor: f64,
-    dark_counts: f64,
     adcp: UdpSocket,
     adcp_to: SocketAddr,
-    first_cell: u16,
-    last_cell: u16,
-    ensemble_no: u32,
-    heading_deg: f64,
     pub bytes_dropped: u64,
     /// Bytes written to each stream (`wire::SimStream`), and the `$BFNVG`
     /// sentences among the front seat's: what each clock tick reports.
@@ -116,19 +93,11 @@ impl ByteHil {
             listener,
             client: None,
             framer: LineFramer::default(),
-            huxley: Huxley::new(PAYLOAD_TIMEOUT),
-            out: Outbox::default(),
-            frame,
+            emu: Emulator::new(frame, fl, flow),
             fluoro_pty,
             fluoro_link: tty_link.to_path_buf(),
-            scale_factor: fl.scale_factor,
-            dark_counts: fl.dark_counts,
             adcp,
             adcp_to,
-            first_cell: flow.first_cell,
-            last_cell: flow.last_cell,
-            ensemble_no: 0,
-            heading_deg: 0.0,
             bytes_dropped: 0,
             written: [0; cpt_protocol::wire::SIM_STREAMS],
             nav_sentences: 0,
@@ -185,7 +154,7 @@ impl ByteHil {
         let dropped = self.fault(ByteFaultKind::FrontseatDrop, t);
         if dropped && self.client.take().is_some() {
             tracing::warn!("the emulated front seat drops the payload's connection");
-            self.huxley.on_disconnect();
+            self.emu.huxley.on_disconnect();
         }
         if self.client.is_none() && !dropped {
             if let Ok((s, peer)) = self.listener.accept() {
@@ -194,11 +163,10 @@ impl ByteHil {
                 tracing::info!(%peer, "payload connected to the emulated front seat");
                 self.client = Some(s);
                 self.framer.reset();
-                self.huxley.on_connect();
+                self.emu.huxley.on_connect();
                 self.connections += 1;
             }
         }
-        let tod = sim_tod(t);
         let mut buf = [0u8; 4096];
         let mut lost = false;
         if let Some(s) = self.client.as_mut() {
@@ -209,10 +177,10 @@ impl ByteHil {
                         break;
                     }
                     Ok(n) => {
-                        let (hux, out) = (&mut self.huxley, &mut self.out);
+                        let emu = &mut self.emu;
                         self.framer.push(&buf[..n], |l| {
                             if let Ok(l) = l {
-                                let _ = hux.on_line(l, t, tod, out);
+                                emu.on_payload_line(l, t);
                             }
                         });
                     }
@@ -228,15 +196,15 @@ impl ByteHil {
         if lost {
             tracing::warn!("payload disconnected from the emulated front seat");
             self.client = None;
-            self.huxley.on_disconnect();
+            self.emu.huxley.on_disconnect();
         }
-        self.huxley.step(t, tod, &mut self.out);
+        self.emu.step(t);
         self.flush();
     }
 
     fn flush(&mut self) {
         if let Some(s) = self.client.as_mut() {
-            for l in self.out.lines() {
+            for l in self.emu.out.lines() {
                 if s.write_all(l).is_err() {
                     self.bytes_dropped += l.len() as u64;
                 } else {
@@ -247,36 +215,16 @@ impl ByteHil {
                 }
             }
         }
-        self.out.clear();
+        self.emu.out.clear();
     }
 
     pub fn heading(&mut self, h: &HeadingReading) {
-        self.heading_deg = h.heading_deg;
+        self.emu.heading(h);
     }
 
     /// One navigation fix as `$BFNVG` + `$BFNVR`.
     pub fn nav(&mut self, n: &NavFix, ground_e: f64, ground_n: f64) {
-        let p = self.frame.to_geodetic(n.x_m, n.y_m);
-        let tod = sim_tod(n.t);
-        let nvg = Nvg {
-            time: tod,
-            lat_deg: p.lat_deg,
-            lon_deg: p.lon_deg,
-            quality: 0,
-            altitude_m: Some(n.altitude_m),
-            depth_m: 0.0,
-            heading_deg: self.heading_deg.rem_euclid(360.0),
-            roll_deg: 0.0,
-            pitch_deg: 0.0,
-            nav_time: tod,
-        };
-        let nvr = Nvr {
-            time: tod,
-            east_mps: ground_e,
-            north_mps: ground_n,
-            down_mps: 0.0,
-        };
-        self.huxley.nav(&nvg, &nvr, &mut self.out);
+        self.emu.nav(n, ground_e, ground_n);
         self.flush();
     }
 
@@ -293,18 +241,8 @@ impl ByteHil {
             self.written[SimStream::Fluorometer as usize] += w as u64;
             self.junk_lines += 1;
         }
-        let counts = (f.concentration / self.scale_factor + self.dark_counts)
-            .round()
-            .clamp(0.0, f64::from(ECO_MAX_COUNTS)) as u32;
         let mut line = LineBuf::new();
-        let e = EcoLine {
-            date: None,
-            time: Some(sim_tod(f.t)),
-            channels: [(DYE_WAVELENGTH_NM, counts), (0, 0), (0, 0)],
-            n: 1,
-            extra: Some(THERMISTOR_COUNTS),
-        };
-        if cpt_drivers::eco::write_eco(&e, &mut line).is_ok() {
+        if self.emu.eco_line(f, &mut line) {
             let b = line.as_bytes();
             let n = self.fluoro_pty.write(b);
             self.bytes_dropped += (b.len() - n) as u64;
@@ -320,13 +258,8 @@ impl ByteHil {
         if self.fault(ByteFaultKind::FlowSilent, f.t) {
             return;
         }
-        self.ensemble_no = self.ensemble_no.wrapping_add(1);
-        let wp = [f.east_mps - ground_e, f.north_mps - ground_n];
-        let bt = [-ground_e, -ground_n];
         let mut buf = [0u8; 2048];
-        let cells = self.last_cell.max(self.first_cell);
-        let e = earth_ensemble(self.ensemble_no, f.t, self.heading_deg, cells, wp, bt);
-        if let Ok(n) = pd0::write_ensemble(&e, &mut buf) {
+        if let Some(n) = self.emu.ensemble(f, ground_e, ground_n, &mut buf) {
             if self.adcp.send_to(&buf[..n], self.adcp_to).is_err() {
                 self.bytes_dropped += n as u64;
             } else {
@@ -337,7 +270,7 @@ impl ByteHil {
     }
 
     pub fn helm(&self) -> Helm {
-        self.huxley.helm()
+        self.emu.helm()
     }
 
     /// Sleep until the payload has sent something (or connects), at most
@@ -351,111 +284,10 @@ impl ByteHil {
         cpt_runtime::port::wait_readable(fd, timeout_ms);
     }
 
-    /// What the vehicle does: the payload's request, its stop, or (the
-    /// front seat in control, or aborted) hold heading at the safe speed.
+    /// What the vehicle does (see [`Emulator::steer`]).
     pub fn steer(&self, hold_heading_deg: f64, safe_speed_mps: f64) -> Steer {
-        let hold = |speed_mps| Command {
-            heading_deg: hold_heading_deg,
-            speed_mps,
-            altitude_m: None,
-        };
-        let (command, front_seat_in_control, aborted) = match self.helm() {
-            Helm::Payload {
-                heading_deg,
-                speed_mps,
-                altitude_m,
-            } => (
-                Command {
-                    heading_deg,
-                    speed_mps,
-                    altitude_m,
-                },
-                false,
-                false,
-            ),
-            Helm::Stop => (hold(0.0), false, false),
-            Helm::FrontSeat => (hold(safe_speed_mps), true, false),
-            Helm::Aborted => (hold(safe_speed_mps), true, true),
-        };
-        Steer {
-            command,
-            front_seat_in_control,
-            aborted,
-        }
+        self.emu.steer(hold_heading_deg, safe_speed_mps)
     }
-}
-
-/// The date the emulated instruments' clocks show at simulated time 0.
-pub const SIM_DATE: cpt_drivers::Date = match cpt_drivers::Date::new(2026, 1, 1) {
-    Some(d) => d,
-    None => panic!("a valid date"),
-};
-
-/// mm/s, rounded as the instrument does, within its range.
-fn mm_s(v: f64) -> i16 {
-    (v * 1000.0).round().clamp(-32_767.0, 32_767.0) as i16
-}
-
-/// A Workhorse-like ensemble in earth coordinates: `cells` cells of the
-/// same water velocity `wp` (east, north, m/s) and bottom track `bt`.
-fn earth_ensemble(
-    number: u32,
-    t: Nanos,
-    heading_deg: f64,
-    cells: u16,
-    wp: [f64; 2],
-    bt: [f64; 2],
-) -> pd0::Ensemble {
-    let mut velocity = [[pd0::BAD_VELOCITY; pd0::BEAMS]; pd0::MAX_CELLS];
-    let n = usize::from(cells).min(pd0::MAX_CELLS);
-    for c in velocity.iter_mut().take(n) {
-        *c = [mm_s(wp[0]), mm_s(wp[1]), 0, 0];
-    }
-    let fixed = pd0::FixedLeader {
-        firmware_version: 51,
-        firmware_revision: 41,
-        system_config: 0x4A4A,
-        n_beams: 4,
-        pings_per_ensemble: 1,
-        cell_length_cm: 100,
-        blank_cm: 88,
-        ex: 0,
-        bin1_distance_cm: 250,
-        serial_number: Some(1),
-        beam_angle_deg: Some(20),
-    }
-    .with_coordinates(pd0::Coordinates::Earth);
-    pd0::Ensemble {
-        fixed,
-        variable: pd0::VariableLeader {
-            ensemble_number: number,
-            rtc: pd0::Rtc {
-                date: SIM_DATE,
-                time: sim_tod(t),
-            },
-            bit_result: 0,
-            sound_speed_m_s: 1500,
-            transducer_depth_m: 0.0,
-            heading_deg: heading_deg.rem_euclid(360.0),
-            pitch_deg: 0.0,
-            roll_deg: 0.0,
-            salinity_ppt: 35,
-            temperature_c: 15.0,
-            pressure_dapa: Some(0),
-        },
-        n_cells: n as u8,
-        velocity_mm_s: velocity,
-        bottom_mm_s: Some([mm_s(bt[0]), mm_s(bt[1]), 0, 0]),
-        bottom_range_cm: Some([200; pd0::BEAMS]),
-    }
-}
-
-/// The vehicle's command from its front seat.
-pub struct Steer {
-    pub command: Command,
-    /// The front seat flies its own behaviour (the payload has no control).
-    pub front_seat_in_control: bool,
-    pub aborted: bool,
 }
 
 impl Drop for ByteHil {

@@ -207,7 +207,7 @@ fn run(args: &Args) -> Result<(), String> {
     let mut safe_action = false;
     let mut sync_misses = 0u64;
     let mut await_requests = true;
-    let mut requests_seen = hil.as_ref().map_or(0, |h| h.huxley.requests_taken);
+    let mut requests_seen = hil.as_ref().map_or(0, |h| h.emu.huxley.requests_taken);
     let mut ticker = Ticker::new(period);
     let mut heartbeat = Heartbeat::new(start);
     while !signals.stop_requested() {
@@ -417,8 +417,8 @@ fn run(args: &Args) -> Result<(), String> {
                          not waiting for one until the next arrives"
                     );
                 }
-                await_requests |= h.huxley.requests_taken > requests_seen;
-                requests_seen = h.huxley.requests_taken;
+                await_requests |= h.emu.huxley.requests_taken > requests_seen;
+                requests_seen = h.emu.huxley.requests_taken;
             }
             last_cmd_wall = daemon::monotonic_ns();
         }
@@ -480,7 +480,8 @@ fn wait_for_request(h: &mut bytes::ByteHil, seen: u64, t: Nanos, signals: &Signa
     let deadline = daemon::monotonic_ns() + SYNC_WAIT.as_nanos() as u64;
     loop {
         h.service(t);
-        if h.huxley.requests_taken > seen || !matches!(h.helm(), Helm::Payload { .. } | Helm::Stop)
+        if h.emu.huxley.requests_taken > seen
+            || !matches!(h.helm(), Helm::Payload { .. } | Helm::Stop)
         {
             return true;
         }

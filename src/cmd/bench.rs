@@ -183,6 +183,8 @@ pub(super) fn shard_of(arg: Option<&str>) -> Result<Option<(u64, u64)>, super::C
 #[derive(serde::Serialize, serde::Deserialize)]
 struct ShardFile {
     config: String,
+    #[serde(default)]
+    interface: cpt::lockstep::Link,
     first_seed: u64,
     runs_per_scenario: u64,
     success_radius_m: f64,
@@ -201,6 +203,12 @@ pub fn run(a: &Args) -> CmdResult {
     let shard = shard_of(a.shard.as_deref())?;
     if shard.is_some() && a.hil {
         return Err(invalid("--shard runs in-process campaigns; not with --hil"));
+    }
+    let link = a.hil_mode.interface;
+    if !a.hil && (!a.hil_mode.byte_fault.is_empty() || a.hil_mode.record_bytes) {
+        return Err(invalid(
+            "--byte-fault and --record-bytes act on the HIL stack's bytes: they need --hil",
+        ));
     }
     let hil = if a.hil {
         let h = a.hil_mode.checked()?;
@@ -233,6 +241,7 @@ pub fn run(a: &Args) -> CmdResult {
         first_seed: c.seed,
         success_radius_m: radius,
         shard,
+        link,
     };
     let rows = match hil {
         Some(h) => campaign::run_hil(&plan, &c.config, h.speed, h.sync, &a.out, &progress),
@@ -247,6 +256,7 @@ pub fn run(a: &Args) -> CmdResult {
         false_declaration_m: campaign::FALSE_DECLARATION_M,
         first_seed: c.seed,
         hil,
+        interface: link,
         missions_per_second: rows.len() as f64 / wall_s,
         overall: &overall,
         runs_per_scenario: c.runs,
@@ -260,6 +270,7 @@ pub fn run(a: &Args) -> CmdResult {
         let file = ShardFile {
             config: c.config.display().to_string(),
             first_seed: c.seed,
+            interface: link,
             runs_per_scenario: c.runs,
             success_radius_m: radius,
             scenarios: entries.iter().map(|e| e.name.clone()).collect(),
@@ -431,6 +442,7 @@ fn merge(shards: &[PathBuf], out: &std::path::Path) -> CmdResult {
         false_declaration_m: campaign::FALSE_DECLARATION_M,
         first_seed: first.first_seed,
         hil: None,
+        interface: first.interface,
         missions_per_second: rows.len() as f64 / wall_s.max(1e-9),
         overall: &overall,
         runs_per_scenario: first.runs_per_scenario,

@@ -195,11 +195,7 @@ pub struct HilArgs {
 }
 
 /// `--interface`.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Link {
-    Ipc,
-    Bytes,
-}
+pub use cpt::lockstep::Link;
 
 /// The fastest time warp accepted (the stack is measured up to 60x).
 pub const MAX_SPEED: f64 = 1000.0;

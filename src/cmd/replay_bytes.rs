@@ -10,15 +10,13 @@ use std::process::ExitCode;
 
 use cpt_backseat::spi;
 use cpt_drivers::framing::LineFramer;
-use cpt_drivers::timing::{AlignConfig, Stamp, TimeAligner};
+use cpt_drivers::timing::{AlignConfig, TimeAligner};
 use cpt_drivers::Counters;
 use cpt_ingest::decode::{FlowDecoder, FluorometerDecoder, NavDecoder, Raw};
 use cpt_ingest::Ingestor;
 use cpt_missionlog::{CommandKind, CommandRecord, LogMeta, LogWriter, Overflow, SampleRecord};
 use cpt_planner::{Event, Observation, Planner};
-use cpt_protocol::geo::LatLon;
 use cpt_protocol::interface::MAX_LINE_BYTES;
-use cpt_protocol::sample::{RawHeading, RawNav};
 use cpt_protocol::wire::{Header, StatusMsg};
 use cpt_protocol::Nanos;
 use cpt_runtime::record::{self, Recording};
@@ -134,26 +132,14 @@ impl Decode {
                     .and_then(spi::parse_bf);
                 counters.record(&r);
                 if let Ok(spi::Bf::Nvg(n)) = r {
-                    // As cpt-frontseat does: the solution's own time,
-                    // mapped onto the reception clock.
-                    let Ok(t) = time.align(rx, Stamp::TimeOfDay(n.nav_time)) else {
-                        counters.reject(cpt_drivers::Reject::TimeOffset);
-                        return;
-                    };
-                    let (x_m, y_m) = frame.to_local(LatLon {
-                        lat_deg: n.lat_deg,
-                        lon_deg: n.lon_deg,
-                    });
-                    out.push(Raw::Nav(RawNav {
-                        t_ns: t.0,
-                        x_m,
-                        y_m,
-                        altitude_m: n.altitude_m.unwrap_or(f64::NAN),
-                    }));
-                    out.push(Raw::Heading(RawHeading {
-                        t_ns: t.0,
-                        heading_deg: n.heading_deg,
-                    }));
+                    // As cpt-frontseat does.
+                    match cpt_backseat::NavUpdate::from(&n).readings(rx, time, frame) {
+                        Ok((nav, heading)) => {
+                            out.push(Raw::Nav(nav));
+                            out.push(Raw::Heading(heading));
+                        }
+                        Err(why) => counters.reject(why),
+                    }
                 }
             }),
             Decode::Skip => {}

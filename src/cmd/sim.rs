@@ -27,6 +27,13 @@ pub struct Args {
     /// whatever the choice).
     #[arg(long, value_enum, default_value_t = Kernels::Auto)]
     pub kernels: Kernels,
+    /// How the simulated vehicle reaches the planner: `ipc` (the raw
+    /// readings' values, as the iceoryx2 raw path carries them) or `bytes`
+    /// (through the vehicle's byte formats and the daemons' drivers: the
+    /// Bluefin front seat's sentences, ECO lines, PD0 ensembles; the same
+    /// commands as `cpt run --interface bytes --sync`).
+    #[arg(long, value_enum, default_value_t = lockstep::Link::Ipc)]
+    pub interface: lockstep::Link,
 }
 
 pub fn run(a: &Args) -> CmdResult {
@@ -40,6 +47,7 @@ pub fn run(a: &Args) -> CmdResult {
         trajectory: true,
         stream: true,
         kernels: Some(isa),
+        link: a.interface,
         ..Record::default()
     };
     // The true source of this seed's draw, for the log's Map channel.
@@ -51,6 +59,7 @@ pub fn run(a: &Args) -> CmdResult {
         isa,
         &cfg,
         [drawn.plume.source_x_m, drawn.plume.source_y_m],
+        a.interface,
     )?;
     let run = lockstep::run_logged(&cfg, &scenario, seed, record, Some(&log)).map_err(invalid)?;
     log.finish().map_err(failed)?;
@@ -101,6 +110,7 @@ fn sim_log(
     kernels: Isa,
     cfg: &cpt_protocol::config::MissionConfig,
     true_source_m: [f64; 2],
+    link: lockstep::Link,
 ) -> Result<LogWriter, super::CliError> {
     let read = |p: &Path| {
         std::fs::read(p).map_err(|e| failed(format!("{}: cannot read: {e}", p.display())))
@@ -113,6 +123,13 @@ fn sim_log(
         .fact("launcher", "cpt sim")
         .fact("seed", seed)
         .fact("simulator_kernels", kernels.name())
+        .fact(
+            "interface",
+            match link {
+                lockstep::Link::Ipc => "ipc",
+                lockstep::Link::Bytes => "bytes",
+            },
+        )
         .fact("scenario", world.scenario.display())
         .fact("mission_file", world.config.display())
         .attach(

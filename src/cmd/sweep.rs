@@ -235,6 +235,7 @@ pub fn run(a: &Args) -> CmdResult {
             first_seed: c.seed,
             success_radius_m: radius,
             shard: None,
+            link: cpt::lockstep::Link::Ipc,
         };
         let wall = Instant::now();
         let offset = done;
@@ -248,6 +249,7 @@ pub fn run(a: &Args) -> CmdResult {
             false_declaration_m: campaign::FALSE_DECLARATION_M,
             first_seed: c.seed,
             hil: None,
+            interface: cpt::lockstep::Link::Ipc,
             missions_per_second: rows.len() as f64 / wall_s,
             overall: &overall,
             runs_per_scenario: c.runs,

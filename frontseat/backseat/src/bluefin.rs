@@ -190,14 +190,7 @@ impl FrontSeat for Bluefin {
             }
         };
         Ok(match s {
-            Bf::Nvg(n) => Event::Nav(NavUpdate {
-                nav_time: n.nav_time,
-                lat_deg: n.lat_deg,
-                lon_deg: n.lon_deg,
-                heading_deg: n.heading_deg,
-                depth_m: n.depth_m,
-                altitude_m: n.altitude_m,
-            }),
+            Bf::Nvg(n) => Event::Nav(NavUpdate::from(&n)),
             Bf::Ctl { payload, .. } if self.grant == Grant::Ctl => {
                 self.status.in_control = payload;
                 Event::Control(payload)

@@ -22,7 +22,10 @@ pub mod huxley;
 pub mod spi;
 
 use cpt_drivers::text::LineBuf;
-use cpt_drivers::{ParseError, TimeOfDay};
+use cpt_drivers::timing::{Stamp, TimeAligner};
+use cpt_drivers::{ParseError, Reject, TimeOfDay};
+use cpt_protocol::geo::{LatLon, LocalFrame};
+use cpt_protocol::sample::{RawHeading, RawNav};
 use cpt_protocol::{Command, Nanos};
 
 /// What the payload wants of the vehicle this step.
@@ -115,6 +118,51 @@ pub struct NavUpdate {
     pub heading_deg: f64,
     pub depth_m: f64,
     pub altitude_m: Option<f64>,
+}
+
+impl NavUpdate {
+    /// The raw navigation and heading readings of this update, received
+    /// at `received` (the stream clock): the solution's own time mapped
+    /// onto the reception clock by `time`, the position in the mission's
+    /// local `frame`. What cpt-frontseat publishes, what `cpt replay-bytes`
+    /// and the lockstep byte-level simulation offer to ingestion.
+    pub fn readings(
+        &self,
+        received: Nanos,
+        time: &mut TimeAligner,
+        frame: LocalFrame,
+    ) -> Result<(RawNav, RawHeading), Reject> {
+        let t = time.align(received, Stamp::TimeOfDay(self.nav_time))?;
+        let (x_m, y_m) = frame.to_local(LatLon {
+            lat_deg: self.lat_deg,
+            lon_deg: self.lon_deg,
+        });
+        Ok((
+            RawNav {
+                t_ns: t.0,
+                x_m,
+                y_m,
+                altitude_m: self.altitude_m.unwrap_or(f64::NAN),
+            },
+            RawHeading {
+                t_ns: t.0,
+                heading_deg: self.heading_deg,
+            },
+        ))
+    }
+}
+
+impl From<&spi::Nvg> for NavUpdate {
+    fn from(n: &spi::Nvg) -> NavUpdate {
+        NavUpdate {
+            nav_time: n.nav_time,
+            lat_deg: n.lat_deg,
+            lon_deg: n.lon_deg,
+            heading_deg: n.heading_deg,
+            depth_m: n.depth_m,
+            altitude_m: n.altitude_m,
+        }
+    }
 }
 
 /// What a line from the front seat meant.

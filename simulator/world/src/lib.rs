@@ -11,6 +11,9 @@
 //!   limit.
 //! * [`instruments`]: navigation, heading, fluorometer, current sensor.
 //! * [`world`]: everything together, stepped by `Command`s.
+//! * [`emulate`]: the vehicle's byte interfaces (the Huxley front seat,
+//!   ECO lines, PD0 ensembles), for the byte-level HIL and its lockstep
+//!   twin.
 //! * [`rng`]: the deterministic random streams.
 //! * [`normals`]: batched standard normals (the dispersion kicks).
 //! * [`isa`]: the run-time choice of the vector kernels; every variant
@@ -20,6 +23,7 @@
 //! no allocation in [`World::step`].
 
 pub mod campaign;
+pub mod emulate;
 pub mod flow;
 pub mod instruments;
 pub mod isa;
