@@ -196,7 +196,8 @@ fn the_default_mission_declares_within_10_m_and_a_40_seed_campaign_keeps_its_qua
 /// through the formats: every flow sample is a whole number of mm/s (the
 /// ADCP's PD0 resolution) and every concentration a whole number of the
 /// calibration's units per count, which the raw path's values are not; it
-/// is deterministic; and it still finds the default source.
+/// is deterministic; and it finds the default source, where the raw path
+/// does.
 #[test]
 fn the_byte_link_carries_the_formats_quantisation_and_declares_the_default_source() {
     let cfg = mission();
@@ -243,5 +244,13 @@ fn the_byte_link_carries_the_formats_quantisation_and_declares_the_default_sourc
     assert_eq!(bytes.outcome, lockstep::Outcome::Declared);
     let (err, _, _) = bytes.errors().unwrap();
     assert!(err < 10.0, "declared {err:.1} m from the source");
+    // The same source as the raw path's: the formats move the declared
+    // point (the closed loop amplifies their quantisation), by less than
+    // the success radius.
+    let apart = (bytes.declared.unwrap() - raw.declared.unwrap()).norm();
+    assert!(
+        apart < 10.0,
+        "the two declared points are {apart:.1} m apart"
+    );
     assert_eq!(bytes.rejected_readings, 0);
 }

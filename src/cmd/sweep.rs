@@ -34,6 +34,11 @@ pub struct Args {
     /// directory per point (its mission.toml, bench.json and runs.csv).
     #[arg(long, default_value = "out/sweep")]
     pub out: PathBuf,
+    /// How the simulated vehicle reaches the planner: `ipc` (raw values)
+    /// or `bytes` (through the vehicle's byte formats, as `cpt sim
+    /// --interface bytes`).
+    #[arg(long, value_enum, default_value_t = cpt::lockstep::Link::Ipc)]
+    pub interface: cpt::lockstep::Link,
 }
 
 #[derive(clap::Subcommand, Debug)]
@@ -235,7 +240,7 @@ pub fn run(a: &Args) -> CmdResult {
             first_seed: c.seed,
             success_radius_m: radius,
             shard: None,
-            link: cpt::lockstep::Link::Ipc,
+            link: a.interface,
         };
         let wall = Instant::now();
         let offset = done;
@@ -249,7 +254,7 @@ pub fn run(a: &Args) -> CmdResult {
             false_declaration_m: campaign::FALSE_DECLARATION_M,
             first_seed: c.seed,
             hil: None,
-            interface: cpt::lockstep::Link::Ipc,
+            interface: a.interface,
             missions_per_second: rows.len() as f64 / wall_s,
             overall: &overall,
             runs_per_scenario: c.runs,
