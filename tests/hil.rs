@@ -666,6 +666,23 @@ fn a_synchronous_byte_level_mission_is_deterministic_matches_cpt_sim_through_the
         );
     }
     assert_eq!(summary(&sim_out)["declared"], a["declared"]);
+    // And the source the iceoryx2 raw path declares for this seed (`cpt
+    // sim`): the formats' quantisation, amplified by the closed loop,
+    // moves the point by less than the success radius.
+    let raw_out = d.out.join("raw");
+    let raw = cpt().args(["sim", "--out"]).arg(&raw_out).output().unwrap();
+    check(&raw);
+    assert!(raw.status.success(), "cpt sim did not declare");
+    let xy = |s: &serde_json::Value| {
+        let d = &s["declared"];
+        (d["x_m"].as_f64().unwrap(), d["y_m"].as_f64().unwrap())
+    };
+    let ((bx, by), (rx, ry)) = (xy(&a), xy(&summary(&raw_out)));
+    let apart = (bx - rx).hypot(by - ry);
+    assert!(
+        apart < 10.0,
+        "byte and raw paths declared {apart:.1} m apart"
+    );
     let replayed = a_out.join("replay");
     let o = replay_bytes(&a_out)
         .arg("--out")
