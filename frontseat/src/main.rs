@@ -123,6 +123,14 @@ fn run(args: &Args) -> Result<(), String> {
     } else {
         Some(Sub::new(&node, &services::SIM_CLOCK, me, e).map_err(err)?)
     };
+    // This process's view of the simulator's clock, for the watchdog: the
+    // navigation it relays is judged on it (a relay behind the warped
+    // world is not stale navigation).
+    let mut relay_clock: Option<Pub<wire::RelayClock>> = if c.vehicle {
+        None
+    } else {
+        Some(Pub::new(&node, &services::RELAY_CLOCK, me, e).map_err(err)?)
+    };
     let mut commands: Sub<wire::CommandMsg> =
         Sub::new(&node, &services::COMMAND, me, e).map_err(err)?;
     // The executive notifies after each command: its socket wakes the loop.
@@ -349,6 +357,11 @@ fn run(args: &Args) -> Result<(), String> {
                     tracing::warn!(line = %String::from_utf8_lossy(l), "front-seat line rejected: {e}");
                 }
             }
+        }
+
+        // Every fix read up to the newest tick is published: say so.
+        if let Some(p) = relay_clock.as_mut() {
+            p.send(wire::RelayClock::default(), stream_now.0, now);
         }
 
         let mut new_command = None;

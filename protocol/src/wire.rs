@@ -91,6 +91,18 @@ pub struct SimClock {
     pub nav_sentences: u64,
 }
 
+/// A relay's view of the stream clock (cpt-frontseat, on the byte-level
+/// HIL): `header.t_ns` is the newest simulator tick it has read, published
+/// every cycle after the navigation it relayed in that cycle, so a
+/// subscriber that sees time t has every fix the relay read up to t. The
+/// watchdog judges relayed navigation's age on this clock.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cpt::RelayClock.v1")]
+pub struct RelayClock {
+    pub header: Header,
+}
+
 /// The simulator's byte streams (indices of `SimClock::bytes_written`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(usize)]
@@ -445,6 +457,9 @@ pub mod services {
     // The clock: cpt-sensors, the watchdog, the launcher, cpt-frontseat
     // and a user's tool.
     pub const SIM_CLOCK: ServiceSpec = spec("cpt/sim/clock", Process::Sim, 8, 1024, 0);
+    // cpt-frontseat's view of that clock (simulated domains): the watchdog
+    // and outside tools.
+    pub const RELAY_CLOCK: ServiceSpec = spec("cpt/frontseat/clock", Process::Frontseat, 8, 64, 0);
     // Truth and samples: the launcher, the executive, the watchdog, and
     // room for at least four outside tools.
     pub const TRUTH: ServiceSpec = spec("cpt/sim/truth", Process::Sim, 8, 1024, 0);
@@ -472,12 +487,13 @@ pub mod services {
         vehicle_side: false,
     };
 
-    pub const ALL: [ServiceSpec; 12] = [
+    pub const ALL: [ServiceSpec; 13] = [
         NAV,
         HEADING,
         FLUOROMETER,
         FLOW,
         SIM_CLOCK,
+        RELAY_CLOCK,
         TRUTH,
         SAMPLE,
         COMMAND,

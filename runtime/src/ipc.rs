@@ -495,6 +495,7 @@ message!(
     wire::FluorometerMsg,
     wire::FlowMsg,
     wire::SimClock,
+    wire::RelayClock,
     wire::Truth,
     wire::SampleMsg,
     wire::CommandMsg,

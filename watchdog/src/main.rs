@@ -78,6 +78,13 @@ fn run(args: &Args) -> Result<(), String> {
     // The watchdog never waits for another process: it creates the
     // streams it judges if their owners are not up yet (same QoS table).
     let mut nav: Sub<wire::NavMsg> = Sub::creating(&node, &services::NAV, e).map_err(err)?;
+    // cpt-frontseat's clock, when it relays the navigation (the byte-level
+    // HIL): never on a vehicle, whose stream clock is the monotonic one.
+    let mut relay_clock: Option<Sub<wire::RelayClock>> = if c.vehicle {
+        None
+    } else {
+        Some(Sub::creating(&node, &services::RELAY_CLOCK, e).map_err(err)?)
+    };
     let mut commands: Sub<wire::CommandMsg> =
         Sub::creating(&node, &services::COMMAND, e).map_err(err)?;
     // Navigation freshness is judged on the stream's own clock: the
@@ -137,13 +144,19 @@ fn run(args: &Args) -> Result<(), String> {
             Some(clock) => {
                 while let Some(m) = clock.take() {
                     wd.on_stream_clock(Nanos(m.header.t_ns));
-                    wd.on_nav_written(Nanos(m.header.t_ns), m.nav_sentences);
                     if m.finished {
                         wd.on_stream_end();
                     }
                 }
             }
             None => wd.on_stream_clock(Nanos(now)),
+        }
+        // The relay's clock before the fixes: every fix it read up to a
+        // clock it published is already queued.
+        if let Some(r) = relay_clock.as_mut() {
+            while let Some(m) = r.take() {
+                wd.on_relay_clock(Nanos(m.header.t_ns));
+            }
         }
         while let Some(m) = nav.take() {
             last_t = m.header.t_ns;

@@ -14,14 +14,14 @@
 //!   with [`cpt_protocol::time::liveness_budget`]: a producer silent that
 //!   long is dead or hung, however fast the world runs.
 //! * Navigation relayed by another process (cpt-frontseat, on the
-//!   byte-level HIL) is judged on the relay's clock, not the simulator's:
-//!   the simulator's ticks say how many `$BFNVG` sentences it has written
-//!   ([`Watchdog::on_nav_written`]), and while a written fix has not come
-//!   through, its writing time is the clock the relayed stream's age is
-//!   taken on. A relay that falls behind the world in wall time (at 30x,
-//!   33 ms is a second of navigation) is then judged by its liveness, on
-//!   the wall clock; a front seat that stops writing is stale on the
-//!   simulator's clock, as before.
+//!   byte-level HIL) is judged on the relay's clock
+//!   ([`Watchdog::on_relay_clock`]: the newest simulator tick the relay has
+//!   read), not the simulator's: a relay that falls behind the warped
+//!   world (at 30x, 33 ms of wall is a second of navigation) is not stale
+//!   navigation. How far the relay is behind is judged apart, as its
+//!   liveness: more than the navigation's wall budget behind is an abort
+//!   (`nav_stale`). A front seat that stops writing while the relay runs
+//!   is stale on the relay's clock, one budget after its last fix.
 //! * The executive's commands and cpt-sensors' samples are liveness
 //!   streams: wall budgets with the same floor. A stream late by more than
 //!   half its budget is `Degraded` first. Budgets start counting after a
@@ -137,6 +137,9 @@ pub struct Budgets {
     pub nav: Nanos,
     /// No fix at all for this long (wall): the navigation source is dead.
     pub nav_wall: Nanos,
+    /// A relay of the navigation this far behind the simulator's clock
+    /// (stream time: `nav_wall` at the time warp) is dead or hung.
+    pub relay_behind: Nanos,
     /// No command for this long (wall): the executive is silent.
     pub commands: Nanos,
     /// No sample for this long (wall): cpt-sensors is silent.
@@ -161,6 +164,14 @@ impl Budgets {
         Budgets {
             nav,
             nav_wall: liveness_budget(nav, warp),
+            relay_behind: Nanos::from_secs_f64(
+                liveness_budget(nav, warp).as_secs_f64()
+                    * if warp.is_finite() && warp > 1.0 {
+                        warp
+                    } else {
+                        1.0
+                    },
+            ),
             commands: liveness_budget(commands, warp),
             samples: liveness_budget(samples, warp),
             startup_grace: Nanos::from_secs_f64(wd.startup_grace_s),
@@ -206,55 +217,8 @@ pub struct Watchdog {
     /// The simulated world has ended (its clock says so): its streams
     /// stop by design.
     stream_ended: bool,
-    /// Relayed navigation: the sentences the simulator has written, and
-    /// the writing times of those not yet come through (oldest first).
-    nav_written: u64,
-    relay: RelayQueue,
-}
-
-/// Writing times of relayed fixes not yet delivered (a fixed ring).
-#[derive(Clone, Debug)]
-struct RelayQueue {
-    t: [Nanos; RELAY_QUEUE],
-    head: usize,
-    len: usize,
-}
-
-/// Relayed fixes in flight that the watchdog keeps track of: at 5 Hz, 51 s
-/// of navigation (a relay that far behind is long dead by its liveness).
-const RELAY_QUEUE: usize = 256;
-
-/// A relayed fix's time may be this much earlier than the simulator step
-/// that wrote it (the sentence's 1 ms time stamp).
-const RELAY_TOLERANCE: Nanos = Nanos::from_millis(2);
-
-impl RelayQueue {
-    fn push(&mut self, t: Nanos) {
-        if self.len == RELAY_QUEUE {
-            // Full: the oldest is given up (the next one is later, so the
-            // relay's clock only moves on: never a later abort).
-            self.head = (self.head + 1) % RELAY_QUEUE;
-            self.len -= 1;
-        }
-        self.t[(self.head + self.len) % RELAY_QUEUE] = t;
-        self.len += 1;
-    }
-
-    /// Fixes written up to `delivered` (plus the tolerance) have come.
-    fn delivered(&mut self, delivered: Nanos) {
-        while self.len > 0 && self.t[self.head] <= delivered.saturating_add(RELAY_TOLERANCE) {
-            self.head = (self.head + 1) % RELAY_QUEUE;
-            self.len -= 1;
-        }
-    }
-
-    fn oldest(&self) -> Option<Nanos> {
-        (self.len > 0).then(|| self.t[self.head])
-    }
-
-    fn clear(&mut self) {
-        self.len = 0;
-    }
+    /// Relayed navigation: the relay's clock (the newest tick it has read).
+    relay_now: Option<Nanos>,
 }
 
 impl Watchdog {
@@ -278,12 +242,7 @@ impl Watchdog {
             outside_m: 0.0,
             latched: None,
             stream_ended: false,
-            nav_written: 0,
-            relay: RelayQueue {
-                t: [Nanos::ZERO; RELAY_QUEUE],
-                head: 0,
-                len: 0,
-            },
+            relay_now: None,
         }
     }
 
@@ -322,7 +281,6 @@ impl Watchdog {
         self.first_sample_t = None;
         self.instrument_valid_t = [None; Instrument::ALL.len()];
         self.window_misses = [0; Peer::ALL.len()];
-        self.relay.clear();
     }
 
     /// The stream clock shows `t` (the simulator's clock message, or on a
@@ -332,19 +290,12 @@ impl Watchdog {
         self.stream_now = Some(self.stream_now.map_or(t, |s| s.max(t)));
     }
 
-    /// The simulator's tick at `t` says it has written `written` navigation
-    /// sentences so far (on the byte-level HIL; cpt-frontseat relays them).
-    /// Until those written after the newest fix come through, the relayed
-    /// stream's age is taken at the writing time of the oldest of them.
-    pub fn on_nav_written(&mut self, t: Nanos, written: u64) {
-        let new = written.saturating_sub(self.nav_written);
-        self.nav_written = self.nav_written.max(written);
-        for _ in 0..new.min(RELAY_QUEUE as u64) {
-            self.relay.push(t);
-        }
-        if let Some(last) = self.last_nav_t {
-            self.relay.delivered(last);
-        }
+    /// The relay of the navigation (cpt-frontseat) has read the
+    /// simulator's ticks up to `t`, and every fix it read up to then has
+    /// been published (its `RelayClock`). From the first one on,
+    /// navigation's age is taken on this clock.
+    pub fn on_relay_clock(&mut self, t: Nanos) {
+        self.relay_now = Some(self.relay_now.map_or(t, |r| r.max(t)));
     }
 
     /// The simulated world has ended (the simulator's clock message says
@@ -373,9 +324,7 @@ impl Watchdog {
             return Verdict::Healthy;
         }
         self.last_nav = Some(now);
-        let newest = self.last_nav_t.map_or(t, |l| l.max(t));
-        self.last_nav_t = Some(newest);
-        self.relay.delivered(newest);
+        self.last_nav_t = Some(self.last_nav_t.map_or(t, |l| l.max(t)));
         self.outside_m = self.area.distance_outside_m(x_m, y_m);
         self.armed |= self.outside_m == 0.0;
         if self.armed && self.outside_m > self.abort_outside_m {
@@ -456,10 +405,12 @@ impl Watchdog {
         // Silence is measured from the last arrival, or from the start:
         // navigation's age on the stream clock, every producer's silence
         // on the wall clock.
-        // A relayed fix still on its way: the relay's clock is its writing.
-        let nav_now = match (self.stream_now, self.relay.oldest()) {
-            (Some(s), Some(w)) => Some(s.min(w)),
-            (s, _) => s,
+        // Relayed navigation: its age on the relay's clock, and the relay's
+        // distance behind the world as its liveness (stream time the wall
+        // budget is worth at this warp).
+        let (nav_now, relay_behind) = match (self.stream_now, self.relay_now) {
+            (Some(s), Some(r)) => (Some(s.min(r)), s.saturating_sub(r)),
+            (s, _) => (s, Nanos::ZERO),
         };
         let nav_age = match (nav_now, self.last_nav_t.or(self.stream_start)) {
             (Some(now_t), Some(last_t)) => now_t.saturating_sub(last_t),
@@ -474,7 +425,11 @@ impl Watchdog {
             judged(self.last_command.is_some()),
             streams && judged(self.last_sample.is_some()),
         );
-        if nav_judged && (nav_age > self.budgets.nav || nav_wall > self.budgets.nav_wall) {
+        if nav_judged
+            && (nav_age > self.budgets.nav
+                || nav_wall > self.budgets.nav_wall
+                || relay_behind > self.budgets.relay_behind)
+        {
             return Verdict::Abort(self.latch(AbortCause::NavStale));
         }
         if samples_judged && samples > self.budgets.samples {
@@ -533,6 +488,7 @@ mod tests {
         let b = Budgets {
             nav: ms(500),
             nav_wall: ms(500),
+            relay_behind: ms(500),
             commands: ms(300),
             samples: ms(400),
             startup_grace: ms(1000),
@@ -893,32 +849,49 @@ mod tests {
     }
 
     /// Relayed navigation (the byte-level HIL at 30x): the simulator
-    /// ticks every 10 ms of its time and writes a fix every 200 ms.
-    /// `relay_delay_ms` of wall time after a fix is written, the relay
-    /// delivers it (none is written from `front_seat_stops_ms` of stream
-    /// time on). The wall time (ms) of the first abort, if any, within
-    /// `wall_ms`.
-    fn relayed(relay_delay_ms: u64, front_seat_stops_ms: u64, wall_ms: u64) -> Option<u64> {
+    /// ticks every 100 ms of its time and writes a fix every 200 ms. The
+    /// relay reads each tick and fix `relay_delay_ms` of wall time after
+    /// it is written (none after `relay_dies_ms` of wall), dating the fix
+    /// one step early (read before its tick: the time aligner's offset).
+    /// No fix is written from `front_seat_stops_ms` of stream time on. The
+    /// wall time and the relay's clock (ms) at the first abort, if any,
+    /// within `wall_ms`.
+    fn relayed(
+        relay_delay_ms: u64,
+        front_seat_stops_ms: u64,
+        relay_dies_ms: u64,
+        wall_ms: u64,
+    ) -> Option<(u64, u64)> {
         let mut w = warped();
-        let (mut written, mut queue) = (0u64, std::collections::VecDeque::new());
+        // Up before mission time starts.
+        w.on_relay_clock(ms(0));
+        w.on_nav(ms(0), ms(0), 0.0, 0.0);
+        let mut relay_t = 0;
+        let mut queue = std::collections::VecDeque::new();
         let wall_of = |t_ms: u64| Nanos(ms(t_ms).0 / 30);
         for t in (0..=wall_ms * 30).step_by(10) {
             let wall = wall_of(t);
             w.on_command(wall);
             w.on_sample(wall);
-            if t % 200 == 0 && t < front_seat_stops_ms {
-                written += 1;
-                queue.push_back((wall.saturating_add(ms(relay_delay_ms)), t));
+            if t % 100 == 0 {
+                let fix = t % 200 == 0 && t < front_seat_stops_ms;
+                queue.push_back((wall.saturating_add(ms(relay_delay_ms)), t, fix));
             }
             w.on_stream_clock(ms(t));
-            w.on_nav_written(ms(t), written);
-            while queue.front().is_some_and(|&(due, _)| due <= wall) {
-                let (_, fix_t) = queue.pop_front().unwrap();
-                w.on_nav(wall, ms(fix_t), 0.0, 0.0);
+            while queue.front().is_some_and(|&(due, _, _)| due <= wall) {
+                let (_, tick, fix) = queue.pop_front().unwrap();
+                if wall >= ms(relay_dies_ms) {
+                    continue;
+                }
+                if fix {
+                    w.on_nav(wall, ms(tick.saturating_sub(100)), 0.0, 0.0);
+                }
+                w.on_relay_clock(ms(tick));
+                relay_t = tick;
             }
             if let Verdict::Abort(c) = w.check(wall) {
                 assert_eq!(c, AbortCause::NavStale);
-                return Some(wall.0 / 1_000_000);
+                return Some((wall.0 / 1_000_000, relay_t));
             }
         }
         None
@@ -929,26 +902,31 @@ mod tests {
         // 100 ms of wall behind at 30x is 3 s of navigation on the
         // simulator's clock (three times the budget), but the relay
         // delivers every fix: no abort.
-        assert_eq!(relayed(100, u64::MAX, 5_000), None);
-        // A relay stalled beyond the wall floor is dead.
+        assert_eq!(relayed(100, u64::MAX, u64::MAX, 5_000), None);
+        // A relay further behind than the wall floor is dead or hung.
         let floor = warped().budgets().nav_wall.0 / 1_000_000;
-        let at = relayed(floor + 100, u64::MAX, 5_000).expect("a dead relay aborts");
+        let (at, _) = relayed(floor + 100, u64::MAX, u64::MAX, 5_000).expect("a late relay aborts");
         assert!(at >= floor && at <= floor + 5, "{at} ms");
+        // A relay that dies at 2 s of wall: stale within the floor.
+        let (at, _) = relayed(10, u64::MAX, 2_000, 5_000).expect("a dead relay aborts");
+        assert!(at > 2_000 && at <= 2_000 + floor + 5, "{at} ms");
     }
 
     #[test]
-    fn a_front_seat_that_stops_writing_is_stale_on_the_simulators_clock_through_a_slow_relay() {
+    fn a_front_seat_that_stops_writing_is_stale_on_the_relays_clock_through_a_slow_relay() {
         let budget_ms = warped().budgets().nav.0 / 1_000_000;
-        // The front seat's last fix at 60 s of stream time (2 s of wall):
-        // stale once the budget of stream time has passed after it, the
-        // relay's delay (its last delivery) added, far sooner than the
-        // wall floor.
-        for delay in [0, 10, 30] {
-            let at = relayed(delay, 60_000, 10_000).expect("stale navigation aborts");
-            let stale_after_ms = (at * 30).saturating_sub(60_000 - 200);
+        // The front seat's last fix at 60 s of stream time (2 s of wall),
+        // dated 59.7 s: stale once a budget of the relay's clock has
+        // passed after that, far sooner than the wall floor, however
+        // slow the relay.
+        for delay in [0, 10, 30, 100] {
+            let (_, relay_ms) =
+                relayed(delay, 60_000, u64::MAX, 10_000).expect("stale navigation aborts");
+            // The last fix, written at 59.8 s, is dated 59.7 s.
+            let stale_after_ms = relay_ms - 59_700;
             assert!(
-                stale_after_ms + 30 > budget_ms && stale_after_ms <= budget_ms + 30 * (delay + 1),
-                "delay {delay} ms: aborted {stale_after_ms} ms of stream time after the last fix"
+                stale_after_ms > budget_ms && stale_after_ms <= budget_ms + 100,
+                "delay {delay} ms: aborted {stale_after_ms} ms of relay time after the last fix"
             );
         }
     }
