@@ -1,5 +1,5 @@
-//! The byte-level HIL in lockstep (`cpt sim --interface bytes`, `cpt bench
-//! --interface bytes`): the simulator's emulated front seat and
+//! The byte-level HIL in lockstep (`cpt sim`, `cpt bench` and `cpt sweep`
+//! with `--interface bytes`): the simulator's emulated front seat and
 //! instruments ([`cpt_simulator::emulate`]) wired byte for byte to the
 //! code the vehicle profile's daemons run on those bytes, in one thread:
 //!
@@ -47,6 +47,8 @@ pub struct ByteLink {
     from_payload: LineFramer<MAX_LINE_BYTES>,
     nav_time: TimeAligner,
     nav_rejected: u64,
+    /// Lines either end could not frame.
+    lines_unframed: u64,
     /// cpt-sensors' port decoders.
     fluorometer: FluorometerDecoder,
     flow: Box<FlowDecoder>,
@@ -112,6 +114,7 @@ impl ByteLink {
             from_payload: LineFramer::default(),
             nav_time,
             nav_rejected: 0,
+            lines_unframed: 0,
             fluorometer: FluorometerDecoder::new(fl, &timing).map_err(LinkError)?,
             flow: Box::new(FlowDecoder::new(flow, &timing).map_err(LinkError)?),
             frame: mission.frame(),
@@ -128,7 +131,7 @@ impl ByteLink {
     /// The payload connects at `t` and the front seat grants control; the
     /// executive's command before its first sample is `before_first`
     /// (what it sends while it waits: the planner's safe command).
-    pub fn connect(&mut self, t: Nanos, before_first: Command) {
+    pub fn connect(&mut self, t: Nanos, before_first: Command) -> Result<(), LinkError> {
         self.emu.huxley.on_connect();
         self.payload
             .on_connect(t, sim_tod(t), &mut self.payload_out);
@@ -139,20 +142,27 @@ impl ByteLink {
             self.payload_cycle(t, None);
             self.service(t);
             if matches!(self.emu.helm(), cpt_backseat::huxley::Helm::Payload { .. }) {
-                break;
+                return Ok(());
             }
         }
+        Err(LinkError(format!(
+            "the front seat did not hand the payload the helm on connecting (it steers {:?})",
+            self.emu.helm()
+        )))
     }
 
     /// The front seat reads the payload's sentences and steps (cpt-sim's
     /// `service`).
     pub fn service(&mut self, t: Nanos) {
-        let (framer, emu) = (&mut self.from_payload, &mut self.emu);
+        let (framer, emu, unframed) = (
+            &mut self.from_payload,
+            &mut self.emu,
+            &mut self.lines_unframed,
+        );
         for l in self.payload_out.lines() {
-            framer.push(l, |line| {
-                if let Ok(line) = line {
-                    emu.on_payload_line(line, t);
-                }
+            framer.push(l, |line| match line {
+                Ok(line) => emu.on_payload_line(line, t),
+                Err(_) => *unframed += 1,
             });
         }
         self.payload_out.clear();
@@ -202,9 +212,13 @@ impl ByteLink {
         );
         let (time, frame) = (&mut self.nav_time, self.frame);
         let (rejected, hold) = (&mut self.nav_rejected, &mut self.heading_hold_deg);
+        let unframed = &mut self.lines_unframed;
         for l in self.emu.out.lines() {
             framer.push(l, |line| {
-                let Ok(line) = line else { return };
+                let Ok(line) = line else {
+                    *unframed += 1;
+                    return;
+                };
                 if let Ok(Event::Nav(n)) = payload.on_line(line, t) {
                     match n.readings(t, time, frame) {
                         Ok((nav, heading)) => {
@@ -247,12 +261,18 @@ impl ByteLink {
         ingest.offer_due(&mut self.pending, t.0);
     }
 
-    /// Frames and fixes rejected on the way (decoders and navigation).
+    /// Frames, sentences and fixes rejected on the way, both ways: the
+    /// decoders', the framers', each end's parser's, the navigation's time
+    /// alignment, and sentences that did not fit an outbox.
     pub fn rejected(&self) -> u64 {
         let c = |c: &Counters| c.total_rejected();
         c(&self.fluorometer.counters)
             + c(&self.flow.counters)
             + self.payload.status().lines_rejected
+            + self.emu.huxley.lines_rejected
             + self.nav_rejected
+            + self.lines_unframed
+            + self.payload_out.overflow
+            + self.emu.out.overflow
     }
 }

@@ -317,6 +317,7 @@ pub fn run_hil(
     config: &std::path::Path,
     warp: f64,
     sync: bool,
+    bytes: &ByteOptions,
     out: &std::path::Path,
     progress: &dyn Fn(usize),
 ) -> Result<Vec<Row>, String> {
@@ -335,8 +336,8 @@ pub fn run_hil(
                 warp,
                 sync,
                 bytes: plan.link == crate::lockstep::Link::Bytes,
-                byte_faults: Vec::new(),
-                record_bytes: false,
+                byte_faults: bytes.faults.clone(),
+                record_bytes: bytes.record,
                 out: out.join("hil").join(format!("{}-{s}", entry.name)),
                 ipc_root: cpt_runtime::ipc::default_ipc_root(),
                 domain: None,
@@ -415,6 +416,14 @@ pub struct BenchReport<'a> {
     pub wall_jobs: usize,
     pub wall_kernels: String,
     pub wall_time_s: f64,
+}
+
+/// A HIL campaign over the byte interface: the faults injected into
+/// every mission's bytes, and whether the daemons record them.
+#[derive(Clone, Debug, Default)]
+pub struct ByteOptions {
+    pub faults: Vec<cpt_protocol::interface::ByteFault>,
+    pub record: bool,
 }
 
 /// How a HIL campaign ran the stack.

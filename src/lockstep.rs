@@ -192,7 +192,9 @@ pub struct MissionRun {
     pub time_in_s: [f64; Behavior::ALL.len()],
     pub counts: Counts,
     pub samples: u64,
-    /// Samples rejected by ingestion (all instruments, all reasons).
+    /// Readings rejected by ingestion (all instruments, all reasons); with
+    /// the byte link also the frames, sentences and fixes rejected on the
+    /// way ([`crate::bytelink::ByteLink::rejected`]).
     pub rejected_readings: u64,
     pub filaments_live_max: usize,
     pub filaments_capped: u64,
@@ -345,7 +347,7 @@ pub fn run_logged(
             // The payload connects before mission time starts, as cpt-sim's
             // start barrier waits for (the executive sends its safe
             // command while it has no sample).
-            l.connect(Nanos::ZERO, planner.safe_command());
+            l.connect(Nanos::ZERO, planner.safe_command())?;
             Some(l)
         }
     };

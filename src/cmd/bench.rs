@@ -34,7 +34,8 @@ pub struct Args {
     /// the other (the HIL bench), instead of in-process.
     #[arg(long)]
     pub hil: bool,
-    /// HIL: the stack's time warp (`--speed`) or `--sync`.
+    /// HIL: the stack's time warp (`--speed`) or `--sync`, byte faults and
+    /// recording; `--interface` also for in-process campaigns.
     #[command(flatten)]
     pub hil_mode: HilArgs,
 }
@@ -244,7 +245,13 @@ pub fn run(a: &Args) -> CmdResult {
         link,
     };
     let rows = match hil {
-        Some(h) => campaign::run_hil(&plan, &c.config, h.speed, h.sync, &a.out, &progress),
+        Some(h) => {
+            let bytes = campaign::ByteOptions {
+                faults: a.hil_mode.byte_fault.clone(),
+                record: a.hil_mode.record_bytes,
+            };
+            campaign::run_hil(&plan, &c.config, h.speed, h.sync, &bytes, &a.out, &progress)
+        }
         None => campaign::run(&plan, jobs, kernels, &progress).map_err(|e| e.to_string()),
     }
     .map_err(invalid)?;
@@ -400,6 +407,7 @@ fn merge(shards: &[PathBuf], out: &std::path::Path) -> CmdResult {
             && f.runs_per_scenario == first.runs_per_scenario
             && f.success_radius_m.to_bits() == first.success_radius_m.to_bits()
             && f.scenarios == first.scenarios
+            && f.interface == first.interface
             && f.shard[1] == n;
         if !same {
             return Err(invalid(format!(

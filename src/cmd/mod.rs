@@ -177,7 +177,9 @@ pub struct HilArgs {
     /// iceoryx2, the fast default) or `bytes` (the byte-level HIL: an
     /// emulated Bluefin front seat over TCP with cpt-frontseat, the
     /// fluorometer's ECO lines on a pty and the ADCP's PD0 over UDP, read
-    /// by cpt-sensors' drivers).
+    /// by cpt-sensors' drivers). For an in-process `cpt bench` (no
+    /// `--hil`): the lockstep engine's readings as raw values or through
+    /// the same byte formats and drivers.
     #[arg(long, value_enum, default_value_t = Link::Ipc)]
     pub interface: Link,
     /// With `--interface bytes`: inject a fault into the emulated bytes,

@@ -79,6 +79,9 @@ struct SweepFile {
     first_seed: u64,
     runs_per_scenario: u64,
     success_radius_m: f64,
+    /// Raw readings or the byte formats (files before it had only raw).
+    #[serde(default)]
+    interface: cpt::lockstep::Link,
     axes: Vec<Axis>,
     points_in_grid: usize,
     shard: Option<[u64; 2]>,
@@ -277,6 +280,7 @@ pub fn run(a: &Args) -> CmdResult {
         first_seed: c.seed,
         runs_per_scenario: c.runs,
         success_radius_m: radius,
+        interface: a.interface,
         axes,
         points_in_grid: all.len(),
         shard: shard.map(|(k, n)| [k, n]),
@@ -394,6 +398,7 @@ fn merge(shards: &[PathBuf], out: &Path) -> CmdResult {
                 f.first_seed,
                 f.runs_per_scenario,
                 f.success_radius_m.to_bits(),
+                f.interface,
                 f.axes.clone(),
                 f.points_in_grid,
             )
@@ -403,7 +408,7 @@ fn merge(shards: &[PathBuf], out: &Path) -> CmdResult {
             Some(j) => {
                 if plan(j) != plan(&f) {
                     return Err(invalid(format!(
-                        "{}: another sweep (mission, scenarios, seeds, runs or grid differ)",
+                        "{}: another sweep (mission, scenarios, seeds, runs, interface or grid differ)",
                         path.display()
                     )));
                 }
