@@ -293,6 +293,24 @@ impl Date {
         era * 146_097 + doe - 719_468
     }
 
+    /// The date `days` after 1970-01-01 (the inverse of
+    /// [`Date::days_since_unix_epoch`]), or `None` outside years 0-65535.
+    pub const fn from_days_since_unix_epoch(days: i64) -> Option<Date> {
+        let z = days + 719_468;
+        let era = z.div_euclid(146_097);
+        let doe = z - era * 146_097;
+        let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+        let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+        let mp = (5 * doy + 2) / 153;
+        let day = doy - (153 * mp + 2) / 5 + 1;
+        let month = if mp < 10 { mp + 3 } else { mp - 9 };
+        let year = yoe + era * 400 + if month <= 2 { 1 } else { 0 };
+        if year < 0 || year > u16::MAX as i64 {
+            return None;
+        }
+        Date::new(year as u16, month as u8, day as u8)
+    }
+
     /// Nanoseconds since the Unix epoch of `time` on this date, or `None`
     /// before 1970 (the receiver's [`Nanos`] is unsigned).
     pub fn unix_ns(self, time: TimeOfDay) -> Option<Nanos> {
@@ -318,6 +336,24 @@ const fn days_in_month(year: u16, month: u8) -> u8 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn days_since_the_epoch_and_back_give_the_same_date() {
+        for days in (-700_000..800_000)
+            .step_by(997)
+            .chain([0, 59, 60, 365, 10_957, 20_454])
+        {
+            let d = Date::from_days_since_unix_epoch(days).unwrap();
+            assert_eq!(d.days_since_unix_epoch(), days, "{d:?}");
+        }
+        assert_eq!(
+            Date::from_days_since_unix_epoch(
+                Date::new(2024, 2, 29).unwrap().days_since_unix_epoch() + 1
+            ),
+            Date::new(2024, 3, 1)
+        );
+        assert_eq!(Date::from_days_since_unix_epoch(-719_529), None);
+    }
 
     #[test]
     fn parse_error_names_the_field_and_the_reason() {

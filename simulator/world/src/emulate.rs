@@ -193,6 +193,14 @@ impl Emulator {
     }
 }
 
+/// The date the emulated instruments' clocks show at simulated time `t`
+/// (the day turns at midnight, 12 h of mission after the start).
+pub fn sim_date(t: Nanos) -> cpt_drivers::Date {
+    let days = cpt_backseat::huxley::SIM_UTC_START.saturating_add(t).0 / cpt_drivers::DAY_NS;
+    cpt_drivers::Date::from_days_since_unix_epoch(SIM_DATE.days_since_unix_epoch() + days as i64)
+        .unwrap_or(SIM_DATE)
+}
+
 /// mm/s, rounded as the instrument does, within its range.
 fn mm_s(v: f64) -> i16 {
     (v * 1000.0).round().clamp(-32_767.0, 32_767.0) as i16
@@ -232,7 +240,7 @@ fn earth_ensemble(
         variable: pd0::VariableLeader {
             ensemble_number: number,
             rtc: pd0::Rtc {
-                date: SIM_DATE,
+                date: sim_date(t),
                 time: sim_tod(t),
             },
             bit_result: 0,
@@ -249,5 +257,22 @@ fn earth_ensemble(
         velocity_mm_s: velocity,
         bottom_mm_s: Some([mm_s(bt[0]), mm_s(bt[1]), 0, 0]),
         bottom_range_cm: Some([200; pd0::BEAMS]),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_instruments_date_turns_at_midnight() {
+        let h = |x: u64| Nanos::from_secs(x * 3600);
+        assert_eq!(sim_date(Nanos::ZERO), SIM_DATE);
+        assert_eq!(sim_date(h(12).saturating_sub(Nanos(1))), SIM_DATE);
+        assert_eq!(sim_date(h(12)), cpt_drivers::Date::new(2026, 1, 2).unwrap());
+        assert_eq!(
+            sim_date(h(12 + 24 * 31)),
+            cpt_drivers::Date::new(2026, 2, 2).unwrap()
+        );
     }
 }
