@@ -108,7 +108,8 @@ struct SyncBytes {
     /// the simulator does not write).
     clocks: Vec<(Box<ByteClock>, Option<usize>)>,
     nav_sentences: u64,
-    /// Bytes and sentences given up for lost after a wait ran out.
+    /// Bytes (each port, in all) and sentences given up for lost after a
+    /// wait ran out.
     lost: Vec<u64>,
     nav_lost: u64,
     misses: u64,
@@ -116,17 +117,17 @@ struct SyncBytes {
 
 impl SyncBytes {
     fn complete(&self, nav_taken: u64) -> bool {
-        self.clocks
-            .iter()
-            .zip(&self.lost)
-            .all(|((c, _), lost)| c.consumed() + lost >= c.written())
+        self.clocks.iter().all(|(c, _)| c.consumed() >= c.written())
             && nav_taken + self.nav_lost >= self.nav_sentences
     }
 
     /// After a wait ran out: what is missing is lost.
     fn give_up(&mut self, nav_taken: u64) {
-        for ((c, _), lost) in self.clocks.iter().zip(self.lost.iter_mut()) {
-            *lost = c.written().saturating_sub(c.consumed());
+        // The bytes still missing never come (a datagram the kernel
+        // dropped): the next ones read are the next ones written, on their
+        // own steps.
+        for ((c, _), lost) in self.clocks.iter_mut().zip(self.lost.iter_mut()) {
+            *lost += c.skip_to_written();
         }
         self.nav_lost = self.nav_sentences.saturating_sub(nav_taken);
         self.misses += 1;

@@ -87,6 +87,25 @@ impl ByteClock {
     }
 
     /// Bytes written by the newest tick read (0 before any).
+    /// Take the bytes written up to the newest tick and not yet received
+    /// as lost (a datagram dropped on the way): the next bytes received are
+    /// those written next, placed on their own steps. Returns how many.
+    pub fn skip_to_written(&mut self) -> u64 {
+        let written = self.written();
+        if self.n_held > 0 || self.consumed >= written {
+            // Held bytes are beyond the newest tick: nothing is missing.
+            return 0;
+        }
+        let skipped = written - self.consumed;
+        self.consumed = written;
+        // The ticks up to here are spent; keep the newest.
+        while self.len > 1 && self.count[self.head] <= written {
+            self.head = (self.head + 1) % TICKS;
+            self.len -= 1;
+        }
+        skipped
+    }
+
     pub fn written(&self) -> u64 {
         self.newest.map_or(0, |(c, _)| c)
     }
@@ -176,6 +195,26 @@ mod tests {
         c.tick(5, 300);
         c.tick(6, 400);
         assert_eq!(parts(&mut c, b"f"), vec![(b"f".to_vec(), 400)]);
+    }
+
+    #[test]
+    fn after_a_lost_datagram_the_next_ones_land_on_their_own_steps() {
+        let mut c = ByteClock::default();
+        c.tick(4, 100);
+        assert_eq!(parts(&mut c, b"abcd"), vec![(b"abcd".to_vec(), 100)]);
+        // The datagram of step 200 never comes; the reader gives it up.
+        c.tick(8, 200);
+        assert_eq!(parts(&mut c, b""), vec![]);
+        assert_eq!(c.skip_to_written(), 4);
+        assert_eq!(c.skip_to_written(), 0);
+        c.tick(12, 300);
+        assert_eq!(parts(&mut c, b"ijkl"), vec![(b"ijkl".to_vec(), 300)]);
+        assert_eq!(c.consumed(), c.written());
+        // Bytes read ahead of their tick are not missing ones.
+        assert_eq!(parts(&mut c, b"mn"), vec![]);
+        assert_eq!(c.skip_to_written(), 0);
+        c.tick(14, 400);
+        assert_eq!(parts(&mut c, b""), vec![(b"mn".to_vec(), 400)]);
     }
 
     #[test]
