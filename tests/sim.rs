@@ -254,3 +254,19 @@ fn the_byte_link_carries_the_formats_quantisation_and_declares_the_default_sourc
     );
     assert_eq!(bytes.rejected_readings, 0);
 }
+
+/// A turn of more than 90 degrees near an OpArea corner, turned the short
+/// way, swept a turn diameter outside and ended these any_direction
+/// missions in the cage abort (30.0-31.0 m outside, during Reacquire and
+/// the Fly-By); every behavior now turns the way that stays nearer the
+/// OpArea.
+#[test]
+fn reversals_near_the_oparea_corners_no_longer_end_in_the_cage_abort() {
+    let cfg = mission();
+    let sc = Scenario::load_for(&root().join("config/campaigns/any_direction.toml"), &cfg).unwrap();
+    for seed in [161, 541, 554] {
+        let r = lockstep::run(&cfg, &sc, seed, Record::default()).unwrap();
+        assert_ne!(r.outcome, lockstep::Outcome::Aborted, "seed {seed}");
+        assert_eq!(r.counts.cage_aborts, 0, "seed {seed}");
+    }
+}

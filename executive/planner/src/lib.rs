@@ -582,11 +582,13 @@ impl Planner {
             .heading_deg
             .filter(|h| h.is_finite())
             .map(|h| rotate(V2::new(0.0, 1.0), -h.to_radians()));
-        // A Go-To's first turn may be a reversal, at the start or after the
-        // Fly-By: turned the short way near an edge it can sweep a turn
-        // diameter outside, past the abort; it turns the way that stays
-        // nearer the OpArea.
-        if let (Behavior::GoToStart | Behavior::GoToHome, Some(h)) = (self.behavior, heading) {
+        // A turn of more than 90 degrees near an edge (a Go-To's first turn
+        // at the start or after the Fly-By, a cloverleaf's or a Fly-By
+        // pass's corner, a Find-Plume leg's end), turned the short way, can
+        // sweep a turn diameter outside, past the abort: every behavior
+        // turns the way that stays nearer the OpArea. Away from the edges
+        // both ways stay inside and the short way is kept.
+        if let Some(h) = heading {
             dir = self
                 .area
                 .turn_toward(p, h, dir, self.cfg.vehicle.turn_radius_m());
