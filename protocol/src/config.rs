@@ -597,12 +597,21 @@ pub struct FlyBy {
 pub struct Cage {
     /// More than this far outside the OpArea aborts the mission.
     pub abort_outside_m: f64,
+    /// Every behavior turns the way that stays nearer the OpArea when it
+    /// asks for a turn of more than 90 degrees near an edge (the
+    /// autopilot turns the short way, which near an edge can sweep a turn
+    /// diameter outside). False: only a Go-To's first turn does, and the
+    /// other behaviors leave the turn to the autopilot, as the paper's
+    /// planner does.
+    #[serde(default)]
+    pub turn_inward: bool,
 }
 
 impl Default for Cage {
     fn default() -> Self {
         Cage {
             abort_outside_m: 30.0,
+            turn_inward: false,
         }
     }
 }

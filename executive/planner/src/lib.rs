@@ -585,10 +585,12 @@ impl Planner {
         // A turn of more than 90 degrees near an edge (a Go-To's first turn
         // at the start or after the Fly-By, a cloverleaf's or a Fly-By
         // pass's corner, a Find-Plume leg's end), turned the short way, can
-        // sweep a turn diameter outside, past the abort: every behavior
-        // turns the way that stays nearer the OpArea. Away from the edges
-        // both ways stay inside and the short way is kept.
-        if let Some(h) = heading {
+        // sweep a turn diameter outside, past the abort: it turns the way
+        // that stays nearer the OpArea (a Go-To always, the other behaviors
+        // with `cage.turn_inward`). Away from the edges both ways stay
+        // inside and the short way is kept.
+        let go_to = matches!(self.behavior, Behavior::GoToStart | Behavior::GoToHome);
+        if let (Some(h), true) = (heading, go_to || self.cfg.cage.turn_inward) {
             dir = self
                 .area
                 .turn_toward(p, h, dir, self.cfg.vehicle.turn_radius_m());
