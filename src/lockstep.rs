@@ -95,6 +95,16 @@ pub enum Link {
     Bytes,
 }
 
+impl Link {
+    /// The name `--interface` and bench.json use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Link::Ipc => "ipc",
+            Link::Bytes => "bytes",
+        }
+    }
+}
+
 /// The `[interface]` the byte link decodes with: the one `cpt run
 /// --interface bytes` writes for this scenario and seed (its ports unused).
 pub fn byte_interface(

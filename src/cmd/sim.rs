@@ -123,13 +123,7 @@ fn sim_log(
         .fact("launcher", "cpt sim")
         .fact("seed", seed)
         .fact("simulator_kernels", kernels.name())
-        .fact(
-            "interface",
-            match link {
-                lockstep::Link::Ipc => "ipc",
-                lockstep::Link::Bytes => "bytes",
-            },
-        )
+        .fact("interface", link.name())
         .fact("scenario", world.scenario.display())
         .fact("mission_file", world.config.display())
         .attach(

@@ -161,17 +161,16 @@ impl Budgets {
         let nav = Nanos::from_secs_f64(wd.nav_timeout_periods / cfg.rates.nav_hz);
         let commands = Nanos::from_secs_f64(wd.command_timeout_periods / cfg.rates.sample_hz);
         let samples = Nanos::from_secs_f64(wd.sample_timeout_periods / cfg.rates.sample_hz);
+        let nav_wall = liveness_budget(nav, warp);
+        let w = if warp.is_finite() && warp > 1.0 {
+            warp
+        } else {
+            1.0
+        };
         Budgets {
             nav,
-            nav_wall: liveness_budget(nav, warp),
-            relay_behind: Nanos::from_secs_f64(
-                liveness_budget(nav, warp).as_secs_f64()
-                    * if warp.is_finite() && warp > 1.0 {
-                        warp
-                    } else {
-                        1.0
-                    },
-            ),
+            nav_wall,
+            relay_behind: Nanos::from_secs_f64(nav_wall.as_secs_f64() * w),
             commands: liveness_budget(commands, warp),
             samples: liveness_budget(samples, warp),
             startup_grace: Nanos::from_secs_f64(wd.startup_grace_s),
