@@ -12,6 +12,25 @@ fn us(ns: u64) -> f64 {
     ns as f64 / 1000.0
 }
 
+/// The watchdog's latch and its record, as it last published them.
+fn abort_line(a: Option<&wire::AbortMsg>) -> String {
+    use cpt_protocol::codes::{AbortCode, LatchRecord};
+    let Some(a) = a else {
+        return "watchdog: not heard from (treat the vehicle as unmonitored)".into();
+    };
+    let latch = match AbortCode::decode_cause(a.cause) {
+        Ok(None) => "no abort latched".to_string(),
+        Ok(Some(c)) => format!("ABORT latched, cause {c}"),
+        Err(e) => format!("ABORT latched, {e}"),
+    };
+    let record = LatchRecord::try_from(a.latch_record)
+        .map_or_else(|e| e.to_string(), |r| r.name().to_string());
+    format!(
+        "watchdog: {latch}; latch record {record} ({} fault(s)); {} operator reset(s)",
+        a.latch_faults, a.resets
+    )
+}
+
 /// Watch a domain for `seconds` (0: until Ctrl-C); epoch 0 takes any run.
 pub fn run(
     domain: &str,
@@ -37,6 +56,10 @@ pub fn run(
         Sub::observer(&node, &services::SAMPLE, epoch).map_err(err)?;
     let mut commands: Sub<wire::CommandMsg> =
         Sub::observer(&node, &services::COMMAND, epoch).map_err(err)?;
+    let mut aborts: Sub<wire::AbortMsg> =
+        Sub::observer(&node, &services::ABORT, epoch).map_err(err)?;
+    aborts.accept_any_epoch(epoch == 0);
+    let mut abort: Option<wire::AbortMsg> = None;
     stats.accept_any_epoch(epoch == 0);
     nav.accept_any_epoch(epoch == 0);
     samples.accept_any_epoch(epoch == 0);
@@ -51,6 +74,9 @@ pub fn run(
             if let Ok(p) = Process::try_from(m.process) {
                 latest[p as usize] = Some(m);
             }
+        }
+        while let Some(a) = aborts.take() {
+            abort = Some(a);
         }
         while nav.take().is_some() {
             counts[0] += 1;
@@ -72,6 +98,7 @@ pub fn run(
                 counts[2] as f64 / dt
             );
             counts = [0; 3];
+            println!("{}", abort_line(abort.as_ref()));
             println!(
                 "{:<14} {:>8} {:>9} {:>9} {:>9} {:>9} {:>10} {:>7} {:>7} {:>11}",
                 "process",

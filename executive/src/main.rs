@@ -193,6 +193,7 @@ fn run(args: &Args) -> Result<(), String> {
 
     let mut st = wire::StatusMsg::default();
     let mut abort_latched = false;
+    let mut latch_record = 0u8;
     let mut watchdog_silent = false;
     let started_wall = daemon::monotonic_ns();
     let mut last_beat_wall = started_wall;
@@ -230,20 +231,43 @@ fn run(args: &Args) -> Result<(), String> {
     // their least recent delay (a late sample delays no prediction).
     let mut arrivals = ArrivalPredictor::new(period_wall_ns);
     let mut expected_ns: Option<u64> = None;
+    // No command before the watchdog judges: its first verdict, not only
+    // its process. A watchdog that cannot judge is a fault, never a
+    // silence: without a verdict within the start-up deadline the
+    // executive refuses to command the vehicle at all.
+    let mut first_verdict = None;
+    let verdict_deadline = daemon::monotonic_ns() + ipc::OPEN_DEADLINE.as_nanos() as u64;
+    while first_verdict.is_none() && !signals.stop_requested() {
+        first_verdict = aborts.take();
+        if first_verdict.is_none() {
+            if daemon::monotonic_ns() > verdict_deadline {
+                return Err(format!(
+                    "no verdict from cpt-watchdog within {:?}: no command without a judging watchdog",
+                    ipc::OPEN_DEADLINE
+                ));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
     while !signals.stop_requested() {
         let mut first = wait_for_sample(&sample_ev, &mut samples, expected_ns, spin_ns, budget);
         // A sample taken by the spin left its event pending: consume it
         // once the command is out, not before (three syscalls).
         let spun = first.is_some();
-        while let Some(a) = aborts.take() {
+        while let Some(a) = first_verdict.take().or_else(|| aborts.take()) {
             last_beat_wall = daemon::monotonic_ns();
             beat_seen = true;
-            // The watchdog holds the latch; the executive follows it (an
-            // operator's reset there releases the commands here).
-            if a.latched != abort_latched {
+            // The log records every change of the latch and of its record
+            // (a latch file that vanished or cannot be written).
+            if (a.latched, a.latch_record) != (abort_latched, latch_record) {
+                latch_record = a.latch_record;
                 if let Some(l) = &log {
                     l.push(Entry::Abort(a));
                 }
+            }
+            // The watchdog holds the latch; the executive follows it (an
+            // operator's reset there releases the commands here).
+            if a.latched != abort_latched {
                 abort_latched = a.latched;
                 if a.latched {
                     tracing::warn!(

@@ -8,7 +8,7 @@ use crate::messages as m;
 use crate::writer::{LogClock, LogMeta};
 use cpt_planner::Behavior;
 use cpt_planner::Event;
-use cpt_protocol::codes::AbortCode;
+use cpt_protocol::codes::{AbortCode, LatchRecord};
 use cpt_protocol::geo::LocalFrame;
 use cpt_protocol::wire::{MapGridMsg, Process, StatusMsg};
 
@@ -335,6 +335,11 @@ impl<O: Output> Encoder<O> {
                     cause_code: Some(a.cause),
                     verdict: Some(a.verdict),
                     outside_m: a.outside_m,
+                    latch_record: Some(
+                        LatchRecord::try_from(a.latch_record)
+                            .map_or(INVALID_CODE, LatchRecord::name),
+                    ),
+                    latch_faults: Some(a.latch_faults),
                 };
                 self.write_ser(Topic::Abort, a.header.t_ns, a.header.stamp_ns, &v);
             }
@@ -425,6 +430,8 @@ impl<O: Output> Encoder<O> {
                     cause_code: None,
                     verdict: None,
                     outside_m,
+                    latch_record: None,
+                    latch_faults: None,
                 };
                 self.write_ser(Topic::Abort, t_ns, 0, &v);
             }

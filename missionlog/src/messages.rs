@@ -338,6 +338,14 @@ pub struct Abort {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub verdict: Option<u8>,
     pub outside_m: f64,
+    /// Whether the latch file agrees with the watchdog's latch: `ok`,
+    /// `pending`, `missing`, `not_private`, `unreadable`, `unwritable`,
+    /// `disagrees` or `invalid_code`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latch_record: Option<&'static str>,
+    /// Faults of the latch's record seen by this watchdog.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latch_faults: Option<u32>,
 }
 
 /// `/cpt/event`: the planner's other events.

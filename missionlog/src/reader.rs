@@ -91,6 +91,9 @@ pub struct AbortRecord {
     pub source: String,
     pub cause: String,
     pub outside_m: f64,
+    /// The watchdog's word on its latch file (absent for the planner's).
+    #[serde(default)]
+    pub latch_record: Option<String>,
 }
 
 #[derive(Deserialize)]

@@ -188,6 +188,33 @@ impl AbortCode {
 }
 
 crate::closed_enum! {
+    /// Whether the latch file, the record of the watchdog's latch, agrees
+    /// with the latch it holds in memory (`AbortMsg::latch_record`). The
+    /// latch is the watchdog's state: whatever its record says, an abort
+    /// stays latched until an operator's reset.
+    pub enum LatchRecord: "latch record" {
+        /// The record agrees: no file while nothing is latched, the cause
+        /// while latched.
+        Ok = 0 => "ok",
+        /// The latch is being written and is not confirmed yet.
+        Pending = 1 => "pending",
+        /// Latched, but the file is gone (being written again).
+        Missing = 2 => "missing",
+        /// Something other than a private regular file of the watchdog's
+        /// user is at the path: a symlink, FIFO, socket, directory, or a
+        /// file another user owns or others may read or write.
+        NotPrivate = 3 => "not_private",
+        /// The file cannot be read, or holds no cause code.
+        Unreadable = 4 => "unreadable",
+        /// The latch cannot be written (a read-only or full file system,
+        /// a missing directory).
+        Unwritable = 5 => "unwritable",
+        /// The file holds another cause than the one latched.
+        Disagrees = 6 => "disagrees",
+    }
+}
+
+crate::closed_enum! {
     /// The watchdog's verdict class on the wire (`AbortMsg::verdict`).
     pub enum VerdictCode: "verdict" {
         Healthy = 0 => "healthy",

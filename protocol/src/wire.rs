@@ -290,7 +290,7 @@ impl Default for MapGridMsg {
 /// command.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cpt::AbortMsg.v2")]
+#[type_name("cpt::AbortMsg.v3")]
 pub struct AbortMsg {
     pub header: Header,
     pub latched: bool,
@@ -298,9 +298,15 @@ pub struct AbortMsg {
     pub cause: u8,
     /// 0 healthy, 1 degraded, 2 abort.
     pub verdict: u8,
+    /// Whether the latch file agrees with the latch
+    /// (`codes::LatchRecord`; 0 = it does).
+    pub latch_record: u8,
     pub outside_m: f64,
     /// Operator resets this watchdog has carried out.
     pub resets: u32,
+    /// Times the latch's record was found missing, changed, not private,
+    /// unreadable or unwritable since this watchdog started.
+    pub latch_faults: u32,
     /// The last reset's reason, UTF-8, NUL-padded (`cpt abort --reset
     /// --reason`).
     pub reset_reason: [u8; RESET_REASON_BYTES],
@@ -316,8 +322,10 @@ impl Default for AbortMsg {
             latched: false,
             cause: 0,
             verdict: 0,
+            latch_record: 0,
             outside_m: 0.0,
             resets: 0,
+            latch_faults: 0,
             reset_reason: [0; RESET_REASON_BYTES],
         }
     }

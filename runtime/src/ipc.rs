@@ -70,19 +70,14 @@ pub fn default_ipc_root() -> PathBuf {
     }
 }
 
-/// Create `dir` (mode 0700) if missing, and check that it is a directory
-/// (not a symlink) owned by this user and closed to everyone else; a
-/// directory of ours that is open is closed (0700). Anything else is an
-/// error that names the path, its owner and its mode.
-pub fn ensure_private_dir(dir: &Path) -> Result<(), String> {
-    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
-    if let Err(e) = std::fs::DirBuilder::new()
-        .recursive(true)
-        .mode(0o700)
-        .create(dir)
-    {
-        return Err(format!("{}: cannot create: {e}", dir.display()));
-    }
+/// Check that `dir` is a private directory of this user: a directory (not
+/// a symlink to one), owned by this user, and writable by nobody else.
+/// Whoever can write into the IPC root can plant or remove an abort latch
+/// and a reset request, so every tool that trusts the root (`cpt run`, the
+/// daemons, `cpt abort`) checks it with this one function. The error names
+/// the path, its owner and its mode.
+pub fn check_private_dir(dir: &Path) -> Result<(), String> {
+    use std::os::unix::fs::MetadataExt;
     let meta = std::fs::symlink_metadata(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     if !meta.file_type().is_dir() {
         return Err(format!(
@@ -99,6 +94,29 @@ pub fn ensure_private_dir(dir: &Path) -> Result<(), String> {
             meta.uid()
         ));
     }
+    if meta.mode() & 0o022 != 0 {
+        return Err(format!(
+            "{}: mode {:04o}, writable by other users: refusing a root others could plant files in (chmod 0700 it after checking what is there)",
+            dir.display(),
+            meta.mode() & 0o7777
+        ));
+    }
+    Ok(())
+}
+
+/// Create `dir` (mode 0700) if missing and [`check_private_dir`] it; a
+/// directory of ours that others may read (not write) is closed (0700).
+pub fn ensure_private_dir(dir: &Path) -> Result<(), String> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+    if let Err(e) = std::fs::DirBuilder::new()
+        .recursive(true)
+        .mode(0o700)
+        .create(dir)
+    {
+        return Err(format!("{}: cannot create: {e}", dir.display()));
+    }
+    check_private_dir(dir)?;
+    let meta = std::fs::symlink_metadata(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     if meta.mode() & 0o077 != 0 {
         std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))
             .map_err(|e| format!("{}: cannot close it to other users: {e}", dir.display()))?;
@@ -449,6 +467,24 @@ pub fn dead_nodes<const N: usize>(cfg: &Config, names: &[&str; N]) -> [bool; N] 
         CallbackProgression::Continue
     });
     dead
+}
+
+/// Which of `names` have a live node in the domain now.
+pub fn live_nodes<const N: usize>(cfg: &Config, names: &[&str; N]) -> [bool; N] {
+    use iceoryx2::node::NodeView;
+    let mut live = [false; N];
+    let _ = Node::<Svc>::list(cfg, |state| {
+        if let NodeState::Alive(v) = state {
+            if let Some(d) = v.details() {
+                let n = d.name().as_str();
+                for (i, name) in names.iter().enumerate() {
+                    live[i] |= n == *name;
+                }
+            }
+        }
+        CallbackProgression::Continue
+    });
+    live
 }
 
 /// A node of `process` in the domain.

@@ -166,7 +166,12 @@ fn run(args: &Args) -> Result<(), String> {
     // mission starts with every daemon reading.
     let sync_bytes = args.sync && hil.is_some();
     let mut executive_up = false;
+    // ... and not before the watchdog judges: its first verdict, not only
+    // its process (a watchdog stuck at start-up must not let the mission
+    // fly unmonitored).
+    let mut watchdog_judging = false;
     loop {
+        watchdog_judging |= aborts.take().is_some();
         clock.send(
             tick(false, sync_bytes, hil.as_ref()),
             0,
@@ -178,13 +183,23 @@ fn run(args: &Args) -> Result<(), String> {
             h.service(Nanos::ZERO);
             if matches!(h.helm(), cpt_backseat::huxley::Helm::Payload { .. })
                 && (executive_up || !sync_bytes)
+                && watchdog_judging
             {
                 break;
             }
-        } else if executive_up {
+        } else if executive_up && watchdog_judging {
             break;
         }
-        if daemon::monotonic_ns() > barrier_end || signals.stop_requested() {
+        if signals.stop_requested() {
+            break;
+        }
+        if daemon::monotonic_ns() > barrier_end && !watchdog_judging {
+            return Err(format!(
+                "no verdict from cpt-watchdog within {:?}: the mission does not start without a judging watchdog",
+                ipc::OPEN_DEADLINE
+            ));
+        }
+        if daemon::monotonic_ns() > barrier_end {
             tracing::warn!(
                 "no executive within {:?}: starting anyway",
                 ipc::OPEN_DEADLINE

@@ -8,22 +8,26 @@
 //!   a dead `cpt-sim`, `cpt-sensors`, `cpt-executive` or `cpt-frontseat`
 //!   node is an abort,
 //!   and its stale resources are removed.
-//! * The latch is persisted (`--latch-file`, written and synced when it
-//!   latches) and restored at start-up, so a restarted watchdog keeps the
-//!   vehicle aborted. Only an operator clears it: `cpt abort --reset`
-//!   removes the file, which this daemon notices and resets.
+//! * The latch is this daemon's state; its record (`--latch-file`) is
+//!   written and synced when it latches and restored at start-up, so a
+//!   restarted watchdog keeps the vehicle aborted. All latch I/O is the
+//!   [`latch::Keeper`] thread's: nothing at the latch path can block the
+//!   verdicts. A record that vanishes, changes or cannot be written is
+//!   logged and published (`AbortMsg::latch_record`) and the abort stays
+//!   latched. Only an operator clears it: `cpt abort --reset --reason`
+//!   leaves a request the keeper hands over, for the cause latched.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
 use cpt_monitor::{AbortCause, Budgets, Peer, Verdict, Watchdog};
-use cpt_protocol::codes::VerdictCode;
+use cpt_protocol::codes::{LatchRecord, VerdictCode};
 use cpt_protocol::wire::{self, services, Process};
 use cpt_protocol::Nanos;
 use cpt_runtime::daemon::{self, DaemonArgs, Ticker};
 use cpt_runtime::ipc::{self, Pub, Sub};
-use cpt_runtime::latch::{self, LatchState};
+use cpt_runtime::latch::{self, LatchState, Order, Report};
 use cpt_runtime::loopstats::Heartbeat;
 
 #[derive(Parser, Debug)]
@@ -47,8 +51,10 @@ pub struct Args {
 /// Interval of the dead-peer scan, ns.
 pub const PEER_SCAN: Nanos = Nanos::from_millis(100);
 
-/// How often the latch file is checked for an operator's reset, ns.
-const LATCH_CHECK: Nanos = Nanos::from_millis(500);
+/// How long start-up waits for the latch keeper's first read of the
+/// record (a non-blocking open and at most 512 bytes): past it, the record
+/// is taken as unreadable and the abort latched.
+const LATCH_STARTUP_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
 
 fn main() -> ExitCode {
     let args = Args::parse();
@@ -96,9 +102,11 @@ fn run(args: &Args) -> Result<(), String> {
     };
 
     let mut wd = Watchdog::new(&mission, Budgets::from_mission(&mission, c.warp()));
-    match latch::read(&latch_file) {
-        Ok(LatchState::Clear) => {}
-        Ok(LatchState::Latched(code)) => {
+    let keeper = latch::Keeper::start(latch_file.clone())
+        .map_err(|e| format!("cannot start the latch keeper: {e}"))?;
+    match keeper.report_within(LATCH_STARTUP_WAIT) {
+        Some(Report::Startup(Ok(LatchState::Clear))) => {}
+        Some(Report::Startup(Ok(LatchState::Latched(code)))) => {
             wd.restore(AbortCause::Restored(code));
             tracing::warn!(
                 latch = %latch_file.display(),
@@ -106,10 +114,17 @@ fn run(args: &Args) -> Result<(), String> {
                 "restored a latched abort: cleared only by `cpt abort --reset`"
             );
         }
-        Err(e) => {
+        Some(Report::Startup(Err(e))) => {
             // Fail closed: a latch that cannot be read is a latched abort.
             wd.restore(AbortCause::LatchUnreadable);
             tracing::error!("{e}: treated as a latched abort");
+        }
+        other => {
+            wd.restore(AbortCause::LatchUnreadable);
+            tracing::error!(
+                latch = %latch_file.display(),
+                "the latch record was not read within {LATCH_STARTUP_WAIT:?} ({other:?}): treated as a latched abort"
+            );
         }
     }
     let rate = if args.rate_hz.is_finite() && args.rate_hz > 0.0 {
@@ -128,8 +143,11 @@ fn run(args: &Args) -> Result<(), String> {
 
     let mut ticker = Ticker::new(Nanos::from_secs_f64(1.0 / rate));
     let mut next_scan = daemon::monotonic_ns();
-    let mut next_latch_check = next_scan;
-    let mut persisted = wd.latched().is_some();
+    // The record is ordered for every latch, a restored one too (which
+    // writes over an unreadable record what the latch now holds).
+    let mut persisted = false;
+    let mut latch_record = LatchRecord::Ok;
+    let mut latch_faults = 0u32;
     let mut last_t = 0u64;
     let mut last_verdict = Verdict::Healthy;
     let mut published_abort = false;
@@ -166,7 +184,18 @@ fn run(args: &Args) -> Result<(), String> {
             let v = wd.on_nav(Nanos(arrived), Nanos(t), m.reading.x_m, m.reading.y_m);
             if matches!(v, Verdict::Abort(_)) && !published_abort {
                 // Publish on the fix that breached, not at the next cycle.
-                publish(&mut abort, &wd, v, (last_t, resets, reset_reason));
+                publish(
+                    &mut abort,
+                    &wd,
+                    v,
+                    &Extra {
+                        t_ns: last_t,
+                        resets,
+                        reset_reason,
+                        latch_record,
+                        latch_faults,
+                    },
+                );
                 published_abort = true;
             }
         }
@@ -219,40 +248,96 @@ fn run(args: &Args) -> Result<(), String> {
                 }
             }
         }
+        // What the latch keeper found since the last cycle (never blocks).
+        while let Some(r) = keeper.report() {
+            match r {
+                Report::Startup(_) => {}
+                Report::Record { record, detail } => {
+                    if record == LatchRecord::Ok {
+                        tracing::info!(record = record.name(), "{detail}");
+                    } else {
+                        latch_faults += 1;
+                        tracing::error!(
+                            record = record.name(),
+                            latched = wd.latched().map(|c| c.name()),
+                            "{detail}: the abort stays as it is until an operator's reset"
+                        );
+                    }
+                    latch_record = record;
+                }
+                Report::Appeared(found) if wd.latched().is_none() => {
+                    latch_faults += 1;
+                    let cause = match found {
+                        Ok(code) => {
+                            tracing::error!(cause = code.name(), "a latch record appeared: latched");
+                            AbortCause::Restored(code)
+                        }
+                        Err(e) => {
+                            tracing::error!("{e}: appeared while nothing was latched: latched");
+                            AbortCause::LatchUnreadable
+                        }
+                    };
+                    wd.restore(cause);
+                }
+                Report::Appeared(_) => {}
+                Report::Reset(req) => match wd.latched() {
+                    Some(cause) if cause.code() == req.cause => {
+                        tracing::warn!(reason = %req.reason, cause = cause.name(), "abort reset by the operator");
+                        resets += 1;
+                        reset_reason = wire::AbortMsg::reason_bytes(&req.reason);
+                        wd.reset(Nanos(now));
+                        if !keeper.order(Order::Cleared) {
+                            tracing::error!("the latch keeper takes no orders: the latch file stays");
+                        }
+                        persisted = false;
+                        published_abort = false;
+                    }
+                    Some(cause) => tracing::error!(
+                        requested = req.cause.name(),
+                        latched = cause.name(),
+                        "a reset request for another cause than the one latched: refused, the abort stays latched"
+                    ),
+                    None => tracing::warn!("a reset request while nothing is latched: discarded"),
+                },
+                Report::ResetRefused(why) => {
+                    tracing::error!("reset request refused: {why}");
+                }
+            }
+        }
         let mut verdict = wd.check(Nanos(daemon::monotonic_ns()));
         if let Some(cause) = wd.latched() {
             verdict = Verdict::Abort(cause);
             if !published_abort {
                 // The abort goes out first; the slow housekeeping (fsync of
                 // the latch, stale-node cleanup) comes after it.
-                publish(&mut abort, &wd, verdict, (last_t, resets, reset_reason));
+                publish(
+                    &mut abort,
+                    &wd,
+                    verdict,
+                    &Extra {
+                        t_ns: last_t,
+                        resets,
+                        reset_reason,
+                        latch_record,
+                        latch_faults,
+                    },
+                );
                 published_abort = true;
             }
             if !persisted {
-                persisted = true;
                 tracing::error!(
                     cause = cause.name(),
                     outside_m = wd.outside_m(),
                     "ABORT latched"
                 );
-                if let Err(e) = latch::write(&latch_file, cause.code()) {
-                    tracing::error!(latch = %latch_file.display(), "cannot persist the abort latch: {e}");
-                }
-            } else if now >= next_latch_check {
-                next_latch_check = now + LATCH_CHECK.0;
-                match latch::read(&latch_file) {
-                    Ok(LatchState::Clear) => {
-                        let reason = latch::take_reset_reason(&latch_file);
-                        tracing::warn!(reason = %reason, "abort reset by the operator");
-                        resets += 1;
-                        reset_reason = wire::AbortMsg::reason_bytes(&reason);
-                        wd.reset(Nanos(now));
-                        persisted = false;
-                        published_abort = false;
-                        verdict = Verdict::Healthy;
-                    }
-                    Ok(LatchState::Latched(_)) => {}
-                    Err(e) => tracing::error!("{e}: the abort stays latched"),
+                // Retried every cycle while the keeper's queue is full.
+                persisted = keeper.order(Order::Latched(cause.code()));
+                if !persisted && latch_record != LatchRecord::Pending {
+                    latch_record = LatchRecord::Pending;
+                    latch_faults += 1;
+                    tracing::error!(
+                        "the latch keeper takes no orders: the abort is not recorded yet"
+                    );
                 }
             }
         }
@@ -263,7 +348,18 @@ fn run(args: &Args) -> Result<(), String> {
             tracing::info!(?verdict, "verdict");
             last_verdict = verdict;
         }
-        publish(&mut abort, &wd, verdict, (last_t, resets, reset_reason));
+        publish(
+            &mut abort,
+            &wd,
+            verdict,
+            &Extra {
+                t_ns: last_t,
+                resets,
+                reset_reason,
+                latch_record,
+                latch_faults,
+            },
+        );
         ticker.finish();
         if heartbeat.due(now) {
             let mut m = wire::LoopStatsMsg {
@@ -290,12 +386,16 @@ fn run(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
-fn publish(
-    abort: &mut Pub<wire::AbortMsg>,
-    wd: &Watchdog,
-    v: Verdict,
-    (t_ns, resets, reset_reason): (u64, u32, [u8; wire::RESET_REASON_BYTES]),
-) {
+/// What an `AbortMsg` carries besides the verdict.
+struct Extra {
+    t_ns: u64,
+    resets: u32,
+    reset_reason: [u8; wire::RESET_REASON_BYTES],
+    latch_record: LatchRecord,
+    latch_faults: u32,
+}
+
+fn publish(abort: &mut Pub<wire::AbortMsg>, wd: &Watchdog, v: Verdict, x: &Extra) {
     let latched = wd.latched();
     abort.send(
         wire::AbortMsg {
@@ -306,12 +406,14 @@ fn publish(
                 Verdict::Degraded(_) => VerdictCode::Degraded,
                 Verdict::Abort(_) => VerdictCode::Abort,
             } as u8,
+            latch_record: x.latch_record as u8,
             outside_m: wd.outside_m(),
-            resets,
-            reset_reason,
+            resets: x.resets,
+            latch_faults: x.latch_faults,
+            reset_reason: x.reset_reason,
             ..Default::default()
         },
-        t_ns,
+        x.t_ns,
         daemon::monotonic_ns(),
     );
 }
