@@ -59,7 +59,7 @@ fn every_violation_is_named_with_field_value_and_requirement() {
         &[
             "invalid.toml",
             "oparea.x_min_m (200) must be < oparea.x_max_m (150)",
-            "vehicle.speed_mps (-1.5) must be > 0",
+            "vehicle.speed_mps (-1.5) must be in [0.1, 5]",
             "reacquire.n_re (0) must be in [1, 1000]",
         ],
     );

@@ -35,16 +35,63 @@ pub const MIN_RATE_HZ: f64 = 0.01;
 /// flat-earth frame is not meant for more, and the simulator sizes its
 /// flow grid from the OpArea).
 pub const MAX_FRAME_M: f64 = 100_000.0;
+/// Narrowest side of the OpArea, m: no search pattern (a zigzag, a
+/// cloverleaf, a turn) fits in less, and a sliver of 1e-300 m would still
+/// hold the start.
+pub const MIN_OPAREA_SIDE_M: f64 = 10.0;
+/// Highest |latitude| of the origin, deg: the local east-north plane is
+/// anchored on the meridian through the origin, and toward a pole the
+/// meridians converge (at 90 every longitude is the one point, and a
+/// declaration at the pole reads back as "89N59.949 133E01.643").
+pub const MAX_ABS_LAT_DEG: f64 = 85.0;
+/// Shortest mission, s: a minute. Less is over before the transit to the
+/// search start has begun (1e-300 is a timeout at the first sample).
+pub const MIN_MISSION_S: f64 = 60.0;
 /// Longest mission, s (ten days).
 pub const MAX_MISSION_S: f64 = 864_000.0;
 /// Longest time constant, timeout or duration a setting may give, s.
 pub const MAX_DURATION_S: f64 = 3600.0;
+/// Shortest distance setting (leaves, capture radius, passes, spreads, the
+/// cage), m: a tenth of a metre, the map's finest cell. The navigation
+/// places the vehicle to metres, so a shorter distance is no setting.
+pub const MIN_DISTANCE_M: f64 = 0.1;
 /// Largest distance setting (leaves, passes, spreads, margins), m.
 pub const MAX_DISTANCE_M: f64 = 10_000.0;
-/// Fastest vehicle speed setting, m/s.
-pub const MAX_SPEED_MPS: f64 = 10.0;
+/// Slowest speed setting of a moving vehicle, m/s (`vehicle.speed_mps`,
+/// `max_speed_mps`): below about 0.1 m/s a REMUS-class AUV has no
+/// steerage way (its fins no longer turn it), and 1e-300 m/s is a vehicle
+/// that never arrives. `min_speed_mps` may be 0: no lower bound.
+pub const MIN_SPEED_MPS: f64 = 0.1;
+/// Fastest vehicle speed setting, m/s: about 10 kn, beyond the top speed
+/// of a REMUS-class survey AUV (2.5 m/s for a REMUS 100).
+pub const MAX_SPEED_MPS: f64 = 5.0;
+/// Slowest and fastest autopilot turn rate, deg/s: at 0.5 deg/s the turn
+/// radius at 1.5 m/s is 170 m, wider than the OpAreas cpt flies; a
+/// torpedo-shaped AUV turns at most a few tens of degrees a second (a
+/// REMUS 100 about 10-15).
+pub const MIN_TURN_RATE_DPS: f64 = 0.5;
+pub const MAX_TURN_RATE_DPS: f64 = 45.0;
+/// Lowest and highest detection threshold, fluorometer units: 1e-6 is far
+/// below one count of any fluorometer (an ECO's is about 0.01 ug/l), so a
+/// lower threshold is any reading above zero.
+pub const MIN_THRESHOLD: f64 = 1e-6;
+pub const MAX_THRESHOLD: f64 = 1e12;
+/// Narrowest heading tolerance, deg: the compass alone is a degree off.
+pub const MIN_HEADING_TOLERANCE_DEG: f64 = 1.0;
+/// A full turn, deg: compass directions are in `[0, FULL_TURN_DEG)`.
+pub const FULL_TURN_DEG: f64 = 360.0;
+/// Smallest region the verification may wait for, m^2: the navigation's
+/// metres of error keep any 95 % region larger.
+pub const MIN_VERIFY_REGION_M2: f64 = 1.0;
+/// Smallest `map.region_tempering`: posterior^0.1 is already all but
+/// flat (its 95 % region the whole grid); 1e-300 is that exactly.
+pub const MIN_REGION_TEMPERING: f64 = 0.1;
 /// Largest watchdog or staleness budget, in stream periods.
 pub const MAX_PERIODS: f64 = 1000.0;
+/// Largest deadline-miss budget per statistics window (about a second):
+/// no loop runs faster than `MAX_RATE_HZ`, so a handful of daemons cannot
+/// miss more; a larger budget is no budget.
+pub const MAX_MISSES_PER_WINDOW: u64 = 10_000;
 
 /// The whole mission file.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -931,10 +978,10 @@ impl MissionConfig {
     }
 
     fn check_mission(&self, v: &mut Checks) {
-        v.in_open_closed(
+        v.within(
             "mission.time_limit_s",
             self.mission.time_limit_s,
-            0.0,
+            MIN_MISSION_S,
             MAX_MISSION_S,
         );
         v.require(
@@ -944,7 +991,12 @@ impl MissionConfig {
             "must not be empty",
         );
         let o = &self.origin;
-        v.within("origin.lat_deg", o.lat_deg, -90.0, 90.0);
+        v.within(
+            "origin.lat_deg",
+            o.lat_deg,
+            -MAX_ABS_LAT_DEG,
+            MAX_ABS_LAT_DEG,
+        );
         v.within("origin.lon_deg", o.lon_deg, -180.0, 180.0);
     }
 
@@ -964,19 +1016,35 @@ impl MissionConfig {
         }
         v.less("oparea.x_min_m", a.x_min_m, "oparea.x_max_m", a.x_max_m);
         v.less("oparea.y_min_m", a.y_min_m, "oparea.y_max_m", a.y_max_m);
+        for (field, lo_name, lo, hi) in [
+            ("oparea.x_max_m", "oparea.x_min_m", a.x_min_m, a.x_max_m),
+            ("oparea.y_max_m", "oparea.y_min_m", a.y_min_m, a.y_max_m),
+        ] {
+            if lo < hi && (hi - lo).is_finite() {
+                v.require(
+                    hi - lo >= MIN_OPAREA_SIDE_M,
+                    field,
+                    Num(hi),
+                    format!(
+                        "must be at least {MIN_OPAREA_SIDE_M} m more than {lo_name} ({}): no search pattern fits a narrower OpArea",
+                        Num(lo)
+                    ),
+                );
+            }
+        }
         let ok_area = a.x_min_m < a.x_max_m && a.y_min_m < a.y_max_m;
         if ok_area && self.start.x_m.is_finite() && self.start.y_m.is_finite() {
             v.require(
                 a.contains(self.start.x_m, self.start.y_m),
                 "start",
-                format!("{}, {}", self.start.x_m, self.start.y_m),
+                format!("{}, {}", Num(self.start.x_m), Num(self.start.y_m)),
                 "must lie inside the OpArea (the search starts there)",
             );
         }
-        v.in_open_closed(
+        v.within(
             "cage.abort_outside_m",
             self.cage.abort_outside_m,
-            0.0,
+            MIN_DISTANCE_M,
             MAX_DISTANCE_M,
         );
         if ok_area && self.home.x_m.is_finite() && self.home.y_m.is_finite() {
@@ -984,10 +1052,10 @@ impl MissionConfig {
             v.require(
                 out < self.cage.abort_outside_m || !self.cage.abort_outside_m.is_finite(),
                 "home",
-                format!("{}, {}", self.home.x_m, self.home.y_m),
+                format!("{}, {}", Num(self.home.x_m), Num(self.home.y_m)),
                 format!(
                     "is {out:.1} m outside the OpArea: must be within cage.abort_outside_m ({}) or the return home aborts",
-                    self.cage.abort_outside_m
+                    Num(self.cage.abort_outside_m)
                 ),
             );
         }
@@ -995,23 +1063,54 @@ impl MissionConfig {
 
     fn check_vehicle(&self, v: &mut Checks) {
         let s = &self.vehicle;
+        // min_speed_mps 0 is "no lower bound"; a positive one is a real
+        // floor below max_speed_mps.
         v.within("vehicle.min_speed_mps", s.min_speed_mps, 0.0, MAX_SPEED_MPS);
-        v.within("vehicle.max_speed_mps", s.max_speed_mps, 0.0, MAX_SPEED_MPS);
+        v.within(
+            "vehicle.max_speed_mps",
+            s.max_speed_mps,
+            MIN_SPEED_MPS,
+            MAX_SPEED_MPS,
+        );
         v.less(
             "vehicle.min_speed_mps",
             s.min_speed_mps,
             "vehicle.max_speed_mps",
             s.max_speed_mps,
         );
-        v.positive("vehicle.speed_mps", s.speed_mps);
         v.within(
             "vehicle.speed_mps",
             s.speed_mps,
-            s.min_speed_mps,
-            s.max_speed_mps,
+            MIN_SPEED_MPS,
+            MAX_SPEED_MPS,
         );
-        v.in_open_closed("vehicle.max_turn_rate_dps", s.max_turn_rate_dps, 0.0, 180.0);
-        v.in_open_closed("detection.threshold", self.detection.threshold, 0.0, 1e12);
+        if (MIN_SPEED_MPS..=MAX_SPEED_MPS).contains(&s.speed_mps)
+            && s.min_speed_mps.is_finite()
+            && s.max_speed_mps.is_finite()
+        {
+            v.require(
+                (s.min_speed_mps..=s.max_speed_mps).contains(&s.speed_mps),
+                "vehicle.speed_mps",
+                Num(s.speed_mps),
+                format!(
+                    "must be in [vehicle.min_speed_mps, vehicle.max_speed_mps] ([{}, {}]): every command is checked against them",
+                    Num(s.min_speed_mps),
+                    Num(s.max_speed_mps)
+                ),
+            );
+        }
+        v.within(
+            "vehicle.max_turn_rate_dps",
+            s.max_turn_rate_dps,
+            MIN_TURN_RATE_DPS,
+            MAX_TURN_RATE_DPS,
+        );
+        v.within(
+            "detection.threshold",
+            self.detection.threshold,
+            MIN_THRESHOLD,
+            MAX_THRESHOLD,
+        );
         v.within(
             "detection.response_time_s",
             self.detection.response_time_s,
@@ -1020,7 +1119,22 @@ impl MissionConfig {
         );
         let f = &self.flow;
         v.within("flow.filter_tau_s", f.filter_tau_s, 0.0, MAX_DURATION_S);
-        v.in_open_closed("flow.max_age_s", f.max_age_s, 0.0, MAX_DURATION_S);
+        // Younger than one flow period, every estimate is stale before
+        // the next measurement comes.
+        let flow_hz = self.rates.flow_hz;
+        let flow_period_s = if flow_hz.is_finite() && (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&flow_hz)
+        {
+            1.0 / flow_hz
+        } else {
+            1.0 / MAX_RATE_HZ
+        };
+        v.within_because(
+            "flow.max_age_s",
+            f.max_age_s,
+            flow_period_s,
+            MAX_DURATION_S,
+            " (at least one period of rates.flow_hz)",
+        );
         v.within("flow.min_speed_mps", f.min_speed_mps, 0.0, 5.0);
         v.within(
             "safety.safe_speed_mps",
@@ -1046,29 +1160,55 @@ impl MissionConfig {
             v.require(
                 2.0 * f.boundary_margin_m < narrow,
                 "find.boundary_margin_m",
-                f.boundary_margin_m,
-                format!("must be less than half the OpArea's narrow side ({narrow} m)"),
+                Num(f.boundary_margin_m),
+                format!(
+                    "must be less than half the OpArea's narrow side ({} m)",
+                    Num(narrow)
+                ),
             );
         }
 
         let t = &self.track;
-        v.in_open_closed("track.lambda_s", t.lambda_s, 0.0, MAX_DURATION_S);
+        // Shorter than one planner tick, Track-Out ends before its first
+        // command.
+        let sample_hz = self.rates.sample_hz;
+        let tick_s = if sample_hz.is_finite() && (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&sample_hz) {
+            1.0 / sample_hz
+        } else {
+            1.0 / MAX_RATE_HZ
+        };
+        v.within_because(
+            "track.lambda_s",
+            t.lambda_s,
+            tick_s,
+            MAX_DURATION_S,
+            " (at least one period of rates.sample_hz)",
+        );
         v.within("track.beta_start_deg", t.beta_start_deg, 0.0, 90.0);
         v.within("track.beta_end_deg", t.beta_end_deg, 0.0, 90.0);
 
         let r = &self.reacquire;
-        v.in_open_closed("reacquire.d_leaf_m", r.d_leaf_m, 0.0, MAX_DISTANCE_M);
+        v.within(
+            "reacquire.d_leaf_m",
+            r.d_leaf_m,
+            MIN_DISTANCE_M,
+            MAX_DISTANCE_M,
+        );
+        // Only for a speed and turn rate in range (a turn radius of 1e300 m
+        // is the turn rate's error, already reported).
         let radius = self.vehicle.turn_radius_m();
-        if radius.is_finite() && r.d_leaf_m.is_finite() {
+        let vehicle_ok = (MIN_SPEED_MPS..=MAX_SPEED_MPS).contains(&self.vehicle.speed_mps)
+            && (MIN_TURN_RATE_DPS..=MAX_TURN_RATE_DPS).contains(&self.vehicle.max_turn_rate_dps);
+        if vehicle_ok && r.d_leaf_m.is_finite() {
             v.require(
                 r.d_leaf_m >= 2.0 * radius,
                 "reacquire.d_leaf_m",
-                r.d_leaf_m,
+                Num(r.d_leaf_m),
                 format!(
                     "must be >= twice the turn radius ({:.1} m at vehicle.speed_mps {} and vehicle.max_turn_rate_dps {}) for the leaves to be flyable",
                     2.0 * radius,
-                    self.vehicle.speed_mps,
-                    self.vehicle.max_turn_rate_dps
+                    Num(self.vehicle.speed_mps),
+                    Num(self.vehicle.max_turn_rate_dps)
                 ),
             );
         }
@@ -1078,18 +1218,18 @@ impl MissionConfig {
             r.n_re,
             "must be in [1, 1000]",
         );
-        v.in_open_closed(
+        v.within(
             "reacquire.capture_radius_m",
             r.capture_radius_m,
-            0.0,
+            MIN_DISTANCE_M,
             MAX_DISTANCE_M,
         );
 
         let d = &self.declaration;
-        v.in_open_closed(
+        v.within(
             "declaration.along_flow_spread_m",
             d.along_flow_spread_m,
-            0.0,
+            MIN_DISTANCE_M,
             MAX_DISTANCE_M,
         );
         v.require(
@@ -1100,7 +1240,12 @@ impl MissionConfig {
         );
 
         if let Some(tol) = d.max_heading_off_upflow_deg {
-            v.open_interval("declaration.max_heading_off_upflow_deg", tol, 0.0, 180.0);
+            v.in_closed_open(
+                "declaration.max_heading_off_upflow_deg",
+                tol,
+                MIN_HEADING_TOLERANCE_DEG,
+                180.0,
+            );
         }
         if let Some(g) = d.point_after_loss_s {
             v.within("declaration.point_after_loss_s", g, 0.0, MAX_DURATION_S);
@@ -1139,26 +1284,36 @@ impl MissionConfig {
             v.require(
                 vf.altitude_m >= vf.min_altitude_m || vf.altitude_m.is_nan(),
                 "verify.altitude_m",
-                vf.altitude_m,
+                Num(vf.altitude_m),
                 format!(
                     "must be at least verify.min_altitude_m ({})",
-                    vf.min_altitude_m
+                    Num(vf.min_altitude_m)
                 ),
             );
-            v.in_open_closed("verify.region_m2", vf.region_m2, 0.0, 1e9);
+            v.within("verify.region_m2", vf.region_m2, MIN_VERIFY_REGION_M2, 1e9);
         }
 
         if let Some(fb) = &self.flyby {
             v.within("flyby.offset_m", fb.offset_m, 0.0, MAX_DISTANCE_M);
-            v.in_open_closed("flyby.leg_length_m", fb.leg_length_m, 0.0, MAX_DISTANCE_M);
+            v.within(
+                "flyby.leg_length_m",
+                fb.leg_length_m,
+                MIN_DISTANCE_M,
+                MAX_DISTANCE_M,
+            );
             if let Some(w) = fb.swath_half_width_m {
-                v.in_open_closed("flyby.swath_half_width_m", w, 0.0, MAX_DISTANCE_M);
+                v.within(
+                    "flyby.swath_half_width_m",
+                    w,
+                    MIN_DISTANCE_M,
+                    MAX_DISTANCE_M,
+                );
                 if w.is_finite() && fb.offset_m.is_finite() {
                     v.require(
                         fb.offset_m <= w,
                         "flyby.offset_m",
-                        fb.offset_m,
-                        format!("must be at most flyby.swath_half_width_m ({w}) for the passes' swaths to meet over the declared source"),
+                        Num(fb.offset_m),
+                        format!("must be at most flyby.swath_half_width_m ({}) for the passes' swaths to meet over the declared source", Num(w)),
                     );
                 }
             }
@@ -1181,7 +1336,7 @@ impl MissionConfig {
             0.0,
             1000.0,
         );
-        v.within("map.near_width_m", m.near_width_m, 0.01, 1000.0);
+        v.within("map.near_width_m", m.near_width_m, MIN_DISTANCE_M, 1000.0);
         v.within("map.direction_sigma_deg", m.direction_sigma_deg, 0.0, 60.0);
         if let Some(s) = m.history_segment_m {
             v.within("map.history_segment_m", s, 0.5, 1000.0);
@@ -1214,13 +1369,18 @@ impl MissionConfig {
             v.require(
                 m.p_false < m.p_detect,
                 "map.p_false",
-                m.p_false,
-                format!("must be less than map.p_detect ({})", m.p_detect),
+                Num(m.p_false),
+                format!("must be less than map.p_detect ({})", Num(m.p_detect)),
             );
         }
         v.within("map.detection_weight", m.detection_weight, 0.0, 1.0);
         v.within("map.non_detection_weight", m.non_detection_weight, 0.0, 1.0);
-        v.in_open_closed("map.region_tempering", m.region_tempering, 0.0, 4.0);
+        v.within(
+            "map.region_tempering",
+            m.region_tempering,
+            MIN_REGION_TEMPERING,
+            4.0,
+        );
         if m.cell_m.is_finite() && m.cell_m > 0.0 {
             v.within(
                 "map.navigation_sigma_m",
@@ -1255,7 +1415,7 @@ impl MissionConfig {
             v.require(
                 (w.ceil() * h.ceil()) <= MAX_MAP_CELLS as f64,
                 "map.cell_m",
-                m.cell_m,
+                Num(m.cell_m),
                 format!(
                     "gives {:.0} cells over the OpArea plus map.margin_m; at most {MAX_MAP_CELLS}",
                     w.ceil() * h.ceil()
@@ -1269,27 +1429,27 @@ impl MissionConfig {
             self.sensors.stale_after_periods.is_finite()
                 && (1.0..=MAX_PERIODS).contains(&self.sensors.stale_after_periods),
             "sensors.stale_after_periods",
-            self.sensors.stale_after_periods,
+            Num(self.sensors.stale_after_periods),
             format!("must be in [1, {MAX_PERIODS}] (a reading is at least one period old before the next arrives)"),
         );
         let w = &self.watchdog;
         v.require(
             w.nav_timeout_periods.is_finite() && (2.0..=MAX_PERIODS).contains(&w.nav_timeout_periods),
             "watchdog.nav_timeout_periods",
-            w.nav_timeout_periods,
+            Num(w.nav_timeout_periods),
             format!("must be in [2, {MAX_PERIODS}] (one late fix must not abort; a larger budget is no watchdog)"),
         );
         v.require(
             w.command_timeout_periods.is_finite() && (2.0..=MAX_PERIODS).contains(&w.command_timeout_periods),
             "watchdog.command_timeout_periods",
-            w.command_timeout_periods,
+            Num(w.command_timeout_periods),
             format!("must be in [2, {MAX_PERIODS}] (one late command must not abort; a larger budget is no watchdog)"),
         );
         v.within("watchdog.startup_grace_s", w.startup_grace_s, 0.0, 600.0);
         v.require(
             w.sample_timeout_periods.is_finite() && (2.0..=MAX_PERIODS).contains(&w.sample_timeout_periods),
             "watchdog.sample_timeout_periods",
-            w.sample_timeout_periods,
+            Num(w.sample_timeout_periods),
             format!("must be in [2, {MAX_PERIODS}] (one late sample must not count; a larger budget is no watchdog)"),
         );
         v.within(
@@ -1298,7 +1458,19 @@ impl MissionConfig {
             1.0,
             600.0,
         );
+        v.require(
+            w.miss_budget_per_window <= MAX_MISSES_PER_WINDOW,
+            "watchdog.miss_budget_per_window",
+            w.miss_budget_per_window,
+            format!("must be in [0, {MAX_MISSES_PER_WINDOW}]"),
+        );
         if let Some(a) = w.abort_misses_per_window {
+            v.require(
+                a <= MAX_MISSES_PER_WINDOW,
+                "watchdog.abort_misses_per_window",
+                a,
+                format!("must be in [1, {MAX_MISSES_PER_WINDOW}]"),
+            );
             v.require(
                 a > w.miss_budget_per_window,
                 "watchdog.abort_misses_per_window",
@@ -1325,17 +1497,35 @@ impl MissionConfig {
 /// Collects violations, in the order checked; each helper also rejects
 /// non-finite numbers. Shared by every file format that validates this way
 /// (the mission file here, the simulator's scenario files).
+///
+/// Every number a violation prints goes through [`Num`]: the value through
+/// [`Shown`] (which a bare `f64` does not implement), the bounds of the
+/// range helpers by construction. `format!("{}", 1e-300)` is 300 digits.
 #[derive(Default)]
 pub struct Checks {
     pub out: Vec<Violation>,
 }
+
+/// A value a violation may show: text, integers and [`Num`], never a bare
+/// float (wrap it in [`Num`], so that 1e-300 prints as `1e-300`).
+pub trait Shown: fmt::Display {}
+
+impl Shown for Num {}
+impl Shown for str {}
+impl Shown for String {}
+impl Shown for u8 {}
+impl Shown for u16 {}
+impl Shown for u32 {}
+impl Shown for u64 {}
+impl Shown for usize {}
+impl<T: Shown + ?Sized> Shown for &T {}
 
 impl Checks {
     pub fn require(
         &mut self,
         ok: bool,
         field: &str,
-        value: impl fmt::Display,
+        value: impl Shown,
         requirement: impl Into<String>,
     ) {
         if !ok {
@@ -1360,17 +1550,25 @@ impl Checks {
 
     pub fn at_least(&mut self, field: &str, x: f64, lo: f64) {
         if self.finite(field, x) {
-            self.require(x >= lo, field, Num(x), format!("must be >= {lo}"));
+            self.require(x >= lo, field, Num(x), format!("must be >= {}", Num(lo)));
         }
     }
 
+    /// `x` in `[lo, hi]`.
     pub fn within(&mut self, field: &str, x: f64, lo: f64, hi: f64) {
+        self.within_because(field, x, lo, hi, "");
+    }
+
+    /// `x` in `[lo, hi]`, the requirement followed by `why` (a bound
+    /// derived from another key says which: `" (one period of
+    /// rates.flow_hz)"`).
+    pub fn within_because(&mut self, field: &str, x: f64, lo: f64, hi: f64, why: &str) {
         if self.finite(field, x) && lo <= hi {
             self.require(
                 (lo..=hi).contains(&x),
                 field,
                 Num(x),
-                format!("must be in [{lo}, {hi}]"),
+                format!("must be in [{}, {}]{why}", Num(lo), Num(hi)),
             );
         }
     }
@@ -1382,18 +1580,38 @@ impl Checks {
                 x > lo && x <= hi,
                 field,
                 Num(x),
-                format!("must be in ({lo}, {hi}]"),
+                format!("must be in ({}, {}]", Num(lo), Num(hi)),
             );
         }
     }
 
+    /// `x` in `[lo, hi)`.
+    pub fn in_closed_open(&mut self, field: &str, x: f64, lo: f64, hi: f64) {
+        if self.finite(field, x) {
+            self.require(
+                x >= lo && x < hi,
+                field,
+                Num(x),
+                format!("must be in [{}, {})", Num(lo), Num(hi)),
+            );
+        }
+    }
+
+    /// A compass direction or heading: `[0, 360)`, one spelling per
+    /// direction (360 is 0), and never a number so large that reducing it
+    /// modulo 360 would leave nothing of it (1e308 degrees).
+    pub fn compass_deg(&mut self, field: &str, x: f64) {
+        self.in_closed_open(field, x, 0.0, FULL_TURN_DEG);
+    }
+
+    /// `x` in `(lo, hi)`.
     pub fn open_interval(&mut self, field: &str, x: f64, lo: f64, hi: f64) {
         if self.finite(field, x) {
             self.require(
                 x > lo && x < hi,
                 field,
                 Num(x),
-                format!("must be in ({lo}, {hi})"),
+                format!("must be in ({}, {})", Num(lo), Num(hi)),
             );
         }
     }
@@ -1414,6 +1632,7 @@ impl Checks {
 
 /// A number as a violation shows it: plainly, or in exponent form when it
 /// is huge or tiny (`1e308`, not three hundred digits).
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Num(pub f64);
 
 impl fmt::Display for Num {
@@ -1468,7 +1687,7 @@ mod tests {
             (
                 "threshold = 1.0",
                 "threshold = -2.0",
-                "detection.threshold (-2) must be in (0, 1000000000000]",
+                "detection.threshold (-2) must be in [0.000001, 1000000000000]",
             ),
             (
                 "threshold = 1.0",
@@ -1483,7 +1702,7 @@ mod tests {
             (
                 "lat_deg = 32.98083",
                 "lat_deg = 91.0",
-                "origin.lat_deg (91) must be in [-90, 90]",
+                "origin.lat_deg (91) must be in [-85, 85]",
             ),
             (
                 "x_max_m = 150.0",
@@ -1497,6 +1716,300 @@ mod tests {
             ),
         ];
         cpt_testkit::assert_each_edit_is_refused(MINIMAL, cases, violations);
+    }
+
+    /// The longest run of digits in `s`: a number printed in full (1e-300
+    /// as 0.000…) is hundreds long, one through [`Num`] at most 17.
+    fn longest_digit_run(s: &str) -> usize {
+        s.split(|c: char| !c.is_ascii_digit())
+            .map(str::len)
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Each key outside its physical range is refused, the message naming
+    /// the key, the value (short) and the range. Sections the fixture does
+    /// not have are appended; keys it has are edited in place.
+    #[test]
+    fn every_key_outside_its_physical_range_is_refused_with_the_range() {
+        let appended: &[(&str, &str)] = &[
+            (
+                "[mission]\ntime_limit_s = 1e-300",
+                "mission.time_limit_s (1e-300) must be in [60, 864000]",
+            ),
+            (
+                "[mission]\ntime_limit_s = 59.0",
+                "mission.time_limit_s (59) must be in [60, 864000]",
+            ),
+            (
+                "[mission]\ntime_limit_s = 864001.0",
+                "mission.time_limit_s (864001) must be in [60, 864000]",
+            ),
+            (
+                "[vehicle]\nspeed_mps = 1e-300",
+                "vehicle.speed_mps (1e-300) must be in [0.1, 5]",
+            ),
+            (
+                "[vehicle]\nspeed_mps = 6.0\nmax_speed_mps = 7.0",
+                "vehicle.speed_mps (6) must be in [0.1, 5]",
+            ),
+            (
+                "[vehicle]\nspeed_mps = 2.0\nmax_speed_mps = 1.8",
+                "vehicle.speed_mps (2) must be in [vehicle.min_speed_mps, vehicle.max_speed_mps] ([0, 1.8]): every command is checked against them",
+            ),
+            (
+                "[vehicle]\nmax_speed_mps = 1e-300",
+                "vehicle.max_speed_mps (1e-300) must be in [0.1, 5]",
+            ),
+            (
+                "[vehicle]\nmax_speed_mps = 5.5",
+                "vehicle.max_speed_mps (5.5) must be in [0.1, 5]",
+            ),
+            (
+                "[vehicle]\nmin_speed_mps = -1e-300",
+                "vehicle.min_speed_mps (-1e-300) must be in [0, 5]",
+            ),
+            (
+                "[vehicle]\nmax_turn_rate_dps = 1e-300",
+                "vehicle.max_turn_rate_dps (1e-300) must be in [0.5, 45]",
+            ),
+            (
+                "[vehicle]\nmax_turn_rate_dps = 90.0",
+                "vehicle.max_turn_rate_dps (90) must be in [0.5, 45]",
+            ),
+            (
+                "[flow]\nmax_age_s = 1e-300",
+                "flow.max_age_s (1e-300) must be in [1, 3600] (at least one period of rates.flow_hz)",
+            ),
+            (
+                "[track]\nlambda_s = 1e-300",
+                "track.lambda_s (1e-300) must be in [0.1, 3600] (at least one period of rates.sample_hz)",
+            ),
+            (
+                "[reacquire]\ncapture_radius_m = 1e-300",
+                "reacquire.capture_radius_m (1e-300) must be in [0.1, 10000]",
+            ),
+            (
+                "[reacquire]\nd_leaf_m = 1e-300",
+                "reacquire.d_leaf_m (1e-300) must be in [0.1, 10000]",
+            ),
+            (
+                "[declaration]\nalong_flow_spread_m = 1e-300",
+                "declaration.along_flow_spread_m (1e-300) must be in [0.1, 10000]",
+            ),
+            (
+                "[declaration]\nmax_heading_off_upflow_deg = 0.5",
+                "declaration.max_heading_off_upflow_deg (0.5) must be in [1, 180)",
+            ),
+            (
+                "[declaration]\nmax_heading_off_upflow_deg = 180.0",
+                "declaration.max_heading_off_upflow_deg (180) must be in [1, 180)",
+            ),
+            (
+                "[cage]\nabort_outside_m = 1e-300",
+                "cage.abort_outside_m (1e-300) must be in [0.1, 10000]",
+            ),
+            (
+                "[flyby]\noffset_m = 0.0\nleg_length_m = 1e-300\npattern = \"along\"",
+                "flyby.leg_length_m (1e-300) must be in [0.1, 10000]",
+            ),
+            (
+                "[flyby]\noffset_m = 0.0\nleg_length_m = 60.0\npattern = \"along\"\nswath_half_width_m = 1e-300",
+                "flyby.swath_half_width_m (1e-300) must be in [0.1, 10000]",
+            ),
+            (
+                "[map]\ncell_m = 1e-300",
+                "map.cell_m (1e-300) must be in [0.1, 1000]",
+            ),
+            (
+                "[map]\nnear_width_m = 0.05",
+                "map.near_width_m (0.05) must be in [0.1, 1000]",
+            ),
+            (
+                "[map]\nregion_tempering = 1e-300",
+                "map.region_tempering (1e-300) must be in [0.1, 4]",
+            ),
+            (
+                "[map]\n[verify]\naltitude_m = 1.0\nmin_altitude_m = 0.8\nregion_m2 = 1e-300",
+                "verify.region_m2 (1e-300) must be in [1, 1000000000]",
+            ),
+            (
+                "[watchdog]\nmiss_budget_per_window = 10001",
+                "watchdog.miss_budget_per_window (10001) must be in [0, 10000]",
+            ),
+            (
+                "[watchdog]\nabort_misses_per_window = 10001",
+                "watchdog.abort_misses_per_window (10001) must be in [1, 10000]",
+            ),
+        ];
+        for &(section, want) in appended {
+            let got = violations(&format!("{MINIMAL}\n{section}\n"));
+            assert!(
+                got.iter().any(|g| g == want),
+                "{section:?}: want {want:?}, got {got:?}"
+            );
+            for g in &got {
+                assert!(
+                    longest_digit_run(g) <= 17,
+                    "{section:?}: long number in {g:?}"
+                );
+            }
+        }
+        let edited: &[(&str, &str, &str)] = &[
+            (
+                "lat_deg = 32.98083",
+                "lat_deg = 90.0",
+                "origin.lat_deg (90) must be in [-85, 85]",
+            ),
+            (
+                "lat_deg = 32.98083",
+                "lat_deg = -85.5",
+                "origin.lat_deg (-85.5) must be in [-85, 85]",
+            ),
+            (
+                "threshold = 1.0",
+                "threshold = 1e-300",
+                "detection.threshold (1e-300) must be in [0.000001, 1000000000000]",
+            ),
+            (
+                "x_min_m = -150.0",
+                "x_min_m = 145.0",
+                "oparea.x_max_m (150) must be at least 10 m more than oparea.x_min_m (145): no search pattern fits a narrower OpArea",
+            ),
+            (
+                "y_max_m = 50.0",
+                "y_max_m = -49.9999",
+                "oparea.y_max_m (-49.9999) must be at least 10 m more than oparea.y_min_m (-50): no search pattern fits a narrower OpArea",
+            ),
+            (
+                "flow_hz = 1.0",
+                "flow_hz = 0.02",
+                "flow.max_age_s (30) must be in [50, 3600] (at least one period of rates.flow_hz)",
+            ),
+        ];
+        cpt_testkit::assert_each_edit_is_refused(MINIMAL, edited, violations);
+    }
+
+    /// The ends of every range above are themselves accepted.
+    #[test]
+    fn the_ends_of_every_physical_range_are_accepted() {
+        let appended = [
+            "[mission]\ntime_limit_s = 60.0",
+            "[mission]\ntime_limit_s = 864000.0",
+            "[vehicle]\nspeed_mps = 0.1",
+            "[vehicle]\nspeed_mps = 5.0\nmax_speed_mps = 5.0\nmax_turn_rate_dps = 45.0",
+            "[vehicle]\nspeed_mps = 0.1\nmin_speed_mps = 0.0\nmax_speed_mps = 0.1000001",
+            "[vehicle]\nspeed_mps = 0.1\nmax_turn_rate_dps = 0.5\n[reacquire]\nd_leaf_m = 23.0",
+            "[flow]\nmax_age_s = 1.0",
+            "[flow]\nmax_age_s = 3600.0",
+            "[track]\nlambda_s = 0.1",
+            "[reacquire]\ncapture_radius_m = 0.1",
+            "[declaration]\nalong_flow_spread_m = 0.1\nmax_heading_off_upflow_deg = 1.0",
+            "[declaration]\nmax_heading_off_upflow_deg = 179.999",
+            "[flyby]\noffset_m = 0.0\nleg_length_m = 0.1\npattern = \"along\"\nswath_half_width_m = 0.1",
+            "[map]\nnear_width_m = 0.1\nregion_tempering = 0.1",
+            "[map]\nregion_tempering = 4.0",
+            "[map]\n[verify]\naltitude_m = 1.0\nmin_altitude_m = 0.8\nregion_m2 = 1.0",
+            "[watchdog]\nmiss_budget_per_window = 9999\nabort_misses_per_window = 10000",
+        ];
+        for section in appended {
+            let text = format!("{MINIMAL}\n{section}\n");
+            if let Err(e) = parse(&text) {
+                panic!("{section:?}: {e}");
+            }
+        }
+        let edits: &[&[(&str, &str)]] = &[
+            &[("lat_deg = 32.98083", "lat_deg = 85.0")],
+            &[("lat_deg = 32.98083", "lat_deg = -85.0")],
+            &[("threshold = 1.0", "threshold = 0.000001")],
+            &[("threshold = 1.0", "threshold = 1e12")],
+            &[("flow_hz = 1.0", "flow_hz = 0.04")],
+            &[("sample_hz = 10.0", "sample_hz = 0.1")],
+            // The cage 0.1 m outside, home on the OpArea's edge.
+            &[("y_m = -60.0", "y_m = -50.0")],
+            // A 10 m x 10 m OpArea around the start, home on its edge.
+            &[
+                ("x_min_m = -150.0", "x_min_m = 110.0"),
+                ("x_max_m = 150.0", "x_max_m = 120.0"),
+                ("y_min_m = -50.0", "y_min_m = -35.0"),
+                ("y_max_m = 50.0", "y_max_m = -25.0"),
+                ("x_m = 0.0\ny_m = -60.0", "x_m = 115.0\ny_m = -35.0"),
+            ],
+        ];
+        let tails = [
+            "",
+            "[cage]\nabort_outside_m = 0.1\n",
+            "[find]\nboundary_margin_m = 0.0\n",
+        ];
+        for (i, edit) in edits.iter().enumerate() {
+            let mut text = MINIMAL.to_string();
+            for (from, to) in *edit {
+                assert!(text.contains(from), "fixture lacks {from:?}");
+                text = text.replacen(from, to, 1);
+            }
+            let tail = match i {
+                6 => tails[1],
+                7 => tails[2],
+                _ => tails[0],
+            };
+            if let Err(e) = parse(&format!("{text}\n{tail}")) {
+                panic!("{edit:?}: {e}");
+            }
+        }
+    }
+
+    /// An error about a tiny or huge value prints it short, however the
+    /// requirement is checked (a range, a cell count, a bound derived from
+    /// another key).
+    #[test]
+    fn an_error_for_a_tiny_cell_prints_it_short() {
+        let err = parse(&format!("{MINIMAL}\n[map]\ncell_m = 1e-300\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("map.cell_m (1e-300)"), "{err}");
+        assert!(longest_digit_run(&err) <= 17, "{err}");
+        assert_eq!(Num(1e-300).to_string(), "1e-300");
+        assert_eq!(Num(1e308).to_string(), "1e308");
+        assert_eq!(Num(0.1).to_string(), "0.1");
+        assert_eq!(Num(-2.0).to_string(), "-2");
+    }
+
+    /// Every shipped mission file (config/*.toml) validates.
+    #[test]
+    fn every_shipped_mission_file_validates() {
+        let dir = cpt_testkit::config_dir();
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                MissionConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 4, "only {n} mission files in {}", dir.display());
+    }
+
+    /// `[interface]`: a scale factor that rounds every reading to nothing
+    /// is refused with its range (the shipped vehicle file, edited).
+    #[test]
+    fn a_tiny_fluorometer_scale_factor_is_refused_with_its_range() {
+        let path = cpt_testkit::config_dir().join("vehicle.toml");
+        let text = read_config_text(&path, FileKind::Mission).unwrap();
+        let cases: &[(&str, &str, &str)] = &[
+            (
+                "scale_factor = 0.001",
+                "scale_factor = 1e-300",
+                "interface.fluorometer.scale_factor (1e-300) must be in [-1000000, -0.000001] or [0.000001, 1000000] (units per count, from the calibration sheet; 0 would make every reading 0)",
+            ),
+            (
+                "scale_factor = 0.001",
+                "scale_factor = 0.0",
+                "interface.fluorometer.scale_factor (0) must be in [-1000000, -0.000001] or [0.000001, 1000000] (units per count, from the calibration sheet; 0 would make every reading 0)",
+            ),
+        ];
+        cpt_testkit::assert_each_edit_is_refused(&text, cases, violations);
+        assert!(parse(&text.replace("scale_factor = 0.001", "scale_factor = -1e6")).is_ok());
+        assert!(parse(&text.replace("scale_factor = 0.001", "scale_factor = 1e-6")).is_ok());
     }
 
     #[test]

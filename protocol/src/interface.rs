@@ -23,6 +23,12 @@ use crate::config::{Checks, Num};
 pub const MAX_LINE_BYTES: usize = 512;
 /// Largest PD0 ensemble accepted, bytes.
 pub const MAX_ENSEMBLE_BYTES: usize = 8192;
+/// Smallest and largest |`fluorometer.scale_factor`|, units per count: an
+/// ECO's calibration sheet gives about 0.01 ug/l per count; a factor
+/// outside these six decades either rounds every reading to nothing or
+/// turns one count into an overflow.
+pub const MIN_SCALE_FACTOR: f64 = 1e-6;
+pub const MAX_SCALE_FACTOR: f64 = 1e6;
 /// Baud rates a serial port may be set to.
 pub const BAUD_RATES: [u32; 12] = [
     1200, 2400, 4800, 9600, 19200, 38400, 57600, 115_200, 230_400, 460_800, 921_600, 1_000_000,
@@ -550,10 +556,16 @@ impl Interface {
                 );
                 if v.finite("interface.fluorometer.scale_factor", f.scale_factor) {
                     v.require(
-                        f.scale_factor != 0.0,
+                        (MIN_SCALE_FACTOR..=MAX_SCALE_FACTOR).contains(&f.scale_factor.abs()),
                         "interface.fluorometer.scale_factor",
                         Num(f.scale_factor),
-                        "must not be 0 (every reading would be 0)",
+                        format!(
+                            "must be in [{}, {}] or [{}, {}] (units per count, from the calibration sheet; 0 would make every reading 0)",
+                            Num(-MAX_SCALE_FACTOR),
+                            Num(-MIN_SCALE_FACTOR),
+                            Num(MIN_SCALE_FACTOR),
+                            Num(MAX_SCALE_FACTOR)
+                        ),
                     );
                 }
                 v.within(
