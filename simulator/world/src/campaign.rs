@@ -19,10 +19,12 @@
 use serde::{Deserialize, Serialize};
 
 use cpt_protocol::angle::wrap_deg_360;
-use cpt_protocol::config::{Checks, MissionConfig, OpArea};
+use cpt_protocol::config::{Checks, MissionConfig, Num, OpArea, FULL_TURN_DEG};
 
 use crate::rng::{Rng, Stream};
-use crate::scenario::{Scenario, StartSpec};
+use crate::scenario::{
+    Scenario, StartSpec, MAX_ALTITUDE_M, MAX_FLOW_SPEED_MPS, MIN_FLOW_SPEED_MPS,
+};
 
 /// `[min, max]`.
 pub type Range = [f64; 2];
@@ -259,12 +261,34 @@ impl CampaignSpec {
                 c.require(
                     a <= b || !(a.is_finite() && b.is_finite()),
                     &format!("campaign.{name}"),
-                    format!("[{a}, {b}]"),
+                    format!("[{}, {}]", Num(a), Num(b)),
                     "must be [min, max] with min <= max",
                 );
             }
         };
-        range(c, "flow_speed_mps", self.flow_speed_mps, 1e-4, 5.0);
+        // An interval of compass directions: its ends within a turn either
+        // side of north (so [350, 370] and [-10, 10] both say "within 10
+        // degrees of north"), at most a full turn wide; each draw is
+        // reduced into [0, 360).
+        let directions = |c: &mut Checks, name: &str, r: Range| {
+            range(c, name, Some(r), -FULL_TURN_DEG, FULL_TURN_DEG);
+            let [a, b] = r;
+            if a.is_finite() && b.is_finite() && a <= b {
+                c.require(
+                    b - a <= FULL_TURN_DEG,
+                    &format!("campaign.{name}"),
+                    format!("[{}, {}]", Num(a), Num(b)),
+                    format!("must be at most a full turn ({FULL_TURN_DEG} degrees) wide"),
+                );
+            }
+        };
+        range(
+            c,
+            "flow_speed_mps",
+            self.flow_speed_mps,
+            MIN_FLOW_SPEED_MPS,
+            MAX_FLOW_SPEED_MPS,
+        );
         if let Some(set) = &self.flow_direction_deg {
             c.require(
                 !set.is_empty(),
@@ -273,13 +297,7 @@ impl CampaignSpec {
                 "must list at least one [min, max] interval",
             );
             for (i, r) in set.iter().enumerate() {
-                range(
-                    c,
-                    &format!("flow_direction_deg[{i}]"),
-                    Some(*r),
-                    -720.0,
-                    720.0,
-                );
+                directions(c, &format!("flow_direction_deg[{i}]"), *r);
             }
         }
         let big = 1.0e6;
@@ -287,14 +305,10 @@ impl CampaignSpec {
         range(c, "source_y_m", self.source_y_m, -big, big);
         range(c, "start_x_m", self.start_x_m, -big, big);
         range(c, "start_y_m", self.start_y_m, -big, big);
-        range(
-            c,
-            "start_heading_deg",
-            self.start_heading_deg,
-            -720.0,
-            720.0,
-        );
-        range(c, "altitude_m", self.altitude_m, 0.0, 1000.0);
+        if let Some(r) = self.start_heading_deg {
+            directions(c, "start_heading_deg", r);
+        }
+        range(c, "altitude_m", self.altitude_m, 0.0, MAX_ALTITUDE_M);
         if let Some(l) = self.min_plume_in_oparea_m {
             c.within("campaign.min_plume_in_oparea_m", l, 0.0, 1.0e5);
         }
@@ -303,8 +317,18 @@ impl CampaignSpec {
             c.require(
                 s.vehicle.altitude_bias.is_some(),
                 "campaign.altitude_bias_probability",
-                p,
+                Num(p),
                 "needs a [vehicle.altitude_bias] section (the sloping bottom it switches on)",
+            );
+        }
+        if let Some([a, b]) = self.start_heading_deg {
+            let positioned =
+                s.start.is_some() || (self.start_x_m.is_some() && self.start_y_m.is_some());
+            c.require(
+                positioned,
+                "campaign.start_heading_deg",
+                format!("[{}, {}]", Num(a), Num(b)),
+                "needs campaign.start_x_m and campaign.start_y_m or a [start] section (the drawn start has no position otherwise)",
             );
         }
         let needs_start =

@@ -18,7 +18,8 @@
 use std::path::Path;
 
 use cpt_protocol::config::{
-    read_config_text, Checks, ConfigError, FileKind, MissionConfig, Violation,
+    read_config_text, Checks, ConfigError, FileKind, MissionConfig, Num, Violation, MAX_SPEED_MPS,
+    MAX_TURN_RATE_DPS, MIN_TURN_RATE_DPS,
 };
 use serde::Deserialize;
 
@@ -33,6 +34,17 @@ pub const MAX_FILAMENTS: u32 = 20_000_000;
 pub const MAX_FLOW_SUBSTEPS: usize = 10_000;
 /// Longest spin-up accepted, s (about 12 days).
 pub const MAX_SPINUP_S: f64 = 1.0e6;
+/// Slowest and fastest mean flow, m/s: 0.1 mm/s is still water (an ADCP
+/// resolves millimetres a second), and 5 m/s is a tidal race faster than
+/// any vehicle cpt flies can hold station in.
+pub const MIN_FLOW_SPEED_MPS: f64 = 1e-4;
+pub const MAX_FLOW_SPEED_MPS: f64 = 5.0;
+/// Slowest climb or dive the vehicle model accepts, m/s: at 1 cm/s a 2 m
+/// altitude change takes over three minutes; a vehicle climbs no faster
+/// than it moves (`cpt_protocol::config::MAX_SPEED_MPS`).
+pub const MIN_VERTICAL_SPEED_MPS: f64 = 0.01;
+/// Highest altitude above the bed, m (the vehicle's and a campaign's).
+pub const MAX_ALTITUDE_M: f64 = 1000.0;
 
 /// The whole scenario file.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -377,7 +389,7 @@ impl Scenario {
             c.finite("start.x_m", s.x_m);
             c.finite("start.y_m", s.y_m);
             if let Some(h) = s.heading_deg {
-                c.finite("start.heading_deg", h);
+                c.compass_deg("start.heading_deg", h);
             }
         }
         if let Some(k) = &self.campaign {
@@ -402,10 +414,16 @@ impl Scenario {
                 c.require(
                     src.corners().iter().all(|&(x, y)| d.strictly_inside(x, y)),
                     "campaign.source_x_m, campaign.source_y_m",
-                    format!("x [{}, {}], y [{}, {}]", src.x[0], src.x[1], src.y[0], src.y[1]),
+                    format!(
+                        "x [{}, {}], y [{}, {}]",
+                        Num(src.x[0]),
+                        Num(src.x[1]),
+                        Num(src.y[0]),
+                        Num(src.y[1])
+                    ),
                     format!(
                         "every drawn source must lie inside the simulated domain x [{}, {}], y [{}, {}] m (the OpArea plus flow.grid_margin_m)",
-                        d.x0, d.x1, d.y0, d.y1
+                        Num(d.x0), Num(d.x1), Num(d.y0), Num(d.y1)
                     ),
                 );
             }
@@ -418,7 +436,10 @@ impl Scenario {
                     "campaign.start_x_m, campaign.start_y_m",
                     format!(
                         "x [{}, {}], y [{}, {}]",
-                        start.x[0], start.x[1], start.y[0], start.y[1]
+                        Num(start.x[0]),
+                        Num(start.x[1]),
+                        Num(start.y[0]),
+                        Num(start.y[1])
                     ),
                     "every drawn start must lie inside the OpArea (the search starts there)",
                 );
@@ -429,10 +450,10 @@ impl Scenario {
             c.require(
                 d.strictly_inside(p.source_x_m, p.source_y_m),
                 "plume.source_x_m, plume.source_y_m",
-                format!("{}, {}", p.source_x_m, p.source_y_m),
+                format!("{}, {}", Num(p.source_x_m), Num(p.source_y_m)),
                 format!(
                     "must lie inside the simulated domain x [{}, {}], y [{}, {}] m (the OpArea plus flow.grid_margin_m)",
-                    d.x0, d.x1, d.y0, d.y1
+                    Num(d.x0), Num(d.x1), Num(d.y0), Num(d.y1)
                 ),
             );
         }
@@ -440,7 +461,7 @@ impl Scenario {
             Some(n) => c.require(
                 n <= MAX_GRID_NODES,
                 "flow.grid_spacing_m",
-                self.flow.grid_spacing_m,
+                Num(self.flow.grid_spacing_m),
                 format!(
                     "gives {n} grid nodes over the OpArea plus margin; at most {MAX_GRID_NODES} are allowed"
                 ),
@@ -448,7 +469,7 @@ impl Scenario {
             None => c.require(
                 false,
                 "flow.grid_spacing_m",
-                self.flow.grid_spacing_m,
+                Num(self.flow.grid_spacing_m),
                 "gives more grid nodes over the OpArea plus margin than can be counted",
             ),
         }
@@ -457,7 +478,7 @@ impl Scenario {
                 c.require(
                     mission.oparea.contains(s.x_m, s.y_m),
                     "start",
-                    format!("{}, {}", s.x_m, s.y_m),
+                    format!("{}, {}", Num(s.x_m), Num(s.y_m)),
                     "must lie inside the OpArea (the search starts there)",
                 );
             }
@@ -467,11 +488,11 @@ impl Scenario {
             .max_turn_rate_dps
             .unwrap_or(mission.vehicle.max_turn_rate_dps);
         if self.vehicle.max_turn_rate_dps.is_none() {
-            c.require(
-                turn.is_finite() && turn > 0.0,
+            c.within(
                 "vehicle.max_turn_rate_dps (mission)",
                 turn,
-                "must be > 0",
+                MIN_TURN_RATE_DPS,
+                MAX_TURN_RATE_DPS,
             );
         }
         c.out
@@ -484,8 +505,13 @@ impl Scenario {
 
     fn check_flow(&self, c: &mut Checks) {
         let f = &self.flow;
-        c.within("flow.mean_speed_mps", f.mean_speed_mps, 1e-4, 5.0);
-        c.finite("flow.direction_deg", f.direction_deg);
+        c.within(
+            "flow.mean_speed_mps",
+            f.mean_speed_mps,
+            MIN_FLOW_SPEED_MPS,
+            MAX_FLOW_SPEED_MPS,
+        );
+        c.compass_deg("flow.direction_deg", f.direction_deg);
         c.within("flow.grid_spacing_m", f.grid_spacing_m, 0.5, 1000.0);
         c.within("flow.grid_margin_m", f.grid_margin_m, 0.0, 10_000.0);
         c.within("flow.diffusivity_m2ps", f.diffusivity_m2ps, 0.0, 1.0e4);
@@ -511,7 +537,7 @@ impl Scenario {
             c.require(
                 n <= MAX_FLOW_SUBSTEPS,
                 "flow.grid_spacing_m",
-                f.grid_spacing_m,
+                Num(f.grid_spacing_m),
                 format!(
                     "needs {n} flow substeps per plume step for stability (at most {MAX_FLOW_SUBSTEPS}): use a coarser grid, a smaller diffusivity or a shorter plume.step_s"
                 ),
@@ -556,7 +582,7 @@ impl Scenario {
             c.require(
                 p.release_rate_hz * p.step_s <= 1.0e5,
                 "plume.release_rate_hz",
-                p.release_rate_hz,
+                Num(p.release_rate_hz),
                 "times plume.step_s must be <= 1e5 filaments per step",
             );
         }
@@ -564,22 +590,27 @@ impl Scenario {
 
     fn check_vehicle(&self, c: &mut Checks) {
         let v = &self.vehicle;
-        c.within("vehicle.altitude_m", v.altitude_m, 0.0, 1000.0);
+        c.within("vehicle.altitude_m", v.altitude_m, 0.0, MAX_ALTITUDE_M);
         c.within("vehicle.altitude_tau_s", v.altitude_tau_s, 0.0, 600.0);
         c.within(
             "vehicle.max_vertical_speed_mps",
             v.max_vertical_speed_mps,
-            0.001,
-            10.0,
+            MIN_VERTICAL_SPEED_MPS,
+            MAX_SPEED_MPS,
         );
         c.within("vehicle.speed_tau_s", v.speed_tau_s, 0.0, 600.0);
         c.within("vehicle.yaw_tau_s", v.yaw_tau_s, 0.0, 600.0);
         c.within("vehicle.step_s", v.step_s, 0.001, 1.0);
         if let Some(r) = v.max_turn_rate_dps {
-            c.within("vehicle.max_turn_rate_dps", r, 0.01, 360.0);
+            c.within(
+                "vehicle.max_turn_rate_dps",
+                r,
+                MIN_TURN_RATE_DPS,
+                MAX_TURN_RATE_DPS,
+            );
         }
         if let Some(b) = &v.altitude_bias {
-            c.finite("vehicle.altitude_bias.offshore_dir_deg", b.offshore_dir_deg);
+            c.compass_deg("vehicle.altitude_bias.offshore_dir_deg", b.offshore_dir_deg);
             c.within(
                 "vehicle.altitude_bias.bottom_slope",
                 b.bottom_slope,
@@ -592,8 +623,8 @@ impl Scenario {
             c.require(
                 v.step_s <= self.plume.step_s,
                 "vehicle.step_s",
-                v.step_s,
-                format!("must be <= plume.step_s ({})", self.plume.step_s),
+                Num(v.step_s),
+                format!("must be <= plume.step_s ({})", Num(self.plume.step_s)),
             );
         }
     }
@@ -734,7 +765,7 @@ pub(crate) fn flow_substeps(f: &FlowSpec, step_s: f64) -> Option<usize> {
 }
 
 fn opt(x: Option<f64>) -> String {
-    x.map_or("absent".to_string(), |v| v.to_string())
+    x.map_or("absent".to_string(), |v| Num(v).to_string())
 }
 
 fn read_text(path: &Path) -> Result<String, ScenarioError> {

@@ -262,3 +262,173 @@ fn world_refuses_an_invalid_scenario_instead_of_panicking() {
     assert!(msg.contains("plume.sigma_v_m_per_sqrt_s (NaN)"), "{msg}");
     assert!(msg.contains("flow.grid_spacing_m (0)"), "{msg}");
 }
+
+/// The longest run of digits in `s`: a float printed in full (1e-300 as
+/// 0.000…) is hundreds long, one printed through `Num` at most 17.
+fn longest_digit_run(s: &str) -> usize {
+    s.split(|c: char| !c.is_ascii_digit())
+        .map(str::len)
+        .max()
+        .unwrap_or(0)
+}
+
+/// Each key outside its physical range is refused with the range named
+/// and the value printed short.
+#[test]
+fn every_key_outside_its_physical_range_is_refused_with_the_range() {
+    let edits: &[(&str, &str, &str)] = &[
+        (
+            "direction_deg = 135.0",
+            "direction_deg = 1e308",
+            "flow.direction_deg (1e308) must be in [0, 360)",
+        ),
+        (
+            "direction_deg = 135.0",
+            "direction_deg = 360.0",
+            "flow.direction_deg (360) must be in [0, 360)",
+        ),
+        (
+            "direction_deg = 135.0",
+            "direction_deg = -45.0",
+            "flow.direction_deg (-45) must be in [0, 360)",
+        ),
+        (
+            "mean_speed_mps = 0.05",
+            "mean_speed_mps = 1e-300",
+            "flow.mean_speed_mps (1e-300) must be in [0.0001, 5]",
+        ),
+        (
+            "grid_spacing_m = 10.0",
+            "grid_spacing_m = 1e-300",
+            "flow.grid_spacing_m (1e-300) must be in [0.5, 1000]",
+        ),
+        (
+            "step_s = 1.0",
+            "step_s = 1e-300",
+            "plume.step_s (1e-300) must be in [0.01, 10]",
+        ),
+    ];
+    cpt_testkit::assert_each_edit_is_refused(common::SCENARIO, edits, violations);
+    let appended: &[(&str, &str)] = &[
+        (
+            "[vehicle]\nmax_turn_rate_dps = 1e-300",
+            "vehicle.max_turn_rate_dps (1e-300) must be in [0.5, 45]",
+        ),
+        (
+            "[vehicle]\nmax_turn_rate_dps = 360.0",
+            "vehicle.max_turn_rate_dps (360) must be in [0.5, 45]",
+        ),
+        (
+            "[vehicle]\nmax_vertical_speed_mps = 1e-300",
+            "vehicle.max_vertical_speed_mps (1e-300) must be in [0.01, 5]",
+        ),
+        (
+            "[vehicle]\nmax_vertical_speed_mps = 10.0",
+            "vehicle.max_vertical_speed_mps (10) must be in [0.01, 5]",
+        ),
+        (
+            "[vehicle.altitude_bias]\noffshore_dir_deg = 1e308\nbottom_slope = 0.05\nlag_s = 10.0",
+            "vehicle.altitude_bias.offshore_dir_deg (1e308) must be in [0, 360)",
+        ),
+        (
+            "[start]\nx_m = 120.0\ny_m = -30.0\nheading_deg = 1e308",
+            "start.heading_deg (1e308) must be in [0, 360)",
+        ),
+        (
+            "[start]\nx_m = 120.0\ny_m = -30.0\nheading_deg = 360.0",
+            "start.heading_deg (360) must be in [0, 360)",
+        ),
+        (
+            "[campaign]\nflow_direction_deg = [[-1e308, 10.0]]",
+            "campaign.flow_direction_deg[0][0] (-1e308) must be in [-360, 360]",
+        ),
+        (
+            "[campaign]\nflow_direction_deg = [[-10.0, 360.0]]",
+            "campaign.flow_direction_deg[0] ([-10, 360]) must be at most a full turn (360 degrees) wide",
+        ),
+        (
+            "[start]\nx_m = 120.0\ny_m = -30.0\n[campaign]\nstart_heading_deg = [0.0, 1e308]",
+            "campaign.start_heading_deg[1] (1e308) must be in [-360, 360]",
+        ),
+        (
+            "[campaign]\nstart_heading_deg = [0.0, 10.0]",
+            "campaign.start_heading_deg ([0, 10]) needs campaign.start_x_m and campaign.start_y_m or a [start] section (the drawn start has no position otherwise)",
+        ),
+        (
+            "[campaign]\nflow_speed_mps = [1e-300, 0.1]",
+            "campaign.flow_speed_mps[0] (1e-300) must be in [0.0001, 5]",
+        ),
+        (
+            "[campaign]\naltitude_m = [1.0, 1e308]",
+            "campaign.altitude_m[1] (1e308) must be in [0, 1000]",
+        ),
+    ];
+    for &(section, want) in appended {
+        let got = violations(&format!("{}\n{section}\n", common::SCENARIO));
+        assert!(
+            got.iter().any(|g| g == want),
+            "{section:?}: want {want:?}, got {got:?}"
+        );
+    }
+    // However many requirements a tiny or huge value breaks, each message
+    // prints it short.
+    for (from, to) in [
+        ("grid_spacing_m = 10.0", "grid_spacing_m = 1e-300"),
+        ("source_x_m = -90.0", "source_x_m = 1e-300"),
+        ("source_x_m = -90.0", "source_x_m = 1e300"),
+        ("release_rate_hz = 0.5", "release_rate_hz = 1e300"),
+        ("step_s = 1.0", "step_s = 1e-300"),
+        ("grid_margin_m = 40.0", "grid_margin_m = 1e300"),
+    ] {
+        let got = match Scenario::from_toml_str_for(
+            &with(from, to),
+            Path::new("bad.toml"),
+            &common::mission(),
+        ) {
+            Err(ScenarioError::Invalid { violations, .. }) => violations,
+            Ok(_) => Vec::new(),
+            Err(e) => panic!("{to}: {e}"),
+        };
+        for g in got.iter().map(|v| v.to_string()) {
+            assert!(longest_digit_run(&g) <= 17, "{to}: long number in {g:?}");
+        }
+    }
+}
+
+/// The ends of the ranges above are accepted; a campaign's directions may
+/// straddle north and each draw is reduced into [0, 360).
+#[test]
+fn the_ends_of_every_physical_range_are_accepted() {
+    let m = common::mission();
+    for (from, to) in [
+        ("direction_deg = 135.0", "direction_deg = 0.0"),
+        ("direction_deg = 135.0", "direction_deg = 359.999"),
+    ] {
+        Scenario::from_toml_str_for(&with(from, to), Path::new("ok.toml"), &m)
+            .unwrap_or_else(|e| panic!("{to}: {e}"));
+    }
+    for section in [
+        "[vehicle]\nmax_turn_rate_dps = 0.5\nmax_vertical_speed_mps = 0.01",
+        "[vehicle]\nmax_turn_rate_dps = 45.0\nmax_vertical_speed_mps = 5.0",
+        "[vehicle.altitude_bias]\noffshore_dir_deg = 0.0\nbottom_slope = 0.05\nlag_s = 10.0",
+        "[start]\nx_m = 120.0\ny_m = -30.0\nheading_deg = 359.999",
+        "[start]\nx_m = 120.0\ny_m = -30.0\n[campaign]\nflow_direction_deg = [[-360.0, 0.0], [0.0, 360.0]]\nstart_heading_deg = [-10.0, 10.0]",
+    ] {
+        let text = format!("{}\n{section}\n", common::SCENARIO);
+        Scenario::from_toml_str_for(&text, Path::new("ok.toml"), &m)
+            .unwrap_or_else(|e| panic!("{section:?}: {e}"));
+    }
+    let text = format!(
+        "{}\n[start]\nx_m = 120.0\ny_m = -30.0\n[campaign]\nflow_direction_deg = [[-360.0, -350.0]]\nstart_heading_deg = [-10.0, 10.0]\n",
+        common::SCENARIO
+    );
+    let s = Scenario::from_toml_str_for(&text, Path::new("ok.toml"), &m).unwrap();
+    for seed in 1..=50 {
+        let d = s.for_seed(seed, &m.oparea);
+        let dir = d.flow.direction_deg;
+        assert!((0.0..=10.0).contains(&dir), "seed {seed}: {dir}");
+        let h = d.start.unwrap().heading_deg.unwrap();
+        assert!((0.0..360.0).contains(&h), "seed {seed}: {h}");
+        assert!(d.validate().is_empty(), "seed {seed}: {:?}", d.validate());
+    }
+}
