@@ -1417,8 +1417,8 @@ impl MissionConfig {
                 "map.cell_m",
                 Num(m.cell_m),
                 format!(
-                    "gives {:.0} cells over the OpArea plus map.margin_m; at most {MAX_MAP_CELLS}",
-                    w.ceil() * h.ceil()
+                    "gives {} cells over the OpArea plus map.margin_m; at most {MAX_MAP_CELLS}",
+                    Num(w.ceil() * h.ceil())
                 ),
             );
         }
@@ -1842,6 +1842,12 @@ mod tests {
                 "watchdog.abort_misses_per_window (10001) must be in [1, 10000]",
             ),
         ];
+        // A cell of 1e-150 m gives 1e304 cells: the count is short too.
+        let got = violations(&format!("{MINIMAL}\n[map]\ncell_m = 1e-150\n"));
+        assert!(
+            got.iter().all(|g| longest_digit_run(g) <= 17) && got.len() == 2,
+            "{got:?}"
+        );
         for &(section, want) in appended {
             let got = violations(&format!("{MINIMAL}\n{section}\n"));
             assert!(
