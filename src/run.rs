@@ -128,6 +128,9 @@ pub fn run(
         .clone()
         .unwrap_or_else(|| format!("run-{}", std::process::id()));
     let domain = Domain::new(&name, DomainKind::Sim, &opts.ipc_root).map_err(|e| e.to_string())?;
+    // A fresh salt for every run: nothing another user listed in /dev/shm
+    // during an earlier run of this domain names an object of this one.
+    domain.renew_salt().map_err(|e| e.to_string())?;
     let cfg = domain.config().map_err(|e| e.to_string())?;
     let epoch = daemon::monotonic_ns() ^ (u64::from(std::process::id()) << 40);
     std::fs::create_dir_all(&opts.out).map_err(|e| format!("{}: {e}", opts.out.display()))?;
@@ -135,6 +138,7 @@ pub fn run(
     let latch = cpt_runtime::latch::default_path(&domain);
     if latch.exists() && opts.domain.is_none() {
         let _ = std::fs::remove_file(&latch);
+        let _ = std::fs::remove_file(cpt_runtime::latch::reset_request_path(&latch));
     }
 
     // The byte-level HIL: the mission file gains an [interface] section

@@ -325,6 +325,31 @@ fn a_current_that_pushes_the_vehicle_out_is_a_latched_cage_abort() {
         stop(&mut wd);
         panic!("the restarted watchdog did not restore the latch");
     }
+    // The latch is the watchdog's state: its file deleted, the abort stays
+    // latched, the deletion is logged and the record written again.
+    let recorded = wait_for_log(
+        &d.out.join("restart.log"),
+        "latch recorded (cage)",
+        Duration::from_secs(20),
+    );
+    std::fs::remove_file(latch(&d.domain)).unwrap();
+    let noticed = wait_for_log(
+        &d.out.join("restart.log"),
+        "the latch file is gone: written again",
+        Duration::from_secs(20),
+    );
+    let (code, text) = abort_status(d.name(), Duration::from_secs(30));
+    if !(recorded && noticed)
+        || code != Some(1)
+        || !text.contains("watchdog: ABORT latched, cause cage")
+    {
+        stop(&mut wd);
+        panic!("a deleted latch file cleared the abort or went unnoticed (recorded {recorded}, noticed {noticed}): {text}");
+    }
+    assert_eq!(
+        cpt_runtime::latch::read(&latch(&d.domain)).unwrap(),
+        cpt_runtime::latch::LatchState::Latched(cpt_protocol::codes::AbortCode::Cage)
+    );
     // A reset without a reason is refused; with one, the running watchdog
     // records it and clears its latch.
     let bare = cpt()
@@ -1421,5 +1446,117 @@ fn a_parallel_soak_flies_every_mission_in_its_own_domain_and_leaves_nothing() {
             !domain.root().exists() && !domain.salt_path().exists(),
             "{name}"
         );
+    }
+}
+
+/// Put `what` at `path` where a latch file would be: something that is
+/// not a private regular file of ours.
+fn plant_at_latch(path: &Path, what: &str) {
+    use std::os::unix::fs::PermissionsExt;
+    let _ = std::fs::remove_file(path);
+    let _ = std::fs::remove_dir_all(path);
+    match what {
+        "fifo" => {
+            let c = std::ffi::CString::new(path.as_os_str().as_encoded_bytes()).unwrap();
+            // SAFETY: a valid NUL-terminated path.
+            assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+        }
+        "socket" => {
+            let l = std::os::unix::net::UnixListener::bind(path).unwrap();
+            std::mem::forget(l);
+        }
+        "directory" => std::fs::create_dir(path).unwrap(),
+        "symlink" => std::os::unix::fs::symlink("/dev/null", path).unwrap(),
+        "0644 file" => {
+            std::fs::write(path, "1 cage\n").unwrap();
+            std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o644)).unwrap();
+        }
+        _ => unreachable!(),
+    }
+}
+
+/// `cpt abort --domain NAME`, which must answer within `limit` (a FIFO at
+/// the latch path once hung it): its exit code and output.
+fn abort_status(name: &str, limit: Duration) -> (Option<i32>, String) {
+    let mut child = cpt()
+        .args(["abort", "--domain", name])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("cpt abort --domain {name} hung for {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let o = child.wait_with_output().unwrap();
+    let (out, err) = check(&o);
+    (o.status.code(), format!("{out}{err}"))
+}
+
+#[test]
+fn anything_but_a_private_file_at_the_latch_path_aborts_before_the_first_command_and_hangs_nothing()
+{
+    for what in ["fifo", "socket", "directory", "symlink", "0644 file"] {
+        let d = TestDomain::new("plant");
+        cpt_runtime::ipc::ensure_private_dir(&d.domain.parent).unwrap();
+        let path = latch(&d.domain);
+        plant_at_latch(&path, what);
+        let run = cpt()
+            .args(["run", "--speed", "30", "--domain", d.name(), "--out"])
+            .arg(&d.out)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let o = wait_run(run, Duration::from_secs(120));
+        let (stdout, stderr) = check(&o);
+        assert!(!o.status.success(), "{what}: {stdout}{stderr}");
+        let s = summary(&d.out);
+        assert_eq!(s["abort_cause"], "latch_unreadable", "{what}: {s}");
+        // The watchdog's first verdict was the abort, and the executive,
+        // which waits for it, never sent a planner command.
+        let log = missionlog::read(&d.out.join("mission.mcap")).unwrap();
+        let first = log.aborts.first().expect("no abort in the log");
+        assert_eq!(
+            (first.source.as_str(), first.cause.as_str()),
+            ("watchdog", "latch_unreadable"),
+            "{what}: {:?}",
+            log.aborts
+        );
+        assert!(!log.commands.is_empty(), "{what}: no command logged");
+        assert!(
+            log.commands
+                .iter()
+                .all(|c| c.kind != missionlog::CommandKind::Planner),
+            "{what}: a planner command went out with an unreadable latch"
+        );
+        // The record now holds the abort, except where nothing can be
+        // renamed over the path (a directory): reported unwritable.
+        if what == "directory" {
+            assert!(
+                log.aborts
+                    .iter()
+                    .any(|a| a.latch_record.as_deref() == Some("unwritable")),
+                "{what}: {:?}",
+                log.aborts
+            );
+        } else {
+            assert_eq!(
+                cpt_runtime::latch::read(&path).unwrap(),
+                cpt_runtime::latch::LatchState::Latched(
+                    cpt_protocol::codes::AbortCode::LatchUnreadable
+                ),
+                "{what}"
+            );
+        }
+        let (code, text) = abort_status(d.name(), Duration::from_secs(30));
+        assert_eq!(code, Some(1), "{what}: {text}");
+        let _ = std::fs::remove_dir_all(&path);
+        d.assert_clean();
     }
 }

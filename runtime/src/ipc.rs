@@ -360,6 +360,69 @@ impl Domain {
         Ok(text.to_string())
     }
 
+    /// Give the domain a fresh salt, so nothing another user saw of an
+    /// earlier run (the names in `/dev/shm` carry the salt) predicts the
+    /// names of the next: called once per stack start, by whoever starts
+    /// the stack (`cpt run`; `cpt-watchdog --renew-domain` under systemd,
+    /// which starts the other units after it). Refused while a process of
+    /// the domain is alive (the stack runs: its salt stays). What the old
+    /// salt named in `/dev/shm` is removed. The latch is kept: it is the
+    /// domain's, not the run's.
+    pub fn renew_salt(&self) -> Result<(), IpcError> {
+        let err = |why: String| IpcError::Config {
+            domain: self.name.clone(),
+            why,
+        };
+        ensure_private_dir(&self.parent).map_err(err)?;
+        if std::fs::symlink_metadata(self.salt_path()).is_ok() {
+            let cfg = self.config()?;
+            let mut alive = Vec::new();
+            let _ = Node::<Svc>::list(&cfg, |state| {
+                if let NodeState::Alive(v) = state {
+                    use iceoryx2::node::NodeView;
+                    alive.push(
+                        v.details()
+                            .as_ref()
+                            .map_or("a node".to_string(), |d| d.name().as_str().to_string()),
+                    );
+                }
+                CallbackProgression::Continue
+            });
+            if !alive.is_empty() {
+                return Err(err(format!(
+                    "in use: {} alive in it (stop that stack, or use another --domain)",
+                    alive.join(", ")
+                )));
+            }
+            self.clean_dead_nodes()?;
+            self.remove_shm(&self.prefix()?);
+            std::fs::remove_file(self.salt_path())
+                .map_err(|e| err(format!("{}: {e}", self.salt_path().display())))?;
+        }
+        self.salt().map(|_| ()).map_err(err)
+    }
+
+    /// Remove what the domain's present salt names in `/dev/shm` (its node
+    /// counter, which outlives the processes). Only when nothing of the
+    /// domain runs: a listing must not show the salt after the run.
+    pub fn retire_shm(&self) {
+        if let Ok(prefix) = self.prefix() {
+            self.remove_shm(&prefix);
+        }
+    }
+
+    fn remove_shm(&self, prefix: &str) {
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            if e.file_name().to_string_lossy().starts_with(prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+
     pub fn root(&self) -> PathBuf {
         self.parent
             .join(format!("{}_{}", self.kind.tag(), self.name))

@@ -422,10 +422,16 @@ fn keep(path: &Path, orders: &Receiver<Order>, reports: &Sender<Report>) {
             Ok(Order::Latched(c)) => {
                 expected = Some(c);
                 let (r, d) = match write(path, c) {
-                    Ok(()) => (LatchRecord::Ok, format!("latch written ({})", c.name())),
+                    Ok(()) => (LatchRecord::Ok, format!("latch recorded ({})", c.name())),
                     Err(e) => (LatchRecord::Unwritable, format!("{}: {e}", path.display())),
                 };
-                if !note(r, d, &mut record) {
+                // Every order is answered (the log says when the record
+                // holds the latch), not only a change of the record.
+                record = r;
+                if !send(Report::Record {
+                    record: r,
+                    detail: d,
+                }) {
                     return;
                 }
                 continue;
@@ -434,10 +440,14 @@ fn keep(path: &Path, orders: &Receiver<Order>, reports: &Sender<Report>) {
                 expected = None;
                 let _ = remove(&reset_request_path(path));
                 let (r, d) = match remove(path) {
-                    Ok(()) => (LatchRecord::Ok, "latch removed (reset)".to_string()),
+                    Ok(()) => (LatchRecord::Ok, "latch record removed (reset)".to_string()),
                     Err(e) => (LatchRecord::Unwritable, format!("{}: {e}", path.display())),
                 };
-                if !note(r, d, &mut record) {
+                record = r;
+                if !send(Report::Record {
+                    record: r,
+                    detail: d,
+                }) {
                     return;
                 }
                 continue;
@@ -691,21 +701,9 @@ mod tests {
         }
         assert_eq!(read(&p).unwrap(), LatchState::Latched(AbortCode::Cage));
         assert!(k.order(Order::Cleared));
-        let start = std::time::Instant::now();
-        while read(&p).unwrap() != LatchState::Clear {
-            assert!(start.elapsed() < Duration::from_secs(10), "never removed");
-            std::thread::sleep(Duration::from_millis(10));
-        }
+        assert_eq!(next_record(&k).0, LatchRecord::Ok);
+        assert_eq!(read(&p).unwrap(), LatchState::Clear);
         let _ = std::fs::remove_dir_all(&d);
-    }
-
-    /// Wait until the record at `p` says `state`.
-    fn until(p: &Path, state: LatchState) {
-        let start = std::time::Instant::now();
-        while !matches!(read(p), Ok(s) if s == state) {
-            assert!(start.elapsed() < Duration::from_secs(10), "never {state:?}");
-            std::thread::sleep(Duration::from_millis(5));
-        }
     }
 
     #[test]
@@ -716,7 +714,12 @@ mod tests {
         assert!(matches!(next(&k), Report::Startup(Ok(LatchState::Clear))));
         assert!(k.order(Order::Latched(AbortCode::NavStale)));
         let latched = LatchState::Latched(AbortCode::NavStale);
-        until(&p, latched);
+        assert_eq!(
+            next_record(&k).0,
+            LatchRecord::Ok,
+            "every order is answered"
+        );
+        assert_eq!(read(&p).unwrap(), latched);
         // Deleted: reported missing and written again.
         std::fs::remove_file(&p).unwrap();
         let (r, detail) = next_record(&k);

@@ -91,6 +91,10 @@ pub fn run(a: &Args) -> CmdResult {
         // The run's own domain, every process gone: remove iceoryx2's node
         // counter too (16 bytes per run would pile up over campaigns).
         res.domain.purge();
+    } else {
+        // A named domain keeps its latch; its node counter, whose name
+        // carries the run's salt, goes (the next run has a new salt).
+        res.domain.retire_shm();
     }
     output::write_mission(
         &a.out,

@@ -46,6 +46,12 @@ pub struct Args {
     /// Loop rate, Hz (wall).
     #[arg(long, default_value_t = 50.0)]
     pub rate_hz: f64,
+    /// Start the domain afresh: when no process of it is alive, give it a
+    /// new salt (its names in /dev/shm) before anything opens it. For the
+    /// unit that starts first (systemd's cpt-watchdog.service); a restart
+    /// while the stack runs keeps the salt. `cpt run` renews it itself.
+    #[arg(long)]
+    pub renew_domain: bool,
 }
 
 /// Interval of the dead-peer scan, ns.
@@ -63,6 +69,12 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> Result<(), String> {
     let c = &args.common;
+    if args.renew_domain {
+        match c.domain().and_then(|d| d.renew_salt()) {
+            Ok(()) => tracing::info!("the domain starts afresh: new salt"),
+            Err(e) => tracing::warn!("{e}: the domain keeps its salt"),
+        }
+    }
     let st = c.start()?;
     let (mission, signals, domain, cfg) = (st.mission, st.signals, st.domain, st.ipc);
     let latch_file = args
