@@ -528,3 +528,36 @@ fn tools_refuse_a_domain_that_does_not_exist_and_leave_nothing() {
         .collect();
     assert!(shm.is_empty(), "{shm:?}");
 }
+
+#[test]
+fn cpt_abort_refuses_an_unknown_domain_and_a_reason_out_of_bounds_by_name() {
+    // "I cannot tell" is never "all clear": a domain that does not exist
+    // is an error, as for cpt top and cpt view.
+    let root = PathBuf::from(format!("/tmp/cab-{}", std::process::id()));
+    std::fs::create_dir_all(&root).unwrap();
+    let root_arg = root.display().to_string();
+    let out = cpt(&["abort", "--domain", "nosuch", "--ipc-root", &root_arg]);
+    assert_rejected(&out, &["nosuch", "no simulated domain"]);
+    // Reasons: 1-200 bytes of printable UTF-8, refused before anything is
+    // touched.
+    let long = "x".repeat(201);
+    for (reason, needle) in [
+        ("", "must not be empty"),
+        ("   ", "must not be empty"),
+        (long.as_str(), "at most 200 bytes"),
+        ("two\nlines", "printable"),
+    ] {
+        let out = cpt(&[
+            "abort",
+            "--reset",
+            "--reason",
+            reason,
+            "--domain",
+            "nosuch",
+            "--ipc-root",
+            &root_arg,
+        ]);
+        assert_rejected(&out, &["--reason", needle]);
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}

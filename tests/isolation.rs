@@ -164,6 +164,13 @@ fn another_user_cannot_read_inject_abort_reset_or_block_a_domain() {
             ],
         ),
     ];
+    // What another user sees of the domain: the names in /dev/shm.
+    let listed: Vec<String> = String::from_utf8_lossy(&as_nobody(&["ls", "/dev/shm"]).stdout)
+        .lines()
+        .filter(|n| n.starts_with(&domain.base_prefix()))
+        .map(str::to_string)
+        .collect();
+    assert!(!listed.is_empty(), "nobody lists nothing of the domain");
     // The control: nobody can run cpt at all, so each refusal below is the
     // domain's doing, not a missing binary.
     let o = as_nobody(&[cpt, "--version"]);
@@ -231,4 +238,152 @@ fn another_user_cannot_read_inject_abort_reset_or_block_a_domain() {
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert!(s.get("abort_cause").is_none(), "{s}");
     let _ = std::fs::remove_dir_all(&out);
+
+    // Now nobody plants every name the listing showed (0666, as
+    // fs.protected_regular=0 lets it), and root starts the domain again:
+    // it runs undisturbed on a new salt, and touches none of them.
+    let planted: Vec<PathBuf> = listed
+        .iter()
+        .map(|n| Path::new("/dev/shm").join(n))
+        .collect();
+    guard.files.extend(planted.iter().cloned());
+    for p in &planted {
+        let o = as_nobody(&["sh", "-c", &format!("umask 0; : > {}", p.display())]);
+        assert!(
+            o.status.success(),
+            "nobody could not plant {}: {}",
+            p.display(),
+            text(&o)
+        );
+    }
+    let again = Command::new(env!("CARGO_BIN_EXE_cpt"))
+        .args(["run", "--speed", "10", "--domain", &name, "--out"])
+        .arg(&out)
+        .current_dir(root_dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    guard.run = Some(again);
+    let start = Instant::now();
+    while !std::fs::read_to_string(&log).is_ok_and(|t| t.contains("behavior")) {
+        let run = guard.run.as_mut().unwrap();
+        assert!(
+            run.try_wait().unwrap().is_none(),
+            "the planted names stopped the domain's next run: {}",
+            std::fs::read_to_string(out.join("cpt-sim.log")).unwrap_or_default()
+        );
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the domain's next run never started its mission"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // The old salt's names were swept at the start (what is left of them
+    // is still nobody's, untouched); the new run's names are none of them.
+    use std::os::unix::fs::MetadataExt;
+    for p in &planted {
+        if let Ok(m) = std::fs::symlink_metadata(p) {
+            assert_eq!((m.uid(), m.len()), (65534, 0), "{} was used", p.display());
+        }
+    }
+    let new_prefix = domain.prefix().unwrap();
+    assert_ne!(new_prefix, salted, "the next run kept the salt nobody saw");
+    assert!(
+        !listed.iter().any(|n| n.starts_with(&new_prefix)),
+        "a listed name carries the next run's salt"
+    );
+    let run = guard.run.as_mut().unwrap();
+    let _ = Command::new("kill")
+        .args(["-INT", &run.id().to_string()])
+        .status();
+    let start = Instant::now();
+    while run.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "cpt run did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(s.get("abort_cause").is_none(), "{s}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Make `dir` as root and hand it to nobody, open to all (0777), holding
+/// a domain's salt and an abort latch as the planted root did.
+fn planted_root(dir: &Path) {
+    use std::os::unix::fs::PermissionsExt;
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(dir.join("sim_x.salt"), "0123456789abcdef").unwrap();
+    std::fs::write(dir.join("sim_x.abort"), "1 x\n").unwrap();
+    for f in [
+        dir.join("sim_x.salt"),
+        dir.join("sim_x.abort"),
+        dir.to_path_buf(),
+    ] {
+        let c = std::ffi::CString::new(f.as_os_str().as_encoded_bytes()).unwrap();
+        // SAFETY: a valid NUL-terminated path.
+        assert_eq!(unsafe { libc::chown(c.as_ptr(), 65534, 65534) }, 0);
+    }
+    std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+}
+
+#[test]
+fn cpt_abort_refuses_a_root_another_user_controls_with_the_checks_of_cpt_run() {
+    // SAFETY: geteuid(2) has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("SKIPPED: needs root (to plant as another user); CI runs it");
+        return;
+    }
+    let base = std::env::temp_dir().join(format!("cpt-foreign-{}", std::process::id()));
+    let foreign = base.join("nobodys");
+    let link = base.join("link");
+    let open = base.join("ours-open");
+    planted_root(&foreign);
+    std::os::unix::fs::symlink(&foreign, &link).unwrap();
+    // A root of ours that anyone may write into.
+    std::fs::create_dir_all(&open).unwrap();
+    std::fs::write(open.join("sim_x.salt"), "0123456789abcdef").unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let cpt = env!("CARGO_BIN_EXE_cpt");
+    for (root, needle) in [
+        (&foreign, "owned by uid 65534"),
+        (&link, "is not a directory (a symlink"),
+        (&open, "writable by other users"),
+    ] {
+        for extra in [&[][..], &["--reset", "--reason", "op"][..]] {
+            let o = Command::new(cpt)
+                .args(["abort", "--domain", "x", "--ipc-root"])
+                .arg(root)
+                .args(extra)
+                .output()
+                .unwrap();
+            let t = text(&o);
+            assert_eq!(o.status.code(), Some(2), "{}: {t}", root.display());
+            assert!(t.contains(needle), "{}: {t}", root.display());
+            assert!(!t.contains("ABORT latched"), "{}: {t}", root.display());
+        }
+        assert!(
+            !root.join("sim_x.abort.reset").exists(),
+            "a reset request was written into {}",
+            root.display()
+        );
+        // cpt run refuses the same roots, with the same words.
+        let o = Command::new(cpt)
+            .args(["run", "--domain", "x", "--ipc-root"])
+            .arg(root)
+            .arg("--out")
+            .arg(base.join("out"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap();
+        let t = text(&o);
+        assert!(!o.status.success(), "{}: {t}", root.display());
+        assert!(t.contains(needle), "cpt run on {}: {t}", root.display());
+    }
+    let _ = std::fs::remove_dir_all(&base);
 }
