@@ -1305,7 +1305,17 @@ fn a_tool_attached_to_cpt_map_receives_the_source_likelihood_map() {
     let mut last: Option<wire::MapGridMsg> = None;
     let mut received = 0u64;
     {
-        // An outside tool: its own node, an observer of cpt/map, any epoch.
+        // An outside tool: its own node, an observer of cpt/map, any epoch;
+        // attached once the stack is up (each run starts its domain on a
+        // fresh salt).
+        assert!(
+            wait_for_log(
+                &d.out.join("cpt-executive.log"),
+                "cpt-executive ready",
+                Duration::from_secs(60)
+            ),
+            "the executive never came up"
+        );
         let cfg = d.domain.config().unwrap();
         let node = node_named(&cfg, "test-map-reader").unwrap();
         let mut sub: Sub<wire::MapGridMsg> =
