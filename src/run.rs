@@ -96,6 +96,51 @@ impl serde::Serialize for ReportedAbort {
     }
 }
 
+/// One daemon's resident memory and open descriptors over a mission,
+/// sampled from `/proc` every [`MEMORY_SAMPLE`] of wall time: the first
+/// sample, the last and the largest.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct DaemonMemory {
+    pub process: &'static str,
+    pub samples: u32,
+    pub first_rss_kb: u64,
+    pub last_rss_kb: u64,
+    pub max_rss_kb: u64,
+    pub first_fds: u64,
+    pub last_fds: u64,
+    pub max_fds: u64,
+}
+
+/// How often the launcher samples its daemons' memory (wall time).
+pub const MEMORY_SAMPLE: Duration = Duration::from_secs(10);
+
+impl DaemonMemory {
+    /// Take one sample of `pid` (nothing when it cannot be read: the
+    /// process is gone).
+    fn sample(&mut self, pid: u32) {
+        let Some(rss_kb) = std::fs::read_to_string(format!("/proc/{pid}/status"))
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find_map(|l| l.strip_prefix("VmRSS:"))
+                    .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+            })
+        else {
+            return;
+        };
+        let Ok(fds) = std::fs::read_dir(format!("/proc/{pid}/fd")).map(|d| d.count() as u64) else {
+            return;
+        };
+        if self.samples == 0 {
+            (self.first_rss_kb, self.first_fds) = (rss_kb, fds);
+        }
+        self.samples += 1;
+        (self.last_rss_kb, self.last_fds) = (rss_kb, fds);
+        self.max_rss_kb = self.max_rss_kb.max(rss_kb);
+        self.max_fds = self.max_fds.max(fds);
+    }
+}
+
 /// The result of a HIL mission.
 pub struct HilResult {
     pub run: MissionRun,
@@ -113,6 +158,8 @@ pub struct HilResult {
     pub log_closed: bool,
     /// Every command seen.
     pub commands: Vec<CommandRow>,
+    /// Each daemon's memory and descriptors over the mission.
+    pub daemon_memory: Vec<DaemonMemory>,
     pub wall_s: f64,
     pub domain: Domain,
 }
@@ -306,8 +353,22 @@ pub fn run(
     let wall_limit =
         Duration::from_secs_f64(mission.mission.time_limit_s / opts.warp.max(0.01) * 2.0 + 60.0);
     let stop_reason;
+    let mut memory: Vec<DaemonMemory> = Process::ALL
+        .iter()
+        .map(|p| DaemonMemory {
+            process: p.name(),
+            ..DaemonMemory::default()
+        })
+        .collect();
+    let mut next_memory_sample = Instant::now() + Duration::from_secs(1);
     loop {
         std::thread::sleep(Duration::from_millis(2));
+        if Instant::now() >= next_memory_sample {
+            next_memory_sample += MEMORY_SAMPLE;
+            for (p, pid) in children.pids() {
+                memory[p as usize].sample(pid);
+            }
+        }
         while let Some(m) = truth.take() {
             let p = V2::new(m.x_m, m.y_m);
             if let Some(q) = last_pos {
@@ -486,6 +547,10 @@ pub fn run(
     }
     drop((truth, status, aborts, commands, clock, map_grid));
     drop(observer);
+    // The last sample, at the mission's end.
+    for (p, pid) in children.pids() {
+        memory[p as usize].sample(pid);
+    }
     children.stop(Duration::from_secs(5));
     let _ = domain.clean_dead_nodes();
 
@@ -541,6 +606,7 @@ pub fn run(
         log_dropped,
         log_closed,
         commands: cmd_log,
+        daemon_memory: memory.into_iter().filter(|m| m.samples > 0).collect(),
         wall_s: wall.elapsed().as_secs_f64(),
         domain,
     })

@@ -130,6 +130,15 @@ impl Stack {
         Ok(())
     }
 
+    /// The running children and their pids.
+    pub fn pids(&self) -> Vec<(Process, u32)> {
+        self.daemons
+            .iter()
+            .filter(|d| !d.exited)
+            .map(|d| (d.process, d.child.id()))
+            .collect()
+    }
+
     /// A child that has exited since the last call, with its exit status;
     /// each exit is reported once.
     pub fn exited(&mut self) -> Option<(Process, String)> {

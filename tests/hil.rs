@@ -434,7 +434,7 @@ fn killing_the_executive_mid_mission_makes_the_watchdog_abort() {
         wait_for_log(&log, "behavior", Duration::from_secs(60)),
         "mission never started"
     );
-    // ... and its log holds samples on disk (flushed at least once a second).
+    // ... and its log holds samples on disk (flushed at least every 5 s).
     let mcap = d.out.join("mission.mcap");
     let start = Instant::now();
     while missionlog::read(&mcap).map_or(true, |l| l.samples.is_empty()) {

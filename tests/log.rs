@@ -269,3 +269,70 @@ fn every_message_of_a_sim_log_fits_its_channels_schema() {
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// The default mission, logged in files of at most a minute of mission
+/// time each, reads and replays as the one-file log does: every sample,
+/// command, switch, detection and the declaration, in order; each file is
+/// a complete MCAP of its own.
+#[test]
+fn a_rotated_sim_log_reads_and_replays_exactly_as_the_unrotated_one() {
+    let whole_out = out_dir("whole");
+    let whole = sim_log(&whole_out);
+    let out = out_dir("rotated");
+    std::fs::create_dir_all(&out).unwrap();
+    let mission = out.join("mission-rotated.toml");
+    let shipped = std::fs::read_to_string(root().join("config/mission.toml")).unwrap();
+    std::fs::write(&mission, format!("{shipped}\n[log]\nrotate_s = 60.0\n")).unwrap();
+    let o = cpt(&[
+        "sim",
+        "--config",
+        mission.to_str().unwrap(),
+        "--scenario",
+        "config/scenarios/default.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let first = out.join("mission.mcap");
+    let rotated = missionlog::read(&first).unwrap();
+    let minutes = whole.duration_s() / 60.0;
+    assert!(
+        f64::from(rotated.files) >= minutes.floor(),
+        "{} files for {minutes:.1} minutes",
+        rotated.files
+    );
+    assert!(rotated.closed && rotated.truncated.is_none() && rotated.dropped == 0);
+    assert_eq!(rotated.samples, whole.samples);
+    assert_eq!(rotated.commands, whole.commands);
+    assert_eq!(rotated.switches, whole.switches);
+    assert_eq!(rotated.detections, whole.detections);
+    assert_eq!(rotated.aborts, whole.aborts);
+    assert_eq!(rotated.declaration, whole.declaration);
+    assert_eq!(rotated.counts, whole.counts);
+    // Each file stands alone: its summary, its schemas, the mission file.
+    for n in 0..rotated.files {
+        let p = missionlog::sequence_path(&first, n);
+        let bytes = std::fs::read(&p).unwrap();
+        let summary = mcap::Summary::read(&bytes)
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+            .unwrap_or_else(|| panic!("{}: no summary", p.display()));
+        assert!(!summary.channels.is_empty(), "{}", p.display());
+        assert!(
+            summary
+                .attachment_indexes
+                .iter()
+                .any(|a| a.name == missionlog::MISSION_ATTACHMENT),
+            "{}",
+            p.display()
+        );
+    }
+    let o = cpt(&["replay", first.to_str().unwrap()]);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert_eq!(
+        t.trim(),
+        format!("identical ({} commands)", whole.commands.len())
+    );
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&whole_out);
+}

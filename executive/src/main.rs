@@ -153,7 +153,8 @@ fn run(args: &Args) -> Result<(), String> {
                 .map_err(|e| format!("{}: cannot read: {e}", c.config.display()))?;
             let meta = log_meta(args, text)?
                 .origin(mission.origin.lat_deg, mission.origin.lon_deg)
-                .area(&mission.oparea, mission.cage.abort_outside_m);
+                .area(&mission.oparea, mission.cage.abort_outside_m)
+                .rotation(missionlog::Rotation::from_config(&mission.log));
             Some(
                 LogWriter::create(
                     path,

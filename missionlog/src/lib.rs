@@ -19,8 +19,15 @@
 //! - Floats are written as the shortest decimal that reads back to the
 //!   same bits, so a replay from the log is bit-exact.
 //!
+//! - A long mission's log is a sequence of files ([`writer::Rotation`]:
+//!   `mission.mcap`, `mission.1.mcap`, ...), each a complete MCAP with its
+//!   own summary and the mission file attached, so the writer's memory is
+//!   bounded by a file's, not the mission's, and a crash leaves every file
+//!   but the last closed.
+//!
 //! [`reader::read`] reads a finished log or one cut short by a crash (up
-//! to the last complete chunk), and says which.
+//! to the last complete chunk), the whole sequence of a rotated one, and
+//! says which.
 
 pub mod daemonlog;
 pub mod encode;
@@ -38,7 +45,7 @@ use cpt_protocol::wire::STATUS_LIST_HEAD;
 pub use encode::{Encoder, Output as EncoderOutput};
 pub use messages::schema;
 pub use reader::{read, MissionLog};
-pub use writer::{LogClock, LogMeta, LogWriter, Overflow, Written};
+pub use writer::{sequence_path, LogClock, LogMeta, LogWriter, Overflow, Rotation, Written};
 
 /// MCAP profile string of cpt mission logs; bumped with the record layout.
 pub const PROFILE: &str = "cpt-mission-log.v1";
@@ -56,8 +63,12 @@ pub const METADATA_NAME: &str = "cpt";
 pub const LOG_TIME_ORIGIN_FACT: &str = "log_time_origin_unix_ns";
 
 /// Longest time an entry that is not a key event stays in memory before
-/// it is written out (daemons only; lockstep logs are flushed at the end).
-pub const FLUSH_INTERVAL: std::time::Duration = std::time::Duration::from_secs(1);
+/// it is written out, one chunk per flush (daemons only; lockstep logs are
+/// chunked by size). A few seconds make chunks of tens to hundreds of kB,
+/// which compress and index well (one a second made a 10-day mission's
+/// index 290 MB); a power loss loses at most this much of what is not a
+/// key entry.
+pub const FLUSH_INTERVAL: std::time::Duration = std::time::Duration::from_secs(5);
 
 /// The channels, in the order they are registered.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

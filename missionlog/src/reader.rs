@@ -143,6 +143,8 @@ pub struct MissionLog {
     pub closed: bool,
     /// The file ended early (a crash): what the reader hit.
     pub truncated: Option<String>,
+    /// Files of the log's sequence read (1 for a log that was not rotated).
+    pub files: u32,
 }
 
 impl MissionLog {
@@ -191,15 +193,33 @@ impl MissionLog {
 
 /// Read a mission log. A file cut short (no footer, a partial chunk) is
 /// read up to its last complete record and marked [`MissionLog::truncated`].
+///
+/// A rotated log is read whole: `path` is its first file (`mission.mcap`)
+/// and `mission.1.mcap`, `mission.2.mcap`, ... follow while they exist
+/// ([`crate::writer::sequence_path`]), as one mission.
 pub fn read(path: &Path) -> Result<MissionLog, LogReadError> {
-    let bytes = std::fs::read(path).map_err(|source| LogReadError::Io {
+    let mut log = MissionLog {
         path: path.to_path_buf(),
-        source,
-    })?;
-    parse(path, &bytes)
+        ..MissionLog::default()
+    };
+    for n in 0.. {
+        let file = crate::writer::sequence_path(path, n);
+        if n > 0 && std::fs::symlink_metadata(&file).is_err() {
+            break;
+        }
+        let bytes = std::fs::read(&file).map_err(|source| LogReadError::Io {
+            path: file.clone(),
+            source,
+        })?;
+        // Only the last file says whether the log was closed.
+        log.closed = false;
+        parse(&file, &bytes, &mut log)?;
+        log.files += 1;
+    }
+    Ok(log)
 }
 
-fn parse(path: &Path, bytes: &[u8]) -> Result<MissionLog, LogReadError> {
+fn parse(path: &Path, bytes: &[u8], log: &mut MissionLog) -> Result<(), LogReadError> {
     let not_mcap = |why: String| LogReadError::NotMcap {
         path: path.to_path_buf(),
         why,
@@ -212,10 +232,8 @@ fn parse(path: &Path, bytes: &[u8]) -> Result<MissionLog, LogReadError> {
         mcap::read::Options::IgnoreEndMagic.into(),
     )
     .map_err(|e| not_mcap(e.to_string()))?;
-    let mut log = MissionLog {
-        path: path.to_path_buf(),
-        ..MissionLog::default()
-    };
+    let (profile_before, counted_before) = (log.profile.clone(), log.counts.values().sum::<u64>());
+    log.profile.clear();
     let mut topics: BTreeMap<u16, Topic> = BTreeMap::new();
     // Mission time 0 on the Unix clock, when the log times are dates (the
     // metadata comes before the messages).
@@ -255,7 +273,7 @@ fn parse(path: &Path, bytes: &[u8]) -> Result<MissionLog, LogReadError> {
                 };
                 *log.counts.entry(topic.name().to_string()).or_insert(0) += 1;
                 let t_ns = header.log_time.saturating_sub(origin);
-                decode(&mut log, topic, t_ns, &data).map_err(|why| LogReadError::Record {
+                decode(log, topic, t_ns, &data).map_err(|why| LogReadError::Record {
                     path: path.to_path_buf(),
                     topic: topic.name(),
                     sequence: header.sequence,
@@ -266,12 +284,15 @@ fn parse(path: &Path, bytes: &[u8]) -> Result<MissionLog, LogReadError> {
             _ => {}
         }
     }
-    if log.profile.is_empty() && log.counts.is_empty() {
+    if log.profile.is_empty() && log.counts.values().sum::<u64>() == counted_before {
         return Err(not_mcap(
             log.truncated.clone().unwrap_or_else(|| "no records".into()),
         ));
     }
-    Ok(log)
+    if log.profile.is_empty() {
+        log.profile = profile_before;
+    }
+    Ok(())
 }
 
 fn decode(log: &mut MissionLog, topic: Topic, t_ns: u64, data: &[u8]) -> Result<(), String> {

@@ -57,6 +57,42 @@ pub struct LogMeta {
     /// The OpArea `[x_min, x_max, y_min, y_max]` (m) and the cage abort
     /// distance outside it, drawn on `/cpt/scene` at the start.
     pub area: Option<([f64; 4], f64)>,
+    /// How the log is split into files (`None`: one file).
+    pub rotation: Option<Rotation>,
+}
+
+/// When the writer closes a file and begins the next of the sequence
+/// ([`sequence_path`]): at the first chunk's end past `max_bytes`, or
+/// before the first message `max_span_ns` of log time after the file's
+/// first. Each file is a complete MCAP: header, schemas, channels, the
+/// metadata and attachments again, its messages, summary and footer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Rotation {
+    pub max_bytes: u64,
+    pub max_span_ns: u64,
+}
+
+impl Rotation {
+    /// The mission file's `[log]`.
+    pub fn from_config(c: &cpt_protocol::config::LogConfig) -> Rotation {
+        Rotation {
+            max_bytes: (c.rotate_mb * 1024.0 * 1024.0) as u64,
+            max_span_ns: (c.rotate_s * 1e9) as u64,
+        }
+    }
+}
+
+/// The `n`-th file of a log whose first is `first`: `mission.mcap`,
+/// `mission.1.mcap`, `mission.2.mcap`, ...
+pub fn sequence_path(first: &Path, n: u32) -> PathBuf {
+    if n == 0 {
+        return first.to_path_buf();
+    }
+    let stem = first.file_stem().unwrap_or_default().to_string_lossy();
+    let ext = first
+        .extension()
+        .map_or(String::new(), |e| format!(".{}", e.to_string_lossy()));
+    first.with_file_name(format!("{stem}.{n}{ext}"))
 }
 
 /// The log's start on the Unix clock and on the stamps' clock
@@ -126,6 +162,11 @@ impl LogMeta {
             .push((name.to_string(), media_type.to_string(), bytes));
         self
     }
+
+    pub fn rotation(mut self, r: Rotation) -> Self {
+        self.rotation = Some(r);
+        self
+    }
 }
 
 /// Why a log could not be written.
@@ -151,6 +192,8 @@ pub struct Written {
     /// Maps replaced before the writer took them (real time only). Not
     /// entries: a log without some maps still replays.
     pub maps_dropped: u64,
+    /// Files of the sequence written (1 without rotation).
+    pub files: u32,
 }
 
 struct Shared {
@@ -179,6 +222,9 @@ pub struct LogWriter {
 
 type Mcap = mcap::Writer<BufWriter<File>>;
 
+/// How often (in messages) the file's size is looked at between flushes.
+const SIZE_CHECK_MESSAGES: u64 = 4096;
+
 impl LogWriter {
     /// Create the file, write its metadata and attachments, and start the
     /// writer thread. Call at start-up: this allocates.
@@ -187,13 +233,17 @@ impl LogWriter {
             path: path.to_path_buf(),
             source,
         };
+        // Files of an earlier log at this path would read as its sequence.
+        for n in 1.. {
+            if std::fs::remove_file(sequence_path(path, n)).is_err() {
+                break;
+            }
+        }
         let file = File::create(path).map_err(create)?;
-        let sync_handle = file.try_clone().map_err(create)?;
-        let mut w =
-            Sink::start(path, file, sync_handle, meta).map_err(|why| LogWriteError::Write {
-                path: path.to_path_buf(),
-                why,
-            })?;
+        let mut w = Sink::start(path, file, meta).map_err(|why| LogWriteError::Write {
+            path: path.to_path_buf(),
+            why,
+        })?;
         let shared = Arc::new(Shared {
             queue: ArrayQueue::new(QUEUE_CAPACITY),
             dropped: AtomicU64::new(0),
@@ -320,19 +370,74 @@ impl Drop for LogWriter {
 /// numbers; a write error ends the file's writing (later messages are
 /// dropped, the error is returned by [`LogWriter::finish`]).
 struct McapOut {
+    /// The sequence's first file.
+    first: PathBuf,
+    /// The file being written.
     path: PathBuf,
     mcap: Option<Mcap>,
+    /// A second handle on the file being written, for `fdatasync`.
+    sync_handle: File,
     channels: [u16; Topic::ALL.len()],
     sequence: [u32; Topic::ALL.len()],
     messages: u64,
     failed: Option<String>,
+    /// What every file of the sequence starts with.
+    meta: LogMeta,
+    /// The file being written: its number in the sequence, its first
+    /// message's log time, and whether it is full (rotate before the next
+    /// message).
+    index: u32,
+    first_log_time: Option<u64>,
+    full: bool,
+}
+
+impl McapOut {
+    /// Close the file being written (summary, footer, synced) and begin
+    /// the next of the sequence.
+    fn rotate(&mut self) {
+        let Some(mut m) = self.mcap.take() else {
+            return;
+        };
+        if let Err(e) = m.finish() {
+            self.failed(e.to_string());
+            return;
+        }
+        drop(m);
+        if let Err(e) = self.sync_handle.sync_data() {
+            self.failed(e.to_string());
+            return;
+        }
+        let next = sequence_path(&self.first, self.index + 1);
+        let opened = File::create(&next)
+            .map_err(|e| format!("{}: {e}", next.display()))
+            .and_then(|f| open_file(f, &self.meta));
+        match opened {
+            Ok((mcap, channels, sync_handle)) => {
+                tracing::info!(file = %next.display(), "mission log: next file of the sequence");
+                self.mcap = Some(mcap);
+                self.channels = channels;
+                self.sync_handle = sync_handle;
+                self.path = next;
+                self.index += 1;
+                self.first_log_time = None;
+                self.full = false;
+            }
+            Err(why) => self.failed(why),
+        }
+    }
 }
 
 impl Output for McapOut {
     fn message(&mut self, topic: Topic, log_time: u64, publish_time: u64, json: &[u8]) {
+        if let (Some(r), Some(t0)) = (self.meta.rotation, self.first_log_time) {
+            if self.full || log_time.saturating_sub(t0) >= r.max_span_ns {
+                self.rotate();
+            }
+        }
         let Some(m) = self.mcap.as_mut() else {
             return;
         };
+        self.first_log_time.get_or_insert(log_time);
         let i = topic as usize;
         self.sequence[i] = self.sequence[i].wrapping_add(1);
         let header = mcap::records::MessageHeader {
@@ -344,6 +449,16 @@ impl Output for McapOut {
         match m.write_to_known_channel(&header, json) {
             Ok(()) => self.messages += 1,
             Err(e) => self.failed(e.to_string()),
+        }
+        // A lockstep log is chunked by size, not flushed: look at the
+        // file's size now and then (an fstat).
+        if let Some(r) = self.meta.rotation {
+            if self.messages.is_multiple_of(SIZE_CHECK_MESSAGES) {
+                self.full |= self
+                    .sync_handle
+                    .metadata()
+                    .is_ok_and(|m| m.len() >= r.max_bytes);
+            }
         }
     }
 
@@ -357,63 +472,76 @@ impl Output for McapOut {
 /// The writer thread's side: the encoder into the MCAP file.
 struct Sink {
     enc: Encoder<McapOut>,
-    sync_handle: File,
     written: Written,
     /// The map being written, copied out of [`Shared::map`].
     map: Box<MapGridMsg>,
 }
 
-impl Sink {
-    fn start(path: &Path, file: File, sync_handle: File, meta: &LogMeta) -> Result<Sink, String> {
-        let opts = mcap::WriteOptions::new()
-            .profile(PROFILE)
-            .library(concat!("cpt ", env!("CARGO_PKG_VERSION")));
-        let mut mcap = opts
-            .create(BufWriter::new(file))
+/// Begin a file of the log: header, schemas, channels, metadata and
+/// attachments, flushed. Returns the writer, the channel ids and a second
+/// handle on the file for `fdatasync`.
+fn open_file(file: File, meta: &LogMeta) -> Result<(Mcap, [u16; Topic::ALL.len()], File), String> {
+    let sync_handle = file.try_clone().map_err(|e| e.to_string())?;
+    let opts = mcap::WriteOptions::new()
+        .profile(PROFILE)
+        .library(concat!("cpt ", env!("CARGO_PKG_VERSION")));
+    let mut mcap = opts
+        .create(BufWriter::new(file))
+        .map_err(|e| e.to_string())?;
+    let mut channels = [0u16; Topic::ALL.len()];
+    for t in Topic::ALL {
+        let schema = serde_json::to_vec(&schema(t)).map_err(|e| e.to_string())?;
+        let sid = mcap
+            .add_schema(t.schema_name(), "jsonschema", &schema)
             .map_err(|e| e.to_string())?;
-        let mut channels = [0u16; Topic::ALL.len()];
-        for t in Topic::ALL {
-            let schema = serde_json::to_vec(&schema(t)).map_err(|e| e.to_string())?;
-            let sid = mcap
-                .add_schema(t.schema_name(), "jsonschema", &schema)
-                .map_err(|e| e.to_string())?;
-            channels[t as usize] = mcap
-                .add_channel(sid, t.name(), "json", &BTreeMap::new())
-                .map_err(|e| e.to_string())?;
-        }
-        let mut facts = meta.facts.clone();
-        facts.insert("format".into(), PROFILE.into());
-        facts.insert("cpt_version".into(), env!("CARGO_PKG_VERSION").into());
-        if let Some(c) = &meta.clock {
-            facts.insert(LOG_TIME_ORIGIN_FACT.into(), c.unix_at_start_ns.to_string());
-        }
-        mcap.write_metadata(&mcap::records::Metadata {
-            name: METADATA_NAME.into(),
-            metadata: facts,
+        channels[t as usize] = mcap
+            .add_channel(sid, t.name(), "json", &BTreeMap::new())
+            .map_err(|e| e.to_string())?;
+    }
+    let mut facts = meta.facts.clone();
+    facts.insert("format".into(), PROFILE.into());
+    facts.insert("cpt_version".into(), env!("CARGO_PKG_VERSION").into());
+    if let Some(c) = &meta.clock {
+        facts.insert(LOG_TIME_ORIGIN_FACT.into(), c.unix_at_start_ns.to_string());
+    }
+    mcap.write_metadata(&mcap::records::Metadata {
+        name: METADATA_NAME.into(),
+        metadata: facts,
+    })
+    .map_err(|e| e.to_string())?;
+    for (name, media_type, data) in &meta.attachments {
+        mcap.attach(&mcap::Attachment {
+            log_time: 0,
+            create_time: 0,
+            name: name.clone(),
+            media_type: media_type.clone(),
+            data: std::borrow::Cow::Borrowed(data),
         })
         .map_err(|e| e.to_string())?;
-        for (name, media_type, data) in &meta.attachments {
-            mcap.attach(&mcap::Attachment {
-                log_time: 0,
-                create_time: 0,
-                name: name.clone(),
-                media_type: media_type.clone(),
-                data: std::borrow::Cow::Borrowed(data),
-            })
-            .map_err(|e| e.to_string())?;
-        }
-        mcap.flush().map_err(|e| e.to_string())?;
+    }
+    mcap.flush().map_err(|e| e.to_string())?;
+    Ok((mcap, channels, sync_handle))
+}
+
+impl Sink {
+    fn start(path: &Path, file: File, meta: &LogMeta) -> Result<Sink, String> {
+        let (mcap, channels, sync_handle) = open_file(file, meta)?;
         let out = McapOut {
+            first: path.to_path_buf(),
             path: path.to_path_buf(),
             mcap: Some(mcap),
+            sync_handle,
             channels,
             sequence: [0; Topic::ALL.len()],
             messages: 0,
             failed: None,
+            meta: meta.clone(),
+            index: 0,
+            first_log_time: None,
+            full: false,
         };
         Ok(Sink {
             enc: Encoder::new(meta, out),
-            sync_handle,
             written: Written::default(),
             map: Box::default(),
         })
@@ -463,8 +591,9 @@ impl Sink {
         if let Some(Err(e)) = finished {
             out.failed.get_or_insert(e.to_string());
         }
-        let _ = self.sync_handle.sync_data();
+        let _ = out.sync_handle.sync_data();
         self.written.messages = out.messages;
+        self.written.files = out.index + 1;
         match out.failed.take() {
             Some(why) => Err(LogWriteError::Write {
                 path: out.path.clone(),
@@ -482,9 +611,17 @@ impl Sink {
                 return;
             }
             if sync {
-                if let Err(e) = self.sync_handle.sync_data() {
+                if let Err(e) = out.sync_handle.sync_data() {
                     out.failed(e.to_string());
+                    return;
                 }
+            }
+            // A chunk ended: is the file full?
+            if let Some(r) = out.meta.rotation {
+                out.full = out
+                    .sync_handle
+                    .metadata()
+                    .is_ok_and(|m| m.len() >= r.max_bytes);
             }
         }
     }

@@ -132,6 +132,8 @@ pub struct MissionConfig {
     pub sensors: Sensors,
     #[serde(default)]
     pub watchdog: WatchdogConfig,
+    #[serde(default)]
+    pub log: LogConfig,
     /// The vehicle's byte interfaces (instrument ports, front seat).
     /// Absent = cpt-sim's iceoryx2 raw streams.
     pub interface: Option<crate::interface::Interface>,
@@ -724,6 +726,39 @@ impl Default for Sensors {
     }
 }
 
+/// `[log]`: how the mission log is split into files. Each file is a
+/// complete MCAP with its own summary (an MCAP writer keeps every chunk's
+/// index in memory until the file is closed: a 10-day mission in one file
+/// would hold hundreds of MB of index and have none on disk until the
+/// end). The files of one mission are `mission.mcap`, `mission.1.mcap`,
+/// `mission.2.mcap`, ...; every reader takes them as one mission.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogConfig {
+    /// A file is closed and the next begun once it holds this many MiB
+    /// (checked at each chunk's end).
+    pub rotate_mb: f64,
+    /// ... or once its messages span this much mission time, s.
+    pub rotate_s: f64,
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        LogConfig {
+            rotate_mb: 256.0,
+            rotate_s: 3600.0,
+        }
+    }
+}
+
+/// The smallest file of a rotated log, MiB: below it the summaries and
+/// repeated attachments outweigh the data.
+pub const MIN_ROTATE_MB: f64 = 1.0;
+/// The largest, MiB: larger files are what rotation is for avoiding.
+pub const MAX_ROTATE_MB: f64 = 4096.0;
+/// The shortest span of a file, s.
+pub const MIN_ROTATE_S: f64 = 60.0;
+
 /// The watchdog's stream budgets (in periods of each stream; the daemons
 /// divide by the time-warp factor).
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
@@ -927,6 +962,7 @@ impl MissionConfig {
         self.check_vehicle(&mut v);
         self.check_behaviors(&mut v);
         self.check_rates(&mut v);
+        self.check_log(&mut v);
         if let Some(i) = &self.interface {
             i.check(&mut v);
         }
@@ -1422,6 +1458,21 @@ impl MissionConfig {
                 ),
             );
         }
+    }
+
+    fn check_log(&self, v: &mut Checks) {
+        v.within(
+            "log.rotate_mb",
+            self.log.rotate_mb,
+            MIN_ROTATE_MB,
+            MAX_ROTATE_MB,
+        );
+        v.within(
+            "log.rotate_s",
+            self.log.rotate_s,
+            MIN_ROTATE_S,
+            MAX_MISSION_S,
+        );
     }
 
     fn check_rates(&self, v: &mut Checks) {

@@ -14,5 +14,6 @@ pub mod daemon;
 pub mod ipc;
 pub mod latch;
 pub mod loopstats;
+pub mod onchange;
 pub mod port;
 pub mod record;

@@ -251,6 +251,7 @@ pub fn run(a: &Args) -> CmdResult {
     let mut meta = LogMeta::default()
         .origin(cfg.origin.lat_deg, cfg.origin.lon_deg)
         .area(&cfg.oparea, cfg.cage.abort_outside_m)
+        .rotation(cpt_missionlog::Rotation::from_config(&cfg.log))
         .fact("mode", "replay-bytes")
         .fact("launcher", "cpt replay-bytes")
         .fact("recording_clock", &clock)

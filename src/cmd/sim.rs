@@ -118,6 +118,7 @@ fn sim_log(
     let meta = LogMeta::default()
         .origin(cfg.origin.lat_deg, cfg.origin.lon_deg)
         .area(&cfg.oparea, cfg.cage.abort_outside_m)
+        .rotation(cpt_missionlog::Rotation::from_config(&cfg.log))
         .true_source(true_source_m[0], true_source_m[1])
         .fact("mode", "sim")
         .fact("launcher", "cpt sim")

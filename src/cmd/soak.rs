@@ -62,7 +62,11 @@ struct Mission {
     daemon_exits: u32,
     log_entries_dropped: u64,
     log_closed: bool,
+    /// Files of the mission log (more than one once it rotated).
+    log_files: u32,
     wall_s: f64,
+    /// Each daemon's resident memory and descriptors over the mission.
+    daemons: Vec<cpt::run::DaemonMemory>,
 }
 
 #[derive(Serialize)]
@@ -159,7 +163,9 @@ pub fn run(a: &Args) -> CmdResult {
             daemon_exits: res.daemon_exits,
             log_entries_dropped: res.log_dropped,
             log_closed: res.log_closed,
+            log_files: cpt_missionlog::read(&opts.out.join("mission.mcap")).map_or(0, |l| l.files),
             wall_s: res.wall_s,
+            daemons: res.daemon_memory.clone(),
         };
         eprintln!(
             "  seed {seed:4}: {:<8} {:<18} stop {:<12} {:5.1} s{}",
@@ -240,6 +246,32 @@ pub fn run(a: &Args) -> CmdResult {
         report.declared,
         report.wall_time_s
     );
+    // Each daemon's memory from its first sample of the first mission to
+    // its last of the last: what a long soak must show flat.
+    let missions = &report.missions;
+    let first = missions
+        .first()
+        .map(|m| m.daemons.clone())
+        .unwrap_or_default();
+    let last = missions
+        .last()
+        .map(|m| m.daemons.clone())
+        .unwrap_or_default();
+    for f in &first {
+        if let Some(l) = last.iter().find(|l| l.process == f.process) {
+            println!(
+                "  {:<14} RSS {:>7} kB -> {:>7} kB ({:+} kB, max {} kB); descriptors {} -> {} (max {})",
+                f.process,
+                f.first_rss_kb,
+                l.last_rss_kb,
+                l.last_rss_kb as i64 - f.first_rss_kb as i64,
+                missions.iter().flat_map(|m| &m.daemons).filter(|d| d.process == f.process).map(|d| d.max_rss_kb).max().unwrap_or(0),
+                f.first_fds,
+                l.last_fds,
+                missions.iter().flat_map(|m| &m.daemons).filter(|d| d.process == f.process).map(|d| d.max_fds).max().unwrap_or(0),
+            );
+        }
+    }
     let path = a.out.join("soak.json");
     let json = serde_json::to_string_pretty(&report).map_err(failed)?;
     std::fs::write(&path, json + "\n").map_err(|e| failed(format!("{}: {e}", path.display())))?;

@@ -29,6 +29,7 @@ use cpt_runtime::daemon::{self, DaemonArgs, Ticker};
 use cpt_runtime::ipc::{self, Pub, Sub};
 use cpt_runtime::latch::{self, LatchState, Order, Report};
 use cpt_runtime::loopstats::Heartbeat;
+use cpt_runtime::onchange::ChangeLog;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -56,6 +57,9 @@ pub struct Args {
 
 /// Interval of the dead-peer scan, ns.
 pub const PEER_SCAN: Nanos = Nanos::from_millis(100);
+
+/// The shortest time between two journal lines of the verdict.
+const VERDICT_LOG_INTERVAL: Nanos = Nanos::from_millis(1000);
 
 /// How long start-up waits for the latch keeper's first read of the
 /// record (a non-blocking open and at most 512 bytes): past it, the record
@@ -161,7 +165,10 @@ fn run(args: &Args) -> Result<(), String> {
     let mut latch_record = LatchRecord::Ok;
     let mut latch_faults = 0u32;
     let mut last_t = 0u64;
-    let mut last_verdict = Verdict::Healthy;
+    // The journal gets a verdict change at most once a second (with the
+    // number of flips it stands for): at the OpArea's edge the verdict
+    // may flip every cycle.
+    let mut verdict_log = ChangeLog::new(VERDICT_LOG_INTERVAL);
     let mut published_abort = false;
     let mut resets = 0u32;
     let mut reset_reason = [0u8; wire::RESET_REASON_BYTES];
@@ -356,9 +363,8 @@ fn run(args: &Args) -> Result<(), String> {
         if dead_found {
             let _ = domain.clean_dead_nodes();
         }
-        if std::mem::discriminant(&verdict) != std::mem::discriminant(&last_verdict) {
-            tracing::info!(?verdict, "verdict");
-            last_verdict = verdict;
+        if let Some(line) = verdict_log.observe(Nanos(now), std::mem::discriminant(&verdict)) {
+            tracing::info!(?verdict, changes = line.changes, "verdict");
         }
         publish(
             &mut abort,
