@@ -345,6 +345,33 @@ pub fn run_logged(
     record: Record,
     log: Option<&LogWriter>,
 ) -> Result<MissionRun, SetupError> {
+    run_observed(mission, scenario, seed, record, log, &mut |_, _| {})
+}
+
+/// The most points of the trajectory a run keeps for its plot: past it
+/// every other point is dropped and the track is kept at half the rate,
+/// so a 10-day mission's plot costs what a 3-hour one's does.
+pub const MAX_TRACK_POINTS: usize = 100_000;
+
+/// Keep every other element (the first among them).
+fn thin<T>(v: &mut Vec<T>) {
+    let mut i = 0usize;
+    v.retain(|_| {
+        i += 1;
+        i % 2 == 1
+    });
+}
+
+/// [`run_logged`], handing every sample and the command that answered it
+/// to `on_command` as the mission runs (what [`Record::stream`] would keep).
+pub fn run_observed(
+    mission: &MissionConfig,
+    scenario: &Scenario,
+    seed: u64,
+    record: Record,
+    log: Option<&LogWriter>,
+    on_command: &mut dyn FnMut(&SensorSample, &Command),
+) -> Result<MissionRun, SetupError> {
     let mut planner = Planner::new(mission).map_err(SetupError::Mission)?;
     let isa = record.kernels.unwrap_or_else(Isa::detect);
     let mut world = World::with_kernels(mission, scenario, seed, isa)?;
@@ -388,6 +415,10 @@ pub fn run_logged(
     let truth = world.vehicle();
     let mut last_pos = V2::new(truth.x_m, truth.y_m);
 
+    // Every how many samples (detections) a point is kept for the plot:
+    // the first, then every stride-th after it (so a thinning, which keeps
+    // every other point from the first, stays on the same grid).
+    let (mut track_stride, mut detection_stride) = (1u64, 1u64);
     while world.time() < limit {
         if let Some(l) = link.as_mut() {
             // The vehicle obeys its front seat.
@@ -466,26 +497,37 @@ pub fn run_logged(
             l.service(t);
         }
         out.samples += 1;
+        on_command(&sample, &cmd);
         if record.stream {
             out.stream.push((sample, cmd));
         }
-        if record.trajectory {
+        if record.trajectory && (out.samples - 1).is_multiple_of(track_stride) {
             out.track.push(TrackPoint {
                 t,
                 x_m: pos.x,
                 y_m: pos.y,
                 behavior,
             });
+            if out.track.len() >= MAX_TRACK_POINTS {
+                thin(&mut out.track);
+                track_stride *= 2;
+            }
         }
         for e in step.events.as_slice() {
             match *e {
                 Event::Detection { .. } => {
                     out.counts.detections += 1;
                     out.time_to_first_detection_s.get_or_insert(t.as_secs_f64());
-                    if record.trajectory {
+                    if record.trajectory
+                        && (out.counts.detections - 1).is_multiple_of(detection_stride)
+                    {
                         // The true position, as the paper's figures plot
                         // detections on the navigated track.
                         out.detections.push(pos);
+                        if out.detections.len() >= MAX_TRACK_POINTS {
+                            thin(&mut out.detections);
+                            detection_stride *= 2;
+                        }
                     }
                 }
                 Event::Switched { to, .. } => match to {
@@ -573,5 +615,33 @@ fn unit((x, y): (f64, f64)) -> V2 {
         v / n
     } else {
         V2::new(1.0, 0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thinning_keeps_every_other_point_from_the_first_and_bounds_the_track() {
+        let mut v: Vec<u64> = (0..10).collect();
+        thin(&mut v);
+        assert_eq!(v, [0, 2, 4, 6, 8]);
+        // The track's rule over a long mission: never more than the cap,
+        // evenly spaced, from the first sample.
+        let (mut track, mut stride) = (Vec::new(), 1u64);
+        for sample in 1..=3_000_000u64 {
+            if (sample - 1).is_multiple_of(stride) {
+                track.push(sample);
+                if track.len() >= MAX_TRACK_POINTS {
+                    thin(&mut track);
+                    stride *= 2;
+                }
+            }
+        }
+        assert!(track.len() < MAX_TRACK_POINTS);
+        assert!(track.len() > MAX_TRACK_POINTS / 4);
+        let gaps: std::collections::BTreeSet<u64> = track.windows(2).map(|w| w[1] - w[0]).collect();
+        assert_eq!(gaps.len(), 1, "evenly spaced: {gaps:?}");
     }
 }

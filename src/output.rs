@@ -2,7 +2,7 @@
 //! `summary.json`, `trajectory.png` and `commands.csv` (the same for
 //! `cpt sim` and `cpt run`).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use cpt_protocol::MissionConfig;
 
@@ -28,7 +28,7 @@ pub fn write_mission(
     run: &MissionRun,
     cfg: &MissionConfig,
     (scenario_path, seed): (&Path, u64),
-    commands: &[CommandRow],
+    commands: Option<&[CommandRow]>,
 ) -> Result<(), String> {
     let json = out.join("summary.json");
     let text = serde_json::to_string_pretty(summary).map_err(|e| e.to_string())?;
@@ -49,34 +49,84 @@ pub fn write_mission(
         plot::likelihood(run, map, &cfg.oparea, &title, &out.join("likelihood.png"))
             .map_err(|e| e.to_string())?;
     }
-    let csv = out.join("commands.csv");
-    std::fs::write(&csv, commands_csv(commands))
-        .map_err(|e| format!("{}: cannot write: {e}", csv.display()))
+    // None: the caller streamed commands.csv as the mission ran.
+    if let Some(commands) = commands {
+        let csv = out.join("commands.csv");
+        std::fs::write(&csv, commands_csv(commands))
+            .map_err(|e| format!("{}: cannot write: {e}", csv.display()))?;
+    }
+    Ok(())
+}
+
+/// The columns of commands.csv.
+const COMMAND_COLUMNS: [&str; 6] = [
+    "sample_seq",
+    "t_ns",
+    "heading_deg",
+    "speed_mps",
+    "heading_bits",
+    "speed_bits",
+];
+
+fn command_fields(c: &CommandRow) -> [String; 6] {
+    [
+        c.sample_seq.to_string(),
+        c.t_ns.to_string(),
+        c.heading_deg.to_string(),
+        c.speed_mps.to_string(),
+        format!("{:016x}", c.heading_deg.to_bits()),
+        format!("{:016x}", c.speed_mps.to_bits()),
+    ]
 }
 
 /// One row per command: the sample it answers, its time and the exact
 /// bits of heading and speed.
 pub fn commands_csv(commands: &[CommandRow]) -> String {
-    csv_text(
-        &[
-            "sample_seq",
-            "t_ns",
-            "heading_deg",
-            "speed_mps",
-            "heading_bits",
-            "speed_bits",
-        ],
-        commands.iter().map(|c| {
-            [
-                c.sample_seq.to_string(),
-                c.t_ns.to_string(),
-                c.heading_deg.to_string(),
-                c.speed_mps.to_string(),
-                format!("{:016x}", c.heading_deg.to_bits()),
-                format!("{:016x}", c.speed_mps.to_bits()),
-            ]
-        }),
-    )
+    csv_text(&COMMAND_COLUMNS, commands.iter().map(command_fields))
+}
+
+/// commands.csv written row by row as a mission runs (a 10-day mission
+/// has 8.6 million commands: they are not kept).
+pub struct CommandsCsv {
+    path: PathBuf,
+    w: csv::Writer<std::io::BufWriter<std::fs::File>>,
+    failed: Option<String>,
+}
+
+impl CommandsCsv {
+    pub fn create(path: &Path) -> Result<CommandsCsv, String> {
+        let file = std::fs::File::create(path)
+            .map_err(|e| format!("{}: cannot write: {e}", path.display()))?;
+        let mut w = csv::WriterBuilder::new()
+            .terminator(csv::Terminator::Any(b'\n'))
+            .from_writer(std::io::BufWriter::new(file));
+        w.write_record(COMMAND_COLUMNS)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(CommandsCsv {
+            path: path.to_path_buf(),
+            w,
+            failed: None,
+        })
+    }
+
+    /// One row; the first failure is kept and returned by
+    /// [`CommandsCsv::finish`].
+    pub fn push(&mut self, c: &CommandRow) {
+        if self.failed.is_none() {
+            if let Err(e) = self.w.write_record(command_fields(c)) {
+                self.failed = Some(format!("{}: {e}", self.path.display()));
+            }
+        }
+    }
+
+    pub fn finish(mut self) -> Result<(), String> {
+        if let Some(e) = self.failed {
+            return Err(e);
+        }
+        self.w
+            .flush()
+            .map_err(|e| format!("{}: {e}", self.path.display()))
+    }
 }
 
 /// A CSV table: the header, then one record per row, each field already

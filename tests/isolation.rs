@@ -56,6 +56,26 @@ impl Drop for Cleanup {
     }
 }
 
+/// Stop `cpt run` with Ctrl-C and check that its mission ended with no
+/// abort; its outputs are removed.
+fn stop_undisturbed(run: &mut std::process::Child, out: &Path) {
+    let _ = Command::new("kill")
+        .args(["-INT", &run.id().to_string()])
+        .status();
+    let start = Instant::now();
+    while run.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "cpt run did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(s.get("abort_cause").is_none(), "{s}");
+    let _ = std::fs::remove_dir_all(out);
+}
+
 fn text(o: &Output) -> String {
     format!(
         "{}{}",
@@ -222,22 +242,7 @@ fn another_user_cannot_read_inject_abort_reset_or_block_a_domain() {
     drop(probe);
     // The mission went on undisturbed: no abort latched.
     assert!(!latch.exists(), "an abort was latched");
-    let run = guard.run.as_mut().unwrap();
-    let _ = Command::new("kill")
-        .args(["-INT", &run.id().to_string()])
-        .status();
-    let start = Instant::now();
-    while run.try_wait().unwrap().is_none() {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "cpt run did not stop"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    assert!(s.get("abort_cause").is_none(), "{s}");
-    let _ = std::fs::remove_dir_all(&out);
+    stop_undisturbed(guard.run.as_mut().unwrap(), &out);
 
     // Now nobody plants every name the listing showed (0666, as
     // fs.protected_regular=0 lets it), and root starts the domain again:
@@ -293,22 +298,7 @@ fn another_user_cannot_read_inject_abort_reset_or_block_a_domain() {
         !listed.iter().any(|n| n.starts_with(&new_prefix)),
         "a listed name carries the next run's salt"
     );
-    let run = guard.run.as_mut().unwrap();
-    let _ = Command::new("kill")
-        .args(["-INT", &run.id().to_string()])
-        .status();
-    let start = Instant::now();
-    while run.try_wait().unwrap().is_none() {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "cpt run did not stop"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    assert!(s.get("abort_cause").is_none(), "{s}");
-    let _ = std::fs::remove_dir_all(&out);
+    stop_undisturbed(guard.run.as_mut().unwrap(), &out);
 }
 
 /// Make `dir` as root and hand it to nobody, open to all (0777), holding

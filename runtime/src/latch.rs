@@ -415,23 +415,27 @@ fn keep(path: &Path, orders: &Receiver<Order>, reports: &Sender<Report>) {
         }
         true
     };
+    // Every order is answered (the log says when the record holds the
+    // latch), not only a change of the record.
+    let answer = |done: std::io::Result<()>, ok: String, record: &mut LatchRecord| {
+        let (r, detail) = match done {
+            Ok(()) => (LatchRecord::Ok, ok),
+            Err(e) => (LatchRecord::Unwritable, format!("{}: {e}", path.display())),
+        };
+        *record = r;
+        send(Report::Record { record: r, detail })
+    };
     loop {
         // Orders first: a check never judges the record against a latch
         // the loop has already left.
         match orders.recv_timeout(KEEPER_PERIOD) {
             Ok(Order::Latched(c)) => {
                 expected = Some(c);
-                let (r, d) = match write(path, c) {
-                    Ok(()) => (LatchRecord::Ok, format!("latch recorded ({})", c.name())),
-                    Err(e) => (LatchRecord::Unwritable, format!("{}: {e}", path.display())),
-                };
-                // Every order is answered (the log says when the record
-                // holds the latch), not only a change of the record.
-                record = r;
-                if !send(Report::Record {
-                    record: r,
-                    detail: d,
-                }) {
+                if !answer(
+                    write(path, c),
+                    format!("latch recorded ({})", c.name()),
+                    &mut record,
+                ) {
                     return;
                 }
                 continue;
@@ -439,15 +443,11 @@ fn keep(path: &Path, orders: &Receiver<Order>, reports: &Sender<Report>) {
             Ok(Order::Cleared) => {
                 expected = None;
                 let _ = remove(&reset_request_path(path));
-                let (r, d) = match remove(path) {
-                    Ok(()) => (LatchRecord::Ok, "latch record removed (reset)".to_string()),
-                    Err(e) => (LatchRecord::Unwritable, format!("{}: {e}", path.display())),
-                };
-                record = r;
-                if !send(Report::Record {
-                    record: r,
-                    detail: d,
-                }) {
+                if !answer(
+                    remove(path),
+                    "latch record removed (reset)".into(),
+                    &mut record,
+                ) {
                     return;
                 }
                 continue;

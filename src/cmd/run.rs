@@ -102,7 +102,7 @@ pub fn run(a: &Args) -> CmdResult {
         &res.run,
         &cfg,
         (&a.world.scenario, seed),
-        &res.commands,
+        Some(&res.commands),
     )
     .map_err(failed)?;
     println!(

@@ -45,7 +45,6 @@ pub fn run(a: &Args) -> CmdResult {
     let wall = Instant::now();
     let record = Record {
         trajectory: true,
-        stream: true,
         kernels: Some(isa),
         link: a.interface,
         ..Record::default()
@@ -61,8 +60,19 @@ pub fn run(a: &Args) -> CmdResult {
         [drawn.plume.source_x_m, drawn.plume.source_y_m],
         a.interface,
     )?;
-    let run = lockstep::run_logged(&cfg, &scenario, seed, record, Some(&log)).map_err(invalid)?;
+    // commands.csv as the mission runs: nothing of a long mission is kept.
+    let mut csv = output::CommandsCsv::create(&a.out.join("commands.csv")).map_err(failed)?;
+    let run = lockstep::run_observed(&cfg, &scenario, seed, record, Some(&log), &mut |s, c| {
+        csv.push(&CommandRow {
+            t_ns: s.t_ns,
+            heading_deg: c.heading_deg,
+            speed_mps: c.speed_mps,
+            sample_seq: s.seq,
+        })
+    })
+    .map_err(invalid)?;
     log.finish().map_err(failed)?;
+    csv.finish().map_err(failed)?;
     let summary = Summary::new(
         &run,
         &cfg.frame(),
@@ -71,23 +81,13 @@ pub fn run(a: &Args) -> CmdResult {
         wall.elapsed().as_secs_f64(),
     );
     summary.print();
-    let commands: Vec<CommandRow> = run
-        .stream
-        .iter()
-        .map(|(s, c)| CommandRow {
-            t_ns: s.t_ns,
-            heading_deg: c.heading_deg,
-            speed_mps: c.speed_mps,
-            sample_seq: s.seq,
-        })
-        .collect();
     output::write_mission(
         &a.out,
         &summary,
         &run,
         &cfg,
         (&a.world.scenario, seed),
-        &commands,
+        None,
     )
     .map_err(failed)?;
     if !plot::fonts_available() {

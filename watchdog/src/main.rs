@@ -162,16 +162,19 @@ fn run(args: &Args) -> Result<(), String> {
     // The record is ordered for every latch, a restored one too (which
     // writes over an unreadable record what the latch now holds).
     let mut persisted = false;
-    let mut latch_record = LatchRecord::Ok;
-    let mut latch_faults = 0u32;
-    let mut last_t = 0u64;
+    // What each AbortMsg carries besides the verdict.
+    let mut extra = Extra {
+        t_ns: 0,
+        resets: 0,
+        reset_reason: [0u8; wire::RESET_REASON_BYTES],
+        latch_record: LatchRecord::Ok,
+        latch_faults: 0,
+    };
     // The journal gets a verdict change at most once a second (with the
     // number of flips it stands for): at the OpArea's edge the verdict
     // may flip every cycle.
     let mut verdict_log = ChangeLog::new(VERDICT_LOG_INTERVAL);
     let mut published_abort = false;
-    let mut resets = 0u32;
-    let mut reset_reason = [0u8; wire::RESET_REASON_BYTES];
     let mut heartbeat = Heartbeat::new(daemon::monotonic_ns());
     while !signals.stop_requested() {
         let now = ticker.wait();
@@ -196,25 +199,14 @@ fn run(args: &Args) -> Result<(), String> {
             }
         }
         while let Some(m) = nav.take() {
-            last_t = m.header.t_ns;
+            extra.t_ns = m.header.t_ns;
             let arrived = daemon::monotonic_ns();
             // On a vehicle a fix is as fresh as its arrival.
             let t = if c.vehicle { arrived } else { m.header.t_ns };
             let v = wd.on_nav(Nanos(arrived), Nanos(t), m.reading.x_m, m.reading.y_m);
             if matches!(v, Verdict::Abort(_)) && !published_abort {
                 // Publish on the fix that breached, not at the next cycle.
-                publish(
-                    &mut abort,
-                    &wd,
-                    v,
-                    &Extra {
-                        t_ns: last_t,
-                        resets,
-                        reset_reason,
-                        latch_record,
-                        latch_faults,
-                    },
-                );
+                publish(&mut abort, &wd, v, &extra);
                 published_abort = true;
             }
         }
@@ -275,17 +267,17 @@ fn run(args: &Args) -> Result<(), String> {
                     if record == LatchRecord::Ok {
                         tracing::info!(record = record.name(), "{detail}");
                     } else {
-                        latch_faults += 1;
+                        extra.latch_faults += 1;
                         tracing::error!(
                             record = record.name(),
                             latched = wd.latched().map(|c| c.name()),
                             "{detail}: the abort stays as it is until an operator's reset"
                         );
                     }
-                    latch_record = record;
+                    extra.latch_record = record;
                 }
                 Report::Appeared(found) if wd.latched().is_none() => {
-                    latch_faults += 1;
+                    extra.latch_faults += 1;
                     let cause = match found {
                         Ok(code) => {
                             tracing::error!(cause = code.name(), "a latch record appeared: latched");
@@ -302,8 +294,8 @@ fn run(args: &Args) -> Result<(), String> {
                 Report::Reset(req) => match wd.latched() {
                     Some(cause) if cause.code() == req.cause => {
                         tracing::warn!(reason = %req.reason, cause = cause.name(), "abort reset by the operator");
-                        resets += 1;
-                        reset_reason = wire::AbortMsg::reason_bytes(&req.reason);
+                        extra.resets += 1;
+                        extra.reset_reason = wire::AbortMsg::reason_bytes(&req.reason);
                         wd.reset(Nanos(now));
                         if !keeper.order(Order::Cleared) {
                             tracing::error!("the latch keeper takes no orders: the latch file stays");
@@ -329,18 +321,7 @@ fn run(args: &Args) -> Result<(), String> {
             if !published_abort {
                 // The abort goes out first; the slow housekeeping (fsync of
                 // the latch, stale-node cleanup) comes after it.
-                publish(
-                    &mut abort,
-                    &wd,
-                    verdict,
-                    &Extra {
-                        t_ns: last_t,
-                        resets,
-                        reset_reason,
-                        latch_record,
-                        latch_faults,
-                    },
-                );
+                publish(&mut abort, &wd, verdict, &extra);
                 published_abort = true;
             }
             if !persisted {
@@ -351,9 +332,9 @@ fn run(args: &Args) -> Result<(), String> {
                 );
                 // Retried every cycle while the keeper's queue is full.
                 persisted = keeper.order(Order::Latched(cause.code()));
-                if !persisted && latch_record != LatchRecord::Pending {
-                    latch_record = LatchRecord::Pending;
-                    latch_faults += 1;
+                if !persisted && extra.latch_record != LatchRecord::Pending {
+                    extra.latch_record = LatchRecord::Pending;
+                    extra.latch_faults += 1;
                     tracing::error!(
                         "the latch keeper takes no orders: the abort is not recorded yet"
                     );
@@ -366,18 +347,7 @@ fn run(args: &Args) -> Result<(), String> {
         if let Some(line) = verdict_log.observe(Nanos(now), std::mem::discriminant(&verdict)) {
             tracing::info!(?verdict, changes = line.changes, "verdict");
         }
-        publish(
-            &mut abort,
-            &wd,
-            verdict,
-            &Extra {
-                t_ns: last_t,
-                resets,
-                reset_reason,
-                latch_record,
-                latch_faults,
-            },
-        );
+        publish(&mut abort, &wd, verdict, &extra);
         ticker.finish();
         if heartbeat.due(now) {
             let mut m = wire::LoopStatsMsg {
@@ -388,7 +358,7 @@ fn run(args: &Args) -> Result<(), String> {
                 ..Default::default()
             };
             ticker.accounting.publish_into(&mut m);
-            stats_pub.send(m, last_t, daemon::monotonic_ns());
+            stats_pub.send(m, extra.t_ns, daemon::monotonic_ns());
         }
         // systemd's watchdog hears that this loop runs, whatever its
         // verdict: an aborted mission is not a hung process.
