@@ -170,8 +170,15 @@ fn run(args: &Args) -> Result<(), String> {
     // its process (a watchdog stuck at start-up must not let the mission
     // fly unmonitored).
     let mut watchdog_judging = false;
+    // The newest verdict the barrier took: the first the mission obeys,
+    // and a heartbeat (a watchdog that stops right after it is silent from
+    // then, not only once the start-up grace has passed).
+    let mut barrier_verdict = None;
     loop {
-        watchdog_judging |= aborts.take().is_some();
+        while let Some(a) = aborts.take() {
+            barrier_verdict = Some(a);
+            watchdog_judging = true;
+        }
         clock.send(
             tick(false, sync_bytes, hil.as_ref()),
             0,
@@ -256,7 +263,11 @@ fn run(args: &Args) -> Result<(), String> {
         }
         // On the byte interface the abort reaches the vehicle through its
         // front seat (cpt-frontseat's $BPABT), not from this queue.
-        while let Some(a) = aborts.take().filter(|_| hil.is_none()) {
+        while let Some(a) = barrier_verdict
+            .take()
+            .or_else(|| aborts.take())
+            .filter(|_| hil.is_none())
+        {
             last_beat_wall = now;
             beat_seen = true;
             // The watchdog holds the latch; the vehicle follows it, so an
