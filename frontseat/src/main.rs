@@ -36,7 +36,7 @@ use cpt_runtime::daemon::{self, DaemonArgs};
 use cpt_runtime::ipc::{self, Pub, Sub};
 use cpt_runtime::loopstats::Heartbeat;
 use cpt_runtime::port::{ByteStream, PortSet};
-use cpt_runtime::record::{ByteRecorder, RecordClock, RecordedPort};
+use cpt_runtime::record::{ByteRecorder, RecordClock, RecordRotation, RecordedPort};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -156,7 +156,14 @@ fn run(args: &Args) -> Result<(), String> {
                 ("warp", c.warp().to_string()),
             ];
             let streams = [stream("frontseat", "rx"), stream("frontseat.tx", "tx")];
-            Some(ByteRecorder::create(path, clock, now, &streams, &facts)?)
+            Some(ByteRecorder::create_rotating(
+                path,
+                clock,
+                now,
+                &streams,
+                &facts,
+                Some(RecordRotation::from_config(&mission.log)),
+            )?)
         }
         None => None,
     };

@@ -76,24 +76,13 @@ impl Rotation {
     /// The mission file's `[log]`.
     pub fn from_config(c: &cpt_protocol::config::LogConfig) -> Rotation {
         Rotation {
-            max_bytes: (c.rotate_mb * 1024.0 * 1024.0) as u64,
-            max_span_ns: (c.rotate_s * 1e9) as u64,
+            max_bytes: c.max_bytes(),
+            max_span_ns: c.max_span_ns(),
         }
     }
 }
 
-/// The `n`-th file of a log whose first is `first`: `mission.mcap`,
-/// `mission.1.mcap`, `mission.2.mcap`, ...
-pub fn sequence_path(first: &Path, n: u32) -> PathBuf {
-    if n == 0 {
-        return first.to_path_buf();
-    }
-    let stem = first.file_stem().unwrap_or_default().to_string_lossy();
-    let ext = first
-        .extension()
-        .map_or(String::new(), |e| format!(".{}", e.to_string_lossy()));
-    first.with_file_name(format!("{stem}.{n}{ext}"))
-}
+pub use cpt_protocol::config::sequence_path;
 
 /// The log's start on the Unix clock and on the stamps' clock
 /// (`CLOCK_MONOTONIC`), read together when the log is created. Mission

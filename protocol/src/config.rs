@@ -751,6 +751,31 @@ impl Default for LogConfig {
     }
 }
 
+impl LogConfig {
+    /// [`LogConfig::rotate_mb`] in bytes.
+    pub fn max_bytes(&self) -> u64 {
+        (self.rotate_mb * 1024.0 * 1024.0) as u64
+    }
+
+    /// [`LogConfig::rotate_s`] in ns.
+    pub fn max_span_ns(&self) -> u64 {
+        (self.rotate_s * 1e9) as u64
+    }
+}
+
+/// The `n`-th file of a rotated log or recording whose first is `first`:
+/// `mission.mcap`, `mission.1.mcap`, `mission.2.mcap`, ...
+pub fn sequence_path(first: &Path, n: u32) -> PathBuf {
+    if n == 0 {
+        return first.to_path_buf();
+    }
+    let stem = first.file_stem().unwrap_or_default().to_string_lossy();
+    let ext = first
+        .extension()
+        .map_or(String::new(), |e| format!(".{}", e.to_string_lossy()));
+    first.with_file_name(format!("{stem}.{n}{ext}"))
+}
+
 /// The smallest file of a rotated log, MiB: below it the summaries and
 /// repeated attachments outweigh the data.
 pub const MIN_ROTATE_MB: f64 = 1.0;

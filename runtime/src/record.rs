@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
+use cpt_protocol::config::sequence_path;
 use crossbeam::channel::{bounded, Receiver, Sender, TrySendError};
 
 /// The format's name in the file's header and metadata.
@@ -63,6 +64,8 @@ pub struct RecordStats {
     pub bytes: u64,
     /// Reads the queue had no room for.
     pub dropped: u64,
+    /// Files of the sequence written (1 without rotation).
+    pub files: u32,
 }
 
 struct Read {
@@ -84,6 +87,62 @@ fn unix_ns() -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
+/// Begin a file of a recording: header, one channel per stream, the
+/// metadata; flushed.
+fn begin(
+    path: &Path,
+    streams: &[RecordedPort],
+    metadata: &BTreeMap<String, String>,
+) -> Result<(Writer, Vec<u16>), String> {
+    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+    let file = File::create(path).map_err(|e| err(&e))?;
+    let mut w = mcap::WriteOptions::new()
+        .profile(PROFILE)
+        .library(concat!("cpt ", env!("CARGO_PKG_VERSION")))
+        .create(BufWriter::new(file))
+        .map_err(|e| err(&e))?;
+    let mut channels = Vec::with_capacity(streams.len());
+    for s in streams {
+        let meta = BTreeMap::from([
+            ("port".to_string(), s.port.clone()),
+            ("direction".to_string(), s.direction.clone()),
+        ]);
+        channels.push(
+            w.add_channel(0, &format!("port/{}", s.name), PROFILE, &meta)
+                .map_err(|e| err(&e))?,
+        );
+    }
+    w.write_metadata(&mcap::records::Metadata {
+        name: METADATA_NAME.into(),
+        metadata: metadata.clone(),
+    })
+    .map_err(|e| err(&e))?;
+    w.flush().map_err(|e| err(&e))?;
+    Ok((w, channels))
+}
+
+type Writer = mcap::Writer<BufWriter<File>>;
+
+/// When a recording begins its next file (`bytes-sensors.1.mcap`, ...):
+/// at the first flush past `max_bytes`, or before the first read
+/// `max_span_ns` of reception time after the file's first; each file is
+/// a complete MCAP with the channels and metadata again (the mission's
+/// `[log]`, as the mission log).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RecordRotation {
+    pub max_bytes: u64,
+    pub max_span_ns: u64,
+}
+
+impl RecordRotation {
+    pub fn from_config(c: &cpt_protocol::config::LogConfig) -> RecordRotation {
+        RecordRotation {
+            max_bytes: c.max_bytes(),
+            max_span_ns: c.max_span_ns(),
+        }
+    }
+}
+
 impl ByteRecorder {
     /// Create `path` with one channel per stream and start the writer.
     /// `clock_now` is the recording clock's present instant (to place it on
@@ -95,23 +154,25 @@ impl ByteRecorder {
         streams: &[RecordedPort],
         facts: &[(&str, String)],
     ) -> Result<ByteRecorder, String> {
-        let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
-        let file = File::create(path).map_err(|e| err(&e))?;
-        let mut w = mcap::WriteOptions::new()
-            .profile(PROFILE)
-            .library(concat!("cpt ", env!("CARGO_PKG_VERSION")))
-            .create(BufWriter::new(file))
-            .map_err(|e| err(&e))?;
-        let mut channels = Vec::with_capacity(streams.len());
-        for s in streams {
-            let meta = BTreeMap::from([
-                ("port".to_string(), s.port.clone()),
-                ("direction".to_string(), s.direction.clone()),
-            ]);
-            channels.push(
-                w.add_channel(0, &format!("port/{}", s.name), PROFILE, &meta)
-                    .map_err(|e| err(&e))?,
-            );
+        Self::create_rotating(path, clock, clock_now, streams, facts, None)
+    }
+
+    /// [`ByteRecorder::create`], split into a sequence of files by
+    /// `rotation`; [`read`] takes the sequence as one recording.
+    pub fn create_rotating(
+        path: &Path,
+        clock: RecordClock,
+        clock_now: u64,
+        streams: &[RecordedPort],
+        facts: &[(&str, String)],
+        rotation: Option<RecordRotation>,
+    ) -> Result<ByteRecorder, String> {
+        // Files of an earlier recording at this path would read as its
+        // sequence.
+        for n in 1.. {
+            if std::fs::remove_file(sequence_path(path, n)).is_err() {
+                break;
+            }
         }
         let unix_at_start = unix_ns();
         let mut metadata = BTreeMap::from([
@@ -123,19 +184,21 @@ impl ByteRecorder {
         for (k, v) in facts {
             metadata.insert((*k).to_string(), v.clone());
         }
-        w.write_metadata(&mcap::records::Metadata {
-            name: METADATA_NAME.into(),
-            metadata,
-        })
-        .map_err(|e| err(&e))?;
-        w.flush().map_err(|e| err(&e))?;
+        let (w, channels) = begin(path, streams, &metadata)?;
         let (tx, rx) = bounded::<Read>(QUEUE);
         let dropped = Arc::new(AtomicU64::new(0));
         let d = Arc::clone(&dropped);
-        let path = path.to_path_buf();
+        let file = RecordFile {
+            first: path.to_path_buf(),
+            path: path.to_path_buf(),
+            index: 0,
+            streams: streams.to_vec(),
+            metadata,
+            rotation,
+        };
         let thread = std::thread::Builder::new()
             .name("cpt-record".into())
-            .spawn(move || write_all(w, &path, rx, channels, clock_now, unix_at_start, &d))
+            .spawn(move || write_all(w, file, rx, channels, clock_now, unix_at_start, &d))
             .map_err(|e| format!("recorder thread: {e}"))?;
         Ok(ByteRecorder {
             tx: Some(tx),
@@ -198,11 +261,21 @@ impl Drop for ByteRecorder {
     }
 }
 
+/// The file being written and what the next of the sequence needs.
+struct RecordFile {
+    first: PathBuf,
+    path: PathBuf,
+    index: u32,
+    streams: Vec<RecordedPort>,
+    metadata: BTreeMap<String, String>,
+    rotation: Option<RecordRotation>,
+}
+
 fn write_all(
-    mut w: mcap::Writer<BufWriter<File>>,
-    path: &Path,
+    mut w: Writer,
+    mut file: RecordFile,
     rx: Receiver<Read>,
-    channels: Vec<u16>,
+    mut channels: Vec<u16>,
     clock_at_start: u64,
     unix_at_start: u64,
     dropped: &AtomicU64,
@@ -213,6 +286,8 @@ fn write_all(
     // A chunk is closed and flushed at least every second: a recorder
     // killed mid-mission loses at most that.
     let mut flushed = std::time::Instant::now();
+    // The file's first reception, and whether it is full.
+    let (mut first_rx, mut full) = (None::<u64>, false);
     // Until every sender is gone (the handle finished or dropped).
     for r in rx {
         if failed.is_none() && flushed.elapsed() >= std::time::Duration::from_secs(1) {
@@ -220,7 +295,28 @@ fn write_all(
             if let Err(e) = w.flush() {
                 failed = Some(e.to_string());
             }
+            if let Some(rot) = file.rotation {
+                full = std::fs::metadata(&file.path).is_ok_and(|m| m.len() >= rot.max_bytes);
+            }
         }
+        if let (Some(rot), Some(t0), None) = (file.rotation, first_rx, &failed) {
+            if full || r.rx_ns.saturating_sub(t0) >= rot.max_span_ns {
+                let next = sequence_path(&file.first, file.index + 1);
+                let done = w
+                    .finish()
+                    .map_err(|e| format!("{}: {e}", file.path.display()))
+                    .and_then(|_| begin(&next, &file.streams, &file.metadata));
+                match done {
+                    Ok((nw, nc)) => {
+                        (w, channels) = (nw, nc);
+                        (file.path, file.index) = (next, file.index + 1);
+                        (first_rx, full) = (None, false);
+                    }
+                    Err(e) => failed = Some(e),
+                }
+            }
+        }
+        first_rx.get_or_insert(r.rx_ns);
         let i = usize::from(r.stream);
         let (Some(&channel_id), Some(seq)) = (channels.get(i), sequence.get_mut(i)) else {
             continue;
@@ -243,9 +339,11 @@ fn write_all(
         }
     }
     stats.dropped = dropped.load(Ordering::Relaxed);
-    w.finish().map_err(|e| format!("{}: {e}", path.display()))?;
+    stats.files = file.index + 1;
+    w.finish()
+        .map_err(|e| format!("{}: {e}", file.path.display()))?;
     match failed {
-        Some(e) => Err(format!("{}: {e}", path.display())),
+        Some(e) => Err(format!("{}: {e}", file.path.display())),
         None => Ok(stats),
     }
 }
@@ -265,8 +363,25 @@ pub struct Recording {
     pub truncated: Option<String>,
 }
 
-/// Read a recording.
+/// Read a recording: `path` and the files of its sequence that follow
+/// (`bytes.1.mcap`, ...), as one.
 pub fn read(path: &Path) -> Result<Recording, String> {
+    let mut rec = Recording {
+        path: path.to_path_buf(),
+        ..Recording::default()
+    };
+    for n in 0.. {
+        let file = sequence_path(path, n);
+        if n > 0 && std::fs::symlink_metadata(&file).is_err() {
+            break;
+        }
+        read_file(&file, &mut rec)?;
+    }
+    rec.reads.sort_by_key(|r| r.1);
+    Ok(rec)
+}
+
+fn read_file(path: &Path, rec: &mut Recording) -> Result<(), String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     if bytes.len() < mcap::MAGIC.len() || &bytes[..mcap::MAGIC.len()] != mcap::MAGIC {
         return Err(format!("{}: not an MCAP file", path.display()));
@@ -276,10 +391,6 @@ pub fn read(path: &Path) -> Result<Recording, String> {
         mcap::read::Options::IgnoreEndMagic.into(),
     )
     .map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut rec = Recording {
-        path: path.to_path_buf(),
-        ..Recording::default()
-    };
     let mut by_channel: BTreeMap<u16, usize> = BTreeMap::new();
     let mut profile = String::new();
     for r in records {
@@ -300,12 +411,21 @@ pub fn read(path: &Path) -> Result<Recording, String> {
                     .unwrap_or(&c.topic)
                     .to_string();
                 let get = |k: &str| c.metadata.get(k).cloned().unwrap_or_default();
-                by_channel.insert(c.id, rec.streams.len());
-                rec.streams.push(RecordedPort {
+                let port = RecordedPort {
                     name,
                     port: get("port"),
                     direction: get("direction"),
-                });
+                };
+                // Every file of a sequence names the same streams.
+                let i = rec
+                    .streams
+                    .iter()
+                    .position(|s| *s == port)
+                    .unwrap_or_else(|| {
+                        rec.streams.push(port);
+                        rec.streams.len() - 1
+                    });
+                by_channel.insert(c.id, i);
             }
             Record::Metadata(m) if m.name == METADATA_NAME => {
                 rec.clock = m.metadata.get("clock").cloned().unwrap_or_default();
@@ -326,8 +446,7 @@ pub fn read(path: &Path) -> Result<Recording, String> {
             path.display()
         ));
     }
-    rec.reads.sort_by_key(|r| r.1);
-    Ok(rec)
+    Ok(())
 }
 
 #[cfg(test)]
@@ -392,5 +511,66 @@ mod tests {
         std::fs::write(&other, b"hello").unwrap();
         assert!(read(&other).unwrap_err().contains("not an MCAP file"));
         let _ = std::fs::remove_file(&other);
+    }
+
+    #[test]
+    fn a_rotated_recording_reads_back_as_the_one_file_recording() {
+        let dir = std::env::temp_dir().join(format!("cpt-rec-rot-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let streams = [
+            RecordedPort {
+                name: "fluorometer".into(),
+                port: "pty".into(),
+                direction: "rx".into(),
+            },
+            RecordedPort {
+                name: "flow".into(),
+                port: "udp".into(),
+                direction: "rx".into(),
+            },
+        ];
+        let write = |path: &Path, rotation| {
+            let r = ByteRecorder::create_rotating(
+                path,
+                RecordClock::Simulated,
+                0,
+                &streams,
+                &[],
+                rotation,
+            )
+            .unwrap();
+            for i in 0..1000u64 {
+                // A read every 100 ms of reception time on one stream or
+                // the other.
+                r.record(
+                    (i % 2) as usize,
+                    i * 100_000_000,
+                    format!("read {i}\r\n").as_bytes(),
+                );
+            }
+            r.finish().unwrap()
+        };
+        let whole = dir.join("whole.mcap");
+        let split = dir.join("split.mcap");
+        assert_eq!(write(&whole, None).files, 1);
+        // 100 s of reception time, a file every 10 s.
+        let stats = write(
+            &split,
+            Some(RecordRotation {
+                max_bytes: u64::MAX,
+                max_span_ns: 10_000_000_000,
+            }),
+        );
+        assert_eq!(stats.files, 10);
+        assert!(sequence_path(&split, 9).exists() && !sequence_path(&split, 10).exists());
+        let (a, b) = (read(&whole).unwrap(), read(&split).unwrap());
+        assert_eq!(b.streams, a.streams);
+        assert_eq!(b.reads, a.reads);
+        assert_eq!(b.reads.len(), 1000);
+        // Each file is complete on its own.
+        let second = std::fs::read(sequence_path(&split, 1)).unwrap();
+        assert!(mcap::Summary::read(&second).unwrap().is_some());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -23,7 +23,7 @@ use cpt_ingest::clockmap::ClockMap;
 use cpt_ingest::decode::{FlowDecoder, FluorometerDecoder, NavDecoder, Raw};
 use cpt_ingest::Ingestor;
 use cpt_runtime::port::{ByteStream, PortSet};
-use cpt_runtime::record::{ByteRecorder, RecordClock, RecordedPort};
+use cpt_runtime::record::{ByteRecorder, RecordClock, RecordRotation, RecordedPort};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -232,7 +232,14 @@ fn run(args: &Args) -> Result<(), String> {
                 ("recorder", "cpt-sensors".into()),
                 ("warp", c.warp().to_string()),
             ];
-            Some(ByteRecorder::create(path, clock, now, &streams, &facts)?)
+            Some(ByteRecorder::create_rotating(
+                path,
+                clock,
+                now,
+                &streams,
+                &facts,
+                Some(RecordRotation::from_config(&mission.log)),
+            )?)
         }
         None => None,
     };

@@ -13,7 +13,7 @@ use cpt_backseat::spi;
 use cpt_drivers::text::LineBuf;
 use cpt_runtime::daemon::{monotonic_ns, Signals};
 use cpt_runtime::port::{ByteStream, PortSet};
-use cpt_runtime::record::{ByteRecorder, RecordClock, RecordedPort};
+use cpt_runtime::record::{ByteRecorder, RecordClock, RecordRotation, RecordedPort};
 
 use super::{failed, invalid, load_mission, CmdResult};
 
@@ -63,12 +63,13 @@ pub fn run(a: &Args) -> CmdResult {
         ("mission", cfg.mission.name.clone()),
         ("recorder", "cpt record".into()),
     ];
-    let recorder = ByteRecorder::create(
+    let recorder = ByteRecorder::create_rotating(
         &a.out,
         RecordClock::Monotonic,
         monotonic_ns(),
         &streams,
         &facts,
+        Some(RecordRotation::from_config(&cfg.log)),
     )
     .map_err(failed)?;
     let mut set = PortSet::new(
