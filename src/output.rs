@@ -21,14 +21,14 @@ pub struct CommandRow {
     pub sample_seq: u64,
 }
 
-/// Write summary.json, trajectory.png and commands.csv into `out`.
+/// Write summary.json and trajectory.png (and likelihood.png) into `out`;
+/// commands.csv is written as the mission runs ([`CommandsCsv`]).
 pub fn write_mission(
     out: &Path,
     summary: &Summary,
     run: &MissionRun,
     cfg: &MissionConfig,
     (scenario_path, seed): (&Path, u64),
-    commands: Option<&[CommandRow]>,
 ) -> Result<(), String> {
     let json = out.join("summary.json");
     let text = serde_json::to_string_pretty(summary).map_err(|e| e.to_string())?;
@@ -48,12 +48,6 @@ pub fn write_mission(
     if let Some(map) = &run.map_snapshot {
         plot::likelihood(run, map, &cfg.oparea, &title, &out.join("likelihood.png"))
             .map_err(|e| e.to_string())?;
-    }
-    // None: the caller streamed commands.csv as the mission ran.
-    if let Some(commands) = commands {
-        let csv = out.join("commands.csv");
-        std::fs::write(&csv, commands_csv(commands))
-            .map_err(|e| format!("{}: cannot write: {e}", csv.display()))?;
     }
     Ok(())
 }
@@ -79,13 +73,9 @@ fn command_fields(c: &CommandRow) -> [String; 6] {
     ]
 }
 
-/// One row per command: the sample it answers, its time and the exact
-/// bits of heading and speed.
-pub fn commands_csv(commands: &[CommandRow]) -> String {
-    csv_text(&COMMAND_COLUMNS, commands.iter().map(command_fields))
-}
-
-/// commands.csv written row by row as a mission runs (a 10-day mission
+/// commands.csv, one row per command (the sample it answers, its time
+/// and the exact bits of heading and speed), written row by row as a
+/// mission runs (a 10-day mission
 /// has 8.6 million commands: they are not kept).
 pub struct CommandsCsv {
     path: PathBuf,

@@ -156,8 +156,6 @@ pub struct HilResult {
     pub log_dropped: u64,
     /// The mission log was closed by its writer and reads to its end.
     pub log_closed: bool,
-    /// Every command seen.
-    pub commands: Vec<CommandRow>,
     /// Each daemon's memory and descriptors over the mission.
     pub daemon_memory: Vec<DaemonMemory>,
     pub wall_s: f64,
@@ -335,7 +333,8 @@ pub fn run(
         .map(|s| cpt_simulator::Geometry::of(&s.for_seed(opts.seed, &mission.oparea), mission));
     let mut st = wire::StatusMsg::default();
     let mut abort_cause: Option<ReportedAbort> = None;
-    let mut cmd_log: Vec<CommandRow> = Vec::new();
+    // commands.csv as the commands come: a long mission's are not kept.
+    let mut cmd_log = crate::output::CommandsCsv::create(&opts.out.join("commands.csv"))?;
     let mut behavior = Behavior::GoToStart;
     let mut last_detections = 0u64;
     let mut last_pos = None::<V2>;
@@ -426,7 +425,7 @@ pub fn run(
             run.samples += 1;
         }
         while let Some(m) = commands.take() {
-            cmd_log.push(command_row(&m));
+            cmd_log.push(&command_row(&m));
         }
         while let Some(a) = aborts.take() {
             if a.latched && abort_cause.is_none() {
@@ -531,7 +530,7 @@ pub fn run(
     }
     // Drain what is in flight, then stop the stack.
     while let Some(m) = commands.take() {
-        cmd_log.push(command_row(&m));
+        cmd_log.push(&command_row(&m));
     }
     while let Some(g) = map_grid.take() {
         if declared_t.is_none_or(|t| g.header.t_ns <= t) {
@@ -565,6 +564,9 @@ pub fn run(
         eprintln!("warning: {e}");
     }
 
+    if let Err(e) = cmd_log.finish() {
+        eprintln!("error: {e}");
+    }
     // What the executive's log says of itself once it is closed.
     let (log_dropped, log_closed) = match cpt_missionlog::read(&log_path) {
         Ok(l) => (l.dropped, l.closed && l.truncated.is_none()),
@@ -605,7 +607,6 @@ pub fn run(
         watchdog_restarts,
         log_dropped,
         log_closed,
-        commands: cmd_log,
         daemon_memory: memory.into_iter().filter(|m| m.samples > 0).collect(),
         wall_s: wall.elapsed().as_secs_f64(),
         domain,

@@ -96,15 +96,8 @@ pub fn run(a: &Args) -> CmdResult {
         // carries the run's salt, goes (the next run has a new salt).
         res.domain.retire_shm();
     }
-    output::write_mission(
-        &a.out,
-        &summary,
-        &res.run,
-        &cfg,
-        (&a.world.scenario, seed),
-        Some(&res.commands),
-    )
-    .map_err(failed)?;
+    output::write_mission(&a.out, &summary, &res.run, &cfg, (&a.world.scenario, seed))
+        .map_err(failed)?;
     println!(
         "  wrote {}/summary.json, trajectory.png, commands.csv, mission.mcap, daemons.mcap and the daemons' logs",
         a.out.display()

@@ -81,15 +81,8 @@ pub fn run(a: &Args) -> CmdResult {
         wall.elapsed().as_secs_f64(),
     );
     summary.print();
-    output::write_mission(
-        &a.out,
-        &summary,
-        &run,
-        &cfg,
-        (&a.world.scenario, seed),
-        None,
-    )
-    .map_err(failed)?;
+    output::write_mission(&a.out, &summary, &run, &cfg, (&a.world.scenario, seed))
+        .map_err(failed)?;
     if !plot::fonts_available() {
         eprintln!("warning: no DejaVu/Liberation font found: trajectory.png has no labels (install fonts-dejavu-core)");
     }
