@@ -97,8 +97,9 @@ impl serde::Serialize for ReportedAbort {
 }
 
 /// One daemon's resident memory and open descriptors over a mission,
-/// sampled from `/proc` every [`MEMORY_SAMPLE`] of wall time: the first
-/// sample, the last and the largest.
+/// sampled from `/proc` every [`MEMORY_SAMPLE`] of wall time from
+/// [`MEMORY_WARMUP`] on, and at the end: the first sample, the last and
+/// the largest.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct DaemonMemory {
     pub process: &'static str,
@@ -113,6 +114,13 @@ pub struct DaemonMemory {
 
 /// How often the launcher samples its daemons' memory (wall time).
 pub const MEMORY_SAMPLE: Duration = Duration::from_secs(10);
+
+/// When the first sample is taken (wall time after the stack starts):
+/// past start-up, when a daemon has touched its buffers (the executive
+/// grows by about 0.7 MB in its first seconds), so first-to-last shows
+/// growth with the mission, not the warm-up. A mission shorter than this
+/// has only its last sample.
+pub const MEMORY_WARMUP: Duration = Duration::from_secs(60);
 
 impl DaemonMemory {
     /// Take one sample of `pid` (nothing when it cannot be read: the
@@ -359,7 +367,7 @@ pub fn run(
             ..DaemonMemory::default()
         })
         .collect();
-    let mut next_memory_sample = Instant::now() + Duration::from_secs(1);
+    let mut next_memory_sample = Instant::now() + MEMORY_WARMUP;
     loop {
         std::thread::sleep(Duration::from_millis(2));
         if Instant::now() >= next_memory_sample {
