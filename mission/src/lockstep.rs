@@ -368,7 +368,12 @@ pub fn run_observed(
                 },
                 Event::DeclarationPoint { .. } => out.counts.declaration_points += 1,
                 Event::DeclarationPointSkipped { .. } => out.counts.declaration_points_skipped += 1,
-                Event::SourceDeclared { at, low_confidence } => {
+                Event::SourceDeclared {
+                    at,
+                    low_confidence,
+                    index: 0,
+                    ..
+                } => {
                     out.declared = Some(at);
                     out.low_confidence = low_confidence;
                     if let Some(m) = planner.source_map() {

@@ -421,11 +421,20 @@ impl<O: Output> Encoder<O> {
                 };
                 self.write_ser(Topic::DeclarationPoint, t_ns, 0, &v);
             }
-            Event::SourceDeclared { at, low_confidence } => {
+            Event::SourceDeclared {
+                at,
+                low_confidence,
+                index,
+                region_m2,
+                confidence,
+            } => {
                 let v = m::Declaration {
                     x_m: at.x,
                     y_m: at.y,
                     low_confidence,
+                    index,
+                    region_m2,
+                    confidence,
                 };
                 self.write_ser(Topic::Declaration, t_ns, 0, &v);
             }

@@ -315,6 +315,13 @@ pub struct Declaration {
     pub y_m: f64,
     /// Declared at `declaration.at_time_s`, without the rule agreeing.
     pub low_confidence: bool,
+    /// Which of the mission's declarations this is (0 the first).
+    pub index: u8,
+    /// The map's 95 % region at the declaration, m² (0 without a map).
+    pub region_m2: f64,
+    /// Probability of a source there against none (the planner's
+    /// `Declared::confidence`).
+    pub confidence: f64,
 }
 
 /// `/cpt/abort`: the watchdog's abort message as received (every field),

@@ -101,6 +101,9 @@ fn a_log_reads_back_every_record_bit_for_bit_with_its_attachments() {
         event: Event::SourceDeclared {
             at: V2::new(1.25, -3.5),
             low_confidence: false,
+            index: 0,
+            region_m2: 0.0,
+            confidence: 1.0,
         },
     });
     let written = w.finish().unwrap();
@@ -257,6 +260,9 @@ fn with_an_origin_the_positions_are_also_foxglove_location_fixes() {
         event: Event::SourceDeclared {
             at: V2::new(-84.0, 26.0),
             low_confidence: false,
+            index: 0,
+            region_m2: 0.0,
+            confidence: 1.0,
         },
     });
     w.finish().unwrap();
@@ -343,6 +349,9 @@ fn log_times_are_dates_and_publish_times_wall_clock_when_the_clocks_are_known() 
             event: Event::SourceDeclared {
                 at: V2::new(1.0, 2.0),
                 low_confidence: false,
+                index: 0,
+                region_m2: 0.0,
+                confidence: 1.0,
             },
         });
         w.finish().unwrap();
@@ -489,6 +498,9 @@ fn the_pose_and_the_scene_are_foxglove_messages_in_the_local_frame() {
         event: Event::SourceDeclared {
             at: V2::new(-84.0, 26.0),
             low_confidence: false,
+            index: 0,
+            region_m2: 0.0,
+            confidence: 1.0,
         },
     });
     w.finish().unwrap();

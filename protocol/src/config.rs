@@ -448,6 +448,18 @@ pub struct Declaration {
     /// point), flagged low-confidence. Absent = never: the mission can end
     /// at its time limit without a declaration.
     pub at_time_s: Option<f64>,
+    /// How many sources the mission looks for (their number unknown, up to
+    /// this): 1 is the paper's single source, declared once, then the
+    /// Fly-By and home. More needs rule `map`: after each declaration the
+    /// map explains away the readings the declared sources account for and
+    /// the search goes on for evidence they do not (the book's "Several
+    /// sources").
+    #[serde(default = "one")]
+    pub max_sources: u32,
+}
+
+fn one() -> u32 {
+    1
 }
 
 impl Default for Declaration {
@@ -460,6 +472,7 @@ impl Default for Declaration {
             rule: DeclarationRule::Paper,
             max_outliers: 1,
             at_time_s: None,
+            max_sources: 1,
         }
     }
 }
@@ -1422,6 +1435,18 @@ impl MissionConfig {
                 "plus declaration.points_compared ({}) must be at most the list's capacity {DECLARATION_LIST_CAPACITY}",
                 d.points_compared
             ),
+        );
+        v.require(
+            (1..=crate::MAX_SOURCES as u32).contains(&d.max_sources),
+            "declaration.max_sources",
+            d.max_sources,
+            format!("must be in [1, {}]", crate::MAX_SOURCES),
+        );
+        v.require(
+            d.max_sources <= 1 || d.rule == DeclarationRule::Map,
+            "declaration.max_sources",
+            d.max_sources,
+            "above 1 needs declaration.rule = \"map\" (the list rules have no model to tell one source's readings from another's)",
         );
         v.require(
             d.rule != DeclarationRule::Map || self.map.is_some(),

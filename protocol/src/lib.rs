@@ -39,3 +39,7 @@ pub mod wire;
 pub use command::Command;
 pub use config::{ConfigError, MissionConfig, Violation};
 pub use time::Nanos;
+
+/// Most sources a mission looks for and a scenario holds: the planner's
+/// declarations, the status and the truth messages carry up to this many.
+pub const MAX_SOURCES: usize = 4;

@@ -321,7 +321,9 @@ pub fn run(a: &Args) -> CmdResult {
         for e in step.events.as_slice() {
             match e {
                 Event::Detection { .. } => detections += 1,
-                Event::SourceDeclared { at, low_confidence } if declared.is_none() => {
+                Event::SourceDeclared {
+                    at, low_confidence, ..
+                } if declared.is_none() => {
                     declared = Some((*at, *low_confidence, next));
                 }
                 _ => {}

@@ -227,6 +227,8 @@ pub struct TrackPlume {
     point_after: Nanos,
     /// The current loss has had its listing decision.
     loss_decided: bool,
+    /// The list rule agreed here (taken by the coordinator's declaration).
+    declared: Option<V2>,
 }
 
 /// Below this cross-flow offset of the contact's centroid the side of the
@@ -263,6 +265,7 @@ impl TrackPlume {
                     .min(cfg.track.lambda_s),
             ),
             loss_decided: false,
+            declared: None,
         }
     }
 
@@ -305,6 +308,11 @@ impl TrackPlume {
 
     pub fn side(&self) -> f64 {
         self.side
+    }
+
+    /// Where the list rule agreed, once.
+    pub fn take_declared(&mut self) -> Option<V2> {
+        self.declared.take()
     }
 
     /// Whether the last finished tracking episode put a point on the
@@ -355,10 +363,7 @@ impl TrackPlume {
         if !self.loss_decided && lost_for >= self.point_after {
             self.loss_decided = true;
             if let Some(at) = self.list_point(ctx, &flow) {
-                ctx.events.push(Event::SourceDeclared {
-                    at,
-                    low_confidence: false,
-                });
+                self.declared = Some(at);
                 return Proposal::Switch(Behavior::FlyBy, SwitchReason::SourceDeclared);
             }
         }

@@ -29,7 +29,7 @@ pub mod map;
 pub mod scripted;
 
 use cpt_protocol::config::{MissionConfig, Violation};
-use cpt_protocol::{Command, Nanos};
+use cpt_protocol::{Command, Nanos, MAX_SOURCES};
 
 use behaviors::{Ctx, FindPlume, FlyBy, GoTo, Proposal, Reacquire, TrackPlume};
 pub use cpt_protocol::codes::Behavior;
@@ -106,10 +106,16 @@ pub enum Event {
         at: V2,
         off_upflow_deg: f64,
     },
+    /// A source was declared: the `index`-th of the mission (0 first).
     SourceDeclared {
         at: V2,
         /// Declared at `declaration.at_time_s` without the rule agreeing.
         low_confidence: bool,
+        index: u8,
+        /// The map's 95 % region at the declaration (0 without a map).
+        region_m2: f64,
+        /// See [`Declared::confidence`].
+        confidence: f64,
     },
     /// The source-likelihood map's estimate, recomputed (at most once per
     /// `map.update_period_s`).
@@ -174,6 +180,34 @@ impl Events {
     pub fn dropped(&self) -> u32 {
         self.dropped
     }
+}
+
+/// A declared source.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Declared {
+    /// Local frame, metres.
+    pub at: V2,
+    /// Sample time of the declaration.
+    pub t: Nanos,
+    /// The map's 95 % region at the declaration (0 without a map).
+    pub region_m2: f64,
+    /// Declared at `declaration.at_time_s` without the rule agreeing.
+    pub low_confidence: bool,
+    /// Probability that the declared source is there rather than none: with
+    /// a map, from its evidence for one more source against none (the
+    /// tempered likelihoods, even prior odds); without one, 1 when the
+    /// list rule agreed and 0 for a low-confidence declaration.
+    pub confidence: f64,
+}
+
+impl Declared {
+    const NONE: Declared = Declared {
+        at: V2::new(0.0, 0.0),
+        t: Nanos::ZERO,
+        region_m2: 0.0,
+        low_confidence: false,
+        confidence: 0.0,
+    };
 }
 
 /// One tick's input. `None` marks an invalid or missing field.
@@ -299,8 +333,12 @@ pub struct Planner {
     new_estimate: Option<map::MapEstimate>,
     /// The `map` rule agreed at the last estimate.
     map_ready: bool,
-    declared: Option<V2>,
-    low_confidence: bool,
+    /// The sources declared so far, in order.
+    declarations: [Declared; MAX_SOURCES],
+    n_declared: usize,
+    /// A declaration the map made this tick, for the switch to Fly-By:
+    /// where, and whether low-confidence.
+    pending: Option<(V2, bool)>,
     /// The map has narrowed the source down to `verify.region_m2`: the
     /// search goes on at `verify.altitude_m` (latched until declared).
     verifying: bool,
@@ -345,7 +383,6 @@ impl Planner {
             flow_record: None,
             new_estimate: None,
             map_ready: false,
-            low_confidence: false,
             flow: FlowEstimator {
                 est: None,
                 updated: Nanos::ZERO,
@@ -353,7 +390,9 @@ impl Planner {
                 max_age: Nanos::from_secs_f64(cfg.flow.max_age_s),
                 min_speed_mps: cfg.flow.min_speed_mps,
             },
-            declared: None,
+            declarations: [Declared::NONE; MAX_SOURCES],
+            n_declared: 0,
+            pending: None,
             verifying: false,
             last_t: None,
             last_heading_deg: 0.0,
@@ -369,14 +408,22 @@ impl Planner {
         self.behavior
     }
 
+    /// The first declared source.
     pub fn declared(&self) -> Option<V2> {
-        self.declared
+        self.declarations().first().map(|d| d.at)
     }
 
-    /// The declaration was made at `declaration.at_time_s`, without the
-    /// declaration rule agreeing.
+    /// The first declaration was made at `declaration.at_time_s`, without
+    /// the declaration rule agreeing.
     pub fn declared_low_confidence(&self) -> bool {
-        self.low_confidence
+        self.declarations()
+            .first()
+            .is_some_and(|d| d.low_confidence)
+    }
+
+    /// Every source declared so far, in the order declared.
+    pub fn declarations(&self) -> &[Declared] {
+        &self.declarations[..self.n_declared]
     }
 
     /// The source-likelihood map, when the mission has one.
@@ -699,8 +746,7 @@ impl Planner {
     /// altitude while verifying and still searching, else none.
     fn altitude_request(&self) -> Option<f64> {
         let v = self.cfg.verify?;
-        (self.verifying && self.declared.is_none() && self.behavior.listens())
-            .then_some(v.altitude_m.max(v.min_altitude_m))
+        (self.verifying && self.behavior.listens()).then_some(v.altitude_m.max(v.min_altitude_m))
     }
 
     fn update_map(&mut self, t: Nanos, p: V2, events: &mut Events) {
@@ -717,12 +763,15 @@ impl Planner {
             }
         }
         let ready = self.map_ready;
-        let late = self
-            .cfg
-            .declaration
-            .at_time_s
-            .is_some_and(|at| t.as_secs_f64() >= at);
-        if !(ready || late) {
+        // The low-confidence fallback is for a mission that has declared
+        // nothing; further sources are declared by the rule only.
+        let late = self.n_declared == 0
+            && self
+                .cfg
+                .declaration
+                .at_time_s
+                .is_some_and(|at| t.as_secs_f64() >= at);
+        if !(ready || late) || self.n_declared >= self.max_sources() {
             return;
         }
         // The best estimate there is: the map's once it has seen the plume
@@ -737,12 +786,7 @@ impl Planner {
             .map(|e| e.mean)
             .or_else(|| self.declaration.points().first().map(|d| d.at));
         if let Some(at) = best {
-            self.declared = Some(at);
-            self.low_confidence = !ready;
-            events.push(Event::SourceDeclared {
-                at,
-                low_confidence: !ready,
-            });
+            self.pending = Some((at, !ready));
             self.switch_to(
                 Behavior::FlyBy,
                 SwitchReason::SourceDeclared,
@@ -751,6 +795,54 @@ impl Planner {
                 events,
             );
         }
+    }
+
+    /// `declaration.max_sources`, as a count.
+    fn max_sources(&self) -> usize {
+        (self.cfg.declaration.max_sources as usize).clamp(1, MAX_SOURCES)
+    }
+
+    /// Record the declaration the switch to Fly-By (or home) makes: the
+    /// map's (`pending`), else the list rule's, else the list's most
+    /// upflow point, else where the vehicle is.
+    fn declare(&mut self, t: Nanos, p: V2, events: &mut Events) -> Declared {
+        let (at, low_confidence) = match self.pending.take() {
+            Some(d) => d,
+            None => (
+                self.track
+                    .take_declared()
+                    .or_else(|| self.declaration.points().first().map(|d| d.at))
+                    .unwrap_or(p),
+                false,
+            ),
+        };
+        let (region_m2, confidence) = match self.map.as_ref().and_then(|m| m.estimate()) {
+            Some(e) => (e.region_m2, e.confidence),
+            None => (0.0, if low_confidence { 0.0 } else { 1.0 }),
+        };
+        let d = Declared {
+            at,
+            t,
+            region_m2,
+            low_confidence,
+            confidence,
+        };
+        events.push(Event::SourceDeclared {
+            at,
+            low_confidence,
+            index: self.n_declared as u8,
+            region_m2,
+            confidence,
+        });
+        if self.n_declared < MAX_SOURCES {
+            self.declarations[self.n_declared] = d;
+            self.n_declared += 1;
+        }
+        self.verifying = false;
+        if let Some(map) = self.map.as_mut() {
+            map.explain(&d);
+        }
+        d
     }
 
     fn switch_to(
@@ -767,6 +859,18 @@ impl Planner {
         } else {
             to
         };
+        // After the Fly-By of a declared source, the search goes on while
+        // the mission looks for more.
+        let to = if to == Behavior::GoToHome
+            && reason == SwitchReason::FlyByComplete
+            && self.n_declared < self.max_sources()
+        {
+            Behavior::FindPlume
+        } else {
+            to
+        };
+        let declared = (reason == SwitchReason::SourceDeclared)
+            .then(|| self.declare(self.last_t.unwrap_or(Nanos::ZERO), p, events));
         let from = self.behavior;
         events.push(Event::Switched { from, to, reason });
         self.behavior = to;
@@ -798,24 +902,11 @@ impl Planner {
                 }
             }
             Behavior::FlyBy => {
-                let source = self
-                    .declared
-                    .or_else(|| self.declaration.points().first().map(|d| d.at))
-                    .unwrap_or(p);
-                self.declared = Some(source);
-                let region_m2 = self
-                    .map
-                    .as_ref()
-                    .and_then(|m| m.estimate())
-                    .map_or(0.0, |e| e.region_m2);
-                if let Some(fb) = &self.cfg.flyby {
-                    self.flyby.activate(fb, p, source, region_m2, &frame);
+                if let (Some(fb), Some(d)) = (&self.cfg.flyby, declared) {
+                    self.flyby.activate(fb, p, d.at, d.region_m2, &frame);
                 }
             }
             Behavior::GoToHome => {
-                if reason == SwitchReason::SourceDeclared && self.declared.is_none() {
-                    self.declared = self.declaration.points().first().map(|d| d.at);
-                }
                 let home = V2::new(self.cfg.home.x_m, self.cfg.home.y_m);
                 self.goto.activate(p, home);
             }

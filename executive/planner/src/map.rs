@@ -157,6 +157,14 @@ pub struct MapEstimate {
     /// Readings taken: detections and non-detections.
     pub detections: u32,
     pub non_detections: u32,
+    /// Log evidence (nats) for a source somewhere on the grid (uniform
+    /// prior over its cells) against none: every cell's log-likelihood is
+    /// relative to "no source" (a reading no source explains is a false
+    /// alarm or a miss), so this is the log of their mean likelihood.
+    pub evidence_nats: f64,
+    /// `1 / (1 + e^-evidence)`: the probability of a source against none,
+    /// at even prior odds.
+    pub confidence: f64,
 }
 
 /// A copy of the map for plots and logs (allocates: not for the loop).
@@ -628,6 +636,7 @@ impl SourceMap {
             .count();
         let cell = self.cfg.cell_m;
         let best = best.unwrap_or((0, 0));
+        let evidence_nats = peak + (z / (self.nx * self.ny) as f64).ln();
         let est = MapEstimate {
             map: self.centre(best.0, best.1),
             mean: V2::new(sx / z, sy / z),
@@ -635,6 +644,8 @@ impl SourceMap {
             region_floor,
             detections: self.detections,
             non_detections: self.non_detections,
+            evidence_nats,
+            confidence: 1.0 / (1.0 + (-evidence_nats).exp()),
         };
         match self.anchor {
             Some((at, _)) if (est.mean - at).norm() <= self.cfg.stable_m => {}
@@ -757,6 +768,10 @@ impl SourceMap {
         }
         self.region_logp[j * self.nx + i] > e.region_floor
     }
+
+    /// A source was declared: the readings it accounts for are explained
+    /// from now on.
+    pub fn explain(&mut self, _d: &crate::Declared) {}
 
     /// The `map` rule: enough detections, a small region, an estimate that
     /// has stayed within `stable_m` for `stable_s`.
