@@ -230,6 +230,11 @@ pub fn run_observed(
     let src = world.source();
     let mut out = MissionRun::empty(seed);
     out.source = V2::new(src.x_m, src.y_m);
+    out.sources = world
+        .sources()
+        .iter()
+        .map(|s| V2::new(s.x_m, s.y_m))
+        .collect();
     out.geometry = Some(world.geometry());
     out.flow_axis = unit(world.mean_flow_unit());
     let checkpoint = Nanos::from_secs(PLUME_CHECKPOINT_S);
@@ -368,12 +373,13 @@ pub fn run_observed(
                 },
                 Event::DeclarationPoint { .. } => out.counts.declaration_points += 1,
                 Event::DeclarationPointSkipped { .. } => out.counts.declaration_points_skipped += 1,
+                Event::SourceDeclared { index, .. } if index > 0 => {
+                    out.declarations = planner.declarations().to_vec();
+                }
                 Event::SourceDeclared {
-                    at,
-                    low_confidence,
-                    index: 0,
-                    ..
+                    at, low_confidence, ..
                 } => {
+                    out.declarations = planner.declarations().to_vec();
                     out.declared = Some(at);
                     out.low_confidence = low_confidence;
                     if let Some(m) = planner.source_map() {

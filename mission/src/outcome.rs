@@ -76,8 +76,12 @@ pub struct MissionRun {
     pub outcome: Outcome,
     /// Declared source, local frame.
     pub declared: Option<V2>,
-    /// True source, local frame.
+    /// True source, local frame (the first of `sources`).
     pub source: V2,
+    /// Every true source, local frame.
+    pub sources: Vec<V2>,
+    /// Every declaration, in order (`declared` is the first's position).
+    pub declarations: Vec<cpt_planner::Declared>,
     /// True mean flow direction (unit, downflow) when the source was
     /// declared (or at the end): the axis of the along/cross errors.
     pub flow_axis: V2,
@@ -135,6 +139,8 @@ impl MissionRun {
             outcome: Outcome::Timeout,
             declared: None,
             source: V2::zeros(),
+            sources: Vec::new(),
+            declarations: Vec::new(),
             flow_axis: V2::new(1.0, 0.0),
             time_to_first_detection_s: None,
             time_to_declare_s: None,

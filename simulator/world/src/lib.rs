@@ -40,4 +40,4 @@ pub use instruments::{FlowReading, FluorometerReading, HeadingReading, NavFix, R
 pub use plume::{Filament, Filaments, PlumeCounts};
 pub use scenario::{Scenario, ScenarioError};
 pub use vehicle::VehicleTruth;
-pub use world::{MeanFlow, SetupError, World};
+pub use world::{MeanFlow, SetupError, TrueSource, World};

@@ -48,6 +48,18 @@ pub struct MeanFlow {
     pub direction_deg: f64,
 }
 
+/// One true source (evaluator only).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct TrueSource {
+    pub x_m: f64,
+    pub y_m: f64,
+    /// Height above the bed.
+    pub altitude_m: f64,
+    /// Its release relative to the scenario's `plume.release_rate_hz`
+    /// (and `q_per_filament`): 1 for the scenario's own source.
+    pub release_ratio: f64,
+}
+
 #[derive(Clone, Debug)]
 pub struct World {
     flow: FlowField,
@@ -64,6 +76,7 @@ pub struct World {
     spinup_steps: u64,
     mean_speed_mps: f64,
     geometry: Geometry,
+    sources: Vec<TrueSource>,
 }
 
 impl World {
@@ -164,6 +177,12 @@ impl World {
             spinup_steps,
             mean_speed_mps: scenario.flow.mean_speed_mps,
             geometry: Geometry::of(scenario, mission),
+            sources: vec![TrueSource {
+                x_m: scenario.plume.source_x_m,
+                y_m: scenario.plume.source_y_m,
+                altitude_m: scenario.plume.source_altitude_m,
+                release_ratio: 1.0,
+            }],
         })
     }
 
@@ -233,7 +252,12 @@ impl World {
         self.geometry
     }
 
-    /// True source position (evaluator only).
+    /// Every true source, the scenario's own first (evaluator only).
+    pub fn sources(&self) -> &[TrueSource] {
+        &self.sources
+    }
+
+    /// The first true source's position (evaluator only).
     pub fn source(&self) -> Point {
         let s = self.plume.source();
         Point {
