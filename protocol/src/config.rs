@@ -456,6 +456,11 @@ pub struct Declaration {
     /// sources").
     #[serde(default = "one")]
     pub max_sources: u32,
+    /// Several sources: after the latest declaration's Fly-By, search this
+    /// long for another before going home. Absent = until the mission's
+    /// time limit.
+    #[serde(default)]
+    pub search_after_last_s: Option<f64>,
 }
 
 fn one() -> u32 {
@@ -473,6 +478,7 @@ impl Default for Declaration {
             max_outliers: 1,
             at_time_s: None,
             max_sources: 1,
+            search_after_last_s: None,
         }
     }
 }
@@ -602,6 +608,23 @@ pub struct SourceMap {
     /// Reacquire circles the map's estimate instead of the last detection
     /// once the 95 % region is at most this.
     pub reacquire_region_m2: f64,
+    /// Several sources (`declaration.max_sources` above 1): cells within
+    /// this of a declared source are that source; the next is sought
+    /// beyond it.
+    pub source_separation_m: f64,
+    /// Several sources: a further source is declared only once the map's
+    /// evidence for one more source against none, from the readings the
+    /// declared sources do not explain, is at least this (nats of the
+    /// tempered likelihood), on top of the region and stability rules.
+    pub extra_source_evidence_nats: f64,
+    /// Several sources: the flow-direction uncertainty (one std) of a
+    /// declared source's plume, as it explains readings (the plume's
+    /// width and rise are the map's). Narrower than
+    /// `direction_sigma_deg`: that is how far the plume may be from where
+    /// the map looks for an unknown source, this is where a known one's
+    /// plume runs; every reading it might explain weakens the evidence for
+    /// another source there.
+    pub explain_direction_sigma_deg: f64,
 }
 
 impl Default for SourceMap {
@@ -635,6 +658,9 @@ impl Default for SourceMap {
             wide_region_m2: None,
             wide_stable_s: 300.0,
             reacquire_region_m2: 2000.0,
+            source_separation_m: 20.0,
+            extra_source_evidence_nats: 10.0,
+            explain_direction_sigma_deg: 6.0,
         }
     }
 }
@@ -1442,6 +1468,9 @@ impl MissionConfig {
             d.max_sources,
             format!("must be in [1, {}]", crate::MAX_SOURCES),
         );
+        if let Some(t) = d.search_after_last_s {
+            v.within("declaration.search_after_last_s", t, 0.0, MAX_MISSION_S);
+        }
         v.require(
             d.max_sources <= 1 || d.rule == DeclarationRule::Map,
             "declaration.max_sources",
@@ -1587,6 +1616,24 @@ impl MissionConfig {
             );
         }
         v.within("map.reacquire_region_m2", m.reacquire_region_m2, 0.0, 1.0e7);
+        v.within(
+            "map.source_separation_m",
+            m.source_separation_m,
+            0.0,
+            MAX_DISTANCE_M,
+        );
+        v.within(
+            "map.explain_direction_sigma_deg",
+            m.explain_direction_sigma_deg,
+            0.0,
+            90.0,
+        );
+        v.within(
+            "map.extra_source_evidence_nats",
+            m.extra_source_evidence_nats,
+            0.0,
+            1.0e6,
+        );
         v.require(
             m.min_detections <= 1_000_000,
             "map.min_detections",

@@ -61,6 +61,9 @@ cpt_protocol::closed_enum! {
         ReachedHome = 7 => "reached_home",
         /// More than `cage.abort_outside_m` outside the OpArea.
         CageAbort = 8 => "cage_abort",
+        /// Several sources: `declaration.search_after_last_s` passed since
+        /// the latest declaration without another.
+        SearchDone = 9 => "search_done",
     }
 }
 
@@ -575,8 +578,23 @@ impl Planner {
             });
         }
 
+        // Several sources: a detection the declared sources explain does
+        // not start a track (their plumes are known); one already being
+        // tracked is followed as before.
+        let contact = detecting
+            && !(self.n_declared > 0
+                && matches!(
+                    self.behavior,
+                    Behavior::GoToStart | Behavior::FindPlume | Behavior::Reacquire
+                )
+                && self.explained(p, obs));
         let mut dir = None;
         for _ in 0..MAX_SWITCHES_PER_TICK {
+            let detecting = if matches!(self.behavior, Behavior::TrackIn | Behavior::TrackOut) {
+                detecting
+            } else {
+                contact
+            };
             let needs_flow = self.behavior.needs_flow();
             self.set_fault(Fault::FlowUnavailable, needs_flow && flow.is_none(), events);
             if needs_flow && flow.is_none() {
@@ -689,6 +707,10 @@ impl Planner {
         if let (Some(map), Some((t, v))) = (self.map.as_mut(), self.flow_record.take()) {
             map.record_flow(t, v);
         }
+        if let Some(map) = self.map.as_mut() {
+            // A rebuild after a declaration, a slice per tick.
+            map.catch_up();
+        }
         let Some(MapInput {
             t,
             at,
@@ -701,7 +723,7 @@ impl Planner {
         };
         if let (Some(map), Some(v)) = (self.map.as_mut(), flow) {
             map.observe(t, at, altitude_m, detecting, v);
-            if t >= self.next_estimate {
+            if t >= self.next_estimate && !map.rebuilding() {
                 let period = Nanos::from_secs_f64(MAP_ESTIMATE_PERIOD_S);
                 self.next_estimate = t.saturating_add(period);
                 if let Some(e) = map.update_estimate(t) {
@@ -734,6 +756,16 @@ impl Planner {
         p - (V2::new(e, n) * self.cfg.vehicle.speed_mps + current) * lag
     }
 
+    /// Whether the declared sources explain a detection here (see
+    /// [`SourceMap::explained_at`]).
+    fn explained(&mut self, p: V2, obs: &Observation) -> bool {
+        let at = self.reading_position(p, obs);
+        match (self.map.as_mut(), self.flow.est) {
+            (Some(map), Some(v)) => map.explained_at(at, v),
+            _ => false,
+        }
+    }
+
     /// Whether this tick's reading counts: in the behaviors that listen,
     /// and in the transit to the search start with
     /// `find.listen_in_transit`.
@@ -761,6 +793,16 @@ impl Planner {
             if let Some(v) = self.cfg.verify {
                 self.verifying |= e.region_m2 <= v.region_m2 && e.detections >= min_detections;
             }
+        }
+        if self.search_done(t) {
+            self.switch_to(
+                Behavior::GoToHome,
+                SwitchReason::SearchDone,
+                p,
+                self.flow.frame(t),
+                events,
+            );
+            return;
         }
         let ready = self.map_ready;
         // The low-confidence fallback is for a mission that has declared
@@ -795,6 +837,18 @@ impl Planner {
                 events,
             );
         }
+    }
+
+    /// Several sources: `declaration.search_after_last_s` has passed since
+    /// the latest declaration, and fewer than `max_sources` are declared.
+    fn search_done(&self, t: Nanos) -> bool {
+        let (Some(limit), Some(last)) = (
+            self.cfg.declaration.search_after_last_s,
+            self.declarations().last(),
+        ) else {
+            return false;
+        };
+        self.n_declared < self.max_sources() && t.saturating_sub(last.t).as_secs_f64() >= limit
     }
 
     /// `declaration.max_sources`, as a count.
@@ -839,8 +893,11 @@ impl Planner {
             self.n_declared += 1;
         }
         self.verifying = false;
+        // The map's next estimate is of the next source.
+        self.map_ready = false;
+        self.new_estimate = None;
         if let Some(map) = self.map.as_mut() {
-            map.explain(&d);
+            map.explain(d.at, d.region_m2);
         }
         d
     }
@@ -864,6 +921,7 @@ impl Planner {
         let to = if to == Behavior::GoToHome
             && reason == SwitchReason::FlyByComplete
             && self.n_declared < self.max_sources()
+            && !self.search_done(self.last_t.unwrap_or(Nanos::ZERO))
         {
             Behavior::FindPlume
         } else {

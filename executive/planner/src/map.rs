@@ -43,7 +43,7 @@
 //!   non-detections that bound the plume's upflow end in proportion.
 
 use cpt_protocol::config::{MissionConfig, SourceMap as MapConfig, MAX_P_DETECT};
-use cpt_protocol::Nanos;
+use cpt_protocol::{Nanos, MAX_SOURCES};
 
 use super::geometry::V2;
 
@@ -70,6 +70,17 @@ const HISTORY_LEN: usize = 8192;
 /// Most straight pieces of a reading's back-trajectory; past them it goes
 /// on straight.
 const MAX_PIECES: usize = 256;
+/// Readings kept for a rebuild after a declaration (several sources): at
+/// one per second, four and a half hours; older ones drop out of it.
+const STORE_LEN: usize = 16_384;
+/// Readings a rebuild applies per [`SourceMap::catch_up`] (the executive
+/// calls it every tick, after the command: about a millisecond of work).
+pub const REBUILD_PER_CALL: usize = 32;
+/// A detection counts toward the next source's `min_detections` when the
+/// declared sources leave at least this share of the chance that it is
+/// not theirs (`q_D` below).
+const UNEXPLAINED_Q: f64 = 0.5;
+
 /// Two successive pieces turning by more than this (cosine below it) meet
 /// at the later piece's normal rather than their bisector, which would
 /// fold over itself.
@@ -90,6 +101,18 @@ struct FlowHistory {
     last: Option<Nanos>,
     next: Nanos,
     period: Nanos,
+    /// Entries ever written.
+    writes: u64,
+}
+
+/// The history as it stood when a reading was applied: a rebuild traces
+/// the reading back through the same water.
+#[derive(Clone, Copy, Debug)]
+struct HistoryView {
+    head: usize,
+    len: usize,
+    total: V2,
+    writes: u64,
 }
 
 impl FlowHistory {
@@ -102,6 +125,16 @@ impl FlowHistory {
             last: None,
             next: Nanos::ZERO,
             period: Nanos::from_secs_f64(period_s),
+            writes: 0,
+        }
+    }
+
+    fn view(&self) -> HistoryView {
+        HistoryView {
+            head: self.head,
+            len: self.len,
+            total: self.total,
+            writes: self.writes,
         }
     }
 
@@ -119,12 +152,34 @@ impl FlowHistory {
         self.displacement[self.head] = self.total;
         self.head = (self.head + 1) % HISTORY_LEN;
         self.len = (self.len + 1).min(HISTORY_LEN);
+        self.writes += 1;
     }
 
-    /// The entries from the newest back.
-    fn newest_first(&self) -> impl Iterator<Item = V2> + '_ {
-        (1..=self.len).map(move |k| self.displacement[(self.head + HISTORY_LEN - k) % HISTORY_LEN])
+    /// The entries of `view` from the newest back, as far as they have not
+    /// been overwritten since.
+    fn newest_first(&self, view: HistoryView) -> impl Iterator<Item = V2> + '_ {
+        let since = (self.writes - view.writes).min(HISTORY_LEN as u64) as usize;
+        let len = view.len.min(HISTORY_LEN - since);
+        (1..=len).map(move |k| self.displacement[(view.head + HISTORY_LEN - k) % HISTORY_LEN])
     }
+}
+
+/// One reading as the map took it, for a rebuild.
+#[derive(Clone, Copy, Debug)]
+struct Stored {
+    p: V2,
+    altitude_m: Option<f64>,
+    detected: bool,
+    flow: V2,
+    history: HistoryView,
+}
+
+/// A declared source as the map explains readings with it: its position
+/// and the radius of its region.
+#[derive(Clone, Copy, Debug)]
+struct Explainer {
+    at: V2,
+    radius_m: f64,
 }
 
 /// One straight piece of a reading's back-trajectory: from `from` (at
@@ -197,6 +252,10 @@ pub struct SourceMap {
     /// rise(a) · σ_i/σ_t · p_detect, and 1/(2σ_t²), per TABLE_STEP_M.
     gain: Vec<f64>,
     inv_two_var: Vec<f64>,
+    /// The same for the declared sources' plumes, with
+    /// `explain_direction_sigma_deg`.
+    explain_gain: Vec<f64>,
+    explain_inv_two_var: Vec<f64>,
     /// The flow speed and the altitude the tables were made for.
     table_speed: f64,
     table_altitude: f64,
@@ -224,12 +283,26 @@ pub struct SourceMap {
     /// detection probability each cell is given by them (0: untouched).
     pieces: Vec<Piece>,
     implied: Vec<f64>,
+    /// Several sources: every reading taken (a ring of STORE_LEN; empty
+    /// for one source), how many were ever stored, and how many of them
+    /// the grid holds (fewer while it is rebuilt).
+    store: Vec<Stored>,
+    stored: u64,
+    applied: u64,
+    /// The declared sources, which explain readings, and the cells within
+    /// `source_separation_m` of one (no further source is sought there).
+    explainers: [Explainer; MAX_SOURCES],
+    n_explainers: usize,
+    excluded: Vec<bool>,
+    /// Detecting readings the declared sources explain.
+    explained_detections: u32,
 }
 
 impl SourceMap {
     /// The map of a mission with a `[map]` section; `None` without one.
     pub fn new(cfg: &MissionConfig) -> Option<SourceMap> {
         let m = cfg.map?;
+        let multi = cfg.declaration.max_sources > 1;
         let a = &cfg.oparea;
         let x0 = a.x_min_m - m.margin_m;
         let y0 = a.y_min_m - m.margin_m;
@@ -256,6 +329,8 @@ impl SourceMap {
             logp: vec![0.0; nx * ny],
             gain: vec![0.0; n_table],
             inv_two_var: vec![0.0; n_table],
+            explain_gain: vec![0.0; if multi { n_table } else { 0 }],
+            explain_inv_two_var: vec![0.0; if multi { n_table } else { 0 }],
             table_speed: 0.0,
             table_altitude: 0.0,
             max_half_width_m: CONE_SIGMAS * far_var.sqrt(),
@@ -273,6 +348,16 @@ impl SourceMap {
             history: FlowHistory::new(m.update_period_s),
             pieces: Vec::with_capacity(MAX_PIECES),
             implied: vec![0.0; nx * ny],
+            store: Vec::with_capacity(if multi { STORE_LEN } else { 0 }),
+            stored: 0,
+            applied: 0,
+            explainers: [Explainer {
+                at: V2::zeros(),
+                radius_m: 0.0,
+            }; MAX_SOURCES],
+            n_explainers: 0,
+            excluded: vec![false; if multi { nx * ny } else { 0 }],
+            explained_detections: 0,
         })
     }
 
@@ -331,8 +416,49 @@ impl SourceMap {
             Some((q, h)) => (q, h, true),
             None => (p, altitude_m, false),
         };
-        self.apply(at, h, hit, flow);
+        let history = self.history.view();
+        if self.store.capacity() == 0 {
+            self.apply(at, h, hit, flow, history);
+            return true;
+        }
+        let r = Stored {
+            p: at,
+            altitude_m: h,
+            detected: hit,
+            flow,
+            history,
+        };
+        let slot = (self.stored % STORE_LEN as u64) as usize;
+        if slot < self.store.len() {
+            self.store[slot] = r;
+        } else {
+            self.store.push(r);
+        }
+        self.stored += 1;
+        self.catch_up();
         true
+    }
+
+    /// Apply stored readings the grid does not hold yet, at most
+    /// [`REBUILD_PER_CALL`]: one in the course of a search, the backlog
+    /// while the grid is rebuilt after a declaration. Allocation-free.
+    pub fn catch_up(&mut self) {
+        let oldest = self.stored.saturating_sub(STORE_LEN as u64);
+        self.applied = self.applied.max(oldest);
+        for _ in 0..REBUILD_PER_CALL {
+            if self.applied >= self.stored {
+                break;
+            }
+            let r = self.store[(self.applied % STORE_LEN as u64) as usize];
+            self.apply(r.p, r.altitude_m, r.detected, r.flow, r.history);
+            self.applied += 1;
+        }
+    }
+
+    /// The grid is being rebuilt after a declaration: it does not hold
+    /// every reading yet, and no estimate is made.
+    pub fn rebuilding(&self) -> bool {
+        self.applied < self.stored
     }
 
     /// Rebuild the rise and width tables for flow speed `u` and altitude
@@ -353,6 +479,7 @@ impl SourceMap {
             * (h / m.reference_altitude_m).powf(m.rise_altitude_exponent);
         let pd = (m.p_detect * ratio.powf(m.p_detect_speed_exponent)).min(MAX_P_DETECT);
         let theta = m.direction_sigma_deg.to_radians();
+        let theta_x = m.explain_direction_sigma_deg.to_radians();
         for k in 0..self.gain.len() {
             let dist = k as f64 * TABLE_STEP_M;
             let var_i = m.near_width_m * m.near_width_m + m.cross_spread_m2_per_m * dist;
@@ -372,6 +499,11 @@ impl SourceMap {
             };
             self.gain[k] = pd * rise * (var_i / var_t).sqrt();
             self.inv_two_var[k] = 0.5 / var_t;
+            if k < self.explain_gain.len() {
+                let var_x = var_i + (dist * theta_x) * (dist * theta_x);
+                self.explain_gain[k] = pd * rise * (var_i / var_x).sqrt();
+                self.explain_inv_two_var[k] = 0.5 / var_x;
+            }
         }
     }
 
@@ -388,7 +520,7 @@ impl SourceMap {
     /// `range_m`: straight upflow along `down` without a history; else
     /// back through the recorded displacement of the water in pieces of
     /// at least `history_segment_m`, then on along the oldest piece.
-    fn trace_back(&mut self, p: V2, down: V2) {
+    fn trace_back(&mut self, p: V2, down: V2, view: HistoryView) {
         self.pieces.clear();
         let range = self.range_m;
         let (mut from, mut a, mut dir) = (p, 0.0, -down);
@@ -403,8 +535,8 @@ impl SourceMap {
             })
         };
         if let Some(segment_m) = self.cfg.history_segment_m {
-            let newest = self.history.total;
-            for d in self.history.newest_first() {
+            let newest = view.total;
+            for d in self.history.newest_first(view) {
                 if a >= range || self.pieces.len() + 1 >= MAX_PIECES {
                     break;
                 }
@@ -441,7 +573,14 @@ impl SourceMap {
         }
     }
 
-    fn apply(&mut self, p: V2, altitude_m: Option<f64>, detected: bool, flow: V2) {
+    fn apply(
+        &mut self,
+        p: V2,
+        altitude_m: Option<f64>,
+        detected: bool,
+        flow: V2,
+        history: HistoryView,
+    ) {
         let speed = flow.norm();
         // A vehicle on the bed sees the source's dye at once; keep the
         // tables finite.
@@ -450,15 +589,9 @@ impl SourceMap {
             .max(0.01);
         self.tables_for(speed, h);
         let down = flow / speed;
-        if detected {
-            self.detections += 1;
-        } else {
-            self.non_detections += 1;
-        }
-        self.trace_back(p, down);
+        self.trace_back(p, down, history);
         let cell = self.cfg.cell_m;
         let pf = self.cfg.p_false;
-        let last = self.gain.len() - 1;
         let theta = self.cfg.direction_sigma_deg.to_radians();
         let (near, spread) = (self.cfg.near_width_m, self.cfg.cross_spread_m2_per_m);
         let half_width =
@@ -523,29 +656,10 @@ impl SourceMap {
                 let i1 = ((col(hi_x).ceil() as i64 + 1).max(0) as usize).min(self.nx);
                 for i in i0..i1 {
                     let s = self.centre(i, j);
-                    let d = s - pc.from;
-                    let along = d.dot(&pc.dir);
-                    if first {
-                        if along <= 0.0 {
-                            continue;
-                        }
-                    } else if d.dot(&pc.start) < 0.0 {
+                    let tables = (&self.gain[..], &self.inv_two_var[..]);
+                    let Some(prob) = self.piece_prob(&pc, first, fin, to, perp, s, tables) else {
                         continue;
-                    }
-                    let a = pc.a0 + along;
-                    if a <= 0.0 || a > self.range_m {
-                        continue;
-                    }
-                    if !fin && (s - to).dot(&pc.end) > 0.0 {
-                        continue;
-                    }
-                    let c = d.dot(&perp);
-                    let t = ((a / TABLE_STEP_M) as usize).min(last);
-                    let q = c * c * self.inv_two_var[t];
-                    if q > 0.5 * CONE_SIGMAS * CONE_SIGMAS {
-                        continue;
-                    }
-                    let prob = (pf + self.gain[t] * (-q).exp()).min(0.999);
+                    };
                     let best = &mut self.implied[j * self.nx + i];
                     if prob > *best {
                         *best = prob;
@@ -557,9 +671,30 @@ impl SourceMap {
                 }
             }
         }
+        // The chance that no declared source's plume made this reading
+        // detect, relative to no plume at all: q_D = prod (1 - P_d) /
+        // (1 - p_false), P_d the likeliest detection probability over the
+        // declared source's region.
+        let q_d = self.unexplained_share();
+        if detected {
+            if q_d >= UNEXPLAINED_Q {
+                self.detections += 1;
+            } else {
+                self.explained_detections += 1;
+            }
+        } else {
+            self.non_detections += 1;
+        }
         let (wd, wnd) = (self.cfg.detection_weight, self.cfg.non_detection_weight);
         let ln_pf = pf.ln();
         let ln_1pf = (1.0 - pf).ln();
+        // A detection with declared sources: P(detect | s, D) = 1 - (1 -
+        // p_false) q_D q_s against P(detect | D) = 1 - (1 - p_false) q_D
+        // (q_s = (1 - P_s) / (1 - p_false)), which is P_s / p_false with
+        // none declared. A non-detection's ratio, q_s, does not depend on
+        // them.
+        let base = 1.0 - (1.0 - pf) * q_d;
+        let ln_base = base.ln();
         for j in tj0..tj1 {
             for i in ti0..ti1 {
                 let at = j * self.nx + i;
@@ -569,7 +704,12 @@ impl SourceMap {
                 }
                 let cell_logp = &mut self.logp[at];
                 if detected {
-                    *cell_logp += wd * (prob.ln() - ln_pf);
+                    if self.n_explainers == 0 {
+                        *cell_logp += wd * (prob.ln() - ln_pf);
+                    } else {
+                        let q_s = (1.0 - prob) / (1.0 - pf);
+                        *cell_logp += wd * ((1.0 - (1.0 - pf) * q_d * q_s).ln() - ln_base);
+                    }
                 } else {
                     *cell_logp += wnd * ((1.0 - prob).ln() - ln_1pf);
                 }
@@ -577,21 +717,193 @@ impl SourceMap {
         }
     }
 
+    /// The detection probability piece `pc` of the back-trajectory gives a
+    /// source at `s` (`None` outside the piece or its cone); `first` and
+    /// `fin`: the first and the last piece; `to` its far end and `perp`
+    /// its normal.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn piece_prob(
+        &self,
+        pc: &Piece,
+        first: bool,
+        fin: bool,
+        to: V2,
+        perp: V2,
+        s: V2,
+        (gain, inv_two_var): (&[f64], &[f64]),
+    ) -> Option<f64> {
+        let d = s - pc.from;
+        let along = d.dot(&pc.dir);
+        if first {
+            if along <= 0.0 {
+                return None;
+            }
+        } else if d.dot(&pc.start) < 0.0 {
+            return None;
+        }
+        let a = pc.a0 + along;
+        if a <= 0.0 || a > self.range_m {
+            return None;
+        }
+        if !fin && (s - to).dot(&pc.end) > 0.0 {
+            return None;
+        }
+        let c = d.dot(&perp);
+        let t = ((a / TABLE_STEP_M) as usize).min(gain.len() - 1);
+        let q = c * c * inv_two_var[t];
+        if q > 0.5 * CONE_SIGMAS * CONE_SIGMAS {
+            return None;
+        }
+        Some((self.cfg.p_false + gain[t] * (-q).exp()).min(0.999))
+    }
+
+    /// Whether the declared sources explain a detection at `p` now (with
+    /// the flow `flow`): they leave less than
+    /// `UNEXPLAINED_Q` of the chance that it is another's. False with
+    /// none declared. Reads the same model as the readings (the same
+    /// back-trajectory and regions), for the detections that would start
+    /// a track: a plume already declared is not tracked again.
+    pub fn explained_at(&mut self, p: V2, flow: V2) -> bool {
+        let speed = flow.norm();
+        if self.n_explainers == 0 || !(speed.is_finite() && speed > 0.0) {
+            return false;
+        }
+        // The tables of the last reading (a second old at most): making
+        // them here would change what the next reading is given.
+        if self.table_speed <= 0.0 {
+            return false;
+        }
+        self.trace_back(p, flow / speed, self.history.view());
+        self.unexplained_share() < UNEXPLAINED_Q
+    }
+
+    /// `q_D` of the reading whose back-trajectory `pieces` holds (1 with
+    /// no source declared): for each declared source, the likeliest
+    /// detection probability over the cells of its region, by the
+    /// declared plumes' model (`explain_direction_sigma_deg`).
+    fn unexplained_share(&self) -> f64 {
+        let pf = self.cfg.p_false;
+        let cell = self.cfg.cell_m;
+        let n = self.pieces.len();
+        let tables = (&self.explain_gain[..], &self.explain_inv_two_var[..]);
+        let theta = self.cfg.explain_direction_sigma_deg.to_radians();
+        let (near, spread) = (self.cfg.near_width_m, self.cfg.cross_spread_m2_per_m);
+        let mut q = 1.0;
+        for e in &self.explainers[..self.n_explainers] {
+            let r = e.radius_m;
+            let col = |x: f64| ((x - self.x0) / cell).floor().clamp(0.0, self.nx as f64) as usize;
+            let row = |y: f64| ((y - self.y0) / cell).floor().clamp(0.0, self.ny as f64) as usize;
+            let (i0, i1) = (col(e.at.x - r), (col(e.at.x + r) + 1).min(self.nx));
+            let (j0, j1) = (row(e.at.y - r), (row(e.at.y + r) + 1).min(self.ny));
+            let mut p_d = pf;
+            for (k, pc) in self.pieces.iter().enumerate() {
+                let to = pc.from + pc.dir * pc.length;
+                // Pieces whose cone cannot reach the region are skipped.
+                let along = (e.at - pc.from).dot(&pc.dir).clamp(0.0, pc.length);
+                let a = pc.a0 + pc.length;
+                let reach = CONE_SIGMAS
+                    * (near * near + spread * a + (a * theta) * (a * theta)).sqrt()
+                    + 2.0 * r
+                    + 2.0 * cell;
+                if (e.at - (pc.from + pc.dir * along)).norm() > reach {
+                    continue;
+                }
+                let perp = V2::new(-pc.dir.y, pc.dir.x);
+                for j in j0..j1 {
+                    for i in i0..i1 {
+                        let s = self.centre(i, j);
+                        if (s - e.at).norm() > r {
+                            continue;
+                        }
+                        if let Some(prob) =
+                            self.piece_prob(pc, k == 0, k + 1 == n, to, perp, s, tables)
+                        {
+                            p_d = p_d.max(prob);
+                        }
+                    }
+                }
+            }
+            q *= (1.0 - p_d) / (1.0 - pf);
+        }
+        q
+    }
+
+    /// A source was declared (several sources): from now on the readings
+    /// it accounts for are explained, and no further source is sought
+    /// within `source_separation_m` of it. The grid is rebuilt from every
+    /// stored reading, [`REBUILD_PER_CALL`] per [`SourceMap::catch_up`];
+    /// until it holds them all there is no estimate. Allocation-free.
+    pub fn explain(&mut self, at: V2, region_m2: f64) {
+        if self.store.capacity() == 0 || self.n_explainers >= MAX_SOURCES {
+            return;
+        }
+        let sep = self.cfg.source_separation_m;
+        let radius_m = (region_m2.max(0.0) / std::f64::consts::PI)
+            .sqrt()
+            .clamp(self.cfg.cell_m, sep.max(self.cfg.cell_m));
+        self.explainers[self.n_explainers] = Explainer { at, radius_m };
+        self.n_explainers += 1;
+        for j in 0..self.ny {
+            for i in 0..self.nx {
+                if (self.centre(i, j) - at).norm() <= sep {
+                    self.excluded[j * self.nx + i] = true;
+                }
+            }
+        }
+        self.logp.fill(0.0);
+        self.detections = 0;
+        self.non_detections = 0;
+        self.explained_detections = 0;
+        self.estimate = None;
+        self.anchor = None;
+        // The tables evolve with the readings as they did the first time.
+        self.table_speed = 0.0;
+        self.table_altitude = 0.0;
+        self.applied = 0;
+    }
+
+    /// Sources the map explains readings with.
+    pub fn explained_sources(&self) -> usize {
+        self.n_explainers
+    }
+
+    /// Detecting readings the declared sources explain (not counted in
+    /// the estimate's `detections`).
+    pub fn explained_detections(&self) -> u32 {
+        self.explained_detections
+    }
+
     /// Recompute the estimate (every cell: call it at a low rate) and
     /// follow its stability. `t` is the sample time.
     pub fn update_estimate(&mut self, t: Nanos) -> Option<MapEstimate> {
-        let peak = self.logp.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        // Cells near a declared source are that source: the estimate is
+        // of the next one, among the others.
+        let excluded = |k: usize| self.excluded.get(k).copied().unwrap_or(false);
+        let peak = self
+            .logp
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| !excluded(*k))
+            .map(|(_, l)| *l)
+            .fold(f64::NEG_INFINITY, f64::max);
         if !peak.is_finite() {
             self.estimate = None;
             return None;
         }
         self.peak = peak;
         let (mut z, mut sx, mut sy) = (0.0, 0.0, 0.0);
+        let mut included = 0usize;
         let kappa = self.cfg.region_tempering;
         let mut best = None;
         for j in 0..self.ny {
             for i in 0..self.nx {
                 let k = j * self.nx + i;
+                if excluded(k) {
+                    self.region_logp[k] = 0.0;
+                    continue;
+                }
+                included += 1;
                 let l = self.logp[k] - peak;
                 if l == 0.0 && best.is_none() {
                     best = Some((i, j));
@@ -636,7 +948,7 @@ impl SourceMap {
             .count();
         let cell = self.cfg.cell_m;
         let best = best.unwrap_or((0, 0));
-        let evidence_nats = peak + (z / (self.nx * self.ny) as f64).ln();
+        let evidence_nats = peak + (z / included.max(1) as f64).ln();
         let est = MapEstimate {
             map: self.centre(best.0, best.1),
             mean: V2::new(sx / z, sy / z),
@@ -700,7 +1012,18 @@ impl SourceMap {
             nx: self.nx,
             ny: self.ny,
             cell_m: self.cfg.cell_m,
-            relative: self.logp.iter().map(|l| (l - peak).exp()).collect(),
+            relative: self
+                .logp
+                .iter()
+                .enumerate()
+                .map(|(k, l)| {
+                    if self.excluded.get(k).copied().unwrap_or(false) {
+                        0.0
+                    } else {
+                        (l - peak).exp()
+                    }
+                })
+                .collect(),
             in_region: self
                 .region_logp
                 .iter()
@@ -769,16 +1092,20 @@ impl SourceMap {
         self.region_logp[j * self.nx + i] > e.region_floor
     }
 
-    /// A source was declared: the readings it accounts for are explained
-    /// from now on.
-    pub fn explain(&mut self, _d: &crate::Declared) {}
-
     /// The `map` rule: enough detections, a small region, an estimate that
     /// has stayed within `stable_m` for `stable_s`.
     pub fn ready_to_declare(&self, t: Nanos) -> bool {
         let (Some(e), Some((_, since))) = (self.estimate, self.anchor) else {
             return false;
         };
+        if self.rebuilding() {
+            return false;
+        }
+        // A further source needs evidence that it is there at all: the
+        // first is known to be (the mission is about it).
+        if self.n_explainers > 0 && e.evidence_nats < self.cfg.extra_source_evidence_nats {
+            return false;
+        }
         let stable_s = t.saturating_sub(since).as_secs_f64();
         e.detections >= self.cfg.min_detections
             && ((e.region_m2 <= self.cfg.declare_region_m2 && stable_s >= self.cfg.stable_s)
