@@ -2,7 +2,7 @@
 """Watch a running cpt stack from Python, over iceoryx2 (PyPI `iceoryx2==0.10.0`).
 
 Subscribes to `cpt/status` (the executive's status, once per sample) and
-prints one line per message: mission time, behavior, detections, the
+prints one line per message: mission time, behavior, detections, every
 declaration. The domain's iceoryx2 configuration comes from
 `cpt ipc-config` (run as the stack's user: the prefix holds its salt).
 
@@ -20,7 +20,7 @@ import time
 
 # The wire types, generated from the Rust ones (`cpt python-types`).
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from cpt_wire import BEHAVIOR, SERVICES, StatusMsg  # noqa: E402
+from cpt_wire import BEHAVIOR, MAX_SOURCES, SERVICES, StatusMsg  # noqa: E402
 
 BEHAVIORS = [BEHAVIOR[code] for code in sorted(BEHAVIOR)]
 
@@ -30,6 +30,10 @@ def describe(s: StatusMsg) -> str:
     line = f"t {s.header.t_ns / 1e9:8.1f} s  {behavior:<11} detections {s.detections:5}"
     if s.declared:
         line += f"  declared ({s.declared_x_m:.1f}, {s.declared_y_m:.1f}) m"
+    # Every declaration after the first (StatusMsg.v3's decl_* arrays).
+    for i in range(1, min(s.n_declared, MAX_SOURCES)):
+        x, y = s.decl_xy_m[i]
+        line += f"  declared #{i + 1} ({x:.1f}, {y:.1f}) m"
     if s.map_valid:
         line += f"  map mean ({s.map_mean_x_m:.1f}, {s.map_mean_y_m:.1f}) m, region {s.map_region_m2:.0f} m2"
     return line

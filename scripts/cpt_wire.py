@@ -21,6 +21,8 @@ import ctypes
 
 # Declaration list entries in StatusMsg.list_head.
 STATUS_LIST_HEAD = 3
+# Entries of StatusMsg's decl_* arrays and of Truth.source_xy_m.
+MAX_SOURCES = 4
 # Most cells of the compact map grid along x.
 MAP_GRID_MAX_X = 128
 # Most cells of the compact map grid along y.
@@ -320,7 +322,7 @@ class RelayClock(ctypes.Structure):
 
 
 class Truth(ctypes.Structure):
-    """`cpt::Truth.v1` (104 bytes, alignment 8)."""
+    """`cpt::Truth.v2` (168 bytes, alignment 8)."""
 
     _fields_ = [
         ("header", Header),
@@ -333,6 +335,8 @@ class Truth(ctypes.Structure):
         ("flow_e", ctypes.c_double),
         ("flow_n", ctypes.c_double),
         ("safe_action", ctypes.c_bool),
+        ("n_sources", ctypes.c_uint8),
+        ("source_xy_m", (ctypes.c_double * 2) * 4),
     ]
     # Rust's layout: (field, offset, size, Rust type).
     RUST_LAYOUT = (
@@ -346,13 +350,15 @@ class Truth(ctypes.Structure):
         ("flow_e", 80, 8, "f64"),
         ("flow_n", 88, 8, "f64"),
         ("safe_action", 96, 1, "bool"),
+        ("n_sources", 97, 1, "u8"),
+        ("source_xy_m", 104, 64, "[[f64; 2]; 4]"),
     )
-    RUST_SIZE = 104
+    RUST_SIZE = 168
     RUST_ALIGN = 8
 
     @staticmethod
     def type_name() -> str:
-        return "cpt::Truth.v1"
+        return "cpt::Truth.v2"
 
 
 class Vector2(ctypes.Structure):
@@ -484,7 +490,7 @@ class CommandMsg(ctypes.Structure):
 
 
 class StatusMsg(ctypes.Structure):
-    """`cpt::StatusMsg.v2` (208 bytes, alignment 8)."""
+    """`cpt::StatusMsg.v3` (376 bytes, alignment 8)."""
 
     _fields_ = [
         ("header", Header),
@@ -511,6 +517,12 @@ class StatusMsg(ctypes.Structure):
         ("map_peak_y_m", ctypes.c_double),
         ("map_region_m2", ctypes.c_double),
         ("map_detections", ctypes.c_uint32),
+        ("n_declared", ctypes.c_uint8),
+        ("decl_low_confidence", ctypes.c_bool * 4),
+        ("decl_xy_m", (ctypes.c_double * 2) * 4),
+        ("decl_region_m2", ctypes.c_double * 4),
+        ("decl_confidence", ctypes.c_double * 4),
+        ("decl_t_ns", ctypes.c_uint64 * 4),
     ]
     # Rust's layout: (field, offset, size, Rust type).
     RUST_LAYOUT = (
@@ -538,13 +550,19 @@ class StatusMsg(ctypes.Structure):
         ("map_peak_y_m", 184, 8, "f64"),
         ("map_region_m2", 192, 8, "f64"),
         ("map_detections", 200, 4, "u32"),
+        ("n_declared", 204, 1, "u8"),
+        ("decl_low_confidence", 205, 4, "[bool; 4]"),
+        ("decl_xy_m", 216, 64, "[[f64; 2]; 4]"),
+        ("decl_region_m2", 280, 32, "[f64; 4]"),
+        ("decl_confidence", 312, 32, "[f64; 4]"),
+        ("decl_t_ns", 344, 32, "[u64; 4]"),
     )
-    RUST_SIZE = 208
+    RUST_SIZE = 376
     RUST_ALIGN = 8
 
     @staticmethod
     def type_name() -> str:
-        return "cpt::StatusMsg.v2"
+        return "cpt::StatusMsg.v3"
 
 
 class MapGridMsg(ctypes.Structure):

@@ -378,6 +378,13 @@ pub fn run(
             }
             last_pos = Some(p);
             run.source = V2::new(m.source_x_m, m.source_y_m);
+            // Every true source (none carried: the first, alone).
+            run.sources.clear();
+            run.sources
+                .extend(m.sources().iter().map(|&[x, y]| V2::new(x, y)));
+            if run.sources.is_empty() {
+                run.sources.push(run.source);
+            }
             run.flow_axis = V2::new(m.flow_e, m.flow_n);
             if behavior == Behavior::FlyBy {
                 let d = (p - run.source).norm();
@@ -410,6 +417,16 @@ pub fn run(
                     run.detections.push(p);
                 }
                 last_detections = m.detections;
+            }
+            // Every declaration, once, as the status first carries it.
+            for d in m.declarations().skip(run.declarations.len()) {
+                run.declarations.push(cpt_planner::Declared {
+                    at: V2::new(d.x_m, d.y_m),
+                    t: Nanos(d.t_ns),
+                    region_m2: d.region_m2,
+                    low_confidence: d.low_confidence,
+                    confidence: d.confidence,
+                });
             }
             if m.declared && run.declared.is_none() {
                 declared_t = Some(m.header.t_ns);

@@ -11,9 +11,19 @@ use cpt_planner::Event;
 use cpt_protocol::codes::{AbortCode, LatchRecord};
 use cpt_protocol::geo::LocalFrame;
 use cpt_protocol::wire::{MapGridMsg, Process, StatusMsg};
+use cpt_protocol::MAX_SOURCES;
 
 const TRUE_SOURCE_RGBA: [f64; 4] = [0.1, 0.8, 0.2, 1.0];
 const DECLARED_RGBA: [f64; 4] = [1.0, 0.6, 0.0, 1.0];
+/// Scene entity of each declared source, by index.
+const DECLARED_IDS: [&str; MAX_SOURCES] = [
+    "declared_source",
+    "declared_source_1",
+    "declared_source_2",
+    "declared_source_3",
+];
+/// Height of a declared source's label above its sphere.
+const DECLARED_LABEL_Z_M: f64 = 4.0;
 
 /// Where encoded messages go.
 pub trait Output {
@@ -85,14 +95,15 @@ impl<O: Output> Encoder<O> {
         if let Some([x, y]) = meta.true_source_m {
             self.write_location(Topic::TrueSourceLocation, 0, x, y);
         }
-        self.scene(0, meta, None);
+        self.scene(0, meta, &[]);
     }
 
     /// The whole scene at mission time `t_ns`: the OpArea and the cage
-    /// abort line (`meta.area`), the true source, the declared source. A
-    /// log has it once at the start (and the declared source when it
-    /// comes); a live view sends it again for clients that join late.
-    pub fn scene(&mut self, t_ns: u64, meta: &LogMeta, declared: Option<[f64; 2]>) {
+    /// abort line (`meta.area`), the true source, every declared source
+    /// (`declared`, in order; at most `MAX_SOURCES`). A log has it once at
+    /// the start (and each declared source when it comes); a live view
+    /// sends it again for clients that join late.
+    pub fn scene(&mut self, t_ns: u64, meta: &LogMeta, declared: &[[f64; 2]]) {
         let mut entities = Vec::new();
         if let Some(([x0, x1, y0, y1], cage)) = meta.area {
             let white = [0.9, 0.9, 0.9, 1.0];
@@ -113,22 +124,48 @@ impl<O: Output> Encoder<O> {
         if let Some([x, y]) = meta.true_source_m {
             entities.push(self.sphere("true_source", 0, x, y, TRUE_SOURCE_RGBA));
         }
-        if let Some([x, y]) = declared.filter(|[x, y]| x.is_finite() && y.is_finite()) {
-            entities.push(self.sphere("declared_source", t_ns, x, y, DECLARED_RGBA));
+        for (i, &[x, y]) in declared.iter().enumerate().take(MAX_SOURCES) {
+            if x.is_finite() && y.is_finite() {
+                entities.push(self.declared_entity(t_ns, i, x, y));
+            }
         }
         if !entities.is_empty() {
             self.write_scene(t_ns, entities);
         }
     }
 
-    /// The declared source at `(x, y)`: its LocationFix and its sphere in
-    /// the scene.
-    pub fn declared_source(&mut self, t_ns: u64, x_m: f64, y_m: f64) {
+    /// Declared source `index` (0 the first) at `(x, y)`: its LocationFix
+    /// and its sphere in the scene, labelled with its number (entity
+    /// `declared_source` for the first, `declared_source_<index>` for the
+    /// others, so each stays in the scene when the next comes). An index
+    /// past `MAX_SOURCES` is not drawn.
+    pub fn declared_source(&mut self, t_ns: u64, index: usize, x_m: f64, y_m: f64) {
+        if index >= MAX_SOURCES {
+            return;
+        }
         self.write_location(Topic::DeclaredLocation, t_ns, x_m, y_m);
         if x_m.is_finite() && y_m.is_finite() {
-            let e = self.sphere("declared_source", t_ns, x_m, y_m, DECLARED_RGBA);
+            let e = self.declared_entity(t_ns, index, x_m, y_m);
             self.write_scene(t_ns, vec![e]);
         }
+    }
+
+    /// The sphere of declared source `index` (below `MAX_SOURCES`), with
+    /// its number as a label and as metadata (`index`, 0 the first).
+    fn declared_entity(&self, t_ns: u64, index: usize, x_m: f64, y_m: f64) -> m::SceneEntity {
+        let id = DECLARED_IDS[index.min(MAX_SOURCES - 1)];
+        let mut e = self.sphere(id, t_ns, x_m, y_m, DECLARED_RGBA);
+        e.metadata
+            .push(serde_json::json!({"key": "index", "value": index.to_string()}));
+        e.texts.push(serde_json::json!({
+            "pose": m::Pose::at(x_m, y_m, DECLARED_LABEL_Z_M),
+            "billboard": true,
+            "font_size": 14.0,
+            "scale_invariant": true,
+            "color": m::Color::of(DECLARED_RGBA),
+            "text": format!("declared {}", index + 1),
+        }));
+        e
     }
 
     /// A `foxglove.LocationFix` of local position `(x, y)` at mission time
@@ -294,13 +331,14 @@ impl<O: Output> Encoder<O> {
             }
             Entry::Command(c) => self.write_ser(Topic::Command, c.t_ns, c.stamp_ns, c),
             Entry::Status(s) => {
-                let v = status(s);
+                let mut decl = [m::StatusDeclaration::default(); MAX_SOURCES];
+                let v = status(s, &mut decl);
                 self.write_ser(Topic::Status, s.header.t_ns, s.header.stamp_ns, &v);
             }
             Entry::Event { t_ns, event } => {
                 self.write_event(*t_ns, event);
-                if let Event::SourceDeclared { at, .. } = event {
-                    self.declared_source(*t_ns, at.x, at.y);
+                if let Event::SourceDeclared { at, index, .. } = event {
+                    self.declared_source(*t_ns, usize::from(*index), at.x, at.y);
                 }
             }
             Entry::ListPoint {
@@ -537,7 +575,21 @@ const INVALID_CODE: &str = "invalid_code";
 /// local frame, x east, y north.
 const FRAME: &str = "local";
 
-fn status(s: &StatusMsg) -> m::Status {
+/// The status's JSON; its declarations are written into `decl`.
+fn status<'a>(s: &StatusMsg, decl: &'a mut [m::StatusDeclaration; MAX_SOURCES]) -> m::Status<'a> {
+    let mut n = 0;
+    for d in s.declarations() {
+        decl[n] = m::StatusDeclaration {
+            index: d.index,
+            x_m: d.x_m,
+            y_m: d.y_m,
+            t_ns: d.t_ns,
+            region_m2: d.region_m2,
+            confidence: d.confidence,
+            low_confidence: d.low_confidence,
+        };
+        n += 1;
+    }
     m::Status {
         t_ns: s.header.t_ns,
         behavior: Behavior::try_from(s.behavior).map_or(INVALID_CODE, Behavior::name),
@@ -562,5 +614,6 @@ fn status(s: &StatusMsg) -> m::Status {
         map_peak_y_m: s.map_peak_y_m,
         map_region_m2: s.map_region_m2,
         map_detections: s.map_detections,
+        declarations: &decl[..n],
     }
 }

@@ -41,6 +41,7 @@ use serde::{Deserialize, Serialize};
 
 use cpt_planner::{Behavior, Event, Output, Planner, V2};
 use cpt_protocol::wire::STATUS_LIST_HEAD;
+use cpt_protocol::MAX_SOURCES;
 
 pub use encode::{Encoder, Output as EncoderOutput};
 pub use messages::schema;
@@ -281,7 +282,7 @@ pub fn push_events(log: &LogWriter, t_ns: u64, out: &Output, planner: &Planner) 
 }
 
 /// Fold one tick's output into the running status (counters, list head,
-/// declaration, faults).
+/// every declaration, faults). Allocation-free.
 pub fn update_status(st: &mut StatusMsg, planner: &Planner, out: &Output) {
     st.behavior = out.behavior as u8;
     st.cage_active = out.cage_active;
@@ -309,6 +310,15 @@ pub fn update_status(st: &mut StatusMsg, planner: &Planner, out: &Output) {
         st.declared = true;
         st.declared_x_m = d.x;
         st.declared_y_m = d.y;
+    }
+    let declarations = planner.declarations();
+    st.n_declared = declarations.len().min(MAX_SOURCES) as u8;
+    for (i, d) in declarations.iter().take(MAX_SOURCES).enumerate() {
+        st.decl_xy_m[i] = [d.at.x, d.at.y];
+        st.decl_t_ns[i] = d.t.0;
+        st.decl_region_m2[i] = d.region_m2;
+        st.decl_confidence[i] = d.confidence;
+        st.decl_low_confidence[i] = d.low_confidence;
     }
     st.faults = planner
         .active_faults()

@@ -19,7 +19,7 @@ pub fn schema(t: Topic) -> Value {
     let s = match t {
         Topic::Sample => schema_for!(SampleRecord),
         Topic::Command => schema_for!(CommandRecord),
-        Topic::Status => schema_for!(Status),
+        Topic::Status => schema_for!(Status<'static>),
         Topic::Behavior => schema_for!(Switch),
         Topic::Detection => schema_for!(Detection),
         Topic::DeclarationPoint => schema_for!(DeclarationPoint),
@@ -233,9 +233,28 @@ pub struct LogLine<'a> {
     pub line: u32,
 }
 
-/// `/cpt/status`: the executive's status after a tick.
+/// One declaration in `/cpt/status` (`StatusMsg`'s `decl_*` entries).
+#[derive(Clone, Copy, Debug, Default, Serialize, JsonSchema)]
+pub struct StatusDeclaration {
+    /// Which of the mission's declarations (0 the first).
+    pub index: u8,
+    pub x_m: f64,
+    pub y_m: f64,
+    /// Sample time of the declaration.
+    pub t_ns: u64,
+    /// The map's 95 % region at the declaration, m² (0 without a map).
+    pub region_m2: f64,
+    /// Probability of a source there against none.
+    pub confidence: f64,
+    /// Declared at `declaration.at_time_s`, without the rule agreeing.
+    pub low_confidence: bool,
+}
+
+/// `/cpt/status`: the executive's status after a tick. `declared`,
+/// `declared_x_m`/`declared_y_m` and `declared_low_confidence` are the
+/// first declaration; `declarations` lists every one.
 #[derive(Debug, Serialize, JsonSchema)]
-pub struct Status {
+pub struct Status<'a> {
     pub t_ns: u64,
     pub behavior: &'static str,
     pub cage_active: bool,
@@ -260,6 +279,8 @@ pub struct Status {
     pub map_peak_y_m: f64,
     pub map_region_m2: f64,
     pub map_detections: u32,
+    /// Every declaration so far, in order (at most `MAX_SOURCES`).
+    pub declarations: &'a [StatusDeclaration],
 }
 
 /// `/cpt/behavior`: a switch of behavior.

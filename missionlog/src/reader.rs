@@ -85,6 +85,17 @@ pub struct Declared {
     /// (false in logs written before it was recorded).
     #[serde(default)]
     pub low_confidence: bool,
+    /// Which of the mission's declarations (0 the first; absent in logs
+    /// written before several were possible: their one declaration).
+    #[serde(default)]
+    pub index: Option<u8>,
+    /// The map's 95 % region at the declaration, m² (0 without a map;
+    /// absent in older logs).
+    #[serde(default)]
+    pub region_m2: Option<f64>,
+    /// Probability of a source there against none (absent in older logs).
+    #[serde(default)]
+    pub confidence: Option<f64>,
 }
 
 /// An abort: the watchdog's latched abort or the planner's cage abort.
@@ -141,7 +152,10 @@ pub struct MissionLog {
     pub episode_ends: Vec<EpisodeEnd>,
     /// The declaration list as last logged, most upflow first.
     pub declaration_list: Vec<(f64, f64)>,
+    /// The first declared source (`declarations[0]`).
     pub declaration: Option<Declared>,
+    /// Every declared source, in the order they were declared.
+    pub declarations: Vec<Declared>,
     pub aborts: Vec<AbortRecord>,
     /// Other planner events (cage override, cloverleaf, faults), as logged.
     pub events: Vec<(u64, Value)>,
@@ -386,7 +400,11 @@ fn decode(log: &mut MissionLog, topic: Topic, t_ns: u64, data: &[u8]) -> Result<
             let l: ListRecord = de(data)?;
             log.declaration_list = l.points.iter().map(|p| (p.x_m, p.y_m)).collect();
         }
-        Topic::Declaration => log.declaration = Some(Declared { t_ns, ..de(data)? }),
+        Topic::Declaration => {
+            let d = Declared { t_ns, ..de(data)? };
+            log.declaration.get_or_insert(d);
+            log.declarations.push(d);
+        }
         Topic::Abort => log.aborts.push(AbortRecord { t_ns, ..de(data)? }),
         Topic::Event => log.events.push((t_ns, de(data)?)),
         Topic::LoopStats => log.loop_stats.push((t_ns, de(data)?)),

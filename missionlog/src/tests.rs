@@ -739,3 +739,123 @@ fn a_new_run_starts_unlatched_for_the_abort_source() {
         }
     }
 }
+
+/// A mission that declares three sources: the status carries all three
+/// (positions, times, regions, confidences, flags), `/cpt/status` and
+/// `/cpt/declaration` log them in order with their indices, the scene
+/// draws three labelled spheres, and the reader gives them back.
+#[test]
+fn three_declarations_reach_the_status_the_log_and_the_scene() {
+    use cpt_planner::scripted::{CorridorPlume, ScriptedMission};
+    let cfg_path = cpt_testkit::config_dir().join("mission.toml");
+    let mut cfg = cpt_protocol::MissionConfig::load(&cfg_path).unwrap();
+    cfg.declaration.max_sources = 3;
+    cfg.declaration.at_time_s = None;
+    let mut plume = CorridorPlume::new(V2::new(-100.0, 25.0), 135.0, 11);
+    plume.gaps[0] = (60.0, 72.0);
+    let mut mission = ScriptedMission::new(&cfg, Some(plume), V2::zeros());
+    let path = temp_path("three-declarations");
+    let w = LogWriter::create(&path, &meta(), Overflow::Wait).unwrap();
+    let mut status = StatusMsg::default();
+    let mut statuses = Vec::new();
+    for _ in 0..40_000 {
+        let tick = mission.step();
+        let t_ns = tick.t.0;
+        push_events(&w, t_ns, &tick.output, &mission.planner);
+        update_status(&mut status, &mission.planner, &tick.output);
+        status.header.t_ns = t_ns;
+        if status.n_declared as usize > statuses.len() {
+            statuses.push(status);
+            w.push(Entry::Status(status));
+        }
+        mission.planner.post_step();
+        if mission.planner.declarations().len() == 3 {
+            break;
+        }
+    }
+    w.finish().unwrap();
+    let decl = mission.planner.declarations();
+    assert_eq!(decl.len(), 3, "the scripted mission declares three times");
+    let last = statuses.last().unwrap();
+    assert_eq!(last.n_declared, 3);
+    // The first declaration keeps the v2 fields.
+    assert!(last.declared);
+    assert_eq!(
+        (last.declared_x_m, last.declared_y_m),
+        (decl[0].at.x, decl[0].at.y)
+    );
+    for (i, d) in decl.iter().enumerate() {
+        let s = last.declaration(i).unwrap();
+        assert_eq!(s.index as usize, i);
+        assert_eq!((s.x_m, s.y_m, s.t_ns), (d.at.x, d.at.y, d.t.0));
+        assert_eq!((s.region_m2, s.confidence), (d.region_m2, d.confidence));
+        assert_eq!(s.low_confidence, d.low_confidence);
+    }
+    assert!(decl[0].t < decl[1].t && decl[1].t < decl[2].t);
+
+    let bytes = std::fs::read(&path).unwrap();
+    let mut status_json = Vec::new();
+    let mut declarations = Vec::new();
+    let mut declared_ids = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        match m.channel.topic.as_str() {
+            "/cpt/status" => status_json.push(v),
+            "/cpt/declaration" => declarations.push(v),
+            "/cpt/scene" => {
+                for e in v["entities"].as_array().unwrap() {
+                    if e["id"].as_str().unwrap().starts_with("declared_source") {
+                        declared_ids.push((
+                            e["id"].as_str().unwrap().to_string(),
+                            e["metadata"][0]["value"].as_str().unwrap().to_string(),
+                            e["texts"][0]["text"].as_str().unwrap().to_string(),
+                        ));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    let listed = status_json.last().unwrap()["declarations"]
+        .as_array()
+        .unwrap();
+    assert_eq!(listed.len(), 3);
+    for (i, (j, d)) in listed.iter().zip(decl).enumerate() {
+        assert_eq!(j["index"], i);
+        assert_eq!(j["x_m"].as_f64().unwrap(), d.at.x);
+        assert_eq!(j["t_ns"].as_u64().unwrap(), d.t.0);
+        assert_eq!(j["confidence"].as_f64().unwrap(), d.confidence);
+    }
+    // Each status lists the declarations made so far.
+    let counts: Vec<usize> = status_json
+        .iter()
+        .map(|s| s["declarations"].as_array().unwrap().len())
+        .collect();
+    assert_eq!(counts, [1, 2, 3]);
+    let indices: Vec<u64> = declarations
+        .iter()
+        .map(|d| d["index"].as_u64().unwrap())
+        .collect();
+    assert_eq!(indices, [0, 1, 2]);
+    assert_eq!(
+        declared_ids,
+        [
+            ("declared_source".into(), "0".into(), "declared 1".into()),
+            ("declared_source_1".into(), "1".into(), "declared 2".into()),
+            ("declared_source_2".into(), "2".into(), "declared 3".into()),
+        ]
+    );
+    let log = read(&path).unwrap();
+    assert_eq!(log.declarations.len(), 3);
+    assert_eq!(log.declaration, Some(log.declarations[0]), "the first");
+    for (r, d) in log.declarations.iter().zip(decl) {
+        assert_eq!((r.x_m, r.y_m, r.t_ns), (d.at.x, d.at.y, d.t.0));
+        assert_eq!(r.confidence, Some(d.confidence));
+    }
+    assert_eq!(
+        log.declarations.iter().map(|d| d.index).collect::<Vec<_>>(),
+        [Some(0), Some(1), Some(2)]
+    );
+    let _ = std::fs::remove_dir_all(path.parent().unwrap());
+}

@@ -123,6 +123,11 @@ import ctypes
             "Declaration list entries in StatusMsg.list_head.",
         ),
         (
+            "MAX_SOURCES",
+            crate::MAX_SOURCES,
+            "Entries of StatusMsg's decl_* arrays and of Truth.source_xy_m.",
+        ),
+        (
             "MAP_GRID_MAX_X",
             MAP_GRID_MAX_X,
             "Most cells of the compact map grid along x.",

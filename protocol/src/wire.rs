@@ -146,13 +146,14 @@ pub const SIM_STREAMS: usize = 3;
 /// the planner.
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cpt::Truth.v1")]
+#[type_name("cpt::Truth.v2")]
 pub struct Truth {
     pub header: Header,
     pub x_m: f64,
     pub y_m: f64,
     pub heading_deg: f64,
     pub speed_mps: f64,
+    /// The first true source (`source_xy_m[0]`), for readers of v1.
     pub source_x_m: f64,
     pub source_y_m: f64,
     /// Unit vector of the mean flow (downflow).
@@ -160,6 +161,11 @@ pub struct Truth {
     pub flow_n: f64,
     /// The vehicle is obeying an abort (safe action).
     pub safe_action: bool,
+    /// True sources in the world (at most [`crate::MAX_SOURCES`]); the
+    /// first `n_sources` entries of `source_xy_m` are meaningful.
+    pub n_sources: u8,
+    /// Every true source (x, y), local frame, in the world's order.
+    pub source_xy_m: [[f64; 2]; crate::MAX_SOURCES],
 }
 
 crate::wire_layout!(Truth {
@@ -172,8 +178,33 @@ crate::wire_layout!(Truth {
     source_y_m,
     flow_e,
     flow_n,
-    safe_action
+    safe_action,
+    n_sources,
+    source_xy_m
 });
+
+impl Truth {
+    /// The true sources it carries (a count past [`crate::MAX_SOURCES`]
+    /// reads as all of the array).
+    pub fn sources(&self) -> &[[f64; 2]] {
+        &self.source_xy_m[..usize::from(self.n_sources).min(crate::MAX_SOURCES)]
+    }
+
+    /// Fill the sources from `xy` (beyond [`crate::MAX_SOURCES`] they are
+    /// dropped), the first also into `source_x_m`/`source_y_m`.
+    pub fn set_sources(&mut self, xy: impl IntoIterator<Item = [f64; 2]>) {
+        let mut n = 0;
+        for p in xy.into_iter().take(crate::MAX_SOURCES) {
+            self.source_xy_m[n] = p;
+            n += 1;
+        }
+        self.n_sources = n as u8;
+        if let Some(&[x, y]) = self.source_xy_m[..n].first() {
+            self.source_x_m = x;
+            self.source_y_m = y;
+        }
+    }
+}
 
 /// The fixed-rate sample, as published by `cpt-sensors`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
@@ -243,9 +274,14 @@ impl CommandMsg {
 pub const STATUS_LIST_HEAD: usize = 3;
 
 /// The executive's status, once per sample.
+///
+/// `declared`, `declared_x_m`/`declared_y_m` and `declared_low_confidence`
+/// are the first declaration (as in v2); `n_declared` and the `decl_*`
+/// arrays carry every declaration of the mission, in order (entry 0 is
+/// the first).
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cpt::StatusMsg.v2")]
+#[type_name("cpt::StatusMsg.v3")]
 pub struct StatusMsg {
     pub header: Header,
     /// `cpt_executive::Behavior as u8`.
@@ -282,6 +318,21 @@ pub struct StatusMsg {
     pub map_region_m2: f64,
     /// Detecting readings it has taken.
     pub map_detections: u32,
+    /// Sources declared so far (at most [`crate::MAX_SOURCES`]); the first
+    /// `n_declared` entries of each `decl_*` array are meaningful.
+    pub n_declared: u8,
+    /// Each declaration was made at `declaration.at_time_s` without the
+    /// rule agreeing.
+    pub decl_low_confidence: [bool; crate::MAX_SOURCES],
+    /// Each declared source (x, y), local frame.
+    pub decl_xy_m: [[f64; 2]; crate::MAX_SOURCES],
+    /// The map's 95 % region at each declaration, m² (0 without a map).
+    pub decl_region_m2: [f64; crate::MAX_SOURCES],
+    /// Probability of a source there against none (the planner's
+    /// `Declared::confidence`).
+    pub decl_confidence: [f64; crate::MAX_SOURCES],
+    /// Sample time of each declaration, ns.
+    pub decl_t_ns: [u64; crate::MAX_SOURCES],
 }
 
 crate::wire_layout!(StatusMsg {
@@ -308,8 +359,53 @@ crate::wire_layout!(StatusMsg {
     map_peak_x_m,
     map_peak_y_m,
     map_region_m2,
-    map_detections
+    map_detections,
+    n_declared,
+    decl_low_confidence,
+    decl_xy_m,
+    decl_region_m2,
+    decl_confidence,
+    decl_t_ns
 });
+
+/// One declaration as a [`StatusMsg`] carries it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StatusDeclaration {
+    /// Which of the mission's declarations (0 the first).
+    pub index: u8,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub t_ns: u64,
+    pub region_m2: f64,
+    pub confidence: f64,
+    pub low_confidence: bool,
+}
+
+impl StatusMsg {
+    /// Declarations it carries (a count past [`crate::MAX_SOURCES`] reads
+    /// as all of the arrays).
+    pub fn n_declarations(&self) -> usize {
+        usize::from(self.n_declared).min(crate::MAX_SOURCES)
+    }
+
+    /// Declaration `i` (0 the first), when it carries one.
+    pub fn declaration(&self, i: usize) -> Option<StatusDeclaration> {
+        (i < self.n_declarations()).then(|| StatusDeclaration {
+            index: i as u8,
+            x_m: self.decl_xy_m[i][0],
+            y_m: self.decl_xy_m[i][1],
+            t_ns: self.decl_t_ns[i],
+            region_m2: self.decl_region_m2[i],
+            confidence: self.decl_confidence[i],
+            low_confidence: self.decl_low_confidence[i],
+        })
+    }
+
+    /// Every declaration it carries, in order.
+    pub fn declarations(&self) -> impl Iterator<Item = StatusDeclaration> + '_ {
+        (0..self.n_declarations()).filter_map(|i| self.declaration(i))
+    }
+}
 
 /// Most cells of the compact map grid along x and along y.
 pub const MAP_GRID_MAX_X: usize = 128;
@@ -694,7 +790,10 @@ mod tests {
         // Spot checks against the struct, independent of the tables.
         let st = &StatusMsg::LAYOUT;
         assert_eq!(st.size, std::mem::size_of::<StatusMsg>());
-        assert_eq!(st.fields.len(), 24);
+        assert_eq!(st.fields.len(), 30);
+        let xy = st.fields.iter().find(|f| f.name == "decl_xy_m").unwrap();
+        assert_eq!(xy.dims.as_slice(), &[crate::MAX_SOURCES, 2]);
+        assert_eq!(xy.offset, std::mem::offset_of!(StatusMsg, decl_xy_m));
         let head = st.fields.iter().find(|f| f.name == "list_head").unwrap();
         assert_eq!(head.dims.as_slice(), &[STATUS_LIST_HEAD, 2]);
         assert!(matches!(head.elem, Elem::Prim(Prim::F64)));
@@ -712,6 +811,39 @@ mod tests {
             names,
             ["Header", "Vector2", "Scalar", "SensorSample", "SampleMsg"]
         );
+    }
+
+    #[test]
+    fn truth_carries_every_source_and_the_first_in_its_v1_fields() {
+        let mut t = Truth::default();
+        t.set_sources([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]]);
+        assert_eq!(t.sources(), &[[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]]);
+        assert_eq!((t.source_x_m, t.source_y_m), (1.0, 2.0));
+        // More than fit: the first MAX_SOURCES.
+        t.set_sources((0..9).map(|i| [f64::from(i), 0.0]));
+        assert_eq!(t.sources().len(), crate::MAX_SOURCES);
+        assert_eq!(t.sources()[3], [3.0, 0.0]);
+        // A count no publisher writes reads as the whole array, no panic.
+        t.n_sources = 200;
+        assert_eq!(t.sources().len(), crate::MAX_SOURCES);
+    }
+
+    #[test]
+    fn a_status_count_past_the_arrays_reads_as_all_of_them() {
+        let mut s = StatusMsg {
+            n_declared: 2,
+            ..Default::default()
+        };
+        s.decl_xy_m[1] = [7.0, 8.0];
+        s.decl_low_confidence[1] = true;
+        let d: Vec<_> = s.declarations().collect();
+        assert_eq!(d.len(), 2);
+        assert_eq!((d[1].index, d[1].x_m, d[1].y_m), (1, 7.0, 8.0));
+        assert!(d[1].low_confidence && !d[0].low_confidence);
+        assert_eq!(s.declaration(2), None);
+        s.n_declared = u8::MAX;
+        assert_eq!(s.declarations().count(), crate::MAX_SOURCES);
+        assert_eq!(s.declaration(crate::MAX_SOURCES), None);
     }
 
     /// The check finds a table that skips bytes or misstates a size.

@@ -405,22 +405,21 @@ fn run(args: &Args) -> Result<(), String> {
             let src = world.source();
             let (fe, fn_) = world.mean_flow_unit();
             let t = world.time();
-            truth.send(
-                wire::Truth {
-                    x_m: v.x_m,
-                    y_m: v.y_m,
-                    heading_deg: v.heading_deg,
-                    speed_mps: v.speed_mps,
-                    source_x_m: src.x_m,
-                    source_y_m: src.y_m,
-                    flow_e: fe,
-                    flow_n: fn_,
-                    safe_action,
-                    ..Default::default()
-                },
-                t.0,
-                stamp,
-            );
+            let mut m = wire::Truth {
+                x_m: v.x_m,
+                y_m: v.y_m,
+                heading_deg: v.heading_deg,
+                speed_mps: v.speed_mps,
+                source_x_m: src.x_m,
+                source_y_m: src.y_m,
+                flow_e: fe,
+                flow_n: fn_,
+                safe_action,
+                ..Default::default()
+            };
+            // Every true source (the first is `world.source()`).
+            m.set_sources(world.sources().iter().map(|s| [s.x_m, s.y_m]));
+            truth.send(m, t.0, stamp);
         }
         let t = world.time();
         clock.send(

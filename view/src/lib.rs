@@ -175,7 +175,8 @@ impl EncoderOutput for LiveOut {
 struct Run {
     epoch: u64,
     enc: Encoder<LiveOut>,
-    declared: Option<[f64; 2]>,
+    /// Every declared source the status has said, in order.
+    declared: Vec<[f64; 2]>,
     abort_latched: bool,
     abort_gate: AbortGate,
     last_t: u64,
@@ -205,7 +206,7 @@ impl Follow {
                 *runs += 1;
                 r.enc.restart(&anchored());
                 r.epoch = h.epoch;
-                r.declared = None;
+                r.declared.clear();
                 r.abort_latched = false;
                 r.abort_gate = AbortGate::default();
                 r.last_t = h.t_ns;
@@ -216,7 +217,7 @@ impl Follow {
                 *self = Follow::Following(Box::new(Run {
                     epoch: h.epoch,
                     enc: Encoder::new(&anchored(), out),
-                    declared: None,
+                    declared: Vec::with_capacity(cpt_protocol::MAX_SOURCES),
                     abort_latched: false,
                     abort_gate: AbortGate::default(),
                     last_t: h.t_ns,
@@ -458,7 +459,7 @@ pub fn run(
         if last_scene.elapsed() >= SCENE_PERIOD {
             last_scene = Instant::now();
             if let Follow::Following(r) = &mut follow {
-                r.enc.scene(r.last_t, &meta, r.declared);
+                r.enc.scene(r.last_t, &meta, &r.declared);
             }
         }
     }
@@ -507,7 +508,7 @@ fn take_all(a: &mut Attached, entries: &mut Vec<(Header, Entry)>, follow: &Follo
     entries.sort_by_key(|(h, _)| h.t_ns);
 }
 
-/// Encode a batch on the clients' channels: each entry in its run; the
+/// Encode a batch on the clients' channels: each entry in its run; each
 /// declared source when the status first says where; of the watchdog's
 /// abort messages those its run's [`AbortGate`] passes.
 fn encode(entries: &[(Header, Entry)], follow: &mut Follow, meta: &LogMeta, runs: &mut u64) {
@@ -523,12 +524,11 @@ fn encode(entries: &[(Header, Entry)], follow: &mut Follow, meta: &LogMeta, runs
             }
             Entry::Status(s) => {
                 r.enc.entry(e);
-                if s.declared {
-                    let at = [s.declared_x_m, s.declared_y_m];
-                    if r.declared != Some(at) {
-                        r.declared = Some(at);
-                        r.enc.declared_source(h.t_ns, at[0], at[1]);
-                    }
+                // Each declaration once, when the status first carries it.
+                for d in s.declarations().skip(r.declared.len()) {
+                    r.declared.push([d.x_m, d.y_m]);
+                    r.enc
+                        .declared_source(h.t_ns, usize::from(d.index), d.x_m, d.y_m);
                 }
             }
             _ => r.enc.entry(e),
