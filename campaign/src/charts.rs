@@ -58,14 +58,19 @@ pub fn campaign(
 fn scatter(rows: &[Row], radius_m: f64, path: &Path) -> Result<(), PlotError> {
     let root = BitMapBackend::new(path, (900, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path, e))?;
+    // Every declaration against its matched true source (rows read back
+    // from shards of older files carry only the first's error).
     let pts: Vec<(f64, f64, &str)> = rows
         .iter()
-        .filter_map(|r| {
-            Some((
-                r.error_cross_flow_m?,
-                r.error_along_flow_m?,
-                r.scenario.as_str(),
-            ))
+        .flat_map(|r| {
+            let first = r
+                .error_cross_flow_m
+                .zip(r.error_along_flow_m)
+                .filter(|_| r.declaration_offsets_m.is_empty());
+            first
+                .into_iter()
+                .chain(r.declaration_offsets_m.iter().map(|&(a, c)| (c, a)))
+                .map(|(c, a)| (c, a, r.scenario.as_str()))
         })
         .collect();
     let lim = pts
@@ -76,7 +81,7 @@ fn scatter(rows: &[Row], radius_m: f64, path: &Path) -> Result<(), PlotError> {
     let mut chart = ChartBuilder::on(&root)
         .margin(15)
         .caption(
-            "declared source relative to the true source",
+            "each declared source relative to its true source",
             ("sans-serif", 22),
         )
         .x_label_area_size(45)

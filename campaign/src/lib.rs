@@ -103,17 +103,45 @@ pub struct Row {
     pub source_in_swath: Option<bool>,
     /// What the mission flew (drawn from the campaign ranges or fixed).
     pub geometry: Option<Geometry>,
+    /// True sources in the water.
+    #[serde(default = "one")]
+    pub sources: usize,
+    /// Sources the mission declared.
+    #[serde(default)]
+    pub declared_sources: usize,
+    /// True sources declared within the success radius, matched one to
+    /// one, nearest pair first.
+    #[serde(default)]
+    pub sources_found: usize,
+    /// Declarations farther than [`FALSE_DECLARATION_M`] from every true
+    /// source.
+    #[serde(default)]
+    pub phantom_declarations: usize,
+    /// Time of the last declaration (the first's is `time_to_declare_s`).
+    #[serde(default)]
+    pub time_to_last_declare_s: Option<f64>,
+    /// Each declaration against its matched true source: (along, across
+    /// the flow) m, for `declarations.png` (not a column of runs.csv).
+    #[serde(default)]
+    pub declaration_offsets_m: Vec<(f64, f64)>,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Row {
     pub fn new(scenario: &str, run: &MissionRun, radius_m: f64, swath_m: Option<f64>) -> Row {
         let e = run.errors();
         let start_dist = run.start_distance_m().unwrap_or(f64::NAN);
+        let score = run.score_sources(radius_m, FALSE_DECLARATION_M);
         Row {
             scenario: scenario.to_string(),
             seed: run.seed,
             outcome: run.outcome,
-            success: run.outcome == Outcome::Declared && e.is_some_and(|e| e.0 <= radius_m),
+            // Every source found (one source: its declaration within the
+            // radius, the figure single-source campaigns always reported).
+            success: run.outcome == Outcome::Declared && score.all_found(),
             error_m: e.map(|e| e.0),
             error_along_flow_m: e.map(|e| e.1),
             error_cross_flow_m: e.map(|e| e.2),
@@ -134,7 +162,18 @@ impl Row {
             source_in_map_region: run.source_in_map_region,
             source_in_swath: swath_m.zip(run.flyby_closest_m).map(|(w, d)| d <= w),
             geometry: run.geometry,
+            sources: score.sources,
+            declared_sources: score.declared,
+            sources_found: score.found,
+            phantom_declarations: score.phantoms,
+            time_to_last_declare_s: score.time_to_last_s,
+            declaration_offsets_m: score.offsets,
         }
+    }
+
+    /// As many declarations as true sources.
+    pub fn count_correct(&self) -> bool {
+        self.declared_sources == self.sources
     }
 }
 
@@ -198,10 +237,35 @@ pub struct Stats {
     /// Missions that flew a Fly-By with a swath whose true source lay in
     /// it, over those missions.
     pub source_in_swath_fraction: Option<f64>,
+    /// Missions in which every true source was found (one source: the
+    /// declaration lay within the success radius).
     pub successes: usize,
+    /// `successes` over all: equals `all_found_fraction`.
     pub success_rate: f64,
     pub success_ci95: [f64; 2],
+    /// Declarations farther than `false_declaration_m` from every true
+    /// source (equals `phantom_declarations`; one source: missions that
+    /// declared that far off).
     pub false_declarations: usize,
+    /// True sources over every mission.
+    pub sources: usize,
+    /// Declarations over every mission.
+    pub declared_sources: usize,
+    /// True sources declared within the success radius (matched one to
+    /// one), over every mission.
+    pub sources_found: usize,
+    /// `sources_found / sources`.
+    pub source_success_rate: f64,
+    pub source_success_ci95: [f64; 2],
+    /// Missions in which every true source was found, over all.
+    pub all_found_fraction: f64,
+    /// Declarations farther than `false_declaration_m` from every true
+    /// source.
+    pub phantom_declarations: usize,
+    /// Missions that declared as many sources as there were, over all.
+    pub count_correct_fraction: f64,
+    /// Time to the last declaration of each mission that declared.
+    pub time_to_last_declare_s: Spread,
     pub aborted: usize,
     pub timeouts: usize,
     pub error_m: Spread,
@@ -230,6 +294,9 @@ impl Stats {
             .filter(|r| r.outcome == Outcome::Declared)
             .count();
         let frac = |k: usize| if n > 0 { k as f64 / n as f64 } else { 0.0 };
+        let sources: usize = rows.iter().map(|r| r.sources).sum();
+        let found: usize = rows.iter().map(|r| r.sources_found).sum();
+        let phantoms: usize = rows.iter().map(|r| r.phantom_declarations).sum();
         Stats {
             runs: n,
             declared,
@@ -241,10 +308,20 @@ impl Stats {
             successes,
             success_rate: frac(successes),
             success_ci95: wilson95(successes, n),
-            false_declarations: rows
-                .iter()
-                .filter(|r| r.error_m.is_some_and(|e| e > FALSE_DECLARATION_M))
-                .count(),
+            false_declarations: phantoms,
+            sources,
+            declared_sources: rows.iter().map(|r| r.declared_sources).sum(),
+            sources_found: found,
+            source_success_rate: if sources > 0 {
+                found as f64 / sources as f64
+            } else {
+                0.0
+            },
+            source_success_ci95: wilson95(found, sources),
+            all_found_fraction: frac(successes),
+            phantom_declarations: phantoms,
+            count_correct_fraction: frac(rows.iter().filter(|r| r.count_correct()).count()),
+            time_to_last_declare_s: Spread::of(rows.iter().map(|r| r.time_to_last_declare_s)),
             aborted: rows
                 .iter()
                 .filter(|r| r.outcome == Outcome::Aborted)
@@ -503,6 +580,16 @@ pub fn table(per: &BTreeMap<String, Stats>, overall: &Stats) -> String {
         "err p90",
         "t_decl p50"
     );
+    // Several sources: their columns after the single-source ones.
+    let multi = overall.sources > overall.runs;
+    if multi {
+        t.pop();
+        let _ = writeln!(
+            t,
+            " {:>8} {:>8} {:>6} {:>9}",
+            "src ok", "count ok", "phant", "t_last p50"
+        );
+    }
     let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
     let overall_name = "overall".to_string();
     for (name, s) in per.iter().chain(std::iter::once((&overall_name, overall))) {
@@ -520,6 +607,17 @@ pub fn table(per: &BTreeMap<String, Stats>, overall: &Stats) -> String {
             fmt(s.error_m.p90),
             fmt(s.time_to_declare_s.p50)
         );
+        if multi {
+            t.pop();
+            let _ = writeln!(
+                t,
+                " {:>7.1}% {:>7.1}% {:>6} {:>9}",
+                s.source_success_rate * 100.0,
+                s.count_correct_fraction * 100.0,
+                s.phantom_declarations,
+                fmt(s.time_to_last_declare_s.p50)
+            );
+        }
     }
     t
 }
@@ -561,6 +659,11 @@ pub fn runs_csv(rows: &[Row]) -> String {
             "start_heading_deg",
             "altitude_m",
             "altitude_bias",
+            "sources",
+            "declared_sources",
+            "sources_found",
+            "phantom_declarations",
+            "time_to_last_declare_s",
         ],
         rows.iter().map(|r| {
             let g = r.geometry;
@@ -603,6 +706,11 @@ pub fn runs_csv(rows: &[Row]) -> String {
                 gf(|g| g.start_heading_deg, 2),
                 gf(|g| g.altitude_m, 3),
                 g.map_or(String::new(), |g| g.altitude_bias.to_string()),
+                r.sources.to_string(),
+                r.declared_sources.to_string(),
+                r.sources_found.to_string(),
+                r.phantom_declarations.to_string(),
+                o(r.time_to_last_declare_s),
             ]
         }),
     )

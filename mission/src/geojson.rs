@@ -449,13 +449,16 @@ pub fn feature_collection(log: &MissionLog) -> Result<Value, ExportError> {
     }
 
     if let Some(Ok(s)) = crate::logtools::scenario(log, &mission) {
-        let (x, y) = (s.plume.source_x_m, s.plume.source_y_m);
-        if finite(x, y) {
-            features.push(feature(
-                pt(x, y),
-                json!({"kind": "true_source", "mission": name, "x_m": x, "y_m": y,
-                       "units": {"x_m": "m", "y_m": "m"}}),
-            ));
+        for (k, t) in s.plume.sources().enumerate() {
+            let (x, y) = (t.x_m, t.y_m);
+            if finite(x, y) {
+                features.push(feature(
+                    pt(x, y),
+                    json!({"kind": "true_source", "mission": name, "index": k,
+                           "x_m": x, "y_m": y, "release_ratio": t.release_ratio,
+                           "units": {"x_m": "m", "y_m": "m"}}),
+                ));
+            }
         }
     }
 

@@ -10,7 +10,7 @@
 //! commands, so a run is reproducible bit for bit.
 
 use crate::bytelink::ByteLink;
-use crate::outcome::{MissionRun, Outcome, TrackPoint};
+use crate::outcome::{MapAtEstimate, MissionRun, Outcome, TrackPoint};
 use cpt_ingest::Ingestor;
 use cpt_missionlog::{self, CommandKind, CommandRecord, LogWriter, SampleRecord};
 use cpt_planner::{Behavior, Event, Observation, Planner, V2};
@@ -249,6 +249,7 @@ pub fn run_observed(
     // the first, then every stride-th after it (so a thinning, which keeps
     // every other point from the first, stays on the same grid).
     let (mut track_stride, mut detection_stride) = (1u64, 1u64);
+    let mut map_at_estimate = MapAtEstimate::default();
     while world.time() < limit {
         if let Some(l) = link.as_mut() {
             // The vehicle obeys its front seat.
@@ -282,7 +283,7 @@ pub fn run_observed(
             l.offer(&mut ingest, t);
         }
         next_sample = next_sample.saturating_add(period);
-        out.live_filaments(world.plume().live());
+        out.live_filaments(world.live_filaments());
 
         let sample = ingest.sample(t);
         let step = planner.step(&Observation::from(&sample));
@@ -375,11 +376,13 @@ pub fn run_observed(
                 Event::DeclarationPointSkipped { .. } => out.counts.declaration_points_skipped += 1,
                 Event::SourceDeclared { index, .. } if index > 0 => {
                     out.declarations = planner.declarations().to_vec();
+                    out.declaration_maps.extend(map_at_estimate.take());
                 }
                 Event::SourceDeclared {
                     at, low_confidence, ..
                 } => {
                     out.declarations = planner.declarations().to_vec();
+                    out.declaration_maps.extend(map_at_estimate.take());
                     out.declared = Some(at);
                     out.low_confidence = low_confidence;
                     if let Some(m) = planner.source_map() {
@@ -399,6 +402,13 @@ pub fn run_observed(
                 _ => {}
             }
         }
+        if record.trajectory {
+            // The map each declaration is made from: the declaring step
+            // clears it for the next source, so keep a copy of every new
+            // estimate (the deferred map work done now: same bits).
+            planner.post_step();
+            map_at_estimate.update(&planner);
+        }
         if behavior.is_terminal() {
             break;
         }
@@ -417,11 +427,14 @@ pub fn run_observed(
     out.declaration_list = planner.declaration_list().iter().map(|p| p.at).collect();
     out.rejected_readings =
         ingest.counters().total_rejected() + link.as_ref().map_or(0, |l| l.rejected());
-    out.filaments_capped = world.plume().counts().capped;
+    out.filaments_capped = world.capped_filaments();
     if record.trajectory {
         out.map_snapshot = planner.source_map().map(|m| m.snapshot());
-        let f = world.plume().filaments();
-        out.plume_snapshot = f.iter().map(|p| (p.x_m, p.y_m)).collect();
+        out.plume_snapshot = world
+            .plumes()
+            .iter()
+            .flat_map(|p| p.filaments().iter().map(|f| (f.x_m, f.y_m)))
+            .collect();
     }
     Ok(out)
 }
@@ -432,11 +445,11 @@ impl MissionRun {
     }
 }
 
-/// FNV-1a over the bits of every filament position.
+/// FNV-1a over the bits of every filament position, plume after plume.
 fn fingerprint(world: &World) -> u64 {
-    let f = world.plume().filaments();
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for v in f.iter().flat_map(|p| [p.x_m, p.y_m, p.z_m]) {
+    let filaments = world.plumes().iter().flat_map(|p| p.filaments().iter());
+    for v in filaments.flat_map(|p| [p.x_m, p.y_m, p.z_m]) {
         for b in v.to_bits().to_le_bytes() {
             h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
         }

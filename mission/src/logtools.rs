@@ -7,12 +7,12 @@ use std::path::Path;
 
 use cpt_missionlog::reader::LogReadError;
 use cpt_missionlog::{CommandKind, MissionLog, SCENARIO_ATTACHMENT};
-use cpt_planner::{Behavior, Observation, Planner, V2};
+use cpt_planner::{Behavior, Event, Observation, Planner, V2};
 use cpt_protocol::geo::format_dm;
 use cpt_protocol::{Command, MissionConfig, Nanos};
 use cpt_simulator::{Scenario, World};
 
-use crate::outcome::{MissionRun, Outcome, TrackPoint};
+use crate::outcome::{MapAtEstimate, MissionRun, Outcome, TrackPoint};
 
 /// Where a replay first disagreed with the log.
 #[derive(Clone, Debug, PartialEq)]
@@ -302,6 +302,32 @@ pub fn summary(log: &MissionLog) -> String {
             let _ = writeln!(o, "  no declaration");
         }
     }
+    // The declarations after the first (missions that look for several
+    // sources), each with its number, confidence and region.
+    for (k, d) in log.declarations.iter().enumerate().skip(1) {
+        let n = d.index.map_or(k, usize::from) + 1;
+        let at = match &mission {
+            Ok(m) => format!(" = {}", format_dm(m.frame().to_geodetic(d.x_m, d.y_m))),
+            Err(_) => String::new(),
+        };
+        let mut extra = String::new();
+        if let Some(c) = d.confidence {
+            let _ = write!(extra, ", confidence {c:.2}");
+        }
+        if let Some(r) = d.region_m2.filter(|r| *r > 0.0) {
+            let _ = write!(extra, ", region {r:.0} m2");
+        }
+        if d.low_confidence {
+            extra.push_str(", low confidence");
+        }
+        let _ = writeln!(
+            o,
+            "  DECLARED #{n} at {:.1} s: ({:.1}, {:.1}) m{at}{extra}",
+            Nanos(d.t_ns).as_secs_f64(),
+            d.x_m,
+            d.y_m,
+        );
+    }
     if log.aborts.is_empty() {
         let _ = writeln!(o, "  no abort");
     }
@@ -376,8 +402,19 @@ pub fn run_from_log(log: &MissionLog, mission: &MissionConfig) -> MissionRun {
     // bit-identical).
     if mission.map.is_some() {
         if let Ok(mut planner) = Planner::new(mission) {
+            let mut map_at_estimate = MapAtEstimate::default();
             for s in &log.samples {
-                planner.step(&Observation::from(&s.sample));
+                let step = planner.step(&Observation::from(&s.sample));
+                if step
+                    .events
+                    .as_slice()
+                    .iter()
+                    .any(|e| matches!(e, Event::SourceDeclared { .. }))
+                {
+                    run.declaration_maps.extend(map_at_estimate.take());
+                }
+                planner.post_step();
+                map_at_estimate.update(&planner);
             }
             run.map_snapshot = planner.source_map().map(|m| m.snapshot());
         }
@@ -399,6 +436,17 @@ pub fn run_from_log(log: &MissionLog, mission: &MissionConfig) -> MissionRun {
         .map(|d| V2::new(d.x_m, d.y_m))
         .collect();
     run.declared = log.declaration.map(|d| V2::new(d.x_m, d.y_m));
+    run.declarations = log
+        .declarations
+        .iter()
+        .map(|d| cpt_planner::Declared {
+            at: V2::new(d.x_m, d.y_m),
+            t: Nanos(d.t_ns),
+            region_m2: d.region_m2.unwrap_or(0.0),
+            low_confidence: d.low_confidence,
+            confidence: d.confidence.unwrap_or(f64::NAN),
+        })
+        .collect();
     run.outcome = if log.aborts.iter().any(|a| a.latched) {
         Outcome::Aborted
     } else if run.declared.is_some() {
@@ -414,6 +462,7 @@ pub fn run_from_log(log: &MissionLog, mission: &MissionConfig) -> MissionRun {
     run.duration_s = log.duration_s();
     if let (Some(Ok(s)), Some(seed)) = (scenario(log, mission), seed(log)) {
         run.source = V2::new(s.plume.source_x_m, s.plume.source_y_m);
+        run.sources = s.plume.sources().map(|t| V2::new(t.x_m, t.y_m)).collect();
         if let Ok(mut world) = World::new(mission, &s, seed) {
             let end = Nanos::from_secs_f64(run.duration_s);
             let hold = Command {
@@ -424,8 +473,11 @@ pub fn run_from_log(log: &MissionLog, mission: &MissionConfig) -> MissionRun {
             while world.time() < end {
                 world.step(&hold);
             }
-            let f = world.plume().filaments();
-            run.plume_snapshot = f.iter().map(|p| (p.x_m, p.y_m)).collect();
+            run.plume_snapshot = world
+                .plumes()
+                .iter()
+                .flat_map(|p| p.filaments().iter().map(|f| (f.x_m, f.y_m)))
+                .collect();
         }
     } else {
         // No truth in a vehicle log: the source marker sits on the
@@ -472,5 +524,50 @@ mod tests {
             "{s}"
         );
         assert!(!s.contains("ABORT by the operator reset"), "{s}");
+    }
+
+    /// Every declaration is listed: the first as before, the others with
+    /// their number, confidence, region and flag.
+    #[test]
+    fn the_summary_lists_every_declaration() {
+        use cpt_missionlog::reader::Declared;
+        let d = |k: u8, t_s: f64, x_m: f64, low_confidence: bool| Declared {
+            t_ns: (t_s * 1e9) as u64,
+            x_m,
+            y_m: 10.0,
+            low_confidence,
+            index: Some(k),
+            region_m2: Some(250.0),
+            confidence: Some(0.875),
+        };
+        let declarations = vec![
+            d(0, 600.0, -80.0, false),
+            d(1, 900.0, -40.0, false),
+            d(2, 1700.0, 5.0, true),
+        ];
+        let log = MissionLog {
+            declaration: Some(declarations[0]),
+            declarations,
+            ..MissionLog::default()
+        };
+        let s = super::summary(&log);
+        assert!(s.contains("  DECLARED: (-80.0, 10.0) m\n"), "{s}");
+        assert!(
+            s.contains(
+                "  DECLARED #2 at 900.0 s: (-40.0, 10.0) m, confidence 0.88, region 250 m2\n"
+            ),
+            "{s}"
+        );
+        assert!(
+            s.contains("  DECLARED #3 at 1700.0 s: (5.0, 10.0) m, confidence 0.88, region 250 m2, low confidence\n"),
+            "{s}"
+        );
+        // One declaration: no numbered lines.
+        let one = MissionLog {
+            declaration: log.declaration,
+            declarations: vec![log.declarations[0]],
+            ..MissionLog::default()
+        };
+        assert!(!super::summary(&one).contains("DECLARED #"));
     }
 }

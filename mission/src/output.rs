@@ -45,10 +45,8 @@ pub fn write_mission(
     );
     plot::trajectory(run, &cfg.oparea, &title, &out.join("trajectory.png"))
         .map_err(|e| e.to_string())?;
-    if let Some(map) = &run.map_snapshot {
-        plot::likelihood(run, map, &cfg.oparea, &title, &out.join("likelihood.png"))
-            .map_err(|e| e.to_string())?;
-    }
+    plot::likelihoods(run, &cfg.oparea, &title, &out.join("likelihood.png"))
+        .map_err(|e| e.to_string())?;
     Ok(())
 }
 

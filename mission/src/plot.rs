@@ -11,6 +11,8 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
+use cpt_planner::V2;
+
 use crate::outcome::MissionRun;
 
 /// Fonts looked for, in order; without one the chart is drawn unlabelled.
@@ -76,13 +78,41 @@ fn overlay(
                 .map(|d| Cross::new((d.x, d.y), cross, BLUE.stroke_width(1))),
         )
         .map_err(|x| e(&x))?;
-    let s = run.source;
+    let truth: &[V2] = if run.sources.is_empty() {
+        std::slice::from_ref(&run.source)
+    } else {
+        &run.sources
+    };
     chart
-        .draw_series([TriangleMarker::new((s.x, s.y), 9, MAGENTA.filled())])
+        .draw_series(
+            truth
+                .iter()
+                .map(|s| TriangleMarker::new((s.x, s.y), 9, MAGENTA.filled())),
+        )
         .map_err(|x| e(&x))?;
-    if let Some(d) = run.declared {
+    // Every declaration, numbered in the order declared when there are
+    // several (a run read back without its list has its one).
+    let declared: Vec<V2> = if run.declarations.is_empty() {
+        run.declared.into_iter().collect()
+    } else {
+        run.declarations.iter().map(|d| d.at).collect()
+    };
+    chart
+        .draw_series(
+            declared
+                .iter()
+                .map(|d| Circle::new((d.x, d.y), 7, BLACK.filled())),
+        )
+        .map_err(|x| e(&x))?;
+    if declared.len() > 1 && fonts_available() {
         chart
-            .draw_series([Circle::new((d.x, d.y), 7, BLACK.filled())])
+            .draw_series(declared.iter().enumerate().map(|(i, d)| {
+                Text::new(
+                    format!("{}", i + 1),
+                    (d.x + 4.0, d.y + 4.0),
+                    ("sans-serif", 16).into_font().color(&BLACK),
+                )
+            }))
             .map_err(|x| e(&x))?;
     }
     Ok(())
@@ -116,7 +146,7 @@ pub fn trajectory(
         y0 = y0.min(p.y_m - 5.0);
         y1 = y1.max(p.y_m + 5.0);
     }
-    let legend = "red: track   blue x: detections   green: OpArea   black dot: declared source   magenta: true source   faint: plume filaments at the end";
+    let legend = "red: track   blue x: detections   green: OpArea   black dots: declared sources (numbered in order)   magenta: true sources   faint: plume filaments at the end";
     let frame = Frame {
         view: (x0..x1, y0..y1),
         title,
@@ -220,6 +250,49 @@ fn heat(r: f64) -> RGBColor {
     }
 }
 
+/// The source-likelihood figures of a mission: `likelihood.png` the map
+/// each first declaration was made from (at the end when none was made),
+/// `likelihood-2.png`, ... for the further declarations. `first` is the
+/// path of `likelihood.png`; returns the paths written.
+pub fn likelihoods(
+    run: &MissionRun,
+    area: &OpArea,
+    title: &str,
+    first: &Path,
+) -> Result<Vec<std::path::PathBuf>, PlotError> {
+    let mut maps: Vec<(String, &cpt_planner::map::MapSnapshot)> = Vec::new();
+    if run.declaration_maps.is_empty() {
+        maps.extend(
+            run.map_snapshot
+                .iter()
+                .map(|m| (format!("{title}: source likelihood"), m)),
+        );
+    }
+    let several = run.declaration_maps.len() > 1;
+    for (i, m) in run.declaration_maps.iter().enumerate() {
+        let at = if several {
+            format!(" at declaration #{}", i + 1)
+        } else {
+            " at the declaration".to_string()
+        };
+        maps.push((format!("{title}: source likelihood{at}"), m));
+    }
+    let mut written = Vec::new();
+    for (i, (title, map)) in maps.into_iter().enumerate() {
+        let path = if i == 0 {
+            first.to_path_buf()
+        } else {
+            let stem = first
+                .file_stem()
+                .map_or("likelihood".into(), |s| s.to_string_lossy());
+            first.with_file_name(format!("{stem}-{}.png", i + 1))
+        };
+        likelihood(run, map, area, &title, &path)?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
 /// `likelihood.png`: the source-likelihood map (posterior on a log scale),
 /// its 95 % region outlined, the track, the detections, the true and the
 /// declared source.
@@ -236,14 +309,13 @@ pub fn likelihood(
         y0 + map.ny as f64 * map.cell_m,
     );
     let legend = format!(
-        "posterior (log scale, white to dark red)   green cells: 95 % region{}   grey: track   blue x: detections   black: declared   magenta: true source",
+        "posterior (log scale, white to dark red)   green cells: 95 % region{}   grey: track   blue x: detections   black: declared   magenta: true sources",
         map.estimate
             .map_or(String::new(), |e| format!(" ({:.0} m2)", e.region_m2))
     );
-    let title = format!("{title}: source likelihood");
     let frame = Frame {
         view: (x0..x1, y0..y1),
-        title: &title,
+        title,
         grid: false,
         legend: &legend,
         legend_px: 15,

@@ -31,6 +31,24 @@ impl Position {
     }
 }
 
+/// One declaration of `summary.json`, against the true source nearest it.
+#[derive(Serialize)]
+pub struct DeclarationReport {
+    /// 1 for the first declaration.
+    pub index: usize,
+    #[serde(flatten)]
+    pub position: Position,
+    pub time_s: f64,
+    /// The map's 95 % region at this declaration (0 without a map).
+    pub region_m2: f64,
+    pub confidence: f64,
+    pub low_confidence: bool,
+    /// The true source nearest the declaration (1 for the first of
+    /// `sources`) and the distance to it.
+    pub nearest_source: usize,
+    pub error_m: f64,
+}
+
 #[derive(Serialize)]
 pub struct ListPoint {
     pub x_m: f64,
@@ -58,6 +76,10 @@ pub struct Summary {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub flyby_closest_m: Option<f64>,
     pub source: Position,
+    /// Every true source (the first is `source`).
+    pub sources: Vec<Position>,
+    /// Every declaration, in order (the first is `declared`).
+    pub declarations: Vec<DeclarationReport>,
     pub error_m: Option<f64>,
     pub error_along_flow_m: Option<f64>,
     pub error_cross_flow_m: Option<f64>,
@@ -135,6 +157,34 @@ impl Summary {
             source_in_map_region: run.source_in_map_region,
             flyby_closest_m: run.flyby_closest_m,
             source: Position::new(frame, run.source),
+            sources: run
+                .true_sources()
+                .iter()
+                .map(|s| Position::new(frame, *s))
+                .collect(),
+            declarations: run
+                .declarations
+                .iter()
+                .enumerate()
+                .map(|(i, d)| {
+                    let (k, s) = run
+                        .true_sources()
+                        .iter()
+                        .enumerate()
+                        .min_by(|a, b| (d.at - a.1).norm().total_cmp(&(d.at - b.1).norm()))
+                        .map_or((0, run.source), |(k, s)| (k, *s));
+                    DeclarationReport {
+                        index: i + 1,
+                        position: Position::new(frame, d.at),
+                        time_s: d.t.as_secs_f64(),
+                        region_m2: d.region_m2,
+                        confidence: d.confidence,
+                        low_confidence: d.low_confidence,
+                        nearest_source: k + 1,
+                        error_m: (d.at - s).norm(),
+                    }
+                })
+                .collect(),
             error_m: errors.map(|e| e.0),
             error_along_flow_m: errors.map(|e| e.1),
             error_cross_flow_m: errors.map(|e| e.2),
@@ -190,21 +240,10 @@ impl Summary {
             "mission {:?}, scenario {:?}, seed {}: {} after {:.0} s (simulated in {:.2} s, {:.0}x real time)",
             self.mission, self.scenario, self.seed, self.outcome, self.duration_s, self.wall_time_s, self.wall_speedup
         );
-        println!(
-            "  true source      ({:7.1}, {:7.1}) m  {}",
-            self.source.x_m, self.source.y_m, self.source.dm
-        );
-        match (&self.declared, self.error_m) {
-            (Some(d), Some(e)) => println!(
-                "  declared source  ({:7.1}, {:7.1}) m  {}  error {:.1} m ({:+.1} along the flow, {:+.1} across)",
-                d.x_m,
-                d.y_m,
-                d.dm,
-                e,
-                self.error_along_flow_m.unwrap_or(0.0),
-                self.error_cross_flow_m.unwrap_or(0.0)
-            ),
-            _ => println!("  no source declared"),
+        if self.sources.len() > 1 || self.declarations.len() > 1 {
+            self.print_sources();
+        } else {
+            self.print_source();
         }
         let opt = |v: Option<f64>| v.map_or("-".to_string(), |s| format!("{s:.0} s"));
         println!(
@@ -225,5 +264,55 @@ impl Summary {
             .map(|(b, s)| format!("{b} {s:.0} s"))
             .collect();
         println!("  time in: {}", times.join(", "));
+    }
+
+    /// Several true sources or declarations: each, numbered, each
+    /// declaration against its nearest true source.
+    fn print_sources(&self) {
+        for (i, s) in self.sources.iter().enumerate() {
+            println!(
+                "  true source #{}   ({:7.1}, {:7.1}) m  {}",
+                i + 1,
+                s.x_m,
+                s.y_m,
+                s.dm
+            );
+        }
+        if self.declarations.is_empty() {
+            println!("  no source declared");
+        }
+        for d in &self.declarations {
+            println!(
+                "  declared #{}      ({:7.1}, {:7.1}) m  {}  at {:.0} s, error {:.1} m to true #{}, confidence {:.3}{}",
+                d.index,
+                d.position.x_m,
+                d.position.y_m,
+                d.position.dm,
+                d.time_s,
+                d.error_m,
+                d.nearest_source,
+                d.confidence,
+                if d.low_confidence { ", low confidence" } else { "" }
+            );
+        }
+    }
+
+    fn print_source(&self) {
+        println!(
+            "  true source      ({:7.1}, {:7.1}) m  {}",
+            self.source.x_m, self.source.y_m, self.source.dm
+        );
+        match (&self.declared, self.error_m) {
+            (Some(d), Some(e)) => println!(
+                "  declared source  ({:7.1}, {:7.1}) m  {}  error {:.1} m ({:+.1} along the flow, {:+.1} across)",
+                d.x_m,
+                d.y_m,
+                d.dm,
+                e,
+                self.error_along_flow_m.unwrap_or(0.0),
+                self.error_cross_flow_m.unwrap_or(0.0)
+            ),
+            _ => println!("  no source declared"),
+        }
     }
 }

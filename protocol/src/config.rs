@@ -457,8 +457,9 @@ pub struct Declaration {
     #[serde(default = "one")]
     pub max_sources: u32,
     /// Several sources: after the latest declaration's Fly-By, search this
-    /// long for another before going home. Absent = until the mission's
-    /// time limit.
+    /// long for another before going home (counted while searching: a
+    /// plume found in that time is followed to its end). 0 = home after
+    /// the Fly-By; absent = until the mission's time limit.
     #[serde(default)]
     pub search_after_last_s: Option<f64>,
 }

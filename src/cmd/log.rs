@@ -105,10 +105,9 @@ pub fn plot(a: &PlotArgs) -> CmdResult {
     );
     plot::trajectory(&run, &mission.oparea, &title, &out).map_err(failed)?;
     println!("wrote {}", out.display());
-    if let Some(map) = &run.map_snapshot {
-        let lk = out.with_file_name("likelihood.png");
-        plot::likelihood(&run, map, &mission.oparea, &title, &lk).map_err(failed)?;
-        println!("wrote {}", lk.display());
+    let lk = out.with_file_name("likelihood.png");
+    for path in plot::likelihoods(&run, &mission.oparea, &title, &lk).map_err(failed)? {
+        println!("wrote {}", path.display());
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -61,8 +61,8 @@ cpt_protocol::closed_enum! {
         ReachedHome = 7 => "reached_home",
         /// More than `cage.abort_outside_m` outside the OpArea.
         CageAbort = 8 => "cage_abort",
-        /// Several sources: `declaration.search_after_last_s` passed since
-        /// the latest declaration without another.
+        /// Several sources: `declaration.search_after_last_s` of search
+        /// after the latest declaration's Fly-By found no other.
         SearchDone = 9 => "search_done",
     }
 }
@@ -339,6 +339,8 @@ pub struct Planner {
     /// The sources declared so far, in order.
     declarations: [Declared; MAX_SOURCES],
     n_declared: usize,
+    /// When the search resumed after the latest declaration's Fly-By.
+    search_resumed: Option<Nanos>,
     /// A declaration the map made this tick, for the switch to Fly-By:
     /// where, and whether low-confidence.
     pending: Option<(V2, bool)>,
@@ -395,6 +397,7 @@ impl Planner {
             },
             declarations: [Declared::NONE; MAX_SOURCES],
             n_declared: 0,
+            search_resumed: None,
             pending: None,
             verifying: false,
             last_t: None,
@@ -842,13 +845,16 @@ impl Planner {
     /// Several sources: `declaration.search_after_last_s` has passed since
     /// the latest declaration, and fewer than `max_sources` are declared.
     fn search_done(&self, t: Nanos) -> bool {
-        let (Some(limit), Some(last)) = (
+        let (Some(limit), Some(resumed)) = (
             self.cfg.declaration.search_after_last_s,
-            self.declarations().last(),
+            self.search_resumed,
         ) else {
             return false;
         };
-        self.n_declared < self.max_sources() && t.saturating_sub(last.t).as_secs_f64() >= limit
+        // Only while searching: a plume in hand is followed to its end.
+        self.behavior == Behavior::FindPlume
+            && self.n_declared < self.max_sources()
+            && t.saturating_sub(resumed).as_secs_f64() >= limit
     }
 
     /// `declaration.max_sources`, as a count.
@@ -916,17 +922,18 @@ impl Planner {
         } else {
             to
         };
-        // After the Fly-By of a declared source, the search goes on while
-        // the mission looks for more.
-        let to = if to == Behavior::GoToHome
-            && reason == SwitchReason::FlyByComplete
-            && self.n_declared < self.max_sources()
-            && !self.search_done(self.last_t.unwrap_or(Nanos::ZERO))
-        {
-            Behavior::FindPlume
-        } else {
-            to
-        };
+        // After the Fly-By of a declared source (or the declaration, with
+        // no Fly-By), the search goes on while the mission looks for more.
+        let declared_now = usize::from(reason == SwitchReason::SourceDeclared);
+        let resume = to == Behavior::GoToHome
+            && (reason == SwitchReason::FlyByComplete
+                || (reason == SwitchReason::SourceDeclared && self.cfg.flyby.is_none()))
+            && self.n_declared + declared_now < self.max_sources()
+            && self.cfg.declaration.search_after_last_s != Some(0.0);
+        let to = if resume { Behavior::FindPlume } else { to };
+        if resume {
+            self.search_resumed = self.last_t;
+        }
         let declared = (reason == SwitchReason::SourceDeclared)
             .then(|| self.declare(self.last_t.unwrap_or(Nanos::ZERO), p, events));
         let from = self.behavior;

@@ -23,7 +23,8 @@ use cpt_protocol::config::{Checks, MissionConfig, Num, OpArea, FULL_TURN_DEG};
 
 use crate::rng::{Rng, Stream};
 use crate::scenario::{
-    Scenario, StartSpec, MAX_ALTITUDE_M, MAX_FLOW_SPEED_MPS, MIN_FLOW_SPEED_MPS,
+    Scenario, SourceSpec, StartSpec, MAX_ALTITUDE_M, MAX_FLOW_SPEED_MPS, MAX_RELEASE_RATIO,
+    MIN_FLOW_SPEED_MPS, MIN_RELEASE_RATIO,
 };
 
 /// `[min, max]`.
@@ -70,6 +71,24 @@ pub struct CampaignSpec {
     /// metres stays that of the scenario's own `flow.mean_speed_mps`.
     #[serde(default = "yes")]
     pub scale_with_flow: bool,
+    /// How many sources the OpArea holds, `[min, max]` (whole numbers,
+    /// inclusive, 1 to `cpt_protocol::MAX_SOURCES`), drawn uniformly. The
+    /// first is the source above (its draw unchanged); each further one is
+    /// drawn from `source_x_m` and `source_y_m` (which must be given) until
+    /// its plume, too, runs `min_plume_in_oparea_m` inside the OpArea and
+    /// it lies `min_source_separation_m` from every other (up to
+    /// `MAX_GEOMETRY_DRAWS` times, keeping the draw that came closest).
+    /// Plumes may overlap: a source may lie upflow of another. Absent = the
+    /// scenario's own sources (`plume.more_sources`).
+    pub source_count: Option<[u32; 2]>,
+    /// The least distance between any two sources, m. Absent = any.
+    pub min_source_separation_m: Option<f64>,
+    /// Each source's release relative to the scenario's
+    /// (`plume.q_per_filament`), `[lo, hi]` in [0.01, 100], drawn
+    /// log-uniformly, the first source's too (its ratio scales
+    /// `q_per_filament`, the further ones' `plume.more_sources.release_ratio`
+    /// are relative to it). Absent = 1.
+    pub release_rate_ratio: Option<Range>,
 }
 
 fn yes() -> bool {
@@ -88,6 +107,13 @@ pub struct Geometry {
     pub start_heading_deg: f64,
     pub altitude_m: f64,
     pub altitude_bias: bool,
+    /// The number of sources (`source_x_m`, `source_y_m` are the first's).
+    #[serde(default = "one")]
+    pub source_count: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Geometry {
@@ -107,6 +133,7 @@ impl Geometry {
             start_heading_deg: sh,
             altitude_m: s.vehicle.altitude_m,
             altitude_bias: s.vehicle.altitude_bias.is_some(),
+            source_count: s.plume.source_count(),
         }
     }
 }
@@ -252,7 +279,90 @@ impl Scenario {
                 s.vehicle.altitude_bias = None;
             }
         }
+        // Several sources: after every other draw, so a campaign without
+        // `source_count` draws what it always drew.
+        if let Some([lo, hi]) = c.source_count {
+            let span = u64::from(hi.saturating_sub(lo)) + 1;
+            let n = u64::from(lo) + ((rng.uniform() * span as f64) as u64).min(span - 1);
+            s.plume.more_sources = draw_more_sources(&mut rng, &c, &s, area, n as usize);
+            draw_release_ratios(&mut rng, &c, &mut s);
+        }
         s
+    }
+}
+
+/// The further sources of one mission (`n` in all with the first, which
+/// `s` already holds): each position drawn until it satisfies
+/// `min_plume_in_oparea_m` along the drawn flow and lies
+/// `min_source_separation_m` from every source before it, keeping the
+/// draw that came closest when none does; then its release ratio.
+fn draw_more_sources(
+    rng: &mut Rng,
+    c: &CampaignSpec,
+    s: &Scenario,
+    area: &OpArea,
+    n: usize,
+) -> Vec<SourceSpec> {
+    let dir = s.flow.direction_deg;
+    let mut at: Vec<(f64, f64)> = vec![(s.plume.source_x_m, s.plume.source_y_m)];
+    let mut out = Vec::with_capacity(n.saturating_sub(1));
+    let base = (s.plume.source_x_m, s.plume.source_y_m);
+    for _ in 1..n {
+        // How far a draw falls short of the requirements, as the worse of
+        // the two fractions met (1 = both met).
+        let score = |x: f64, y: f64, at: &[(f64, f64)]| {
+            let inside = plume_inside_m(area, x, y, dir);
+            let gap = at
+                .iter()
+                .map(|&(ax, ay)| (x - ax).hypot(y - ay))
+                .fold(f64::INFINITY, f64::min);
+            let f_in = c
+                .min_plume_in_oparea_m
+                .filter(|&m| m > 0.0)
+                .map_or(1.0, |m| (inside / m).min(1.0));
+            let f_gap = c
+                .min_source_separation_m
+                .filter(|&m| m > 0.0)
+                .map_or(1.0, |m| (gap / m).min(1.0));
+            f_in.min(f_gap)
+        };
+        let mut best: Option<((f64, f64), f64)> = None;
+        for _ in 0..MAX_GEOMETRY_DRAWS {
+            let x = c.source_x_m.map_or(base.0, |r| draw(rng, r));
+            let y = c.source_y_m.map_or(base.1, |r| draw(rng, r));
+            let k = score(x, y, &at);
+            if best.is_none_or(|(_, b)| k > b) {
+                best = Some(((x, y), k));
+            }
+            if k >= 1.0 {
+                break;
+            }
+        }
+        let (x, y) = best.map_or(base, |(p, _)| p);
+        at.push((x, y));
+        out.push(SourceSpec {
+            x_m: x,
+            y_m: y,
+            altitude_m: None,
+            release_ratio: None,
+        });
+    }
+    out
+}
+
+/// `release_rate_ratio`: each source's release relative to the scenario's,
+/// drawn log-uniformly (as likely half as strong as twice as strong), the
+/// first's too. The first source's is folded into `q_per_filament`, so
+/// the further ones' ratios are relative to it.
+fn draw_release_ratios(rng: &mut Rng, c: &CampaignSpec, s: &mut Scenario) {
+    let Some([lo, hi]) = c.release_rate_ratio else {
+        return;
+    };
+    let mut ratio = || (lo.ln() + (hi.ln() - lo.ln()) * rng.uniform()).exp();
+    let first = ratio();
+    s.plume.q_per_filament *= first;
+    for m in &mut s.plume.more_sources {
+        m.release_ratio = Some(ratio() / first);
     }
 }
 
@@ -336,6 +446,7 @@ impl CampaignSpec {
                 "needs campaign.start_x_m and campaign.start_y_m or a [start] section (the drawn start has no position otherwise)",
             );
         }
+        self.check_sources(s, c);
         let needs_start =
             (self.start_x_m.is_some() != self.start_y_m.is_some()) && s.start.is_none();
         c.require(
@@ -344,6 +455,73 @@ impl CampaignSpec {
             "one of the two",
             "give both, or a [start] section for the one not ranged",
         );
+    }
+
+    /// The several-sources keys: a count in [1, MAX_SOURCES], positions to
+    /// draw the further ones from, and the keys that need a count.
+    fn check_sources(&self, s: &Scenario, c: &mut Checks) {
+        let max = cpt_protocol::MAX_SOURCES as u32;
+        if let Some([lo, hi]) = self.source_count {
+            c.require(
+                1 <= lo && lo <= hi && hi <= max,
+                "campaign.source_count",
+                format!("[{lo}, {hi}]"),
+                format!(
+                    "must be [min, max] with 1 <= min <= max <= {max} (cpt_protocol::MAX_SOURCES)"
+                ),
+            );
+            if hi > 1 {
+                c.require(
+                    self.source_x_m.is_some() && self.source_y_m.is_some(),
+                    "campaign.source_count",
+                    format!("[{lo}, {hi}]"),
+                    "needs campaign.source_x_m and campaign.source_y_m (the ranges the further sources are drawn from)",
+                );
+            }
+            c.require(
+                s.plume.more_sources.is_empty(),
+                "campaign.source_count",
+                format!("[{lo}, {hi}]"),
+                format!(
+                    "replaces the scenario's further sources: remove its {} [[plume.more_sources]]",
+                    s.plume.more_sources.len()
+                ),
+            );
+        }
+        let needs_count = |c: &mut Checks, name: &str, value: String| {
+            c.require(
+                self.source_count.is_some(),
+                &format!("campaign.{name}"),
+                value,
+                "needs campaign.source_count (the draw of further sources it applies to)",
+            );
+        };
+        if let Some(d) = self.min_source_separation_m {
+            c.within("campaign.min_source_separation_m", d, 0.0, 1.0e5);
+            needs_count(c, "min_source_separation_m", Num(d).to_string());
+        }
+        if let Some([a, b]) = self.release_rate_ratio {
+            let name = "campaign.release_rate_ratio";
+            c.within(
+                &format!("{name}[0]"),
+                a,
+                MIN_RELEASE_RATIO,
+                MAX_RELEASE_RATIO,
+            );
+            c.within(
+                &format!("{name}[1]"),
+                b,
+                MIN_RELEASE_RATIO,
+                MAX_RELEASE_RATIO,
+            );
+            c.require(
+                a <= b || !(a.is_finite() && b.is_finite()),
+                name,
+                format!("[{}, {}]", Num(a), Num(b)),
+                "must be [min, max] with min <= max",
+            );
+            needs_count(c, "release_rate_ratio", format!("[{}, {}]", Num(a), Num(b)));
+        }
     }
 
     /// The corners of the box every drawn source lies in, and of the box
@@ -463,6 +641,49 @@ mod tests {
             "{biased} of 400 with the bias"
         );
         assert_ne!(s.for_seed(1, &area()), s.for_seed(2, &area()));
+    }
+
+    #[test]
+    fn several_sources_are_drawn_apart_in_their_ranges_and_repeat_for_a_seed() {
+        let ranges = "flow_speed_mps = [0.03, 0.12]\nflow_direction_deg = [129.0, 150.0]\n\
+             source_x_m = [-100.0, 100.0]\nsource_y_m = [-40.0, 40.0]\nmin_plume_in_oparea_m = 50.0\n";
+        let one = scenario(ranges);
+        let s = scenario(&format!(
+            "{ranges}source_count = [1, 3]\nmin_source_separation_m = 40.0\n\
+             release_rate_ratio = [0.5, 2.0]\n"
+        ));
+        let mut counts = [0usize; 4];
+        for seed in 1..=300 {
+            let d = s.for_seed(seed, &area());
+            assert_eq!(d, s.for_seed(seed, &area()), "seed {seed} drew differently twice");
+            let o = one.for_seed(seed, &area());
+            // The further sources are drawn after everything else.
+            assert_eq!(d.flow, o.flow, "seed {seed}");
+            assert_eq!(
+                (d.plume.source_x_m, d.plume.source_y_m),
+                (o.plume.source_x_m, o.plume.source_y_m),
+                "seed {seed}"
+            );
+            let n = d.plume.source_count();
+            assert!((1..=3).contains(&n), "seed {seed}: {n} sources");
+            counts[n] += 1;
+            let first = d.plume.q_per_filament / o.plume.q_per_filament;
+            assert!((0.5..=2.0).contains(&first), "seed {seed}: first ratio {first}");
+            let all: Vec<_> = d.plume.sources().collect();
+            for (i, a) in all.iter().enumerate() {
+                let ratio = a.release_ratio * first;
+                assert!((0.5 - 1e-12..=2.0 + 1e-12).contains(&ratio), "seed {seed}: ratio {ratio}");
+                let inside = plume_inside_m(&area(), a.x_m, a.y_m, d.flow.direction_deg);
+                assert!(inside >= 50.0, "seed {seed} source {i}: {inside} m inside");
+                for b in &all[..i] {
+                    let gap = (a.x_m - b.x_m).hypot(a.y_m - b.y_m);
+                    assert!(gap >= 40.0, "seed {seed}: sources {gap:.1} m apart");
+                }
+            }
+        }
+        for (n, k) in counts.iter().enumerate().skip(1) {
+            assert!((70..=130).contains(k), "{k} of 300 draws with {n} sources");
+        }
     }
 
     #[test]

@@ -47,7 +47,13 @@ impl NormalLanes {
     /// As [`NormalLanes::new`] with a given variant; one the CPU lacks
     /// falls back to [`Isa::Portable`].
     pub fn with_isa(seed: u64, stream: Stream, isa: Isa) -> NormalLanes {
-        let mut base = Rng::new(seed, stream);
+        NormalLanes::for_source(seed, stream, 0, isa)
+    }
+
+    /// The lanes of stream `stream` of source `source` (see
+    /// [`Rng::for_source`]; source 0 gives [`NormalLanes::with_isa`]'s).
+    pub fn for_source(seed: u64, stream: Stream, source: usize, isa: Isa) -> NormalLanes {
+        let mut base = Rng::for_source(seed, stream, source);
         let mut lanes = [[0u64; 4]; LANES];
         for words in &mut lanes {
             let mut st = base.next_u64();

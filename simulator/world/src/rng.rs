@@ -29,6 +29,9 @@ pub enum Stream {
     Altimeter = 9,
 }
 
+/// Where a source's index enters a stream id (above every [`Stream`]).
+const SOURCE_SHIFT: u32 = 8;
+
 /// xoshiro256++ (Blackman & Vigna), seeded through splitmix64.
 #[derive(Clone, Debug)]
 pub struct Rng {
@@ -62,11 +65,21 @@ const TWO_POW_M53: f64 = 1.0 / (1u64 << 53) as f64;
 impl Rng {
     /// The stream `stream` of world seed `seed`.
     pub fn new(seed: u64, stream: Stream) -> Rng {
+        Rng::for_source(seed, stream, 0)
+    }
+
+    /// The stream `stream` of source `source` (0 = the scenario's own,
+    /// whose streams are those of [`Rng::new`]) of world seed `seed`: each
+    /// source of a plume releases and disperses from its own streams, so
+    /// one more source never changes another's filaments.
+    pub fn for_source(seed: u64, stream: Stream, source: usize) -> Rng {
         // Mix the stream id through splitmix first so that neighbouring
         // seeds and neighbouring streams land far apart in state space.
+        // The source index sits above the stream ids (all below 256).
         let mut st = seed;
         let a = splitmix64(&mut st);
-        let mut st = a ^ (stream as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
+        let id = (stream as u64) | ((source as u64) << SOURCE_SHIFT);
+        let mut st = a ^ id.wrapping_mul(0xD1B5_4A32_D192_ED03);
         let mut s = [0u64; 4];
         for w in &mut s {
             *w = splitmix64(&mut st);

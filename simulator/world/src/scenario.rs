@@ -21,6 +21,7 @@ use cpt_protocol::config::{
     read_config_text, Checks, ConfigError, FileKind, MissionConfig, Num, Rule, Violation,
     MAX_SPEED_MPS, MAX_TURN_RATE_DPS, MIN_TURN_RATE_DPS,
 };
+use cpt_protocol::MAX_SOURCES;
 use serde::Deserialize;
 
 use crate::campaign::CampaignSpec;
@@ -123,7 +124,7 @@ impl Meander {
 }
 
 /// Filament plume.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, PartialEq)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct PlumeSpec {
@@ -157,8 +158,53 @@ pub struct PlumeSpec {
     /// either way, filaments not released because of the cap are counted.
     pub max_filaments: Option<u32>,
     /// Plume history before mission time 0. Absent = automatic: long enough
-    /// for the first filaments to cross the domain.
+    /// for the first filaments of the source farthest upflow to cross the
+    /// domain.
     pub spinup_s: Option<f64>,
+    /// Further sources in the same water (`[[plume.more_sources]]`, at
+    /// most `cpt_protocol::MAX_SOURCES` sources with the one above). Each
+    /// releases its own filaments (its own release and dispersion streams,
+    /// with the same filament count, capacity and dispersion as the
+    /// source above); they share the one flow field, and the fluorometer
+    /// reads the sum of every plume's concentration (the dye is a passive
+    /// tracer: superposition is exact). Absent = one source.
+    #[serde(default)]
+    pub more_sources: Vec<SourceSpec>,
+}
+
+/// A further source of the plume (see `plume.more_sources`).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(deny_unknown_fields)]
+pub struct SourceSpec {
+    /// East of the origin (inside the simulated domain).
+    pub x_m: f64,
+    /// North of the origin (inside the simulated domain).
+    pub y_m: f64,
+    /// Height above the bed. Absent = `plume.source_altitude_m`.
+    pub altitude_m: Option<f64>,
+    /// Its release relative to the first source's, in
+    /// [`MIN_RELEASE_RATIO`, `MAX_RELEASE_RATIO`]: the dye each filament
+    /// carries (`plume.q_per_filament`) is scaled by it, the number of
+    /// filaments kept (so the plume's intermittency is the first's and its
+    /// concentrations are this many times stronger). Absent = 1.
+    pub release_ratio: Option<f64>,
+}
+
+/// The range of a source's release relative to the first source's.
+pub const MIN_RELEASE_RATIO: f64 = 0.01;
+pub const MAX_RELEASE_RATIO: f64 = 100.0;
+
+/// One source of a concrete scenario, the scenario's own first.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct TrueSource {
+    pub x_m: f64,
+    pub y_m: f64,
+    /// Height above the bed.
+    pub altitude_m: f64,
+    /// Its release relative to the scenario's `plume.release_rate_hz`
+    /// and `q_per_filament`: 1 for the scenario's own source.
+    pub release_ratio: f64,
 }
 
 /// Vehicle kinematics beyond what the mission file says.
@@ -507,6 +553,19 @@ impl Scenario {
                 ),
             );
         }
+        for (i, m) in p.more_sources.iter().enumerate() {
+            if m.x_m.is_finite() && m.y_m.is_finite() {
+                c.require(
+                    d.strictly_inside(m.x_m, m.y_m),
+                    &format!("plume.more_sources[{i}]"),
+                    format!("x_m {}, y_m {}", Num(m.x_m), Num(m.y_m)),
+                    format!(
+                        "must lie inside the simulated domain x [{}, {}], y [{}, {}] m (the OpArea plus flow.grid_margin_m)",
+                        Num(d.x0), Num(d.x1), Num(d.y0), Num(d.y1)
+                    ),
+                );
+            }
+        }
         match d.nodes() {
             Some(n) => c.require(
                 n <= MAX_GRID_NODES,
@@ -627,6 +686,35 @@ impl Scenario {
         if let Some(s) = p.spinup_s {
             c.within("plume.spinup_s", s, 0.0, MAX_SPINUP_S);
         }
+        c.require(
+            p.source_count() <= MAX_SOURCES,
+            "plume.more_sources",
+            format!("{} further sources", p.more_sources.len()),
+            format!(
+                "at most {} sources in all (cpt_protocol::MAX_SOURCES), the first included",
+                MAX_SOURCES
+            ),
+        );
+        for (i, m) in p.more_sources.iter().enumerate() {
+            c.finite(&format!("plume.more_sources[{i}].x_m"), m.x_m);
+            c.finite(&format!("plume.more_sources[{i}].y_m"), m.y_m);
+            if let Some(a) = m.altitude_m {
+                c.within(
+                    &format!("plume.more_sources[{i}].altitude_m"),
+                    a,
+                    0.0,
+                    MAX_ALTITUDE_M,
+                );
+            }
+            if let Some(r) = m.release_ratio {
+                c.within(
+                    &format!("plume.more_sources[{i}].release_ratio"),
+                    r,
+                    MIN_RELEASE_RATIO,
+                    MAX_RELEASE_RATIO,
+                );
+            }
+        }
         if p.release_rate_hz.is_finite() && p.step_s.is_finite() && p.max_filaments.is_none() {
             c.require(
                 p.release_rate_hz * p.step_s <= 1.0e5,
@@ -728,6 +816,28 @@ impl Scenario {
 }
 
 impl PlumeSpec {
+    /// Every source, the one of `source_x_m`/`source_y_m` first, then
+    /// `more_sources` in their order.
+    pub fn sources(&self) -> impl Iterator<Item = TrueSource> + '_ {
+        let first = TrueSource {
+            x_m: self.source_x_m,
+            y_m: self.source_y_m,
+            altitude_m: self.source_altitude_m,
+            release_ratio: 1.0,
+        };
+        std::iter::once(first).chain(self.more_sources.iter().map(|m| TrueSource {
+            x_m: m.x_m,
+            y_m: m.y_m,
+            altitude_m: m.altitude_m.unwrap_or(self.source_altitude_m),
+            release_ratio: m.release_ratio.unwrap_or(1.0),
+        }))
+    }
+
+    /// The number of sources (at least 1).
+    pub fn source_count(&self) -> usize {
+        1 + self.more_sources.len()
+    }
+
     /// Filament capacity: `max_filaments`, or automatically three times the
     /// steady population n·L/ū for a path L of the domain diagonal, at least
     /// 1000.

@@ -14,7 +14,11 @@
 //! * Same mission, scenario, seed and commands → bit-identical evolution.
 //!   The flow and plume never read the vehicle, and every part draws from
 //!   its own random stream, so different commands leave the plume unchanged.
-//! * The truth accessors (position, source, flow, concentration) are for
+//! * Every source of the scenario has its own [`Plume`] (own release and
+//!   dispersion streams, see [`Plume::of_source`]); all share the one flow
+//!   field, and the concentration is the sum over the plumes. The first
+//!   plume is the one a single-source world has, bit for bit.
+//! * The truth accessors (position, sources, flow, concentration) are for
 //!   the evaluator; the planner must only ever see [`Readings`].
 
 use cpt_protocol::angle::unit_of_compass_deg;
@@ -49,21 +53,13 @@ pub struct MeanFlow {
 }
 
 /// One true source (evaluator only).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct TrueSource {
-    pub x_m: f64,
-    pub y_m: f64,
-    /// Height above the bed.
-    pub altitude_m: f64,
-    /// Its release relative to the scenario's `plume.release_rate_hz`
-    /// (and `q_per_filament`): 1 for the scenario's own source.
-    pub release_ratio: f64,
-}
+pub use crate::scenario::TrueSource;
 
 #[derive(Clone, Debug)]
 pub struct World {
     flow: FlowField,
-    plume: Plume,
+    /// One per source, the scenario's own first (never empty).
+    plumes: Vec<Plume>,
     vehicle: Vehicle,
     nav: NavSensor,
     heading: HeadingSensor,
@@ -129,18 +125,27 @@ impl World {
         let t_start = -(spinup_steps as f64) * env_step_s;
 
         let mut flow = FlowField::new(&mission.oparea, &scenario.flow, env_step_s, t_start, seed);
-        let mut plume = Plume::new(
-            &mission.oparea,
-            &scenario.flow,
-            &scenario.plume,
-            env_step_s,
-            t_start,
-            seed,
-        );
+        let mut plumes: Vec<Plume> = (0..scenario.plume.source_count())
+            .map(|k| {
+                Plume::of_source(
+                    &mission.oparea,
+                    &scenario.flow,
+                    &scenario.plume,
+                    k,
+                    env_step_s,
+                    t_start,
+                    seed,
+                )
+            })
+            .collect();
         flow.use_isa(isa);
-        plume.use_isa(isa);
+        for p in &mut plumes {
+            p.use_isa(isa);
+        }
         for _ in 0..spinup_steps {
-            plume.step(&flow);
+            for p in &mut plumes {
+                p.step(&flow);
+            }
             flow.advance();
         }
 
@@ -164,7 +169,7 @@ impl World {
         let ins = &scenario.instruments;
         Ok(World {
             flow,
-            plume,
+            plumes,
             vehicle: Vehicle::new(params, sx, sy, sh, dt.as_secs_f64()),
             nav: NavSensor::new(ins.nav, r.nav_hz, seed),
             heading: HeadingSensor::new(ins.heading, r.heading_hz, seed),
@@ -177,12 +182,7 @@ impl World {
             spinup_steps,
             mean_speed_mps: scenario.flow.mean_speed_mps,
             geometry: Geometry::of(scenario, mission),
-            sources: vec![TrueSource {
-                x_m: scenario.plume.source_x_m,
-                y_m: scenario.plume.source_y_m,
-                altitude_m: scenario.plume.source_altitude_m,
-                release_ratio: 1.0,
-            }],
+            sources: scenario.plume.sources().collect(),
         })
     }
 
@@ -192,7 +192,9 @@ impl World {
         self.vehicle.step(cmd, self.flow.velocity_at(x, y));
         self.t = self.t.saturating_add(self.dt);
         while self.t >= self.next_env {
-            self.plume.step(&self.flow);
+            for p in &mut self.plumes {
+                p.step(&self.flow);
+            }
             self.flow.advance();
             self.next_env = self.next_env.saturating_add(self.env_step);
         }
@@ -211,7 +213,7 @@ impl World {
             out.heading = Some(self.heading.sample(t, h));
         }
         if self.fluorometer.schedule.due(t) {
-            let c = self.plume.concentration(x, y, self.vehicle.altitude_m());
+            let c = self.concentration_at(x, y, self.vehicle.altitude_m());
             out.fluorometer = Some(self.fluorometer.sample(t, c));
         }
         if self.flow_sensor.schedule.due(t) {
@@ -259,7 +261,7 @@ impl World {
 
     /// The first true source's position (evaluator only).
     pub fn source(&self) -> Point {
-        let s = self.plume.source();
+        let s = self.plumes[0].source();
         Point {
             x_m: s[0],
             y_m: s[1],
@@ -267,7 +269,7 @@ impl World {
     }
 
     pub fn source_altitude_m(&self) -> f64 {
-        self.plume.source()[2]
+        self.plumes[0].source()[2]
     }
 
     /// True current at `(x, y)` now.
@@ -288,14 +290,35 @@ impl World {
         unit_of_compass_deg(self.mean_flow().direction_deg)
     }
 
-    /// True concentration at `(x, y)` and `altitude_m` above the bed.
+    /// True concentration at `(x, y)` and `altitude_m` above the bed:
+    /// the sum over every source's plume.
     pub fn concentration_at(&self, x_m: f64, y_m: f64, altitude_m: f64) -> f64 {
-        self.plume.concentration(x_m, y_m, altitude_m)
+        // Built with one plume per source, never none.
+        let mut c = self.plumes[0].concentration(x_m, y_m, altitude_m);
+        for p in &self.plumes[1..] {
+            c += p.concentration(x_m, y_m, altitude_m);
+        }
+        c
     }
 
-    /// The plume (filament snapshot, counts).
+    /// The first source's plume (filament snapshot, counts).
     pub fn plume(&self) -> &Plume {
-        &self.plume
+        &self.plumes[0]
+    }
+
+    /// Every source's plume, in the order of [`World::sources`].
+    pub fn plumes(&self) -> &[Plume] {
+        &self.plumes
+    }
+
+    /// Live filaments of every plume together.
+    pub fn live_filaments(&self) -> usize {
+        self.plumes.iter().map(Plume::live).sum()
+    }
+
+    /// Filaments the capacity refused, every plume together.
+    pub fn capped_filaments(&self) -> u64 {
+        self.plumes.iter().map(|p| p.counts().capped).sum()
     }
 
     pub fn flow(&self) -> &FlowField {
@@ -309,13 +332,28 @@ impl World {
     }
 }
 
-/// Time for the mean flow to carry a filament from the source to the far
-/// edge of the domain, times `SPINUP_MARGIN`.
+/// Time for the mean flow to carry a filament from the source farthest
+/// from its downflow edge to the far edge of the domain, times
+/// `SPINUP_MARGIN`.
 pub fn auto_spinup_s(mission: &MissionConfig, scenario: &Scenario) -> f64 {
     let d = Domain::new(&mission.oparea, &scenario.flow);
     let (ue, un) = unit_of_compass_deg(scenario.flow.direction_deg);
-    let (sx, sy) = (scenario.plume.source_x_m, scenario.plume.source_y_m);
-    let l = crate::campaign::distance_to_edge((sx, sy), (ue, un), [d.x0, d.x1], [d.y0, d.y1]);
-    let l = if l.is_finite() { l.max(0.0) } else { 0.0 };
+    let l = scenario
+        .plume
+        .sources()
+        .map(|s| {
+            let l = crate::campaign::distance_to_edge(
+                (s.x_m, s.y_m),
+                (ue, un),
+                [d.x0, d.x1],
+                [d.y0, d.y1],
+            );
+            if l.is_finite() {
+                l.max(0.0)
+            } else {
+                0.0
+            }
+        })
+        .fold(0.0, f64::max);
     (SPINUP_MARGIN * l / scenario.flow.mean_speed_mps).min(crate::scenario::MAX_SPINUP_S)
 }

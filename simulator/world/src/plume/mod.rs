@@ -236,8 +236,8 @@ pub struct Plume {
 }
 
 impl Plume {
-    /// An empty plume at mission time `t_start_s`. The specs must have
-    /// passed validation.
+    /// An empty plume of the scenario's own (first) source at mission
+    /// time `t_start_s`. The specs must have passed validation.
     pub fn new(
         oparea: &OpArea,
         flow: &FlowSpec,
@@ -246,6 +246,31 @@ impl Plume {
         t_start_s: f64,
         seed: u64,
     ) -> Plume {
+        Plume::of_source(oparea, flow, spec, 0, step_s, t_start_s, seed)
+    }
+
+    /// An empty plume of source `source` of `spec` (0 = `source_x_m`,
+    /// `source_y_m`; k = `more_sources[k - 1]`), with that source's own
+    /// release and dispersion streams ([`Rng::for_source`]) and its dye
+    /// per filament scaled by its release ratio. Source 0's plume is
+    /// [`Plume::new`]'s, bit for bit.
+    ///
+    /// # Panics
+    /// When `spec` has no source `source` (a caller's bug: the world
+    /// builds one plume per listed source).
+    pub fn of_source(
+        oparea: &OpArea,
+        flow: &FlowSpec,
+        spec: &PlumeSpec,
+        source: usize,
+        step_s: f64,
+        t_start_s: f64,
+        seed: u64,
+    ) -> Plume {
+        let src = spec
+            .sources()
+            .nth(source)
+            .expect("the plume's source is one the spec lists");
         let d = Domain::new(oparea, flow);
         let (w, h) = (d.x1 - d.x0, d.y1 - d.y0);
         let capacity = spec.capacity(w.hypot(h), flow.mean_speed_mps);
@@ -253,8 +278,8 @@ impl Plume {
         let max_cells = ((w / min_cell).ceil() as usize + 1) * ((h / min_cell).ceil() as usize + 1);
         let slots = capacity + PARKING;
         let mut p = Plume {
-            source: [spec.source_x_m, spec.source_y_m, spec.source_altitude_m],
-            q_norm: spec.q_per_filament / TAU.powf(1.5),
+            source: [src.x_m, src.y_m, src.altitude_m],
+            q_norm: spec.q_per_filament * src.release_ratio / TAU.powf(1.5),
             sigma_v: spec.sigma_v_m_per_sqrt_s,
             sigma_z: spec.sigma_z_m_per_sqrt_s,
             r0_sq: spec.r0_sq_m2,
@@ -295,8 +320,13 @@ impl Plume {
             removed: 0,
             capped: 0,
             sorts: 0,
-            release_rng: Rng::new(seed, Stream::Release),
-            dispersion_rng: NormalLanes::new(seed, Stream::Dispersion),
+            release_rng: Rng::for_source(seed, Stream::Release, source),
+            dispersion_rng: NormalLanes::for_source(
+                seed,
+                Stream::Dispersion,
+                source,
+                Isa::detect(),
+            ),
             isa: Isa::detect(),
         };
         p.set_cells(min_cell);
