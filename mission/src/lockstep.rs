@@ -379,15 +379,20 @@ pub fn run_observed(
                     out.declaration_maps.extend(map_at_estimate.take());
                 }
                 Event::SourceDeclared {
-                    at, low_confidence, ..
+                    at,
+                    low_confidence,
+                    region_m2,
+                    ..
                 } => {
                     out.declarations = planner.declarations().to_vec();
                     out.declaration_maps.extend(map_at_estimate.take());
                     out.declared = Some(at);
                     out.low_confidence = low_confidence;
+                    // The declared estimate's region (the map, explaining
+                    // it now, keeps it readable until its next estimate).
                     if let Some(m) = planner.source_map() {
-                        out.map_region_m2 = m.estimate().map(|e| e.region_m2);
-                        out.source_in_map_region = Some(m.in_region(out.source));
+                        out.map_region_m2 = (region_m2 > 0.0).then_some(region_m2);
+                        out.source_in_map_region = Some(m.in_region(out.nearest_source(at)));
                     }
                     out.time_to_declare_s = Some(t.as_secs_f64());
                     out.path_to_declare_m = Some(out.path_length_m);

@@ -427,25 +427,37 @@ mod tests {
     fn each_true_source_is_found_once_nearest_pair_first() {
         // Two declarations near source A: one counts, the other is neither
         // a find nor a phantom (within 25 m of A).
-        let s = run(&[(0.0, 0.0), (100.0, 0.0)], &[(3.0, 0.0), (1.0, 0.0)]).score_sources(10.0, 25.0);
+        let s =
+            run(&[(0.0, 0.0), (100.0, 0.0)], &[(3.0, 0.0), (1.0, 0.0)]).score_sources(10.0, 25.0);
         assert_eq!((s.sources, s.declared, s.found, s.phantoms), (2, 2, 1, 0));
         assert!(!s.all_found() && s.count_correct());
         // The nearer declaration took A: the other's offset is its own.
         assert_eq!(s.offsets, vec![(3.0, 0.0), (1.0, 0.0)]);
         // A declaration between two sources close together serves one.
-        let s = run(&[(0.0, 0.0), (12.0, 0.0)], &[(6.0, 0.0), (12.5, 0.0)]).score_sources(10.0, 25.0);
-        assert_eq!(s.found, 2, "greedy nearest-first must match (12.5) to B and (6) to A");
+        let s =
+            run(&[(0.0, 0.0), (12.0, 0.0)], &[(6.0, 0.0), (12.5, 0.0)]).score_sources(10.0, 25.0);
+        assert_eq!(
+            s.found, 2,
+            "greedy nearest-first must match (12.5) to B and (6) to A"
+        );
         assert!(s.all_found());
-        assert_eq!((s.time_to_first_s, s.time_to_last_s), (Some(100.0), Some(200.0)));
+        assert_eq!(
+            (s.time_to_first_s, s.time_to_last_s),
+            (Some(100.0), Some(200.0))
+        );
     }
 
     #[test]
     fn a_declaration_far_from_every_source_is_a_phantom() {
-        let s = run(&[(0.0, 0.0)], &[(2.0, 0.0), (0.0, 30.0), (0.0, 20.0)]).score_sources(10.0, 25.0);
+        let s =
+            run(&[(0.0, 0.0)], &[(2.0, 0.0), (0.0, 30.0), (0.0, 20.0)]).score_sources(10.0, 25.0);
         assert_eq!((s.found, s.phantoms, s.declared), (1, 1, 3));
         assert!(!s.count_correct());
         let s = run(&[(0.0, 0.0), (50.0, 0.0)], &[]).score_sources(10.0, 25.0);
-        assert_eq!((s.found, s.phantoms, s.declared, s.time_to_last_s), (0, 0, 0, None));
+        assert_eq!(
+            (s.found, s.phantoms, s.declared, s.time_to_last_s),
+            (0, 0, 0, None)
+        );
     }
 
     #[test]

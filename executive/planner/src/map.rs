@@ -81,6 +81,15 @@ pub const REBUILD_PER_CALL: usize = 32;
 /// not theirs (`q_D` below).
 const UNEXPLAINED_Q: f64 = 0.5;
 
+/// A detection starts no track when the declared sources' plumes, as wide
+/// as the map's (`direction_sigma_deg`), leave less than this share of
+/// the chance that it is another's (`SourceMap::explained_at`): the
+/// declared plume need only be a likely cause, not the likeliest. Over
+/// two_sources seeds 50001-50200: 0.5 found 71 % of the sources (the
+/// vehicle kept tracking the meandering edges of a declared plume), 0.7
+/// 86.5 %, 0.8 90.8 %, 0.85 90.2 %, 0.95 86.5 % (a second plume hidden).
+const TRACK_GATE_Q: f64 = 0.8;
+
 /// Two successive pieces turning by more than this (cosine below it) meet
 /// at the later piece's normal rather than their bisector, which would
 /// fold over itself.
@@ -275,6 +284,9 @@ pub struct SourceMap {
     /// posterior, blurred by the navigation error), relative to its peak,
     /// as of the last estimate; and a grid of scratch for the blur.
     region_logp: Vec<f64>,
+    /// The floor of the declared estimate's region, kept by
+    /// [`SourceMap::explain`] for `in_region` until the next estimate.
+    declared_floor: Option<f64>,
     scratch: Vec<f64>,
     /// The navigation error's Gaussian, one side, in cells (empty: none).
     kernel: Vec<f64>,
@@ -343,6 +355,7 @@ impl SourceMap {
             anchor: None,
             hist: [0.0; REGION_BINS],
             region_logp: vec![f64::NEG_INFINITY; nx * ny],
+            declared_floor: None,
             scratch: vec![0.0; nx * ny],
             kernel: navigation_kernel(m.navigation_sigma_m / m.cell_m),
             history: FlowHistory::new(m.update_period_s),
@@ -759,12 +772,23 @@ impl SourceMap {
     }
 
     /// Whether the declared sources explain a detection at `p` now (with
-    /// the flow `flow`): they leave less than
-    /// `UNEXPLAINED_Q` of the chance that it is another's. False with
-    /// none declared. Reads the same model as the readings (the same
-    /// back-trajectory and regions), for the detections that would start
-    /// a track: a plume already declared is not tracked again.
+    /// the flow `flow`): their plumes, as wide as the map's, leave less
+    /// than `TRACK_GATE_Q` of the chance that it is another's. False with
+    /// none declared. Reads the map's model (the same back-trajectory and
+    /// regions), for the detections that would start
+    /// a track: a plume already declared is not tracked again. A
+    /// detection within `source_separation_m` of a declared source is
+    /// explained too: no further source is sought there (its cells are
+    /// excluded), and the dye around a source, not yet risen to the
+    /// vehicle, is what the rise model explains least.
     pub fn explained_at(&mut self, p: V2, flow: V2) -> bool {
+        let sep = self.cfg.source_separation_m;
+        if self.explainers[..self.n_explainers]
+            .iter()
+            .any(|e| (p - e.at).norm() <= sep)
+        {
+            return true;
+        }
         let speed = flow.norm();
         if self.n_explainers == 0 || !(speed.is_finite() && speed > 0.0) {
             return false;
@@ -775,7 +799,13 @@ impl SourceMap {
             return false;
         }
         self.trace_back(p, flow / speed, self.history.view());
-        self.unexplained_share() < UNEXPLAINED_Q
+        // The map's own plume width (`direction_sigma_deg`): as wide as
+        // the map looks for a source, so dye it would credit a declared
+        // source with is not chased again (the evidence for a further
+        // source keeps the narrower explaining plume), and a looser share
+        // than the map's (TRACK_GATE_Q).
+        let tables = (&self.gain[..], &self.inv_two_var[..]);
+        self.unexplained_share_by(tables, self.cfg.direction_sigma_deg) < TRACK_GATE_Q
     }
 
     /// `q_D` of the reading whose back-trajectory `pieces` holds (1 with
@@ -783,11 +813,17 @@ impl SourceMap {
     /// detection probability over the cells of its region, by the
     /// declared plumes' model (`explain_direction_sigma_deg`).
     fn unexplained_share(&self) -> f64 {
+        let tables = (&self.explain_gain[..], &self.explain_inv_two_var[..]);
+        self.unexplained_share_by(tables, self.cfg.explain_direction_sigma_deg)
+    }
+
+    /// [`SourceMap::unexplained_share`] by the plume of `tables` (gain and
+    /// 1/(2σ_t²)), whose flow-direction uncertainty is `sigma_deg`.
+    fn unexplained_share_by(&self, tables: (&[f64], &[f64]), sigma_deg: f64) -> f64 {
         let pf = self.cfg.p_false;
         let cell = self.cfg.cell_m;
         let n = self.pieces.len();
-        let tables = (&self.explain_gain[..], &self.explain_inv_two_var[..]);
-        let theta = self.cfg.explain_direction_sigma_deg.to_radians();
+        let theta = sigma_deg.to_radians();
         let (near, spread) = (self.cfg.near_width_m, self.cfg.cross_spread_m2_per_m);
         let mut q = 1.0;
         for e in &self.explainers[..self.n_explainers] {
@@ -851,6 +887,8 @@ impl SourceMap {
                 }
             }
         }
+        // The region stays readable until the next estimate replaces it.
+        self.declared_floor = self.estimate.map(|e| e.region_floor);
         self.logp.fill(0.0);
         self.detections = 0;
         self.non_detections = 0;
@@ -1077,9 +1115,16 @@ impl SourceMap {
         Some((cx, cy, k))
     }
 
-    /// Whether `p` lies in the 95 % region of the last estimate.
+    /// Whether `p` lies in the 95 % region of the last estimate (after a
+    /// declaration, until the next estimate: of the one declared).
     pub fn in_region(&self, p: V2) -> bool {
-        let Some(e) = self.estimate else { return false };
+        let Some(floor) = self
+            .estimate
+            .map(|e| e.region_floor)
+            .or(self.declared_floor)
+        else {
+            return false;
+        };
         let cell = self.cfg.cell_m;
         let (fi, fj) = ((p.x - self.x0) / cell, (p.y - self.y0) / cell);
         if !(fi >= 0.0 && fj >= 0.0) {
@@ -1089,7 +1134,7 @@ impl SourceMap {
         if i >= self.nx || j >= self.ny {
             return false;
         }
-        self.region_logp[j * self.nx + i] > e.region_floor
+        self.region_logp[j * self.nx + i] > floor
     }
 
     /// The `map` rule: enough detections, a small region, an estimate that

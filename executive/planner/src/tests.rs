@@ -34,6 +34,10 @@ fn default_config() -> MissionConfig {
     // own, in map.rs and through the simulator in tests/sim.rs).
     cfg.declaration.rule = cpt_protocol::config::DeclarationRule::Paper;
     cfg.declaration.at_time_s = None;
+    // The paper's single source (several have tests of their own, in
+    // tests/several_sources.rs).
+    cfg.declaration.max_sources = 1;
+    cfg.declaration.search_after_last_s = None;
     cfg.map = None;
     cfg
 }

@@ -645,7 +645,7 @@ mod tests {
 
     #[test]
     fn several_sources_are_drawn_apart_in_their_ranges_and_repeat_for_a_seed() {
-        let ranges = "flow_speed_mps = [0.03, 0.12]\nflow_direction_deg = [129.0, 150.0]\n\
+        let ranges = "flow_speed_mps = [0.03, 0.12]\nflow_direction_deg = [[129.0, 150.0]]\n\
              source_x_m = [-100.0, 100.0]\nsource_y_m = [-40.0, 40.0]\nmin_plume_in_oparea_m = 50.0\n";
         let one = scenario(ranges);
         let s = scenario(&format!(
@@ -655,7 +655,11 @@ mod tests {
         let mut counts = [0usize; 4];
         for seed in 1..=300 {
             let d = s.for_seed(seed, &area());
-            assert_eq!(d, s.for_seed(seed, &area()), "seed {seed} drew differently twice");
+            assert_eq!(
+                d,
+                s.for_seed(seed, &area()),
+                "seed {seed} drew differently twice"
+            );
             let o = one.for_seed(seed, &area());
             // The further sources are drawn after everything else.
             assert_eq!(d.flow, o.flow, "seed {seed}");
@@ -668,11 +672,17 @@ mod tests {
             assert!((1..=3).contains(&n), "seed {seed}: {n} sources");
             counts[n] += 1;
             let first = d.plume.q_per_filament / o.plume.q_per_filament;
-            assert!((0.5..=2.0).contains(&first), "seed {seed}: first ratio {first}");
+            assert!(
+                (0.5..=2.0).contains(&first),
+                "seed {seed}: first ratio {first}"
+            );
             let all: Vec<_> = d.plume.sources().collect();
             for (i, a) in all.iter().enumerate() {
                 let ratio = a.release_ratio * first;
-                assert!((0.5 - 1e-12..=2.0 + 1e-12).contains(&ratio), "seed {seed}: ratio {ratio}");
+                assert!(
+                    (0.5 - 1e-12..=2.0 + 1e-12).contains(&ratio),
+                    "seed {seed}: ratio {ratio}"
+                );
                 let inside = plume_inside_m(&area(), a.x_m, a.y_m, d.flow.direction_deg);
                 assert!(inside >= 50.0, "seed {seed} source {i}: {inside} m inside");
                 for b in &all[..i] {

@@ -38,7 +38,10 @@ fn probes() -> Vec<(f64, f64)> {
     let mut p = Vec::new();
     for along in [5.0, 15.0, 30.0, 60.0] {
         for across in [-6.0, -2.0, 0.0, 2.0, 6.0] {
-            let (dx, dy) = (std::f64::consts::FRAC_1_SQRT_2, -std::f64::consts::FRAC_1_SQRT_2);
+            let (dx, dy) = (
+                std::f64::consts::FRAC_1_SQRT_2,
+                -std::f64::consts::FRAC_1_SQRT_2,
+            );
             for (sx, sy) in [(-90.0, 30.0), (20.0, 0.0)] {
                 p.push((sx + along * dx - across * dy, sy + along * dy + across * dx));
             }
@@ -63,12 +66,21 @@ fn a_second_source_leaves_the_first_plume_bit_for_bit_and_the_concentrations_add
             .collect()
     };
     assert_eq!(bits(&one, 0), bits(&two, 0), "the first plume changed");
-    assert_ne!(bits(&two, 0), bits(&two, 1), "the second plume repeats the first");
+    assert_ne!(
+        bits(&two, 0),
+        bits(&two, 1),
+        "the second plume repeats the first"
+    );
     let mut downflow_of_second = 0.0;
     for (x, y) in probes() {
         for h in [0.5, 1.75] {
-            let sum = two.plumes()[0].concentration(x, y, h) + two.plumes()[1].concentration(x, y, h);
-            assert_eq!(two.concentration_at(x, y, h), sum, "at ({x:.1}, {y:.1}, {h})");
+            let sum =
+                two.plumes()[0].concentration(x, y, h) + two.plumes()[1].concentration(x, y, h);
+            assert_eq!(
+                two.concentration_at(x, y, h),
+                sum,
+                "at ({x:.1}, {y:.1}, {h})"
+            );
             assert_eq!(
                 two.plumes()[0].concentration(x, y, h),
                 one.concentration_at(x, y, h)
@@ -78,7 +90,10 @@ fn a_second_source_leaves_the_first_plume_bit_for_bit_and_the_concentrations_add
             }
         }
     }
-    assert!(downflow_of_second > 0.0, "no dye downflow of the second source");
+    assert!(
+        downflow_of_second > 0.0,
+        "no dye downflow of the second source"
+    );
 }
 
 #[test]
@@ -87,7 +102,11 @@ fn the_second_source_releases_from_its_own_position() {
     let p = &two.plumes()[1];
     let t = p.time_s();
     // The youngest filaments are still at the source.
-    let young: Vec<_> = p.filaments().iter().filter(|f| t - f.birth_s < 20.0).collect();
+    let young: Vec<_> = p
+        .filaments()
+        .iter()
+        .filter(|f| t - f.birth_s < 20.0)
+        .collect();
     assert!(young.len() > 3, "{} young filaments", young.len());
     for f in &young {
         let d = (f.x_m - 20.0).hypot(f.y_m);
@@ -105,7 +124,10 @@ fn a_release_ratio_scales_that_source_s_concentration_and_nothing_else() {
             full.plumes()[1].concentration(x, y, 0.5),
             half.plumes()[1].concentration(x, y, 0.5),
         );
-        assert!((b - 0.5 * a).abs() <= 1e-12 * a.abs(), "({x:.1}, {y:.1}): {b} vs half of {a}");
+        assert!(
+            (b - 0.5 * a).abs() <= 1e-12 * a.abs(),
+            "({x:.1}, {y:.1}): {b} vs half of {a}"
+        );
         compared += usize::from(a > 0.0);
         assert_eq!(
             full.plumes()[0].concentration(x, y, 0.5),
