@@ -49,7 +49,8 @@ def main(path: str) -> None:
         "errors": checked.errors() if not checked.is_valid else None,
         "features": [],
     }
-    declared = None
+    # Each declared source by its index (older exports have none: 0).
+    declared = {}
     for feat in fc["features"]:
         g = shape(feat["geometry"])
         f = {
@@ -65,11 +66,12 @@ def main(path: str) -> None:
             f["orientation_ok"] = all(r.is_ccw == (k == "outer") for k, r in rings(g))
             f["area_m2"] = area_m2(g)
         if f["kind"] == "declared_source":
-            declared = g
+            declared[feat["properties"].get("index", 0)] = g
         out["features"].append(f)
     for f in out["features"]:
-        if f["kind"] == "declared_region" and declared is not None:
-            f["contains_declared"] = bool(shape({"type": f["geometry"], "coordinates": f["coordinates"]}).contains(Point(declared)))
+        at = declared.get(f["properties"].get("index", 0))
+        if f["kind"] == "declared_region" and at is not None:
+            f["contains_declared"] = bool(shape({"type": f["geometry"], "coordinates": f["coordinates"]}).contains(Point(at)))
     print(json.dumps(out))
 
 

@@ -294,3 +294,91 @@ fn an_unreadable_or_foreign_log_is_refused_naming_the_file() {
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// A mission in two sources' water (config/scenarios/two_sources.toml,
+/// the shipped mission looking for up to three): it declares both, each
+/// near a true source of its own; summary.json lists both, a likelihood
+/// figure per declaration is written, and the export carries each
+/// declaration with its index, confidence and its own 95 % region (the
+/// map as it stood at that declaration, containing it), and both true
+/// sources.
+#[test]
+fn a_two_source_mission_declares_both_and_exports_each_with_its_own_region() {
+    let python = geo_python();
+    let out = out_dir("two");
+    let o = cpt(&[
+        "sim",
+        "--scenario",
+        "config/scenarios/two_sources.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", said(&o));
+    let scenario =
+        cpt_simulator::Scenario::load(&root().join("config/scenarios/two_sources.toml")).unwrap();
+    let truth: Vec<(f64, f64)> = scenario.plume.sources().map(|s| (s.x_m, s.y_m)).collect();
+    assert_eq!(truth.len(), 2);
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let declared = summary["declarations"].as_array().unwrap();
+    assert_eq!(declared.len(), 2, "{}", summary["declarations"]);
+    let mut matched: Vec<u64> = declared
+        .iter()
+        .map(|d| {
+            assert!(d["error_m"].as_f64().unwrap() < 10.0, "{d}");
+            d["nearest_source"].as_u64().unwrap()
+        })
+        .collect();
+    matched.sort_unstable();
+    assert_eq!(
+        matched,
+        vec![1, 2],
+        "each declaration near a source of its own"
+    );
+    for f in ["trajectory.png", "likelihood.png", "likelihood-2.png"] {
+        assert!(out.join(f).is_file(), "{f} not written");
+    }
+
+    let log = out.join("mission.mcap");
+    let file = out.join("mission.geojson");
+    let o = cpt(&[
+        "export",
+        "geojson",
+        log.to_str().unwrap(),
+        "--out",
+        file.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", said(&o));
+    let o = Command::new(&python)
+        .arg(root().join("scripts/geojson_check.py"))
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", said(&o));
+    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["valid"], true, "{}", r["errors"]);
+    let features = r["features"].as_array().unwrap();
+    let of =
+        |kind: &str| -> Vec<&Value> { features.iter().filter(|f| f["kind"] == kind).collect() };
+    let sources = of("declared_source");
+    let regions = of("declared_region");
+    assert_eq!((sources.len(), regions.len()), (2, 2));
+    for (k, (s, g)) in sources.iter().zip(&regions).enumerate() {
+        let (p, q) = (&s["properties"], &g["properties"]);
+        assert_eq!(p["index"].as_u64(), Some(k as u64));
+        assert_eq!(q["index"].as_u64(), Some(k as u64));
+        assert_eq!(p["region"], "declared_region", "{p}");
+        let c = p["confidence"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&c), "{p}");
+        assert_eq!(g["contains_declared"], true, "declaration {k}");
+        assert_eq!(
+            q["area_m2"].as_f64(),
+            q["map_region_m2"].as_f64(),
+            "the region is the map's: {q}"
+        );
+        assert_eq!(p["t_s"], declared[k]["time_s"]);
+    }
+    assert_ne!(regions[0]["coordinates"], regions[1]["coordinates"]);
+    assert_eq!(of("true_source").len(), 2);
+    let _ = std::fs::remove_dir_all(&out);
+}

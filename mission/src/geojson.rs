@@ -13,16 +13,19 @@
 //!   thinned to one vertex per [`TRACK_SPACING_M`] or more, at most
 //!   [`MAX_TRACK_POINTS`]; absent with fewer than two valid positions),
 //!   `detection` (a Point each, with mission time and concentration),
-//!   `declared_source` (Point) and `declared_region` (MultiPolygon, its
-//!   95 % region when the mission has a map), `true_source` (simulated
-//!   missions: the scenario's source, for comparison).
+//!   `declared_source` (a Point per declaration, with its `index`, 0 the
+//!   first, its mission time, `confidence` and `region_m2` as logged) and
+//!   `declared_region` (MultiPolygon, that declaration's 95 % region when
+//!   the mission has a map, with the same `index`), `true_source`
+//!   (simulated missions: the scenario's source, for comparison).
 //! - The 95 % region is not logged cell by cell: it is the planner's own
-//!   region at the declaration, rebuilt by feeding the logged samples to a
-//!   planner built from the embedded mission (replay is bit-identical, see
-//!   `cpt replay`). The rebuilt planner must declare the logged point bit
-//!   for bit; if it does not (a log that dropped samples, another
-//!   planner version) the region is left out and `declared_source` says
-//!   why in `properties.region`. Its polygons are the outline of the
+//!   region at each declaration, rebuilt by feeding the logged samples to
+//!   a planner built from the embedded mission (replay is bit-identical,
+//!   see `cpt replay`), the map as it stood on the step of that
+//!   declaration. The rebuilt planner must make each logged declaration
+//!   bit for bit; from one it does not (a log that dropped samples,
+//!   another planner version) on, the regions are left out and each
+//!   `declared_source` says why in `properties.region`. Its polygons are the outline of the
 //!   region's map cells: outer rings counter-clockwise, holes clockwise,
 //!   rings that touch only at a corner kept apart (valid simple rings).
 //! - Nothing here panics on a log's contents: non-finite positions are
@@ -38,6 +41,8 @@ use cpt_planner::{Observation, Planner};
 use cpt_protocol::geo::LocalFrame;
 use cpt_protocol::{MissionConfig, Nanos};
 use serde_json::{json, Value};
+
+use crate::outcome::MapAtEstimate;
 
 /// The track keeps a vertex no closer than this to the last one kept.
 pub const TRACK_SPACING_M: f64 = 2.0;
@@ -257,45 +262,80 @@ pub fn polygons(rings: Vec<Vec<(i64, i64)>>) -> Vec<Vec<Vec<(i64, i64)>>> {
     polys
 }
 
-/// The region of the map at the declaration, rebuilt by replaying the
-/// logged samples; `Err` says why there is none.
-fn region_at_declaration(
+/// The region of the map at each logged declaration, in order, rebuilt
+/// by replaying the logged samples once; each `Err` says why that
+/// declaration has none (a replay that declares elsewhere, or not at all,
+/// has none from there on).
+fn regions_at_declarations(
     log: &MissionLog,
     mission: &MissionConfig,
-) -> Result<(MapSnapshot, MapEstimate), String> {
-    let d = log.declaration.ok_or("no declaration")?;
-    if mission.map.is_none() {
-        return Err("the mission has no [map]".into());
+) -> Vec<Result<(MapSnapshot, MapEstimate), String>> {
+    let logged = &log.declarations;
+    let mut out: Vec<Result<(MapSnapshot, MapEstimate), String>> = Vec::with_capacity(logged.len());
+    let fail_rest = |out: &mut Vec<_>, why: String| {
+        while out.len() < logged.len() {
+            out.push(Err(why.clone()));
+        }
+    };
+    if logged.is_empty() {
+        return out;
     }
-    let mut planner = Planner::new(mission).map_err(|v| {
-        format!(
-            "the embedded mission builds no planner: {}",
-            v.iter()
-                .map(|v| v.to_string())
-                .collect::<Vec<_>>()
-                .join("; ")
-        )
-    })?;
+    if mission.map.is_none() {
+        fail_rest(&mut out, "the mission has no [map]".into());
+        return out;
+    }
+    let mut planner = match Planner::new(mission) {
+        Ok(p) => p,
+        Err(v) => {
+            let why = format!(
+                "the embedded mission builds no planner: {}",
+                v.iter()
+                    .map(|v| v.to_string())
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            );
+            fail_rest(&mut out, why);
+            return out;
+        }
+    };
+    // The declaring step clears the map for the next source: each
+    // declaration's region is the map as of the estimate it was made from.
+    let mut map_at_estimate = MapAtEstimate::default();
     for s in &log.samples {
         planner.step(&Observation::from(&s.sample));
-        if let Some(at) = planner.declared() {
+        // The declarations this step made (one at most, in practice).
+        while out.len() < planner.declarations().len().min(logged.len()) {
+            let k = out.len();
+            let (at, d) = (planner.declarations()[k].at, &logged[k]);
             if at.x.to_bits() != d.x_m.to_bits() || at.y.to_bits() != d.y_m.to_bits() {
-                return Err(format!(
+                let why = format!(
                     "the replayed planner declared ({}, {}) m, the log ({}, {}) m: the log does not replay",
                     at.x, at.y, d.x_m, d.y_m
-                ));
+                );
+                fail_rest(&mut out, why);
+                return out;
             }
-            let m = planner
-                .source_map()
-                .map(|m| m.snapshot())
-                .ok_or("the planner has no map")?;
-            let e = m
-                .estimate
-                .ok_or("the map has no estimate at the declaration")?;
-            return Ok((m, e));
+            let region = map_at_estimate
+                .take()
+                .ok_or_else(|| "the map made no estimate before the declaration".to_string())
+                .and_then(|m| {
+                    m.estimate
+                        .ok_or_else(|| "the map has no estimate at the declaration".to_string())
+                        .map(|e| (m, e))
+                });
+            out.push(region);
         }
+        if out.len() == logged.len() {
+            return out;
+        }
+        planner.post_step();
+        map_at_estimate.update(&planner);
     }
-    Err("the replayed planner did not declare: the log does not replay".into())
+    fail_rest(
+        &mut out,
+        "the replayed planner did not declare: the log does not replay".into(),
+    );
+    out
 }
 
 /// The log as a GeoJSON FeatureCollection.
@@ -388,16 +428,29 @@ pub fn feature_collection(log: &MissionLog) -> Result<Value, ExportError> {
         ));
     }
 
-    if let Some(d) = log.declaration.filter(|d| finite(d.x_m, d.y_m)) {
-        let region = region_at_declaration(log, &mission);
+    let regions = regions_at_declarations(log, &mission);
+    for (k, (d, region)) in log.declarations.iter().zip(regions).enumerate() {
+        if !finite(d.x_m, d.y_m) {
+            continue;
+        }
+        // Older logs carry no index: their one declaration is the first.
+        let index = d.index.map_or(k, usize::from);
         let mut props = json!({
             "kind": "declared_source",
             "mission": name,
+            "index": index,
             "t_s": Nanos(d.t_ns).as_secs_f64(),
             "x_m": d.x_m, "y_m": d.y_m,
             "low_confidence": d.low_confidence,
             "units": {"t_s": "s (mission time)", "x_m": "m", "y_m": "m"},
         });
+        if let Some(c) = d.confidence.filter(|c| c.is_finite()) {
+            props["confidence"] = json!(c);
+        }
+        if let Some(r) = d.region_m2.filter(|r| r.is_finite()) {
+            props["region_m2"] = json!(r);
+            props["units"]["region_m2"] = json!("m^2");
+        }
         let region = region.and_then(|(m, e)| {
             if m.in_region.contains(&true) {
                 Ok((m, e))
@@ -435,6 +488,7 @@ pub fn feature_collection(log: &MissionLog) -> Result<Value, ExportError> {
                 json!({
                     "kind": "declared_region",
                     "mission": name,
+                    "index": index,
                     "confidence": 0.95,
                     "t_s": Nanos(d.t_ns).as_secs_f64(),
                     "cells": cells,

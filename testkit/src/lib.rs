@@ -137,6 +137,12 @@ pub fn python_with(module: &str, pip_spec: &str, env_var: &str, venv: &str) -> S
     }
     let venv = root.join("target").join(venv);
     let py = venv.join("bin/python").display().to_string();
+    // Tests running at once (threads of one binary, or nextest's
+    // processes) make the venv one at a time: the others wait, then find
+    // it made.
+    let _ = std::fs::create_dir_all(root.join("target"));
+    let lock = std::fs::File::create(venv.with_extension("lock"));
+    let _held = lock.as_ref().map(|f| f.lock());
     if !imports(&py) {
         let made = Command::new("python3")
             .args(["-m", "venv"])
