@@ -261,6 +261,10 @@ fn a_sweep_point_is_the_bench_of_its_mission_and_shards_merge_to_the_whole() {
             "find.boundary_margin_m=10.0,20.0",
             "--set",
             "declaration.rule=\"map\",\"robust\"",
+            // The list rules look for one source (the shipped mission
+            // looks for up to three, which only the map can).
+            "--set",
+            "declaration.max_sources=1",
             "--out",
             out.to_str().unwrap(),
         ];
@@ -271,7 +275,10 @@ fn a_sweep_point_is_the_bench_of_its_mission_and_shards_merge_to_the_whole() {
     sweep(&all, &[]);
     let table = std::fs::read_to_string(all.join("sweep.csv")).unwrap();
     assert_eq!(table.lines().count(), 1 + 4, "{table}");
-    assert!(table.starts_with("point,find.boundary_margin_m,declaration.rule,runs,"));
+    assert!(
+        table.starts_with("point,find.boundary_margin_m,declaration.rule,declaration.max_sources,runs,"),
+        "{table}"
+    );
     assert!(all.join("success.png").exists());
     // Point 3 (20 m, robust) is `cpt bench` of its own mission file.
     let point = all.join("point-003");

@@ -1350,8 +1350,7 @@ fn a_tool_attached_to_cpt_map_receives_the_source_likelihood_map() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut last: Option<wire::MapGridMsg> = None;
-    let mut received = 0u64;
+    let mut maps: Vec<wire::MapGridMsg> = Vec::new();
     {
         // An outside tool: its own node, an observer of cpt/map, any epoch;
         // attached once the stack is up (each run starts its domain on a
@@ -1376,21 +1375,32 @@ fn a_tool_attached_to_cpt_map_receives_the_source_likelihood_map() {
                 "cpt run did not end"
             );
             while let Some(m) = sub.take() {
-                received += 1;
-                last = Some(m);
+                maps.push(m);
             }
             std::thread::sleep(Duration::from_millis(5));
         }
         while let Some(m) = sub.take() {
-            received += 1;
-            last = Some(m);
+            maps.push(m);
         }
     }
     let out = run.wait_with_output().unwrap();
     let (stdout, stderr) = check(&out);
     assert!(out.status.success(), "{stdout}\n{stderr}");
-    let m = last.expect("no map received");
+    // The map the declaration was made from: the last published before
+    // it (the mission then looks for another source in a map that
+    // explains the declared one).
+    let s = summary(&d.out);
+    let declared_ns = (s["declarations"][0]["time_s"].as_f64().unwrap() * 1e9).round() as u64;
+    let received = maps.len();
     assert!(received >= 2, "only {received} maps");
+    let m = *maps
+        .iter()
+        .rfind(|m| m.header.t_ns <= declared_ns)
+        .expect("no map before the declaration");
+    assert!(
+        maps.iter().any(|m| m.header.t_ns > declared_ns),
+        "no map after the declaration (the search for another source)"
+    );
     let (nx, ny) = (usize::from(m.nx), usize::from(m.ny));
     assert!(nx > 10 && ny > 5 && nx <= wire::MAP_GRID_MAX_X && ny <= wire::MAP_GRID_MAX_Y);
     let cells = &m.levels[..nx * ny];
@@ -1402,7 +1412,6 @@ fn a_tool_attached_to_cpt_map_receives_the_source_likelihood_map() {
         nx * ny
     );
     // The map's mean is where the run declared the source.
-    let s = summary(&d.out);
     let (dx, dy) = (
         s["declared"]["x_m"].as_f64().unwrap() - m.mean_x_m,
         s["declared"]["y_m"].as_f64().unwrap() - m.mean_y_m,

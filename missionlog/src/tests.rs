@@ -751,9 +751,14 @@ fn three_declarations_reach_the_status_the_log_and_the_scene() {
     let mut cfg = cpt_protocol::MissionConfig::load(&cfg_path).unwrap();
     cfg.declaration.max_sources = 3;
     cfg.declaration.at_time_s = None;
+    // Three corridors 60 m and more apart across the south-east flow.
     let mut plume = CorridorPlume::new(V2::new(-100.0, 25.0), 135.0, 11);
     plume.gaps[0] = (60.0, 72.0);
     let mut mission = ScriptedMission::new(&cfg, Some(plume), V2::zeros());
+    mission.more_plumes = vec![
+        CorridorPlume::new(V2::new(-20.0, 30.0), 135.0, 12),
+        CorridorPlume::new(V2::new(60.0, 20.0), 135.0, 13),
+    ];
     let path = temp_path("three-declarations");
     let w = LogWriter::create(&path, &meta(), Overflow::Wait).unwrap();
     let mut status = StatusMsg::default();

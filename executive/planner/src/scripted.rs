@@ -121,6 +121,9 @@ impl KinematicVehicle {
 pub struct ScriptedMission {
     pub planner: Planner,
     pub plume: Option<CorridorPlume>,
+    /// Further corridors in the same water (several sources): their
+    /// concentrations add to `plume`'s; the flow stays `plume`'s.
+    pub more_plumes: Vec<CorridorPlume>,
     pub vehicle: KinematicVehicle,
     pub dt: Nanos,
     pub t: Nanos,
@@ -141,6 +144,7 @@ impl ScriptedMission {
         ScriptedMission {
             planner,
             plume,
+            more_plumes: Vec::new(),
             vehicle: KinematicVehicle {
                 p: V2::new(cfg.home.x_m, cfg.home.y_m),
                 heading_deg: 0.0,
@@ -157,7 +161,12 @@ impl ScriptedMission {
     /// the current sensor reports the current).
     pub fn observe(&mut self) -> Observation {
         let p = self.vehicle.p;
-        let c = self.plume.as_mut().map_or(0.0, |pl| pl.concentration(p));
+        let c = self.plume.as_mut().map_or(0.0, |pl| pl.concentration(p))
+            + self
+                .more_plumes
+                .iter_mut()
+                .map(|pl| pl.concentration(p))
+                .sum::<f64>();
         Observation {
             t: self.t,
             position_m: Some(p),
