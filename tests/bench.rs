@@ -276,7 +276,9 @@ fn a_sweep_point_is_the_bench_of_its_mission_and_shards_merge_to_the_whole() {
     let table = std::fs::read_to_string(all.join("sweep.csv")).unwrap();
     assert_eq!(table.lines().count(), 1 + 4, "{table}");
     assert!(
-        table.starts_with("point,find.boundary_margin_m,declaration.rule,declaration.max_sources,runs,"),
+        table.starts_with(
+            "point,find.boundary_margin_m,declaration.rule,declaration.max_sources,runs,"
+        ),
         "{table}"
     );
     assert!(all.join("success.png").exists());
