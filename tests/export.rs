@@ -58,19 +58,16 @@ fn lat_lon(c: &Value) -> LatLon {
     }
 }
 
-/// The default mission's log, exported and read by geojson and shapely:
-/// valid, every polygon valid, closed and counter-clockwise; the OpArea's
-/// corners those of the mission file; the declared source near the
-/// scenario's true source and inside its 95 % region, whose area is the
-/// map's; the track and the detections where the log has them.
-#[test]
-fn a_sim_logs_geojson_reads_back_in_geojson_and_shapely_with_the_missions_geometry() {
+/// `cpt sim` of `scenario` into a fresh directory named `name`, its log
+/// exported (`mission.geojson`) and read by scripts/geojson_check.py:
+/// the directory and what geojson and shapely saw.
+fn sim_and_export(name: &str, scenario: &str) -> (PathBuf, Value) {
     let python = geo_python();
-    let out = out_dir("sim");
+    let out = out_dir(name);
     let o = cpt(&[
         "sim",
         "--scenario",
-        "config/scenarios/default.toml",
+        scenario,
         "--out",
         out.to_str().unwrap(),
     ]);
@@ -91,7 +88,18 @@ fn a_sim_logs_geojson_reads_back_in_geojson_and_shapely_with_the_missions_geomet
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", said(&o));
-    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    (out, serde_json::from_slice(&o.stdout).unwrap())
+}
+
+/// The default mission's log, exported and read by geojson and shapely:
+/// valid, every polygon valid, closed and counter-clockwise; the OpArea's
+/// corners those of the mission file; the declared source near the
+/// scenario's true source and inside its 95 % region, whose area is the
+/// map's; the track and the detections where the log has them.
+#[test]
+fn a_sim_logs_geojson_reads_back_in_geojson_and_shapely_with_the_missions_geometry() {
+    let (out, r) = sim_and_export("sim", "config/scenarios/default.toml");
+    let log = out.join("mission.mcap");
     assert_eq!(r["type"], "FeatureCollection");
     assert_eq!(r["geojson_type"], "FeatureCollection");
     assert_eq!(r["valid"], true, "{}", r["errors"]);
@@ -304,16 +312,7 @@ fn an_unreadable_or_foreign_log_is_refused_naming_the_file() {
 /// sources.
 #[test]
 fn a_two_source_mission_declares_both_and_exports_each_with_its_own_region() {
-    let python = geo_python();
-    let out = out_dir("two");
-    let o = cpt(&[
-        "sim",
-        "--scenario",
-        "config/scenarios/two_sources.toml",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", said(&o));
+    let (out, r) = sim_and_export("two", "config/scenarios/two_sources.toml");
     let scenario =
         cpt_simulator::Scenario::load(&root().join("config/scenarios/two_sources.toml")).unwrap();
     let truth: Vec<(f64, f64)> = scenario.plume.sources().map(|s| (s.x_m, s.y_m)).collect();
@@ -339,23 +338,6 @@ fn a_two_source_mission_declares_both_and_exports_each_with_its_own_region() {
         assert!(out.join(f).is_file(), "{f} not written");
     }
 
-    let log = out.join("mission.mcap");
-    let file = out.join("mission.geojson");
-    let o = cpt(&[
-        "export",
-        "geojson",
-        log.to_str().unwrap(),
-        "--out",
-        file.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", said(&o));
-    let o = Command::new(&python)
-        .arg(root().join("scripts/geojson_check.py"))
-        .arg(&file)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", said(&o));
-    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(r["valid"], true, "{}", r["errors"]);
     let features = r["features"].as_array().unwrap();
     let of =
