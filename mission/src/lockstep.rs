@@ -374,18 +374,19 @@ pub fn run_observed(
                 },
                 Event::DeclarationPoint { .. } => out.counts.declaration_points += 1,
                 Event::DeclarationPointSkipped { .. } => out.counts.declaration_points_skipped += 1,
-                Event::SourceDeclared { index, .. } if index > 0 => {
-                    out.declarations = planner.declarations().to_vec();
-                    out.declaration_maps.extend(map_at_estimate.take());
-                }
                 Event::SourceDeclared {
                     at,
                     low_confidence,
                     region_m2,
+                    index,
                     ..
                 } => {
                     out.declarations = planner.declarations().to_vec();
                     out.declaration_maps.extend(map_at_estimate.take());
+                    if index > 0 {
+                        // The first declaration's figures stay the first's.
+                        continue;
+                    }
                     out.declared = Some(at);
                     out.low_confidence = low_confidence;
                     // The declared estimate's region (the map, explaining

@@ -842,8 +842,9 @@ impl Planner {
         }
     }
 
-    /// Several sources: `declaration.search_after_last_s` has passed since
-    /// the latest declaration, and fewer than `max_sources` are declared.
+    /// Several sources: `declaration.search_after_last_s` of Find-Plume
+    /// have passed since the search resumed after the latest declaration's
+    /// Fly-By, and fewer than `max_sources` are declared.
     fn search_done(&self, t: Nanos) -> bool {
         let (Some(limit), Some(resumed)) = (
             self.cfg.declaration.search_after_last_s,
