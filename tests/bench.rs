@@ -362,3 +362,70 @@ fn bench_json_fits_the_schema_cpt_publishes() {
     assert!(cpt_testkit::json_schema::validate(&schema, &extra).is_err());
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// `--baseline` flies the same missions with a second mission file: the
+/// mission's own figures are those of a campaign without it, the
+/// baseline's those of a campaign of its mission file alone, and the
+/// error and time figures agree with runs.csv.
+#[test]
+fn a_baseline_flies_the_same_missions_and_changes_nothing_of_the_mission() {
+    let base = std::env::temp_dir().join(format!("cpt-bench-baseline-{}", std::process::id()));
+    let paper = "config/mission-paper.toml";
+    let with = bench_with("2", &base.join("with"), &["--baseline", paper]);
+    let alone = bench("2", &base.join("alone"));
+    let paper_alone = bench_with("2", &base.join("paper"), &["--config", paper]);
+    let strip = |mut v: serde_json::Value| {
+        v.as_object_mut().unwrap().remove("baseline");
+        without_timing(v)
+    };
+    assert_eq!(strip(with.clone()), without_timing(alone));
+    let b = &with["baseline"];
+    assert_eq!(b["config"], paper);
+    assert_eq!(b["overall"], paper_alone["overall"]);
+    assert_eq!(b["scenarios"], paper_alone["scenarios"]);
+    let read = |d: &str, f: &str| std::fs::read_to_string(base.join(d).join(f)).unwrap();
+    assert_eq!(read("with", "runs-baseline.csv"), read("paper", "runs.csv"));
+    assert!(!base.join("alone").join("runs-baseline.csv").exists());
+
+    // The distribution figures, from runs.csv.
+    let mut rdr = csv::Reader::from_path(base.join("with").join("runs.csv")).unwrap();
+    let head = rdr.headers().unwrap().clone();
+    let col = |name: &str| head.iter().position(|h| h == name).unwrap();
+    let rows: Vec<csv::StringRecord> = rdr.records().map(Result::unwrap).collect();
+    let share = |name: &str, m: f64| {
+        let k = rows
+            .iter()
+            .filter(|r| r[col(name)].parse::<f64>().is_ok_and(|e| e <= m))
+            .count();
+        k as f64 / rows.len() as f64
+    };
+    let o = &with["overall"];
+    for (key, name, m) in [
+        ("within_2m", "error_m", 2.0),
+        ("within_5m", "error_m", 5.0),
+        ("within_10m", "error_m", 10.0),
+        ("nav_frame_within_5m", "nav_frame_error_m", 5.0),
+        ("nav_frame_within_10m", "nav_frame_error_m", 10.0),
+        ("nav_frame_success_rate", "nav_frame_error_m", 10.0),
+    ] {
+        assert_eq!(o[key].as_f64().unwrap(), share(name, m), "{key}");
+    }
+    let declared = rows
+        .iter()
+        .filter(|r| &r[col("outcome")] == "declared")
+        .count();
+    let none = 1.0 - declared as f64 / rows.len() as f64;
+    assert!((o["no_declaration_fraction"].as_f64().unwrap() - none).abs() < 1e-12);
+    let t = &o["time_to_declare_s"];
+    assert!(t["p50"].as_f64() <= t["p90"].as_f64() && t["p90"].as_f64() <= t["p99"].as_f64());
+    assert!(t["p99"].as_f64() <= t["max"].as_f64());
+
+    // The published schema covers the baseline too.
+    let out = Command::new(env!("CARGO_BIN_EXE_cpt"))
+        .args(["schema", "bench"])
+        .output()
+        .unwrap();
+    let schema: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    cpt_testkit::json_schema::validate(&schema, &with).unwrap();
+    let _ = std::fs::remove_dir_all(&base);
+}

@@ -29,12 +29,16 @@ fn err(path: &Path, e: impl std::fmt::Display) -> PlotError {
     }
 }
 
-/// Every chart of a campaign into `dir`.
+/// Every chart of a campaign into `dir`; `baseline` (its name and rows:
+/// the same missions flown with another mission file) joins the time
+/// chart.
 pub fn campaign(
+    name: &str,
     rows: &[Row],
     per: &BTreeMap<String, Stats>,
     radius_m: f64,
     dir: &Path,
+    baseline: Option<(&str, &[Row])>,
 ) -> Result<(), PlotError> {
     fonts_available();
     scatter(rows, radius_m, &dir.join("declarations.png"))?;
@@ -43,11 +47,9 @@ pub fn campaign(
         "declaration error (m)",
         &dir.join("errors.png"),
     )?;
-    histogram(
-        rows.iter().filter_map(|r| r.time_to_declare_s),
-        "time to declare (s)",
-        &dir.join("time_to_declare.png"),
-    )?;
+    let mut sets = vec![(name, rows)];
+    sets.extend(baseline);
+    time_cdf(&sets, radius_m, &dir.join("time_to_declare.png"))?;
     success(
         per,
         "success rate per scenario (95 % Wilson interval)",
@@ -160,6 +162,96 @@ fn histogram(values: impl Iterator<Item = f64>, what: &str, path: &Path) -> Resu
             let x0 = i as f64 * width;
             Rectangle::new([(x0, 0), (x0 + width, *c)], PALETTE[0].filled())
         }))
+        .map_err(|e| err(path, e))?;
+    root.present().map_err(|e| err(path, e))
+}
+
+/// The share of missions that had declared (their first declaration) by
+/// each time, one curve per named set of rows, and beside it (thin) the
+/// share whose declaration lay within `radius_m`. Over every mission: a
+/// curve that levels off below 100 % is the missions that never declared
+/// (or, thin, never declared within the radius).
+fn time_cdf(sets: &[(&str, &[Row])], radius_m: f64, path: &Path) -> Result<(), PlotError> {
+    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let times = |rows: &[Row], within: bool| {
+        let mut t: Vec<f64> = rows
+            .iter()
+            .filter(|r| !within || r.error_m.is_some_and(|e| e <= radius_m))
+            .filter_map(|r| r.time_to_declare_s)
+            .filter(|t| t.is_finite())
+            .collect();
+        t.sort_by(f64::total_cmp);
+        t
+    };
+    let curves: Vec<(&str, usize, Vec<f64>, Vec<f64>)> = sets
+        .iter()
+        .map(|(name, rows)| (*name, rows.len(), times(rows, false), times(rows, true)))
+        .collect();
+    let max = curves
+        .iter()
+        .filter_map(|c| c.2.last().copied())
+        .fold(1.0, f64::max)
+        * 1.05;
+    let caption = curves
+        .iter()
+        .map(|(name, n, t, _)| {
+            // The median of the declared missions, as bench.json's p50.
+            let mid = (t.len().saturating_sub(1) as f64 * 0.5).round() as usize;
+            let median = t.get(mid).map_or("-".to_string(), |m| format!("{m:.0} s"));
+            let declared = t.len() as f64 / (*n).max(1) as f64 * 100.0;
+            format!("{name}: median {median}, {declared:.1} % declared")
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    let mut chart = ChartBuilder::on(&root)
+        .margin(15)
+        .caption(format!("time to declare ({caption})"), ("sans-serif", 20))
+        .x_label_area_size(45)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..max, 0.0..100.0)
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("mission time (s)")
+        .y_desc("missions declared (%)")
+        .draw()
+        .map_err(|e| err(path, e))?;
+    // A step per declaration, held to the chart's end.
+    let steps = |t: &[f64], n: f64| {
+        let mut pts = vec![(0.0, 0.0)];
+        for (k, &x) in t.iter().enumerate() {
+            pts.push((x, k as f64 / n * 100.0));
+            pts.push((x, (k + 1) as f64 / n * 100.0));
+        }
+        pts.push((max, t.len() as f64 / n * 100.0));
+        pts
+    };
+    for (i, (name, n, all, within)) in curves.iter().enumerate() {
+        let c = PALETTE[i % PALETTE.len()];
+        let n = (*n).max(1) as f64;
+        chart
+            .draw_series(LineSeries::new(steps(all, n), c.stroke_width(3)))
+            .map_err(|e| err(path, e))?
+            .label(format!("{name}: declared ({} missions)", n as usize))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+        chart
+            .draw_series(LineSeries::new(
+                steps(within, n),
+                c.mix(0.6).stroke_width(1),
+            ))
+            .map_err(|e| err(path, e))?
+            .label(format!("{name}: declared within {radius_m} m"))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], c.mix(0.6).stroke_width(1))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
         .map_err(|e| err(path, e))?;
     root.present().map_err(|e| err(path, e))
 }

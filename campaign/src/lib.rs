@@ -183,6 +183,9 @@ pub struct Spread {
     pub n: usize,
     pub p50: Option<f64>,
     pub p90: Option<f64>,
+    /// The tail (nearest rank; the maximum below 100 values).
+    #[serde(default)]
+    pub p99: Option<f64>,
     pub max: Option<f64>,
 }
 
@@ -195,6 +198,7 @@ impl Spread {
             n: v.len(),
             p50: q(0.5),
             p90: q(0.9),
+            p99: q(0.99),
             max: v.last().copied(),
         }
     }
@@ -228,6 +232,10 @@ pub struct Stats {
     pub declared: usize,
     /// Missions that declared before the time limit, over all.
     pub declared_fraction: f64,
+    /// Missions that declared nothing (the time limit, an abort), over
+    /// all: the probability of never finding a source.
+    #[serde(default)]
+    pub no_declaration_fraction: f64,
     /// Declarations made at `declaration.at_time_s` (low confidence).
     pub declared_low_confidence: usize,
     /// Declared missions with a map whose true source lay in the map's
@@ -274,6 +282,28 @@ pub struct Stats {
     pub error_cross_flow_m: Spread,
     /// Error against the source in the vehicle's own navigation frame.
     pub nav_frame_error_m: Spread,
+    /// Missions whose first declaration lay within 2, 5 and 10 m of its
+    /// nearest true source, over all missions (a mission that declared
+    /// nothing is within none): where a diver would look ...
+    #[serde(default)]
+    pub within_2m: f64,
+    #[serde(default)]
+    pub within_5m: f64,
+    #[serde(default)]
+    pub within_10m: f64,
+    /// ... and against the source where the vehicle's navigation placed
+    /// it (the part of the error that is the planner's, not the
+    /// navigation's bias). Lockstep campaigns only: 0 where the runs carry
+    /// no navigation-frame error (HIL).
+    #[serde(default)]
+    pub nav_frame_within_2m: f64,
+    #[serde(default)]
+    pub nav_frame_within_5m: f64,
+    #[serde(default)]
+    pub nav_frame_within_10m: f64,
+    /// Within the success radius in the navigation frame, over all.
+    #[serde(default)]
+    pub nav_frame_success_rate: f64,
     pub time_to_first_detection_s: Spread,
     pub time_to_declare_s: Spread,
     pub path_ratio: Spread,
@@ -286,7 +316,9 @@ pub struct Stats {
 }
 
 impl Stats {
-    pub fn of(rows: &[&Row]) -> Stats {
+    /// The figures of `rows`, scored (where a row does not carry its own
+    /// score) against `radius_m`.
+    pub fn of(rows: &[&Row], radius_m: f64) -> Stats {
         let n = rows.len();
         let successes = rows.iter().filter(|r| r.success).count();
         let declared = rows
@@ -297,10 +329,20 @@ impl Stats {
         let sources: usize = rows.iter().map(|r| r.sources).sum();
         let found: usize = rows.iter().map(|r| r.sources_found).sum();
         let phantoms: usize = rows.iter().map(|r| r.phantom_declarations).sum();
+        let within = |err: fn(&Row) -> Option<f64>, m: f64| {
+            frac(
+                rows.iter()
+                    .filter(|r| err(r).is_some_and(|e| e <= m))
+                    .count(),
+            )
+        };
+        let true_frame: fn(&Row) -> Option<f64> = |r| r.error_m;
+        let nav_frame: fn(&Row) -> Option<f64> = |r| r.nav_frame_error_m;
         Stats {
             runs: n,
             declared,
             declared_fraction: frac(declared),
+            no_declaration_fraction: frac(n - declared),
             declared_low_confidence: rows.iter().filter(|r| r.low_confidence).count(),
             source_in_map_region_fraction: true_share(rows.iter().map(|r| r.source_in_map_region)),
             map_region_m2: Spread::of(rows.iter().map(|r| r.map_region_m2)),
@@ -334,6 +376,13 @@ impl Stats {
             error_along_flow_m: Spread::of(rows.iter().map(|r| r.error_along_flow_m.map(f64::abs))),
             error_cross_flow_m: Spread::of(rows.iter().map(|r| r.error_cross_flow_m.map(f64::abs))),
             nav_frame_error_m: Spread::of(rows.iter().map(|r| r.nav_frame_error_m)),
+            within_2m: within(true_frame, 2.0),
+            within_5m: within(true_frame, 5.0),
+            within_10m: within(true_frame, 10.0),
+            nav_frame_within_2m: within(nav_frame, 2.0),
+            nav_frame_within_5m: within(nav_frame, 5.0),
+            nav_frame_within_10m: within(nav_frame, 10.0),
+            nav_frame_success_rate: within(nav_frame, radius_m),
             time_to_first_detection_s: Spread::of(rows.iter().map(|r| r.time_to_first_detection_s)),
             time_to_declare_s: Spread::of(rows.iter().map(|r| r.time_to_declare_s)),
             path_ratio: Spread::of(rows.iter().map(|r| Some(r.path_ratio))),
@@ -477,14 +526,17 @@ pub fn run_hil(
 }
 
 /// Statistics per scenario and over all.
-pub fn summarise(rows: &[Row]) -> (BTreeMap<String, Stats>, Stats) {
+pub fn summarise(rows: &[Row], radius_m: f64) -> (BTreeMap<String, Stats>, Stats) {
     let mut by: BTreeMap<String, Vec<&Row>> = BTreeMap::new();
     for r in rows {
         by.entry(r.scenario.clone()).or_default().push(r);
     }
-    let per = by.iter().map(|(k, v)| (k.clone(), Stats::of(v))).collect();
+    let per = by
+        .iter()
+        .map(|(k, v)| (k.clone(), Stats::of(v, radius_m)))
+        .collect();
     let all: Vec<&Row> = rows.iter().collect();
-    (per, Stats::of(&all))
+    (per, Stats::of(&all, radius_m))
 }
 
 #[cfg(test)]
@@ -510,12 +562,28 @@ mod tests {
         assert_eq!((s.p50, s.max), (Some(2.0), Some(3.0)));
         assert_eq!(Spread::of(std::iter::empty()).p50, None);
     }
+
+    #[test]
+    fn the_tail_is_the_nearest_rank_of_the_99th_percentile() {
+        let s = Spread::of((1..=1000).map(|i| Some(f64::from(i))));
+        assert_eq!(
+            (s.p50, s.p90, s.p99),
+            (Some(501.0), Some(900.0), Some(990.0))
+        );
+        // Below a hundred values the tail is the largest.
+        let s = Spread::of((1..=40).map(|i| Some(f64::from(i))));
+        assert_eq!(s.p99, Some(40.0));
+    }
 }
 
 /// `bench.json`. Fields in alphabetical order (the order the file has
 /// always had).
 #[derive(Serialize, schemars::JsonSchema)]
 pub struct BenchReport<'a> {
+    /// `cpt bench --baseline`: the same missions (scenarios and seeds, so
+    /// the same plumes) flown with another mission file.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub baseline: Option<Baseline<'a>>,
     pub config: String,
     pub false_declaration_m: f64,
     pub first_seed: u64,
@@ -533,6 +601,15 @@ pub struct BenchReport<'a> {
     pub wall_time_s: f64,
 }
 
+/// The figures of a campaign's baseline: its mission file and statistics.
+#[derive(Serialize, schemars::JsonSchema)]
+pub struct Baseline<'a> {
+    pub config: String,
+    pub overall: &'a Stats,
+    pub scenarios: &'a BTreeMap<String, Stats>,
+    pub wall_time_s: f64,
+}
+
 /// bench.json and runs.csv into `out`; their paths.
 pub fn write_outputs(
     out: &std::path::Path,
@@ -546,6 +623,113 @@ pub fn write_outputs(
     error::write(&bench_json, json + "\n")?;
     error::write(&csv, runs_csv(rows))?;
     Ok((bench_json, csv))
+}
+
+/// The baseline's runs (`cpt bench --baseline`) as `runs-baseline.csv`
+/// in `out`; its path.
+pub fn write_baseline_rows(
+    out: &std::path::Path,
+    rows: &[Row],
+) -> Result<std::path::PathBuf, CampaignError> {
+    let csv = out.join("runs-baseline.csv");
+    error::write(&csv, runs_csv(rows))?;
+    Ok(csv)
+}
+
+/// The mission's figures beside its baseline's on the same missions, with
+/// the ratio of the times (mission over baseline: below 1 is faster). The
+/// percentiles are of each one's declared missions; the paired line is the
+/// median, over the missions both declared within the success radius, of
+/// each mission's time over the baseline's on the same plume.
+pub fn compare(ours: &Stats, base: &Stats, our_rows: &[Row], base_rows: &[Row]) -> String {
+    use std::fmt::Write;
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "{:<34} {:>9} {:>9} {:>7}",
+        "", "mission", "baseline", "ratio"
+    );
+    let pct = |name: &str, a: f64, b: f64, t: &mut String| {
+        let _ = writeln!(t, "{name:<34} {:>8.1}% {:>8.1}%", a * 100.0, b * 100.0);
+    };
+    pct(
+        "declared",
+        ours.declared_fraction,
+        base.declared_fraction,
+        &mut t,
+    );
+    pct(
+        "within 10 m (true frame)",
+        ours.within_10m,
+        base.within_10m,
+        &mut t,
+    );
+    pct(
+        "within 5 m (true frame)",
+        ours.within_5m,
+        base.within_5m,
+        &mut t,
+    );
+    pct(
+        "within 10 m (navigation frame)",
+        ours.nav_frame_within_10m,
+        base.nav_frame_within_10m,
+        &mut t,
+    );
+    pct(
+        "within 5 m (navigation frame)",
+        ours.nav_frame_within_5m,
+        base.nav_frame_within_5m,
+        &mut t,
+    );
+    let _ = writeln!(
+        t,
+        "{:<34} {:>9} {:>9}",
+        "false (> 25 m)", ours.false_declarations, base.false_declarations
+    );
+    let times = [
+        (
+            "time to declare p50 (s)",
+            ours.time_to_declare_s.p50,
+            base.time_to_declare_s.p50,
+        ),
+        (
+            "time to declare p90 (s)",
+            ours.time_to_declare_s.p90,
+            base.time_to_declare_s.p90,
+        ),
+        (
+            "time to declare p99 (s)",
+            ours.time_to_declare_s.p99,
+            base.time_to_declare_s.p99,
+        ),
+    ];
+    let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.0}"));
+    for (name, a, b) in times {
+        let ratio = a.zip(b).filter(|(_, b)| *b > 0.0).map(|(a, b)| a / b);
+        let ratio = ratio.map_or("-".to_string(), |r| format!("{r:.2}"));
+        let _ = writeln!(t, "{name:<34} {:>9} {:>9} {:>7}", fmt(a), fmt(b), ratio);
+    }
+    let key = |r: &Row| (r.scenario.clone(), r.seed);
+    let theirs: BTreeMap<_, f64> = base_rows
+        .iter()
+        .filter(|r| r.success)
+        .filter_map(|r| r.time_to_declare_s.map(|t| (key(r), t)))
+        .collect();
+    let paired = Spread::of(our_rows.iter().filter(|r| r.success).map(|r| {
+        let mine = r.time_to_declare_s?;
+        let base = theirs.get(&key(r)).filter(|b| **b > 0.0)?;
+        Some(mine / base)
+    }));
+    let _ = writeln!(
+        t,
+        "{:<34} {:>9} {:>9} {:>7}",
+        format!("same plume, both found ({})", paired.n),
+        "",
+        "",
+        paired.p50.map_or("-".to_string(), |r| format!("{r:.2}"))
+    );
+    t
 }
 
 /// A HIL campaign over the byte interface: the faults injected into

@@ -125,6 +125,7 @@ impl Merged {
         overall: &'a Stats,
     ) -> BenchReport<'a> {
         BenchReport {
+            baseline: None,
             config: self.plan.config.clone(),
             false_declaration_m: FALSE_DECLARATION_M,
             first_seed: self.plan.first_seed,

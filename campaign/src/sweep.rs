@@ -248,8 +248,9 @@ impl Sweep<'_> {
                 .map_err(CampaignError::invalid)?;
             done += rows.len();
             let wall_s = wall.elapsed().as_secs_f64();
-            let (per, overall) = crate::summarise(&rows);
+            let (per, overall) = crate::summarise(&rows, plan.success_radius_m);
             let report = BenchReport {
+                baseline: None,
                 config: mission_path.display().to_string(),
                 false_declaration_m: crate::FALSE_DECLARATION_M,
                 first_seed: self.first_seed,

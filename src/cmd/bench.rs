@@ -34,6 +34,14 @@ pub struct Args {
     /// the other (the HIL bench), instead of in-process.
     #[arg(long)]
     pub hil: bool,
+    /// Also fly every mission with this mission file (the same scenarios
+    /// and seeds, so the same plumes): its figures go into bench.json's
+    /// `baseline` and runs-baseline.csv, its time-to-declare curve beside
+    /// the mission's in time_to_declare.png, and a line after the table
+    /// compares the two (`config/mission-paper.toml` is the paper's
+    /// planner). In-process campaigns only.
+    #[arg(long, value_name = "MISSION")]
+    pub baseline: Option<PathBuf>,
     /// HIL: the stack's time warp (`--speed`) or `--sync`, byte faults and
     /// recording; `--interface` also for in-process campaigns.
     #[command(flatten)]
@@ -116,6 +124,11 @@ pub fn run(a: &Args) -> CmdResult {
     if shard.is_some() && a.hil {
         return Err(invalid("--shard runs in-process campaigns; not with --hil"));
     }
+    if a.baseline.is_some() && (a.hil || shard.is_some()) {
+        return Err(invalid(
+            "--baseline flies in-process campaigns whole: not with --hil or --shard",
+        ));
+    }
     let link = a.hil_mode.interface;
     if !a.hil && (!a.hil_mode.byte_fault.is_empty() || a.hil_mode.record_bytes) {
         return Err(invalid(
@@ -167,9 +180,36 @@ pub fn run(a: &Args) -> CmdResult {
     }
     .map_err(invalid)?;
     let wall_s = wall.elapsed().as_secs_f64();
-    let (per, overall) = campaign::summarise(&rows);
+    let (per, overall) = campaign::summarise(&rows, radius);
+    let baseline = match &a.baseline {
+        Some(path) => {
+            let base_cfg = load_mission(path)?;
+            let base_entries = c.entries(&base_cfg)?;
+            let base_plan = campaign::Plan {
+                mission: &base_cfg,
+                entries: &base_entries,
+                ..plan
+            };
+            let progress = Progress::new(total);
+            let progress = |done: usize| progress.tick(done);
+            let wall = Instant::now();
+            let rows = campaign::run(&base_plan, jobs, kernels, &progress).map_err(invalid)?;
+            let wall_s = wall.elapsed().as_secs_f64();
+            let (per, overall) = campaign::summarise(&rows, radius);
+            Some((path.display().to_string(), rows, per, overall, wall_s))
+        }
+        None => None,
+    };
     let jobs_used = if hil.is_some() { 1 } else { jobs };
     let report = BenchReport {
+        baseline: baseline
+            .as_ref()
+            .map(|(config, _, per, overall, wall_s)| campaign::Baseline {
+                config: config.clone(),
+                overall,
+                scenarios: per,
+                wall_time_s: *wall_s,
+            }),
         config: c.config.display().to_string(),
         false_declaration_m: campaign::FALSE_DECLARATION_M,
         first_seed: c.seed,
@@ -209,11 +249,25 @@ pub fn run(a: &Args) -> CmdResult {
         jobs_used,
         rows.len() as f64 / wall_s * 60.0
     );
-    campaign::charts::campaign(&rows, &per, radius, &a.out).map_err(failed)?;
+    if let Some((config, base_rows, base_per, base_overall, _)) = &baseline {
+        campaign::write_baseline_rows(&a.out, base_rows)?;
+        println!("baseline {config} on the same missions:");
+        print!("{}", campaign::table(base_per, base_overall));
+        print!(
+            "{}",
+            campaign::compare(&overall, base_overall, &rows, base_rows)
+        );
+    }
+    let base = baseline
+        .as_ref()
+        .map(|(config, rows, ..)| (config.as_str(), rows.as_slice()));
+    let name = c.config.display().to_string();
+    campaign::charts::campaign(&name, &rows, &per, radius, &a.out, base).map_err(failed)?;
     println!(
-        "wrote {}, {} and the charts (declarations.png, errors.png, time_to_declare.png, success.png)",
+        "wrote {}, {}{} and the charts (declarations.png, errors.png, time_to_declare.png, success.png)",
         bench_json.display(),
-        csv.display()
+        csv.display(),
+        if baseline.is_some() { ", runs-baseline.csv" } else { "" }
     );
     Ok(ExitCode::SUCCESS)
 }
@@ -223,12 +277,19 @@ pub fn run(a: &Args) -> CmdResult {
 fn merge(shards: &[PathBuf], out: &std::path::Path) -> CmdResult {
     let merged = shard::merge(shards)?;
     create_dir(out)?;
-    let (per, overall) = campaign::summarise(&merged.rows);
+    let (per, overall) = campaign::summarise(&merged.rows, merged.plan.success_radius_m);
     let report = merged.report(&per, &overall);
     let (bench_json, csv) = campaign::write_outputs(out, &report, &merged.rows)?;
     print!("{}", campaign::table(&per, &overall));
-    campaign::charts::campaign(&merged.rows, &per, merged.plan.success_radius_m, out)
-        .map_err(failed)?;
+    campaign::charts::campaign(
+        &merged.plan.config,
+        &merged.rows,
+        &per,
+        merged.plan.success_radius_m,
+        out,
+        None,
+    )
+    .map_err(failed)?;
     println!(
         "merged {} slices, {} missions: wrote {}, {} and the charts",
         merged.slices,
