@@ -274,3 +274,41 @@ fn reversals_near_the_oparea_corners_no_longer_end_in_the_cage_abort() {
         assert_eq!(r.counts.cage_aborts, 0, "seed {seed}");
     }
 }
+
+/// Reacquire's information pattern flies its legs in place of the
+/// cloverleaves once the map holds a candidate (another path), declares
+/// the default scenario's source (none falsely), stays out of the cage
+/// abort and, run again, flies the same mission bit for bit.
+#[test]
+fn the_information_pattern_flies_other_paths_declares_and_is_deterministic() {
+    let clover = mission();
+    assert_eq!(
+        clover.reacquire.pattern,
+        cpt_protocol::config::ReacquirePattern::Cloverleaf
+    );
+    let mut informed = clover.clone();
+    informed.reacquire.pattern = cpt_protocol::config::ReacquirePattern::Information;
+    let sc = scenario(&clover);
+    for seed in 1..=3 {
+        let a = lockstep::run(&clover, &sc, seed, Record::default()).unwrap();
+        let b = lockstep::run(&informed, &sc, seed, Record::default()).unwrap();
+        let again = lockstep::run(&informed, &sc, seed, Record::default()).unwrap();
+        assert_eq!(
+            b.path_length_m.to_bits(),
+            again.path_length_m.to_bits(),
+            "seed {seed}"
+        );
+        assert_eq!(b.time_to_declare_s, again.time_to_declare_s, "seed {seed}");
+        // Declared, and not falsely (> 25 m): the legs lose one to two
+        // points within 10 m over a campaign (the book's "Where the map
+        // learns most"), seed 3 here is one of them at 10.1 m.
+        let err = (b.declared.expect("declared") - b.source).norm();
+        assert!(err <= 25.0, "seed {seed}: declared {err:.1} m off");
+        assert_eq!(b.counts.cage_aborts, 0, "seed {seed}");
+        assert_ne!(
+            a.path_length_m.to_bits(),
+            b.path_length_m.to_bits(),
+            "seed {seed}: no effect"
+        );
+    }
+}

@@ -400,6 +400,14 @@ pub struct Reacquire {
     pub n_re: u32,
     /// A waypoint counts as reached within this distance (or once passed).
     pub capture_radius_m: f64,
+    /// What Reacquire flies once the map holds a candidate (its 95 %
+    /// region at most `map.reacquire_region_m2`): the paper's cloverleaves
+    /// around it, or the cross-flow transects the map expects to learn
+    /// most from, chosen one after another.
+    pub pattern: ReacquirePattern,
+    /// `pattern = "information"`: each transect's half-length across the
+    /// flow.
+    pub transect_half_m: f64,
 }
 
 impl Default for Reacquire {
@@ -408,8 +416,27 @@ impl Default for Reacquire {
             d_leaf_m: 40.0,
             n_re: 2,
             capture_radius_m: 5.0,
+            pattern: ReacquirePattern::Cloverleaf,
+            transect_half_m: 30.0,
         }
     }
+}
+
+/// Reacquire's pattern around the map's candidate.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[cfg_attr(feature = "schema", derive(serde::Serialize, schemars::JsonSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum ReacquirePattern {
+    /// The paper's: `n_re` cloverleaves of `d_leaf_m` leaves around the
+    /// candidate (around the last detection without one).
+    Cloverleaf,
+    /// Cross-flow transects through and upflow of the candidate, each the
+    /// one whose outcome (a detection or none) the map expects to tell it
+    /// most per second of flight (the expected information gain over the
+    /// map's posterior, by its own plume model), up to `4 · n_re` of them
+    /// without contact; the cloverleaves where no transect would teach
+    /// the map anything (a flat map) and without a candidate.
+    Information,
 }
 
 /// Source declaration (paper III.H).
@@ -1419,6 +1446,12 @@ impl MissionConfig {
             "must be in [1, 1000]",
         );
         v.within(
+            "reacquire.transect_half_m",
+            r.transect_half_m,
+            MIN_DISTANCE_M,
+            MAX_DISTANCE_M,
+        );
+        v.within(
             "reacquire.capture_radius_m",
             r.capture_radius_m,
             MIN_DISTANCE_M,
@@ -2421,6 +2454,26 @@ mod tests {
             "reacquire.n_re",
         ] {
             assert!(fields.contains(&f), "{f} missing from {got:?}");
+        }
+    }
+
+    #[test]
+    fn reacquire_s_pattern_and_transects_are_checked_by_name() {
+        let text =
+            format!("{MINIMAL}\n[reacquire]\npattern = \"information\"\ntransect_half_m = 0.0\n");
+        let got = violations(&text);
+        assert!(
+            got.iter()
+                .any(|v| v.starts_with("reacquire.transect_half_m (0) must be in")),
+            "{got:?}"
+        );
+        let text = format!("{MINIMAL}\n[reacquire]\npattern = \"spiral\"\n");
+        match parse(&text) {
+            Err(e) => {
+                let e = e.to_string();
+                assert!(e.contains("spiral") && e.contains("information"), "{e}");
+            }
+            Ok(_) => panic!("an unknown pattern parsed"),
         }
     }
 

@@ -37,11 +37,20 @@ fn main() {
     without.map = None;
     without.declaration.rule = cpt_protocol::config::DeclarationRule::Paper;
     without.declaration.at_time_s = None;
+    // The list rules look for one source (several need the map).
+    without.declaration.max_sources = 1;
+    without.declaration.search_after_last_s = None;
     println!("without the map (paper rule):");
     ticks(&without);
     println!("with the source-likelihood map (config/mission.toml):");
     ticks(&with_map);
     split(&with_map);
+    // Reacquire's information pattern: the transect choice is deferred
+    // work too (post_step).
+    let mut informed = with_map.clone();
+    informed.reacquire.pattern = cpt_protocol::config::ReacquirePattern::Information;
+    println!("with the map and Reacquire's information pattern:");
+    split(&informed);
     map_costs(&with_map);
     // The baseline: the map's paths straight up the current flow, before
     // they followed the flow's history.

@@ -7,7 +7,7 @@
 use super::declaration::DeclarationList;
 use super::geometry::{FlowFrame, Rect, Route, V2};
 use super::{Behavior, Event, Events, SwitchReason};
-use cpt_protocol::config::{FindBounds, FlyByPattern, MissionConfig};
+use cpt_protocol::config::{FindBounds, FlyByPattern, MissionConfig, ReacquirePattern};
 use cpt_protocol::Nanos;
 
 /// What one tick of a behavior asks for.
@@ -422,6 +422,14 @@ const CLOVERLEAF_POINTS: usize = 3 * LEAVES;
 /// the centre first would meet the plume where it was just lost, heading
 /// downflow, and tracking would lose it at the same spot again. After `n_re`
 /// cloverleaves without contact the search reverts to Find-Plume.
+///
+/// With `reacquire.pattern = "information"` and a candidate from the map,
+/// Reacquire flies cross-flow transects instead, one after another, each
+/// chosen by the planner's deferred work (see [`Reacquire::candidates`])
+/// as the one the map expects to learn most from per second; after
+/// `4 · n_re` without contact (about a cloverleaf's flight each pair) the
+/// search reverts to Find-Plume, and where no transect would teach the map
+/// anything the cloverleaves are flown.
 #[derive(Clone, Debug)]
 pub struct Reacquire {
     route: Route<CLOVERLEAF_POINTS>,
@@ -431,7 +439,31 @@ pub struct Reacquire {
     capture_m: f64,
     n: u32,
     n_re: u32,
+    pattern: ReacquirePattern,
+    transect_half_m: f64,
+    /// Flying transects (the information pattern with a candidate).
+    transecting: bool,
+    /// Transects flown without contact.
+    transects: u32,
+    /// The last transect is done (or none begun): the next is awaited
+    /// from the deferred work.
+    awaiting: bool,
 }
+
+/// The legs the information pattern chooses among: cross-flow transects
+/// through the candidate and at [`TRANSECT_STEP_M`] steps from it, from
+/// `TRANSECT_DOWNFLOW` steps downflow to five upflow ...
+pub const TRANSECTS: usize = 8;
+const TRANSECT_DOWNFLOW: usize = 2;
+pub const TRANSECT_STEP_M: f64 = 8.0;
+/// ... and legs along the flow past it, [`ALONG_OFFSETS_M`] across from its
+/// axis, from [`ALONG_DOWNFLOW_M`] downflow to [`ALONG_UPFLOW_M`] upflow of
+/// it, flown either way (up the plume, or down it to meet the dye where it
+/// first rises to the vehicle).
+pub const ALONG_OFFSETS_M: [f64; 3] = [-4.0, 0.0, 4.0];
+pub const ALONG_DOWNFLOW_M: f64 = 25.0;
+pub const ALONG_UPFLOW_M: f64 = 15.0;
+pub const LEG_CANDIDATES: usize = TRANSECTS + 2 * ALONG_OFFSETS_M.len();
 
 impl Reacquire {
     pub fn new(cfg: &MissionConfig) -> Self {
@@ -443,6 +475,11 @@ impl Reacquire {
             capture_m: cfg.reacquire.capture_radius_m,
             n: 0,
             n_re: cfg.reacquire.n_re,
+            pattern: cfg.reacquire.pattern,
+            transect_half_m: cfg.reacquire.transect_half_m,
+            transecting: false,
+            transects: 0,
+            awaiting: false,
         }
     }
 
@@ -459,10 +496,88 @@ impl Reacquire {
         pts
     }
 
-    pub fn activate(&mut self, p: V2, center: V2, flow: &FlowFrame) {
+    /// Start around `center`; `candidate`: it is the map's (the
+    /// information pattern's transects, when configured, need one).
+    pub fn activate(&mut self, p: V2, center: V2, flow: &FlowFrame, candidate: bool) {
         self.center = center;
         self.n = 0;
-        self.plan(p, flow);
+        self.transects = 0;
+        self.transecting = candidate && self.pattern == ReacquirePattern::Information;
+        if self.transecting {
+            self.route.set(p, &[]);
+            self.awaiting = true;
+        } else {
+            self.plan(p, flow);
+        }
+    }
+
+    /// A transect is awaited from the deferred work.
+    pub fn wants_transect(&self) -> bool {
+        self.transecting && self.awaiting
+    }
+
+    /// The legs to choose among, from `p` around the map's candidate
+    /// `center` in the flow frame (see [`TRANSECTS`] and
+    /// [`ALONG_OFFSETS_M`]): the transects `transect_half_m` to either side
+    /// of the flow's line, flown from the end nearer `p`, then the legs
+    /// along the flow, each both ways. Every end is kept inside the OpArea
+    /// (less the capture radius, as every waypoint); a leg the OpArea
+    /// leaves shorter than two capture radii is `None`.
+    pub fn candidates(
+        &self,
+        p: V2,
+        center: V2,
+        flow: &FlowFrame,
+    ) -> [Option<(V2, V2)>; LEG_CANDIDATES] {
+        let mut out = [None; LEG_CANDIDATES];
+        let leg = |a: V2, b: V2| {
+            let (a, b) = (self.inside.clamp(a), self.inside.clamp(b));
+            ((b - a).norm() >= 2.0 * self.capture_m).then_some((a, b))
+        };
+        for (k, slot) in out[..TRANSECTS].iter_mut().enumerate() {
+            let steps = k as f64 - TRANSECT_DOWNFLOW as f64;
+            let mid = center + flow.up() * (steps * TRANSECT_STEP_M);
+            let half = flow.cross * self.transect_half_m;
+            *slot = leg(mid + half, mid - half).map(|(a, b)| {
+                if (a - p).norm() <= (b - p).norm() {
+                    (a, b)
+                } else {
+                    (b, a)
+                }
+            });
+        }
+        for (k, off) in ALONG_OFFSETS_M.iter().enumerate() {
+            let axis = center + flow.cross * *off;
+            let down = axis + flow.down * ALONG_DOWNFLOW_M;
+            let up = axis + flow.up() * ALONG_UPFLOW_M;
+            out[TRANSECTS + 2 * k] = leg(down, up);
+            out[TRANSECTS + 2 * k + 1] = leg(up, down);
+        }
+        out
+    }
+
+    /// The deferred work's choice: fly this transect (`Some`), or, where
+    /// none would teach the map anything, the paper's cloverleaves around
+    /// the candidate (`None`).
+    pub fn take_transect(&mut self, p: V2, center: V2, leg: Option<(V2, V2)>, flow: &FlowFrame) {
+        if !self.wants_transect() {
+            return;
+        }
+        self.center = center;
+        self.awaiting = false;
+        match leg {
+            Some((a, b)) => self.route.set(p, &[a, b]),
+            None => {
+                self.transecting = false;
+                self.n = 0;
+                self.plan(p, flow);
+            }
+        }
+    }
+
+    /// Transects flown without contact since the last activation.
+    pub fn transects(&self) -> u32 {
+        self.transects
     }
 
     /// Come back to an unfinished cloverleaf where it was left, keeping
@@ -470,6 +585,9 @@ impl Reacquire {
     /// flew upflow): restarting the pattern on every such contact can loop
     /// forever over one spot. Returns false when there is nothing to resume.
     pub fn resume(&mut self, p: V2) -> bool {
+        if self.transecting && self.awaiting {
+            return true;
+        }
         if self.route.is_done() {
             return false;
         }
@@ -496,6 +614,27 @@ impl Reacquire {
     pub fn step(&mut self, ctx: &mut Ctx) -> Proposal {
         if ctx.detecting {
             return Proposal::Switch(Behavior::TrackIn, SwitchReason::Detection);
+        }
+        if self.transecting {
+            if let Some(dir) = self.route.steer(ctx.p, self.capture_m) {
+                return Proposal::Steer(dir);
+            }
+            if !self.awaiting {
+                self.transects += 1;
+                if self.transects >= 4 * self.n_re {
+                    return Proposal::Switch(Behavior::FindPlume, SwitchReason::ReacquireExhausted);
+                }
+                self.awaiting = true;
+            }
+            // Until the next transect is chosen (the next tick's deferred
+            // work): toward the candidate.
+            let to = self.center - ctx.p;
+            let dir = if to.norm() > self.capture_m {
+                to / to.norm()
+            } else {
+                ctx.flow().up()
+            };
+            return Proposal::Steer(dir);
         }
         loop {
             if let Some(dir) = self.route.steer(ctx.p, self.capture_m) {

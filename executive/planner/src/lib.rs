@@ -308,6 +308,11 @@ impl FlowEstimator {
 /// time.
 const MAP_ESTIMATE_PERIOD_S: f64 = 5.0;
 
+/// The information pattern flies a transect only if it is expected to
+/// tell the map at least this much (nats); else the map is flat there and
+/// the paper's cloverleaves are flown.
+const MIN_TRANSECT_NATS: f64 = 0.01;
+
 /// Switches one tick may chain (e.g. Track-Out -> Reacquire ... ) before
 /// the planner gives up on the tick with the safe command.
 const MAX_SWITCHES_PER_TICK: usize = 4;
@@ -344,6 +349,9 @@ pub struct Planner {
     /// A declaration the map made this tick, for the switch to Fly-By:
     /// where, and whether low-confidence.
     pending: Option<(V2, bool)>,
+    /// Reacquire awaits its next transect from the deferred work: when and
+    /// where the vehicle was.
+    transect_request: Option<(Nanos, V2)>,
     /// The map has narrowed the source down to `verify.region_m2`: the
     /// search goes on at `verify.altitude_m` (latched until declared).
     verifying: bool,
@@ -399,6 +407,7 @@ impl Planner {
             n_declared: 0,
             search_resumed: None,
             pending: None,
+            transect_request: None,
             verifying: false,
             last_t: None,
             last_heading_deg: 0.0,
@@ -645,6 +654,9 @@ impl Planner {
             self.set_fault(Fault::CommandRejected, looped, events);
             return (self.safe_command(), false, outside_m);
         };
+        if self.behavior == Behavior::Reacquire && self.reacquire.wants_transect() {
+            self.transect_request = Some((obs.t, p));
+        }
 
         let heading = obs
             .heading_deg
@@ -707,6 +719,9 @@ impl Planner {
     /// at the start of the next [`Planner::step`], before anything reads
     /// the map, so the results are the same bit for bit either way.
     pub fn post_step(&mut self) {
+        if let Some((t, p)) = self.transect_request.take() {
+            self.choose_transect(t, p);
+        }
         if let (Some(map), Some((t, v))) = (self.map.as_mut(), self.flow_record.take()) {
             map.record_flow(t, v);
         }
@@ -842,6 +857,53 @@ impl Planner {
         }
     }
 
+    /// The map's estimate once it has narrowed down to
+    /// `map.reacquire_region_m2`: what Reacquire flies around.
+    fn candidate(&self) -> Option<V2> {
+        self.map
+            .as_ref()
+            .and_then(|m| m.estimate())
+            .filter(|e| {
+                self.cfg
+                    .map
+                    .is_some_and(|c| e.region_m2 <= c.reacquire_region_m2)
+            })
+            .map(|e| e.mean)
+    }
+
+    /// Reacquire's next transect (the information pattern): of its
+    /// candidates around the map's current estimate, the one with the most
+    /// expected information per second of flight from `p` (the transit,
+    /// the transect and a half turn), if any would tell the map at least
+    /// [`MIN_TRANSECT_NATS`]. Deferred work (see [`Planner::post_step`]).
+    fn choose_transect(&mut self, t: Nanos, p: V2) {
+        let (Some(frame), Some(map)) = (self.flow.frame(t), self.map.as_ref()) else {
+            return;
+        };
+        let center = self.candidate().unwrap_or(self.reacquire.center());
+        let speed = self.cfg.vehicle.speed_mps;
+        let turn_s = std::f64::consts::PI * self.cfg.vehicle.turn_radius_m() / speed;
+        let mut best: Option<((V2, V2), f64)> = None;
+        for (a, b) in self
+            .reacquire
+            .candidates(p, center, &frame)
+            .into_iter()
+            .flatten()
+        {
+            let nats = map.leg_information(a, b, frame.down);
+            if nats < MIN_TRANSECT_NATS {
+                continue;
+            }
+            let seconds = ((a - p).norm() + (b - a).norm()) / speed + turn_s;
+            let rate = nats / seconds;
+            if best.is_none_or(|(_, r)| rate > r) {
+                best = Some(((a, b), rate));
+            }
+        }
+        self.reacquire
+            .take_transect(p, center, best.map(|(leg, _)| leg), &frame);
+    }
+
     /// Several sources: `declaration.search_after_last_s` of Find-Plume
     /// have passed since the search resumed after the latest declaration's
     /// Fly-By, and fewer than `max_sources` are declared.
@@ -954,17 +1016,10 @@ impl Planner {
                 if !resumed {
                     let (last, _) = self.track.last_detection();
                     // Around the map's estimate once it has narrowed down.
-                    let center = self
-                        .map
-                        .as_ref()
-                        .and_then(|m| m.estimate())
-                        .filter(|e| {
-                            self.cfg
-                                .map
-                                .is_some_and(|c| e.region_m2 <= c.reacquire_region_m2)
-                        })
-                        .map_or(last, |e| e.mean);
-                    self.reacquire.activate(p, center, &frame);
+                    let candidate = self.candidate();
+                    let center = candidate.unwrap_or(last);
+                    self.reacquire
+                        .activate(p, center, &frame, candidate.is_some());
                 }
             }
             Behavior::FlyBy => {

@@ -89,6 +89,25 @@ const UNEXPLAINED_Q: f64 = 0.5;
 /// vehicle kept tracking the meandering edges of a declared plume), 0.7
 /// 86.5 %, 0.8 90.8 %, 0.85 90.2 %, 0.95 86.5 % (a second plume hidden).
 const TRACK_GATE_Q: f64 = 0.8;
+/// [`SourceMap::leg_information`]: the points of a leg, this far apart (a
+/// plume crossing's width: nearer points would count one crossing twice,
+/// as independent chances).
+pub const LEG_POINT_SPACING_M: f64 = 6.0;
+/// ... and the cells it weighs: those within this many nats of the peak.
+const LEG_WEIGHT_NATS: f64 = 8.0;
+
+/// Points of one leg at most (a 380 m leg at the spacing).
+const LEG_MAX_POINTS: usize = 64;
+
+/// `-p ln p`, the term of an outcome of probability `p` in an entropy
+/// (nats).
+fn entropy_term(p: f64) -> f64 {
+    if p > 0.0 {
+        -p * p.ln()
+    } else {
+        0.0
+    }
+}
 
 /// Two successive pieces turning by more than this (cosine below it) meet
 /// at the later piece's normal rather than their bisector, which would
@@ -806,6 +825,73 @@ impl SourceMap {
         // than the map's (TRACK_GATE_Q).
         let tables = (&self.gain[..], &self.inv_two_var[..]);
         self.unexplained_share_by(tables, self.cfg.direction_sigma_deg) < TRACK_GATE_Q
+    }
+
+    /// What flying the straight leg `a` -> `b` is expected to tell the map
+    /// about where the source is (nats): the mutual information between
+    /// the source's cell, drawn from the posterior, and the leg's outcome,
+    /// where along it the first detection comes (at which of its points,
+    /// every [`LEG_POINT_SPACING_M`]) or none. Where a crossing comes tells
+    /// where across the flow the plume lies; where a leg up the plume
+    /// first meets it, how far up the source is. A cell's chance of a
+    /// detection at each point comes from the map's own plume (its tables,
+    /// in the flow `down`, a unit vector). 0 before the map has tables or
+    /// an estimate. Allocation-free; cells below [`LEG_WEIGHT_NATS`] of
+    /// the peak and those excluded are left out.
+    pub fn leg_information(&self, a: V2, b: V2, down: V2) -> f64 {
+        if self.table_speed <= 0.0 || self.estimate.is_none() || !self.peak.is_finite() {
+            return 0.0;
+        }
+        let perp = V2::new(-down.y, down.x);
+        let n_pts =
+            (((b - a).norm() / LEG_POINT_SPACING_M).ceil() as usize + 1).clamp(2, LEG_MAX_POINTS);
+        let step = (b - a) / (n_pts - 1) as f64;
+        let last = self.gain.len() - 1;
+        let limit = 0.5 * CONE_SIGMAS * CONE_SIGMAS;
+        let pf = self.cfg.p_false;
+        // The outcomes' mass over the posterior: first detection at point
+        // k (k < n_pts), or none (k = n_pts).
+        let mut mass = [0.0; LEG_MAX_POINTS + 1];
+        let (mut z, mut h_cond) = (0.0, 0.0);
+        for j in 0..self.ny {
+            for i in 0..self.nx {
+                let k = j * self.nx + i;
+                let l = self.logp[k] - self.peak;
+                if l < -LEG_WEIGHT_NATS || self.excluded.get(k).copied().unwrap_or(false) {
+                    continue;
+                }
+                let w = l.exp();
+                let src = self.centre(i, j);
+                let mut silent = 1.0;
+                let mut h = 0.0;
+                for (n, m) in mass[..n_pts].iter_mut().enumerate() {
+                    let d = a + step * n as f64 - src;
+                    let along = d.dot(&down);
+                    let mut p = pf;
+                    if along > 0.0 {
+                        let t = ((along / TABLE_STEP_M) as usize).min(last);
+                        let c = d.dot(&perp);
+                        let q = c * c * self.inv_two_var[t];
+                        if q < limit {
+                            p = (pf + self.gain[t] * (-q).exp()).min(0.999);
+                        }
+                    }
+                    let first = silent * p;
+                    *m += w * first;
+                    h += entropy_term(first);
+                    silent *= 1.0 - p;
+                }
+                mass[n_pts] += w * silent;
+                h += entropy_term(silent);
+                z += w;
+                h_cond += w * h;
+            }
+        }
+        if z <= 0.0 {
+            return 0.0;
+        }
+        let h_marginal: f64 = mass[..=n_pts].iter().map(|m| entropy_term(m / z)).sum();
+        (h_marginal - h_cond / z).max(0.0)
     }
 
     /// `q_D` of the reading whose back-trajectory `pieces` holds (1 with
@@ -1541,6 +1627,63 @@ mod tests {
         let mut map = SourceMap::new(&mission(narrow)).unwrap();
         survey(&mut map, V2::new(-60.0, 10.0), 7.0);
         assert!(!map.ready_to_declare(at(10_000)), "no wide tier");
+    }
+
+    /// A map that has met the plume only from 20 m downflow of its source
+    /// on (legs every 4 m across the flow from 20 to 60 m downflow): the
+    /// source could lie anywhere upflow along the plume's axis.
+    fn downflow_only(source: V2) -> SourceMap {
+        let mut map = SourceMap::new(&mission(MapCfg::default())).unwrap();
+        let flow = V2::new(0.05, 0.0);
+        let mut t = Nanos::ZERO;
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        for leg in 0..10 {
+            let x = source.x + 20.0 + 4.0 * leg as f64;
+            for step in 0..30 {
+                let y = source.y - 30.0 + 2.0 * step as f64;
+                let (a, c) = (x - source.x, y - source.y);
+                let p = 0.67 * (-c * c / (2.0 * (1.0 + 1.5 * a))).exp();
+                t = t.saturating_add(Nanos::from_secs(1));
+                map.observe(t, V2::new(x, y), None, chance(&mut rng, p), flow);
+            }
+        }
+        map.update_estimate(t);
+        map
+    }
+
+    #[test]
+    fn a_transect_across_the_plausible_region_teaches_the_map_more_than_one_beside_it() {
+        let source = V2::new(-40.0, 0.0);
+        let map = downflow_only(source);
+        let e = map.estimate().unwrap();
+        let east = V2::new(1.0, 0.0);
+        let across =
+            |x: f64, y: f64| map.leg_information(V2::new(x, y - 20.0), V2::new(x, y + 20.0), east);
+        // Across the flow through the source: which cells upflow remain
+        // possible is what its outcome tells.
+        let through = across(source.x + 5.0, source.y);
+        // The same transect 70 m to the north: no cell's plume reaches it.
+        let beside = across(source.x + 5.0, source.y + 70.0);
+        // Along the flow far upflow, where every cell predicts nothing.
+        let upflow = map.leg_information(
+            V2::new(source.x - 90.0, source.y),
+            V2::new(source.x - 70.0, source.y),
+            east,
+        );
+        assert!(through > 0.05, "through the region: {through} nats");
+        assert!(beside < 0.01 && upflow < 0.01, "{beside} {upflow}");
+        // Where the map has already seen the plume over and over, the
+        // outcome is all but known: less to learn than upflow of it.
+        let surveyed = across(source.x + 40.0, source.y);
+        assert!(surveyed < through, "surveyed {surveyed}, through {through}");
+        // Mutual information is bounded by the outcome's entropy: at most
+        // the log of its 8 outcomes (7 points, or none).
+        assert!(through <= 8f64.ln() + 1e-12);
+        assert!(
+            e.region_m2 > 300.0,
+            "the map is not yet sure: {}",
+            e.region_m2
+        );
     }
 
     #[test]

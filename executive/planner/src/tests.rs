@@ -38,6 +38,8 @@ fn default_config() -> MissionConfig {
     // tests/several_sources.rs).
     cfg.declaration.max_sources = 1;
     cfg.declaration.search_after_last_s = None;
+    // The paper's cloverleaves (the information pattern needs the map).
+    cfg.reacquire.pattern = cpt_protocol::config::ReacquirePattern::Cloverleaf;
     cfg.map = None;
     cfg
 }
@@ -1008,4 +1010,67 @@ fn verification_asks_for_its_altitude_once_the_map_has_narrowed_down_and_never_a
     assert_eq!(after, 0, "altitude asked for after the declaration");
     let planner = Planner::new(&cfg).unwrap();
     assert_eq!(planner.safe_command().altitude_m, None);
+}
+
+/// The information pattern's legs: transects across the flow, through and
+/// upflow of the candidate, each flown from its end nearer the vehicle,
+/// and legs along the flow past it; every end inside the OpArea (less the
+/// capture radius, as every waypoint) however near a corner the candidate
+/// lies.
+#[test]
+fn reacquire_transects_lie_across_the_flow_and_inside_the_oparea() {
+    let mut cfg = default_config();
+    cfg.reacquire.pattern = cpt_protocol::config::ReacquirePattern::Information;
+    let r = Reacquire::new(&cfg);
+    let inside = Rect::of(&cfg.oparea).shrunk(cfg.reacquire.capture_radius_m);
+    let a = &cfg.oparea;
+    for (flow, center) in [
+        (V2::new(1.0, 0.0), V2::new(0.0, 0.0)),
+        (
+            V2::new(0.6, -0.8),
+            V2::new(a.x_max_m - 3.0, a.y_min_m + 2.0),
+        ),
+        (
+            V2::new(-0.7, 0.7),
+            V2::new(a.x_min_m + 1.0, a.y_max_m - 1.0),
+        ),
+    ] {
+        let frame = FlowFrame::from_flow(flow).unwrap();
+        let p = center + frame.down * 30.0;
+        let legs: Vec<_> = r
+            .candidates(p, center, &frame)
+            .into_iter()
+            .flatten()
+            .collect();
+        assert!(!legs.is_empty(), "no transect around {center:?}");
+        let transects = r.candidates(p, center, &frame);
+        for (k, (s, e)) in transects
+            .iter()
+            .enumerate()
+            .filter_map(|(k, l)| Some((k, (*l)?)))
+        {
+            assert!(inside.contains(s) && inside.contains(e), "{s:?} -> {e:?}");
+            if k < super::behaviors::TRANSECTS {
+                let along = (e - s).normalize().dot(&frame.down);
+                // Clamping into the area may tilt a transect, never along it.
+                assert!(along.abs() < 0.8, "transect along the flow: {along}");
+                assert!((s - p).norm() <= (e - p).norm() + 1e-9);
+            }
+        }
+    }
+    // Through the candidate and upflow of it: the middle of the unclamped
+    // set spans from two steps downflow to five upflow.
+    let frame = FlowFrame::from_flow(V2::new(1.0, 0.0)).unwrap();
+    let mids: Vec<f64> = r
+        .candidates(V2::new(50.0, 0.0), V2::zeros(), &frame)
+        .into_iter()
+        .take(super::behaviors::TRANSECTS)
+        .flatten()
+        .map(|(s, e)| 0.5 * (s.x + e.x))
+        .collect();
+    assert_eq!(mids.len(), super::behaviors::TRANSECTS);
+    let step = super::behaviors::TRANSECT_STEP_M;
+    assert!(
+        (mids[0] - 2.0 * step).abs() < 1e-9 && (mids[mids.len() - 1] + 5.0 * step).abs() < 1e-9
+    );
 }
