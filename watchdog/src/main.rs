@@ -343,8 +343,12 @@ fn run(args: &Args) -> Result<(), String> {
                 published_abort = true;
             }
             if !persisted {
+                // The cause whole (which instrument, which peer): the
+                // verdict line that also names it is rate-limited, and a
+                // stack stopped within its window never writes it.
                 tracing::error!(
                     cause = cause.name(),
+                    detail = ?cause,
                     outside_m = wd.outside_m(),
                     "ABORT latched"
                 );
