@@ -196,9 +196,10 @@ fn time_cdf(sets: &[(&str, &[Row])], radius_m: f64, path: &Path) -> Result<(), P
     let caption = curves
         .iter()
         .map(|(name, n, t, _)| {
-            // The median of the declared missions, as bench.json's p50.
-            let mid = (t.len().saturating_sub(1) as f64 * 0.5).round() as usize;
-            let median = t.get(mid).map_or("-".to_string(), |m| format!("{m:.0} s"));
+            // The median of the declared missions: bench.json's p50.
+            let median = crate::Spread::of(t.iter().map(|x| Some(*x)))
+                .p50
+                .map_or("-".to_string(), |m| format!("{m:.0} s"));
             let declared = t.len() as f64 / (*n).max(1) as f64 * 100.0;
             format!("{name}: median {median}, {declared:.1} % declared")
         })

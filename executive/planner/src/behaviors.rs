@@ -575,11 +575,6 @@ impl Reacquire {
         }
     }
 
-    /// Transects flown without contact since the last activation.
-    pub fn transects(&self) -> u32 {
-        self.transects
-    }
-
     /// Come back to an unfinished cloverleaf where it was left, keeping
     /// its count, after a contact that did not count (a crossing that never
     /// flew upflow): restarting the pattern on every such contact can loop
